@@ -1,0 +1,4 @@
+# Straight swimming, open loop, gait 0.5 Hz / 20 deg (model.md §8.2 speed table).
+duration_s: 60.0
+controller: {type: none}
+gait: {frequency_hz: 0.5, amplitude_deg: 20.0}

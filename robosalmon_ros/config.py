@@ -1,0 +1,88 @@
+"""Locating and loading the shipped configuration (defaults, identified model, scenarios).
+
+The config directory is looked up, in order: ``$ROBOSALMON_CONFIG_DIR``; ``config/`` of the
+source checkout this package runs from; ``share/robosalmon_ros/config`` under the interpreter's
+prefix or any prefix on ``AMENT_PREFIX_PATH`` (a colcon or pip install).
+"""
+
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robosalmon_ros.core.errors import ScenarioError
+from robosalmon_ros.core.scenario import IdentifiedModel, Scenario, parse_scenario
+
+DEFAULTS_FILE = 'defaults.yaml'
+IDENTIFIED_FILE = 'identified_model.yaml'
+
+
+def config_dir() -> Path:
+    """The directory holding defaults.yaml (see the module docstring for the search order)."""
+    candidates: list[Path] = []
+    env = os.environ.get('ROBOSALMON_CONFIG_DIR')
+    if env:
+        candidates.append(Path(env))
+    candidates.append(Path(__file__).resolve().parent.parent / 'config')
+    prefixes = [sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)]
+    candidates.extend(Path(p) / 'share' / 'robosalmon_ros' / 'config' for p in prefixes if p)
+    for path in candidates:
+        if (path / DEFAULTS_FILE).is_file():
+            return path
+    raise FileNotFoundError(
+        f'cannot find {DEFAULTS_FILE}; looked in ' + ', '.join(str(c) for c in candidates)
+    )
+
+
+def load_yaml(path: Path) -> Any:
+    """Parse a YAML file; a syntax error becomes a ScenarioError naming the file."""
+    try:
+        with path.open(encoding='utf-8') as stream:
+            return yaml.safe_load(stream)
+    except yaml.YAMLError as exc:
+        raise ScenarioError('', f'{path}: not valid YAML: {exc}') from None
+    except OSError as exc:
+        raise ScenarioError('', f'{path}: {exc.strerror}') from None
+
+
+def load_defaults() -> dict[str, Any]:
+    """config/defaults.yaml as a mapping."""
+    data = load_yaml(config_dir() / DEFAULTS_FILE)
+    if not isinstance(data, dict):
+        raise ScenarioError('', f'{DEFAULTS_FILE} must hold a mapping')
+    return data
+
+
+def identified_from_mapping(data: Any) -> IdentifiedModel:
+    """Build an IdentifiedModel from its YAML form (see config/identified_model.yaml)."""
+    try:
+        rows = [[float(v) for v in row] for row in data['a_matrix']]
+        b = [float(v) for v in data['b_vector']]
+        if len(rows) != 3 or any(len(row) != 3 for row in rows) or len(b) != 3:
+            raise ValueError('A must be 3x3 and b a 3-vector')
+        a = tuple((row[0], row[1], row[2]) for row in rows)
+        return IdentifiedModel(
+            nomoto_k=float(data['nomoto_k']), nomoto_t=float(data['nomoto_t_s']),
+            a_matrix=a, b_vector=(b[0], b[1], b[2]), speed_m_s=float(data['speed_m_s']),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ScenarioError(IDENTIFIED_FILE, f'malformed: {exc}') from None
+
+
+def load_identified() -> IdentifiedModel:
+    """config/identified_model.yaml."""
+    return identified_from_mapping(load_yaml(config_dir() / IDENTIFIED_FILE))
+
+
+def load_scenario(path: Path | None) -> Scenario:
+    """Parse a scenario file over the defaults (None: the defaults alone)."""
+    data: Any = None
+    if path is not None:
+        if not path.is_file():
+            raise ScenarioError('', f'{path}: no such file')
+        data = load_yaml(path)
+        if data is not None and not isinstance(data, dict):
+            raise ScenarioError('', f'{path}: the top level must be a mapping')
+    return parse_scenario(data, load_defaults(), load_identified())

@@ -1,0 +1,25 @@
+"""Angle helpers. Every angle difference in the project goes through :func:`ssa`."""
+
+import math
+
+TWO_PI = 2.0 * math.pi
+
+
+def ssa(angle_rad: float) -> float:
+    """Smallest signed angle: wrap ``angle_rad`` to (-pi, pi].
+
+    Equivalent to MSS ``ssa.m`` except that +pi (not -pi) is kept, so a heading of exactly 180 deg
+    stays +pi as the trajectory file convention (yaw in (-pi, pi]) requires.
+    """
+    wrapped = math.fmod(angle_rad + math.pi, TWO_PI)
+    if wrapped < 0.0:
+        wrapped += TWO_PI
+    wrapped -= math.pi
+    if wrapped == -math.pi:
+        return math.pi
+    return wrapped
+
+
+def wrap_deg(angle_deg: float) -> float:
+    """Wrap an angle in degrees to (-180, 180]."""
+    return math.degrees(ssa(math.radians(angle_deg)))

@@ -1,0 +1,110 @@
+"""Servo model parameters and the pulse-width mapping (model.md §3.1, hardware.md §3).
+
+Hitec HS-5645MG: DC motor + 200:1 gearbox, driven by a position PID that emulates the servo's own
+controller. Two gain profiles: ``default`` (physically plausible, K_d = 0.3) and ``thesis``
+(30/32/23 as printed, eq. 3.35; it needs integration steps of 1 ms or less).
+"""
+
+import math
+from dataclasses import dataclass
+
+from robosalmon_ros.core.errors import ParameterError, require_positive
+
+SERVO_PROFILES: dict[str, tuple[float, float, float]] = {
+    # (K_p V/rad, K_d V s/rad, K_i V/(rad s))
+    'default': (30.0, 0.3, 23.0),
+    'thesis': (30.0, 32.0, 23.0),
+}
+THESIS_PROFILE_MAX_DT_S = 0.001
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """DC-motor, gearbox and position-loop parameters, SI (model.md §2)."""
+
+    profile: str = 'default'
+    supply_v: float = 6.0
+    gear_ratio: float = 200.0
+    k_e_v_s_rad: float = 0.00515  # = K_t in N m/A
+    resistance_ohm: float = 4.0
+    inductance_h: float = 1.0e-3  # documented only: the electrical part is algebraic
+    motor_inertia_kg_m2: float = 1.0e-7
+    load_inertia_kg_m2: float = 2.0e-4
+    viscous_n_m_s_rad: float = 1.0e-7
+    gear_efficiency: float = 0.77
+
+    def __post_init__(self) -> None:
+        if self.profile not in SERVO_PROFILES:
+            raise ParameterError(
+                f'servo profile {self.profile!r} unknown; choose one of {sorted(SERVO_PROFILES)}'
+            )
+        require_positive(self, 'servo parameter', 'supply_v', 'gear_ratio', 'k_e_v_s_rad',
+                         'resistance_ohm', 'motor_inertia_kg_m2', 'gear_efficiency')
+
+    @property
+    def gains(self) -> tuple[float, float, float]:
+        """(K_p, K_d, K_i) of the selected profile."""
+        return SERVO_PROFILES[self.profile]
+
+    @property
+    def total_inertia_kg_m2(self) -> float:
+        """J_m = J_motor + J_load / (N_g^2 eta_g), at the motor shaft."""
+        return self.motor_inertia_kg_m2 + self.load_inertia_kg_m2 / (
+            self.gear_ratio**2 * self.gear_efficiency
+        )
+
+    @property
+    def no_load_speed_rad_s(self) -> float:
+        """Output-shaft speed at full supply with no load."""
+        k = self.k_e_v_s_rad
+        omega_m = self.supply_v * k / (k * k + self.resistance_ohm * self.viscous_n_m_s_rad)
+        return omega_m / self.gear_ratio
+
+    @property
+    def stall_torque_n_m(self) -> float:
+        """Output-shaft stall torque at full supply."""
+        return (
+            self.k_e_v_s_rad * self.supply_v / self.resistance_ohm
+            * self.gear_ratio * self.gear_efficiency
+        )
+
+
+@dataclass(frozen=True)
+class PulseMapping:
+    """Servo pulse width <-> arm angle, linear about neutral, with the calibrated limits.
+
+    Defaults follow the Hitec convention (1500 us neutral, about 0.1 deg per us); the bench
+    calibration (config/servo_calibration.yaml) replaces them.
+    """
+
+    neutral_us: float = 1500.0
+    us_per_rad: float = 1.0 / math.radians(0.1)
+    min_us: float = 1050.0
+    max_us: float = 1950.0
+
+    def __post_init__(self) -> None:
+        values = (self.neutral_us, self.us_per_rad, self.min_us, self.max_us)
+        if not all(math.isfinite(v) for v in values):
+            raise ParameterError('pulse mapping values must be finite')
+        if self.us_per_rad == 0.0:
+            raise ParameterError('us_per_rad must not be zero')
+        if not self.min_us < self.neutral_us < self.max_us:
+            raise ParameterError('pulse limits must satisfy min_us < neutral_us < max_us')
+
+    def angle_to_pulse_us(self, angle_rad: float) -> float:
+        """Pulse width for an arm angle, clamped to [min_us, max_us]; NaN maps to neutral."""
+        if not math.isfinite(angle_rad):
+            return self.neutral_us
+        pulse = self.neutral_us + self.us_per_rad * angle_rad
+        return min(self.max_us, max(self.min_us, pulse))
+
+    def pulse_to_angle_rad(self, pulse_us: float) -> float:
+        """Arm angle for a pulse width (not clamped)."""
+        return (pulse_us - self.neutral_us) / self.us_per_rad
+
+    @property
+    def angle_limits_rad(self) -> tuple[float, float]:
+        """(lowest, highest) arm angle the calibrated pulse limits allow."""
+        a = self.pulse_to_angle_rad(self.min_us)
+        b = self.pulse_to_angle_rad(self.max_us)
+        return min(a, b), max(a, b)

@@ -1,0 +1,61 @@
+"""Open-loop manoeuvres (V10-V13): turning asymmetry, circles, pull-out, modified manoeuvre."""
+
+import math
+
+import numpy as np
+from helpers import cycle_mean, run, swim
+
+from robosalmon_ros.core.metrics import summarize
+from robosalmon_ros.core.params import VehicleParams
+from robosalmon_ros.core.plant import build_plant_model
+
+
+def test_v10_turning_from_rest_is_asymmetric_with_tendon_bias() -> None:
+    """With a tendon pre-tension bias (model.md §4.2) the positive offset turns further."""
+    model = build_plant_model(VehicleParams(tendon_bias_rad=math.radians(2.0)))
+    turns = {}
+    for offset in (10.0, -10.0):
+        _, _, final, _ = swim(1.0, 20.0, 10.0, offset_deg=offset, model=model)
+        turns[offset] = final.x[5]
+    assert turns[10.0] > 0.0 > turns[-10.0]
+    assert abs(turns[10.0]) > 1.2 * abs(turns[-10.0])
+    # without the bias the two turns mirror each other
+    mirrored = [swim(1.0, 20.0, 10.0, offset_deg=o)[2].x[5] for o in (10.0, -10.0)]
+    assert abs(mirrored[0] + mirrored[1]) < 0.05 * abs(mirrored[0])
+
+
+def test_v11_larger_offset_gives_smaller_circle() -> None:
+    diameters = []
+    for offset in (5.0, 10.0, 15.0):
+        result = run({
+            'duration_s': 90.0, 'initial': {'u_m_s': 0.19}, 'controller': {'type': 'none'},
+            'offset_schedule': [{'t_s': 8.0, 'offset_deg': offset}],
+        })
+        diameter = summarize(result)['turning_diameter_m']
+        assert diameter is not None
+        # the circle fit agrees with the steady speed and yaw rate
+        log = result.log[-1500:]
+        estimate = 2.0 * np.mean(np.hypot(log[:, 7], log[:, 8])) / abs(np.mean(log[:, 12]))
+        assert abs(diameter - estimate) < 0.05 * diameter
+        diameters.append(diameter)
+    assert diameters[0] > diameters[1] > diameters[2]
+
+
+def test_v12_v13_pull_out_yaw_rate_decays() -> None:
+    """Modified manoeuvre (10 s straight, 5 s offset, 10 s straight, from rest): after the
+    offset is removed the yaw rate decays to about zero (straight-line stable)."""
+    result = run({
+        'duration_s': 30.0, 'controller': {'type': 'none'},
+        'offset_schedule': [{'t_s': 0.0, 'offset_deg': 0.0}, {'t_s': 10.0, 'offset_deg': 10.0},
+                            {'t_s': 15.0, 'offset_deg': 0.0}],
+    })
+    t = result.column('t_s')
+    r = result.column('r_rad_s')
+    yaw = np.unwrap(result.column('yaw_rad'))
+    before = cycle_mean(r[t < 10.0], 1.0)
+    during = cycle_mean(r[t < 15.0], 1.0)
+    after = cycle_mean(r, 1.0, cycles=3)
+    assert abs(before) < 1e-3
+    assert during > 0.03
+    assert abs(after) < 0.1 * during
+    assert yaw[t >= 15.0][-1] - yaw[t <= 10.0][-1] > math.radians(10.0)

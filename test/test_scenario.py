@@ -1,0 +1,141 @@
+"""Scenario files: schema, defaults, every shipped file, and bad input with clear errors (§7)."""
+
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from helpers import scenario
+
+from robosalmon_ros.config import config_dir, load_defaults, load_scenario
+from robosalmon_ros.core.errors import ScenarioError
+from robosalmon_ros.core.scenario import SCHEMA
+
+SCENARIOS = sorted((config_dir() / 'scenarios').glob('*.yaml'))
+
+
+def _keys(tree: dict[str, Any], prefix: str = '') -> set[str]:
+    out = set()
+    for key, value in tree.items():
+        out.add(prefix + key)
+        if isinstance(value, dict):
+            out |= _keys(value, f'{prefix}{key}.')
+    return out
+
+
+def test_defaults_file_and_schema_have_the_same_keys() -> None:
+    assert _keys(load_defaults()) == _keys(SCHEMA)
+
+
+def test_architecture_keys_are_all_in_the_schema() -> None:
+    listed = {'duration_s', 'dt_s', 'tick_hz', 'output_rate_hz', 'gait.frequency_hz',
+              'gait.amplitude_deg', 'controller.type', 'controller.pid.kp', 'controller.pid.ki',
+              'controller.pid.kd', 'controller.smc.poles', 'controller.smc.eta',
+              'controller.smc.phi', 'heading_steps', 'offset_schedule', 'waypoints',
+              'guidance.law', 'guidance.acceptance_radius_m', 'guidance.lookahead_m',
+              'guidance.ilos_kappa', 'guidance.alos_gamma', 'current.model', 'current.speed_m_s',
+              'current.direction_deg', 'current.vertical_deg', 'current.mu', 'current.sigma',
+              'current.seed', 'servo.profile', 'model.eta_t', 'model.k_d', 'initial.north_m',
+              'initial.east_m', 'initial.yaw_deg', 'initial.u_m_s', 'namespace', 'record'}
+    assert listed <= _keys(SCHEMA)
+
+
+def test_shipped_scenarios_cover_the_issue() -> None:
+    names = {p.stem for p in SCENARIOS}
+    for step in (20, 45, 90, 180):
+        assert {f'heading_step_{step}_pid', f'heading_step_{step}_smc'} <= names
+    assert {'pullout', 'square_mission', 'square_mission_current_orthogonal',
+            'square_mission_current_opposite'} <= names
+    assert len([n for n in names if n.startswith('straight_')]) >= 3
+    assert len([n for n in names if n.startswith('turning_circle_')]) >= 3
+
+
+@pytest.mark.parametrize('path', SCENARIOS, ids=lambda p: p.stem)
+def test_every_shipped_scenario_parses(path: Path) -> None:
+    sc = load_scenario(path)
+    assert sc.duration_s > 0.0
+    assert sc.substeps >= 1
+
+
+def test_defaults_alone_are_a_valid_scenario() -> None:
+    sc = load_scenario(None)
+    assert sc.controller.controller == 'pid'
+    assert sc.tick_hz == 50.0
+    assert sc.resolved['guidance']['law'] == 'pursuit'
+
+
+def test_values_are_converted_to_si_radians() -> None:
+    sc = scenario({'gait': {'amplitude_deg': 10.0}, 'initial': {'yaw_deg': 90.0},
+                   'heading_steps': [{'t_s': 1.0, 'yaw_deg': -45.0}],
+                   'current': {'model': 'constant', 'speed_m_s': 0.1, 'direction_deg': 180.0}})
+    assert sc.amplitude_rad == pytest.approx(math.radians(10.0))
+    assert sc.initial_yaw_rad == pytest.approx(math.pi / 2)
+    assert sc.heading_steps == ((1.0, pytest.approx(-math.pi / 4)),)
+    assert sc.current.direction_rad == pytest.approx(math.pi)
+
+
+@pytest.mark.parametrize(('doc', 'key', 'message'), [
+    ({'duraton_s': 10}, 'duraton_s', 'unknown key'),
+    ({'controller': {'pid': {'kq': 1.0}}}, 'controller.pid.kq', 'unknown key'),
+    ({'gait': 3}, 'gait', 'expected a mapping'),
+    ({'dt_s': 'fast'}, 'dt_s', 'expected a number'),
+    ({'dt_s': 0.003}, 'dt_s', 'does not divide'),
+    ({'dt_s': -0.01}, 'dt_s', 'must be > 0'),
+    ({'duration_s': float('nan')}, 'duration_s', 'finite'),
+    ({'output_rate_hz': 7.0}, 'output_rate_hz', 'must divide'),
+    ({'controller': {'type': 'lqr'}}, 'controller.type', 'not one of'),
+    ({'controller': {'pid': {'kp': -1.0}}}, 'controller.pid', 'must be finite and >= 0'),
+    ({'controller': {'smc': {'poles': [0.4, -0.5]}}}, 'controller.smc.poles', 'negative'),
+    ({'gait': {'frequency_hz': 5.0}}, 'gait.frequency_hz', '[0, 2]'),
+    ({'waypoints': []}, None, None),
+    ({'waypoints': [{'north_m': 1.0}]}, 'waypoints[0]', 'missing east_m'),
+    ({'waypoints': [{'north_m': 1.0, 'east_m': 2.0, 'up_m': 0}]}, 'waypoints[0].up_m',
+     'unknown key'),
+    ({'waypoints': [{'north_m': 5.0, 'east_m': 0.0}, {'north_m': 5.0, 'east_m': 0.0}]},
+     'waypoints', 'same point'),
+    ({'waypoints': [{'north_m': 5.0, 'east_m': 0.0}, {'north_m': 6.0, 'east_m': 0.0}]},
+     'waypoints', 'shorter than twice'),
+    ({'waypoints': [{'north_m': 5.0, 'east_m': 0.0}], 'heading_steps': [{'t_s': 1, 'yaw_deg': 2}]},
+     'heading_steps', 'cannot be combined'),
+    ({'offset_schedule': [{'t_s': 1.0, 'offset_deg': 5.0}]}, 'offset_schedule', 'type: none'),
+    ({'controller': {'type': 'none'}, 'heading_steps': [{'t_s': 1.0, 'yaw_deg': 5.0}]},
+     'controller.type', 'none cannot follow'),
+    ({'heading_steps': [{'t_s': 5.0, 'yaw_deg': 1.0}, {'t_s': 2.0, 'yaw_deg': 2.0}]},
+     'heading_steps', 'increasing'),
+    ({'servo': {'profile': 'thesis'}}, 'servo.profile', 'dt_s <= 0.001'),
+    ({'current': {'seed': 1.5}}, 'current.seed', 'integer'),
+    ({'current': {'speed_m_s': -0.2}}, 'current', '>= 0'),
+    ({'model': {'inertial_recoil': 'yes'}}, 'model.inertial_recoil', 'true or false'),
+    ({'namespace': 'fish1'}, 'namespace', 'must start'),
+    ([1, 2], '', 'expected a mapping'),
+])
+def test_bad_scenarios_name_the_key(doc: Any, key: str | None, message: str | None) -> None:
+    if key is None:
+        scenario(doc)  # an empty waypoint list is simply no mission
+        return
+    with pytest.raises(ScenarioError, match=message) as info:
+        scenario(doc)
+    assert info.value.key == key
+
+
+def test_unreadable_files_are_scenario_errors(tmp_path: Path) -> None:
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('duration_s: [1, 2\n')
+    with pytest.raises(ScenarioError, match='not valid YAML'):
+        load_scenario(bad)
+    with pytest.raises(ScenarioError, match='no such file'):
+        load_scenario(tmp_path / 'missing.yaml')
+    top = tmp_path / 'list.yaml'
+    top.write_text(yaml.safe_dump([1, 2]))
+    with pytest.raises(ScenarioError, match='top level'):
+        load_scenario(top)
+    empty = tmp_path / 'empty.yaml'
+    empty.write_text('')
+    assert load_scenario(empty).duration_s == load_defaults()['duration_s']
+
+
+def test_graph_only_keys_are_accepted() -> None:
+    sc = scenario({'namespace': '/fish2', 'record': False})
+    assert sc.namespace == '/fish2'
+    assert sc.record is False

@@ -1,0 +1,100 @@
+"""`robosalmon sim`: every shipped scenario writes its CSV, summary and plot; exit codes (§6-7)."""
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from robosalmon_ros.cli import main
+from robosalmon_ros.config import config_dir
+from robosalmon_ros.core.runner import COLUMNS
+
+REPO = Path(__file__).resolve().parent.parent
+SCENARIOS = sorted((config_dir() / 'scenarios').glob('*.yaml'))
+REQUIRED_COLUMNS = [
+    't_s', 'north_m', 'east_m', 'down_m', 'roll_rad', 'pitch_rad', 'yaw_rad', 'u_m_s', 'v_m_s',
+    'w_m_s', 'p_rad_s', 'q_rad_s', 'r_rad_s', 'servo_cmd_rad', 'servo_rad', 'servo_current_a',
+    'tail_offset_rad', 'fin_tip_y_m', 'fin_angle_rad', 'thrust_n', 'yaw_ref_rad', 'cross_track_m',
+    'waypoint_index', 'current_north_m_s', 'current_east_m_s',
+]
+SUMMARY_KEYS = [
+    'mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg', 'settling_time_s',
+    'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
+    'cross_track_max_m', 'servo_energy_j', 'provenance',
+]
+
+
+@pytest.mark.parametrize('path', SCENARIOS, ids=lambda p: p.stem)
+def test_every_shipped_scenario_produces_csv_summary_and_plot(path: Path, tmp_path: Path) -> None:
+    out = tmp_path / path.stem
+    assert main(['sim', str(path), '--out', str(out)]) == 0
+    with (out / 'trajectory.csv').open() as f:
+        rows = list(csv.DictReader(f))
+    header = list(rows[0].keys())
+    assert header[:len(REQUIRED_COLUMNS)] == REQUIRED_COLUMNS
+    assert header == list(COLUMNS)
+    assert float(rows[0]['t_s']) == 0.0
+    for row in rows[:: max(1, len(rows) // 50)]:
+        assert -math.pi < float(row['yaw_rad']) <= math.pi
+    summary = json.loads((out / 'summary.json').read_text())
+    for key in SUMMARY_KEYS:
+        assert key in summary
+    prov = summary['provenance']
+    assert prov['version']
+    assert prov['parameters']['dt_s'] > 0
+    assert prov['command_line'][-3:] == [str(path), '--out', str(out)]
+    assert 'current' in prov['seeds']
+    assert (out / 'plot.png').stat().st_size > 10_000
+    wp_field = rows[-1]['waypoint_index']
+    if 'mission' in path.stem:
+        assert summary['mission_completed'] is True
+        assert int(wp_field) == 4  # equals the number of waypoints when done
+        assert rows[0]['cross_track_m'] != ''
+    else:
+        assert wp_field == ''
+        assert summary['mission_completed'] is None
+    if path.stem.startswith('straight'):
+        assert rows[0]['yaw_ref_rad'] == ''  # nothing commands heading
+        assert summary['strouhal'] > 0.35
+
+
+def test_output_rate_and_first_row(tmp_path: Path) -> None:
+    scenario = tmp_path / 's.yaml'
+    scenario.write_text('duration_s: 2.0\noutput_rate_hz: 25.0\ncontroller: {type: none}\n')
+    assert main(['sim', str(scenario), '--out', str(tmp_path / 'o')]) == 0
+    lines = (tmp_path / 'o' / 'trajectory.csv').read_text().splitlines()
+    assert len(lines) == 1 + 51  # header, then t = 0 ... 2 s at 25 Hz
+    assert lines[2].split(',')[0] == '0.04'
+
+
+def test_bad_file_exits_2_naming_the_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                         ) -> None:
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('guidance: {law: carrot}\n')
+    assert main(['sim', str(bad), '--out', str(tmp_path / 'o')]) == 2
+    assert 'guidance.law' in capsys.readouterr().err
+    assert main(['sim', str(tmp_path / 'nope.yaml')]) == 2
+
+
+def test_installed_command_runs_with_nothing_sourced(tmp_path: Path) -> None:
+    exe = REPO / '.venv' / 'bin' / 'robosalmon'
+    if not exe.exists():
+        pytest.fail(f'{exe} is missing: run make setup')
+    env = {'PATH': '/usr/bin:/bin', 'HOME': os.environ.get('HOME', str(tmp_path)),
+           'MPLBACKEND': 'Agg'}
+    scenario = tmp_path / 's.yaml'
+    scenario.write_text('duration_s: 5.0\n')
+    done = subprocess.run([str(exe), 'sim', str(scenario), '--out', str(tmp_path / 'o')],
+                          env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / 'o' / 'summary.json').is_file()
+    bad = subprocess.run([str(exe), 'sim', str(tmp_path / 'missing.yaml')], env=env,
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert bad.returncode == 2
+    assert 'no such file' in bad.stderr
+    assert sys.executable  # the test itself runs in the venv too
