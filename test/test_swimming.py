@@ -120,3 +120,28 @@ def test_recoil_and_v8_recoil_power(amplitude: int, yaw_deg: float, sway_m_s: fl
     assert ratio == pytest.approx(power_ratio, rel=0.3)
     if amplitude >= 20:
         assert ratio > 1.0
+
+
+def test_inertial_recoil_option() -> None:
+    """The optional inertial reaction of the tail links (model.md §4.3) vanishes with the tail at
+    rest, keeps straight swimming straight and changes the mean speed only a little."""
+    from robosalmon_ros.core.params import VehicleParams
+    from robosalmon_ros.core.plant import build_plant_model
+
+    model = build_plant_model(VehicleParams(inertial_recoil=True))
+    x = np.zeros(kernel.N_STATE)
+    x[kernel.S_BETA] = 0.3  # bent but at rest, servo holding
+    dx = np.empty(kernel.N_STATE)
+    aux = np.empty(kernel.N_AUX)
+    tl = np.empty(model.table.shape[1])
+    kernel.derivative(x, model.params, model.table, 0.3, 0.0, np.zeros(3), dx, aux, tl)
+    plain = build_plant_model()
+    dx_plain = np.empty(kernel.N_STATE)
+    kernel.derivative(x, plain.params, plain.table, 0.3, 0.0, np.zeros(3), dx_plain, aux, tl)
+    assert np.allclose(dx, dx_plain, atol=1e-12)
+    _, rows, _, _ = swim(1.0, 20.0, 60.0, model=model)
+    u = cycle_mean(rows[:, 6], 1.0)
+    assert u == pytest.approx(steady(20, 1.0)[0], rel=0.2)
+    assert abs(cycle_mean(rows[:, 11], 1.0)) < 1e-4
+    yaw = rows[-250:, 5]
+    assert yaw.max() - yaw.min() > 0.0

@@ -142,8 +142,9 @@ def tail_lookup(tab: Array, p: Array, beta_eff: float, out: Array) -> None:
         d1 = tab[i + 1, col + 1]
         out[col] = h00 * f0 + h10 * step * d0 + h01 * f1 + h11 * step * d1
         out[col + 1] = g00 * f0 + g10 * d0 + g01 * f1 + g11 * d1
-    for col in (TAB_SX1, TAB_SX2, TAB_SY1, TAB_SY2, TAB_H, TAB_DH):
-        out[col] = (1.0 - t) * tab[i, col] + t * tab[i + 1, col]
+    if p[P_INERTIAL] != 0.0:  # link moments, only read by the optional inertial recoil
+        for col in (TAB_SX1, TAB_SX2, TAB_SY1, TAB_SY2, TAB_H, TAB_DH):
+            out[col] = (1.0 - t) * tab[i, col] + t * tab[i + 1, col]
 
 
 @jit
@@ -173,6 +174,58 @@ def cross_flow(v: float, c: float) -> tuple[float, float]:
     part1 = v * v * m1 + 2.0 * v * c * m2 + c * c * m3
     sgn = 1.0 if c > 0.0 else -1.0
     return sgn * (2.0 * part0 - full0), sgn * (2.0 * part1 - full1)
+
+
+@jit
+def lighthill_force(
+    p: Array, ur: float, vr: float, rr: float, xt: float, yt: float, fin: float,
+    xt_dot: float, yt_dot: float,
+) -> tuple[float, float, float]:
+    """Reactive force of the water on the fin (model.md §4.1), body x-y plane, before calibration.
+
+    Large-amplitude form (Lighthill 1971): V_T = [u_r - r y_T + x_T_dot, v_r + r x_T + y_T_dot],
+    w = V_T . n, u_t = V_T . t, F = -m_v w u_t n + 1/2 m_v w^2 t with t = [cos phi, -sin phi],
+    n = [sin phi, cos phi]. Small-amplitude form (1960): h_dot = y_T_dot + v_r + r x_T,
+    w = h_dot + u_r tan(phi), X = m_v (w h_dot - w^2 / 2), Y = -m_v u_r w.
+    Returns (X_T, Y_T, w).
+    """
+    mv = p[P_MV]
+    sfin, cfin = math.sin(fin), math.cos(fin)
+    if p[P_THRUST_MODEL] == 0.0:
+        vtx = ur - rr * yt + xt_dot
+        vty = vr + rr * xt + yt_dot
+        w_lat = vtx * sfin + vty * cfin
+        u_tan = vtx * cfin - vty * sfin
+        fx = -mv * w_lat * u_tan * sfin + 0.5 * mv * w_lat * w_lat * cfin
+        fy = -mv * w_lat * u_tan * cfin - 0.5 * mv * w_lat * w_lat * sfin
+    else:
+        h_dot = yt_dot + vr + rr * xt
+        w_lat = h_dot + ur * math.tan(fin)
+        fx = mv * (w_lat * h_dot - 0.5 * w_lat * w_lat)
+        fy = -mv * ur * w_lat
+    return fx, fy, w_lat
+
+
+@jit
+def hull_damping(
+    p: Array, ur: float, vr: float, wr: float, pr: float, qr: float, rr: float
+) -> tuple[float, float, float, float, float, float]:
+    """Hull and dive-plane drag with the relative velocity (model.md §1.8): (X, Y, Z, K, M, N)."""
+    rho = p[P_RHO]
+    q_cd = 0.5 * rho * p[P_CD]
+    semi_a, semi_b = p[P_SEMI_A], p[P_SEMI_B]
+    x_h = -q_cd * p[P_KD] * p[P_AX] * abs(ur) * ur
+    x_h -= 0.5 * rho * p[P_DP_CD0] * p[P_DP_AREA] * abs(ur) * ur
+    k_cross = q_cd * p[P_CROSS]
+    i0, i1 = cross_flow(vr, semi_a * rr)
+    y_h = -k_cross * 2.0 * semi_a * semi_b * i0
+    n_h = -k_cross * 2.0 * semi_a * semi_a * semi_b * i1
+    j0, j1 = cross_flow(wr, -semi_a * qr)
+    z_h = -k_cross * 2.0 * semi_a * semi_b * j0
+    z_h -= 0.5 * rho * p[P_DP_CDN] * p[P_DP_AREA] * abs(wr) * wr
+    m_h = k_cross * 2.0 * semi_a * semi_a * semi_b * j1
+    k_h = -p[P_ROLL_DAMP] * pr
+    return x_h, y_h, z_h, k_h, m_h, n_h
 
 
 @jit
@@ -257,20 +310,8 @@ def derivative(
     xt_dot = tl[TAB_DX] * dx[S_BETA]
     yt_dot = tl[TAB_DY] * dx[S_BETA]
     fin_dot = tl[TAB_DPHI] * dx[S_BETA]
-    sfin, cfin = math.sin(fin), math.cos(fin)
-    mv = p[P_MV]
-    if p[P_THRUST_MODEL] == 0.0:
-        vtx = ur - rr * yt + xt_dot
-        vty = vr + rr * xt + yt_dot
-        w_lat = vtx * sfin + vty * cfin
-        u_tan = vtx * cfin - vty * sfin
-        fx = -mv * w_lat * u_tan * sfin + 0.5 * mv * w_lat * w_lat * cfin
-        fy = -mv * w_lat * u_tan * cfin - 0.5 * mv * w_lat * w_lat * sfin
-    else:
-        h_dot = yt_dot + vr + rr * xt
-        w_lat = h_dot + ur * math.tan(fin)
-        fx = mv * (w_lat * h_dot - 0.5 * w_lat * w_lat)
-        fy = -mv * ur * w_lat
+    sfin = math.sin(fin)
+    fx, fy, w_lat = lighthill_force(p, ur, vr, rr, xt, yt, fin, xt_dot, yt_dot)
     x_cf = -0.5 * p[P_RHO] * p[P_FIN_CD] * p[P_FIN_AREA] * abs(sfin) * abs(ur) * ur
     on = p[P_TAIL_FORCES]
     tau_x = on * (p[P_ETA_T] * fx + x_cf)
@@ -285,20 +326,7 @@ def derivative(
         tau_n -= on * (tl[TAB_DH] * bd2 + tl[TAB_H] * bdd)
 
     # ---- hull damping with relative velocity (§1.8) ---------------------------------------------
-    rho = p[P_RHO]
-    q_cd = 0.5 * rho * p[P_CD]
-    semi_a, semi_b = p[P_SEMI_A], p[P_SEMI_B]
-    x_h = -q_cd * p[P_KD] * p[P_AX] * abs(ur) * ur
-    x_h -= 0.5 * rho * p[P_DP_CD0] * p[P_DP_AREA] * abs(ur) * ur
-    k_cross = q_cd * p[P_CROSS]
-    i0, i1 = cross_flow(vr, semi_a * rr)
-    y_h = -k_cross * 2.0 * semi_a * semi_b * i0
-    n_h = -k_cross * 2.0 * semi_a * semi_a * semi_b * i1
-    j0, j1 = cross_flow(wr, -semi_a * qr)
-    z_h = -k_cross * 2.0 * semi_a * semi_b * j0
-    z_h -= 0.5 * rho * p[P_DP_CDN] * p[P_DP_AREA] * abs(wr) * wr
-    m_h = k_cross * 2.0 * semi_a * semi_a * semi_b * j1
-    k_h = -p[P_ROLL_DAMP] * pr
+    x_h, y_h, z_h, k_h, m_h, n_h = hull_damping(p, ur, vr, wr, pr, qr, rr)
 
     # ---- restoring forces (§1.7), r_G = 0, r_B = (0, 0, z_B) ---------------------------------
     wb = p[P_WEIGHT] - p[P_BUOY]
