@@ -4,7 +4,8 @@
 #                msg_defs/ (robosalmon_msgs) built with CMake into .venv, robosalmon_ros installed into
 #                .venv (editable) and built with colcon into install/. Idempotent: every step has a stamp
 #                and re-runs only when its inputs change.
-#   make demo    setup, then a pure-core simulation of the square mission into runs/demo
+#   make demo    setup, then the main job: the default square mission on the ROS 2 node graph
+#                (robosalmon mission) into runs/demo
 #   make test    setup, then pytest (2 xdist workers) with a loopback-only ROS environment
 #   make lint    ruff + mypy --strict
 #   make clean   build/, install/, log/ and caches (keeps .venv); `make distclean` also removes .venv
@@ -142,7 +143,7 @@ $(STAMPS)/warmup: $(COLCON_STAMP) $(PKG_SRCS)
 
 # ---------------------------------------------------------------------------------------------------
 demo: setup
-	$(CLEAN_ENV) MPLBACKEND=Agg "$(VENV_ABS)/bin/robosalmon" sim config/scenarios/square_mission.yaml --out runs/demo
+	$(CLEAN_ENV) MPLBACKEND=Agg "$(VENV_ABS)/bin/robosalmon" mission --out runs/demo
 
 TEST_HOME := $(if $(HOME),$(HOME),$(CURDIR)/build/home)
 TEST_ENV := $(CLEAN_ENV) -u RMW_IMPLEMENTATION \

@@ -11,6 +11,11 @@ VERSION = '0.1.0'  # keep equal to <version> in package.xml (test/test_install.p
 # install/robosalmon_ros/lib/robosalmon_ros/<name> (setup.cfg), pip to <venv>/bin/<name>.
 CONSOLE_SCRIPTS = [
     'robosalmon = robosalmon_ros.cli:main',
+    'plant_simulator = robosalmon_ros.nodes.plant_simulator:main',
+    'tail_servo_driver = robosalmon_ros.nodes.tail_servo_driver:main',
+    'heading_controller = robosalmon_ros.nodes.heading_controller:main',
+    'los_guidance = robosalmon_ros.nodes.los_guidance:main',
+    'current_disturbance = robosalmon_ros.nodes.current_disturbance:main',
 ]
 
 setup(

@@ -10,6 +10,10 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from robosalmon_ros.core.runner import RunResult
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -109,6 +113,119 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
+                      command_line: list[str]) -> dict[str, object]:
+    """trajectory.csv, summary.json (with provenance) and plot.png of a run."""
+    from robosalmon_ros.config import load_identified
+    from robosalmon_ros.core.metrics import summarize
+    from robosalmon_ros.sim_output import provenance, write_csv, write_plot, write_summary
+
+    scenario = result.scenario
+    summary = summarize(result)
+    identified = load_identified()
+    prov = provenance(scenario.resolved, command_line, {
+        'identified_model': {
+            'nomoto_k': identified.nomoto_k, 'nomoto_t_s': identified.nomoto_t,
+            'a_matrix': [list(r) for r in identified.a_matrix],
+            'b_vector': list(identified.b_vector),
+        },
+        'smc_design': {
+            'k': list(scenario.controller.smc.k), 'h': list(scenario.controller.smc.h),
+            'hb': scenario.controller.smc.hb,
+        },
+        **extra,
+    })
+    write_csv(out / 'trajectory.csv', result.output_rows)
+    write_summary(out / 'summary.json', summary, prov)
+    write_plot(out / 'plot.png', result, title)
+    return summary
+
+
+def print_summary(label: str, summary: dict[str, object], wall: float, out: Path) -> None:
+    sim_t = float(summary['end_time_s'])  # type: ignore[arg-type]
+    print(f'{label}: {summary["end_reason"]} at t = {sim_t:.2f} s '
+          f'({sim_t / max(wall, 1e-9):.0f}x real time)')
+    for key in ('mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg',
+                'settling_time_s', 'mission_completed', 'mission_time_s', 'waypoints_reached',
+                'cross_track_mean_m', 'cross_track_max_m', 'servo_energy_j'):
+        value = summary[key]
+        if value is None:
+            continue
+        text = f'{value:.4g}' if isinstance(value, float) and math.isfinite(value) else str(value)
+        print(f'  {key:20s} {text}')
+    print(f'  outputs in {out}')
+
+
+def cmd_mission(args: argparse.Namespace) -> int:
+    """robosalmon mission [FILE] [--out DIR] [--single-process] [--domain-id N]."""
+    from robosalmon_ros.config import config_dir, load_scenario
+    from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.mission import run_mission
+
+    path = Path(args.file) if args.file else config_dir() / 'scenarios' / 'square_mission.yaml'
+    try:
+        scenario = load_scenario(path)
+    except RoboSalmonError as exc:
+        print(f'robosalmon mission: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        print('robosalmon mission: --domain-id must lie in 0..101', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else default_run_dir('mission')
+    progress = Progress(path.stem)
+    wall = time.monotonic()
+    outcome = run_mission(scenario, out, single_process=args.single_process,
+                          domain_id=args.domain_id, progress=progress)
+    progress.close()
+    wall = time.monotonic() - wall
+    if len(outcome.result.log) == 0:
+        print(f'robosalmon mission: failed before tick 0: {outcome.failure}', file=sys.stderr)
+        return EXIT_FAILED
+    summary = write_run_outputs(
+        outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
+        {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'single_process'
+         if args.single_process else 'processes', 'failure': outcome.failure,
+         'node_exit_codes': outcome.exit_codes}, args.command_line)
+    print_summary(path.stem, summary, wall, out)
+    if outcome.failure:
+        print(f'robosalmon mission: FAILED: {outcome.failure}', file=sys.stderr)
+        return EXIT_FAILED
+    if scenario.waypoints and not outcome.result.mission_completed:
+        print('robosalmon mission: timed out before the last waypoint', file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def parse_param_value(text: str) -> object:
+    """A parameter value from the shell: YAML scalars and lists (true, 3, 0.5, [-1, -2], pid)."""
+    import yaml
+
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    if isinstance(value, list) and all(isinstance(v, int | float) for v in value):
+        return [float(v) for v in value]
+    return value if value is not None else text
+
+
+def cmd_param(args: argparse.Namespace) -> int:
+    """robosalmon param NODE NAME VALUE: set a parameter through the parameter service."""
+    from robosalmon_ros.param_client import ParamClientError, set_remote_parameter
+
+    try:
+        reason = set_remote_parameter(args.node, args.name, parse_param_value(args.value),
+                                      timeout_s=args.timeout)
+    except ParamClientError as exc:
+        print(f'robosalmon param: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    if reason is not None:
+        print(f'robosalmon param: rejected: {reason}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f'set {args.node} {args.name} = {args.value}')
+    return EXIT_OK
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     """robosalmon identify [--write]: identify the steering model and design the gains."""
     from robosalmon_ros.config import config_dir
@@ -146,6 +263,19 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('file', help='scenario YAML (architecture.md §7 schema)')
     sim.add_argument('--out', help='output directory (default: runs/sim-<time>-<pid>)')
     sim.set_defaults(func=cmd_sim)
+    mission = sub.add_parser('mission', help='run a mission on the ROS 2 node graph')
+    mission.add_argument('file', nargs='?', help='mission YAML (default: the square mission)')
+    mission.add_argument('--out', help='output directory (default: runs/mission-<time>-<pid>)')
+    mission.add_argument('--single-process', action='store_true',
+                         help='compose all nodes in one process and executor')
+    mission.add_argument('--domain-id', type=int, help='ROS domain of this run (0..101)')
+    mission.set_defaults(func=cmd_mission)
+    param = sub.add_parser('param', help='set a node parameter (what ros2 param set does)')
+    param.add_argument('node', help='node name, e.g. /robosalmon/heading_controller')
+    param.add_argument('name', help='parameter name, e.g. controller')
+    param.add_argument('value', help='new value (YAML: smc, 0.5, true, [-1.0, -2.0])')
+    param.add_argument('--timeout', type=float, default=10.0, help='seconds to find the node')
+    param.set_defaults(func=cmd_param)
     ident = sub.add_parser(
         'identify', help='identify Nomoto K, T and the sway-yaw model; design the default gains'
     )

@@ -73,3 +73,18 @@ def enu_quaternion_to_ned_euler(
     pitch_enu = math.asin(sinp)
     yaw_enu = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll_enu, -pitch_enu, enu_yaw_to_ned_yaw(yaw_enu)
+
+
+def body_to_ned_velocity(
+    roll_rad: float, pitch_rad: float, yaw_rad: float, u: float, v: float, w: float
+) -> tuple[float, float, float]:
+    """Body (FRD) velocity to NED velocity: J1(eta2) nu1 (model.md §1.3)."""
+    cphi, sphi = math.cos(roll_rad), math.sin(roll_rad)
+    cth, sth = math.cos(pitch_rad), math.sin(pitch_rad)
+    cpsi, spsi = math.cos(yaw_rad), math.sin(yaw_rad)
+    north = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v + (
+        spsi * sphi + cpsi * cphi * sth) * w
+    east = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v + (
+        -cpsi * sphi + sth * spsi * cphi) * w
+    down = -sth * u + cth * sphi * v + cth * cphi * w
+    return north, east, down

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from robosalmon_ros.core import kernel as k
 from robosalmon_ros.core.control import ControllerState, heading_control_step
 from robosalmon_ros.core.current import current_advance, current_ned, current_start
+from robosalmon_ros.core.frames import body_to_ned_velocity
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, TailCommand, tail_beat_step
 from robosalmon_ros.core.guidance import (
     STATE_COMPLETED,
@@ -38,6 +39,7 @@ from robosalmon_ros.core.plant import (
     plant_step,
 )
 from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.core.schedule import schedule_value
 
 COLUMNS = (
     't_s', 'north_m', 'east_m', 'down_m', 'roll_rad', 'pitch_rad', 'yaw_rad', 'u_m_s', 'v_m_s',
@@ -64,7 +66,7 @@ class RunResult:
     mission_completed: bool
     mission_time_s: float | None
     waypoints_reached: int
-    final_state: PlantState = field(repr=False)
+    final_state: PlantState | None = field(repr=False)
 
     def column(self, name: str) -> NDArray[np.float64]:
         return self.log[:, COLUMN[name]]
@@ -77,28 +79,8 @@ class RunResult:
 
 def ground_velocity(x: NDArray[np.float64]) -> tuple[float, float]:
     """(north, east) ground velocity of a kernel state, from body velocity and attitude."""
-    phi, theta, psi = x[3], x[4], x[5]
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    u, v, w = x[6], x[7], x[8]
-    north = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v + (
-        spsi * sphi + cpsi * cphi * sth) * w
-    east = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v + (
-        -cpsi * sphi + sth * spsi * cphi) * w
+    north, east, _ = body_to_ned_velocity(x[3], x[4], x[5], x[6], x[7], x[8])
     return north, east
-
-
-def heading_schedule_value(schedule: tuple[tuple[float, float], ...], t_s: float,
-                           before: float) -> float:
-    """Value of a step schedule at t_s (``before`` until the first step)."""
-    value = before
-    for t_step, v in schedule:
-        if t_s + 1e-9 >= t_step:
-            value = v
-        else:
-            break
-    return value
 
 
 def scenario_plant_model(scenario: Scenario) -> PlantModel:
@@ -163,7 +145,7 @@ def run_scenario(
             if g_out.mission_state == STATE_COMPLETED and completed_at is None:
                 completed_at = t
         elif closed_loop:
-            yaw_ref = heading_schedule_value(scenario.heading_steps, t, scenario.initial_yaw_rad)
+            yaw_ref = schedule_value(scenario.heading_steps, t, scenario.initial_yaw_rad)
         # 3. offset
         if closed_loop:
             ctrl_state, c_out = heading_control_step(
@@ -171,7 +153,7 @@ def run_scenario(
             )
             offset = c_out.offset_rad
         else:
-            offset = heading_schedule_value(scenario.offset_schedule, t, 0.0)
+            offset = schedule_value(scenario.offset_schedule, t, 0.0)
         # 4. servo setpoint
         tb_state, setpoint, applied = tail_beat_step(
             limits, tb_state,

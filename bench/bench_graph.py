@@ -1,0 +1,118 @@
+"""Benchmark of the node graph: lock-step real-time factor and real-time latency.
+
+Prints, measured in this run:
+* the real-time factor of the same mission on the pure core (`robosalmon sim`), on the graph
+  composed in one process, and on the graph as separate processes, with the ratios;
+* in real-time mode (wall clock, latest-value inputs), the latency from ``odom`` to the
+  ``tail/command`` it causes, median and p99, seen from a probe node.
+
+Run: .venv/bin/python bench/bench_graph.py [--sim-seconds S] [--domain-id N]
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+BIN = REPO / 'install' / 'robosalmon_ros' / 'lib' / 'robosalmon_ros'
+NODES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
+         'tail_servo_driver')
+
+
+def env(domain: int, tmp: Path) -> dict[str, str]:
+    e = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+             ROS_LOG_DIR=str(tmp / 'log'),
+             FASTDDS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds_fast_discovery.xml'),
+             MPLBACKEND='Agg')
+    e.pop('RMW_IMPLEMENTATION', None)
+    return e
+
+
+def timed_run(args: list[str], e: dict[str, str], out: Path) -> float:
+    """Wall seconds of the run itself (summary.json's wall_time_s) and its sim seconds."""
+    done = subprocess.run([str(ROBOSALMON), *args, '--out', str(out)], env=e,
+                          capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f'{args} failed: {done.stderr[-2000:]}')
+    summary = json.loads((out / 'summary.json').read_text())
+    return summary['end_time_s'] / summary['provenance']['wall_time_s']
+
+
+def latency(domain: int, tmp: Path, seconds: float) -> tuple[float, float, int]:
+    """odom -> tail/command latency in real-time mode (ms): median, p99, samples."""
+    e = env(domain, tmp)
+    procs = [subprocess.Popen(
+        [str(BIN / n), '--ros-args', '--params-file', str(REPO / 'config' / 'sim.yaml'),
+         '-p', 'lockstep:=false', '-p', 'use_sim_time:=false', '-r', '__ns:=/bench'],
+        env=e, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for n in NODES]
+    code = f'''
+import time, rclpy, json
+from rclpy.node import Node
+from rclpy.experimental import EventsExecutor
+from nav_msgs.msg import Odometry
+from robosalmon_msgs.msg import TailCommand
+from robosalmon_ros.nodes.common import STREAM_QOS, stamp_ns
+rclpy.init()
+n = Node('probe', namespace='/bench')
+odom, cmd = {{}}, {{}}
+n.create_subscription(Odometry, 'odom', lambda m: odom.setdefault(stamp_ns(m.header.stamp), time.perf_counter()), STREAM_QOS)
+n.create_subscription(TailCommand, 'tail/command', lambda m: cmd.setdefault(stamp_ns(m.header.stamp), time.perf_counter()), STREAM_QOS)
+ex = EventsExecutor(); ex.add_node(n)
+t0 = time.perf_counter()
+while time.perf_counter() - t0 < {seconds + 8.0}:
+    ex.spin_once(timeout_sec=0.05)
+lat = [1e3 * (cmd[k] - odom[k]) for k in cmd if k in odom]
+print(json.dumps(lat[len(lat) // 5:]))
+'''
+    try:
+        done = subprocess.run([sys.executable, '-c', code], env=e, capture_output=True,
+                              text=True, check=True)
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        for p in procs:
+            p.wait(timeout=20)
+    lat = np.array(json.loads(done.stdout.strip().splitlines()[-1]))
+    return float(np.median(lat)), float(np.percentile(lat, 99)), lat.size
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--sim-seconds', type=float, default=100.0)
+    parser.add_argument('--domain-id', type=int, default=90)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        mission = tmp / 'mission.yaml'
+        mission.write_text(
+            f'duration_s: {args.sim_seconds}\n'
+            'waypoints: [{north_m: 10.0, east_m: 0.0}, {north_m: 10.0, east_m: 10.0},'
+            ' {north_m: 0.0, east_m: 10.0}, {north_m: 0.0, east_m: 0.0}]\n')
+        e = env(args.domain_id, tmp)
+        rtf_core = timed_run(['sim', str(mission)], e, tmp / 'sim')
+        rtf_single = timed_run(['mission', str(mission), '--single-process', '--domain-id',
+                                str(args.domain_id)], e, tmp / 'single')
+        rtf_procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
+                              e, tmp / 'procs')
+        print(f'== lock-step real-time factor, {args.sim_seconds:.0f} s of the square mission ==')
+        print(f'pure core (robosalmon sim)   {rtf_core:8.1f} x')
+        print(f'graph, one process           {rtf_single:8.1f} x   (target >= 40 x; '
+              f'core / single = {rtf_core / rtf_single:.0f})')
+        print(f'graph, separate processes    {rtf_procs:8.1f} x   (target >= 15 x; '
+              f'single / processes = {rtf_single / rtf_procs:.2f})')
+        median, p99, n = latency(args.domain_id + 1, tmp, 10.0)
+        print('\n== real-time mode: odom -> tail/command latency (separate processes) ==')
+        print(f'median {median:.2f} ms, p99 {p99:.2f} ms over {n} ticks (target p99 < 2 ms)')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,88 @@
+# Parameters of the default simulated graph (architecture.md §3), for nodes started one by
+# one with `ros2 run robosalmon_ros <exe> --ros-args --params-file config/sim.yaml`.
+# Keys /**/<node> apply in any namespace. `robosalmon mission` writes the same structure
+# from a mission file (robosalmon_ros/graph.py); test_graph_config.py checks every key.
+/**/plant_simulator:
+  ros__parameters:
+    tick_hz: 50.0
+    lockstep: true
+    dt_s: 0.005
+    servo:
+      profile: default
+    model:
+      eta_t: 0.2
+      k_d: 5.0
+      thrust: large_amplitude
+      inertial_recoil: false
+      tendon_bias_deg: 0.0
+      buoyancy_ratio: 1.0
+    initial:
+      north_m: 0.0
+      east_m: 0.0
+      yaw_deg: 0.0
+      u_m_s: 0.0
+    start: auto
+    stall_timeout_s: 5.0
+    clock_every_ticks: 5
+    use_current: true
+    min_odom_subscribers: 3
+    use_sim_time: false
+/**/current_disturbance:
+  ros__parameters:
+    tick_hz: 50.0
+    lockstep: true
+    model: none
+    speed_m_s: 0.0
+    direction_deg: 0.0
+    vertical_deg: 0.0
+    mu: 0.05
+    sigma: 0.0
+    direction_mu: 0.05
+    direction_sigma_deg: 0.0
+    speed_min_m_s: 0.0
+    speed_max_m_s: -1.0
+    seed: 1
+    use_sim_time: true
+/**/los_guidance:
+  ros__parameters:
+    tick_hz: 50.0
+    lockstep: true
+    law: pursuit
+    acceptance_radius_m: 1.7
+    lookahead_m: 2.0
+    ilos_kappa: 0.3
+    alos_gamma: 0.02
+    use_sim_time: true
+/**/heading_controller:
+  ros__parameters:
+    tick_hz: 50.0
+    lockstep: true
+    controller: pid
+    pid:
+      kp: 0.301165
+      ki: 0.01807
+      kd: 0.098881
+    smc:
+      poles:
+      - -1.2
+      - -1.6
+      eta: 0.1
+      phi: 0.4
+    ismc:
+      lambda: 0.25
+      k_d: 0.5
+      k_sigma: 0.05
+      phi_b: 0.1
+    max_offset_deg: 20.0
+    filter_tau_s: 0.5
+    transfer_tau_s: 1.0
+    gait:
+      frequency_hz: 1.0
+      amplitude_deg: 20.0
+    use_sim_time: true
+/**/tail_servo_driver:
+  ros__parameters:
+    tick_hz: 50.0
+    lockstep: true
+    max_offset_deg: 20.0
+    use_sim_time: true

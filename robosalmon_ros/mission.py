@@ -1,0 +1,417 @@
+"""``robosalmon mission``: run a mission on the ROS 2 node graph and collect the run.
+
+Starts the five nodes of the simulated graph as separate processes (as ``ros2 launch`` would) or
+composed in this process (``single_process``), publishes the mission's waypoints (latched) from its
+own node, starts the plant (``sim/start``), assembles one row per tick from the graph's topics
+(reliable, keep-all: no message is lost between the graph and the file), stops every node with
+SIGINT when the mission completes or times out, and writes the same outputs as ``robosalmon sim``.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from rclpy.client import Client
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
+from robosalmon_ros.core import frames
+from robosalmon_ros.core.gait import TailCommand as CoreCommand
+from robosalmon_ros.core.gait import limit_command
+from robosalmon_ros.core.guidance import Waypoint
+from robosalmon_ros.core.runner import COLUMNS, MISSION_TAIL_S, RunResult, tail_limits
+from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes.common import (
+    STREAM_QOS,
+    WAYPOINTS_QOS,
+    ns_stamp,
+    raw_stamp_ns,
+    steady_clock,
+    tick_ns,
+    tick_of,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+PIECES = ('odom', 'state', 'command', 'setpoint', 'reference', 'status', 'current')
+ProgressCallback = Callable[[float, float, int, int], None]
+
+
+def executable(name: str) -> list[str]:
+    """The command that runs a node: the installed executable as ``ros2 run`` would find it."""
+    for prefix in (REPO / 'install' / 'robosalmon_ros', Path(sys.prefix)):
+        path = prefix / 'lib' / 'robosalmon_ros' / name
+        if path.is_file() and os.access(path, os.X_OK):
+            return [str(path)]
+    return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
+
+
+def ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
+    """Loopback-only DDS on one domain, logs in the run folder, the fast-discovery profile."""
+    env = dict(os.environ)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('ROS_LOG_DIR', str(log_dir))
+    profile = REPO / 'config' / 'fastdds_fast_discovery.xml'
+    if profile.is_file():
+        env.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(profile))
+    env.pop('RMW_IMPLEMENTATION', None)
+    return env
+
+
+@dataclass
+class Collected:
+    """Rows assembled so far and how the run ended."""
+
+    raw_rows: list[tuple[int, dict[str, object]]] = field(default_factory=list)
+    completed_tick: int | None = None
+    failure: str | None = None
+    done: bool = False
+
+
+class MissionMonitor(Node):
+    """The mission command's own node: publishes the waypoints, collects every tick."""
+
+    def __init__(self, scenario: Scenario, progress: ProgressCallback | None,
+                 silence_timeout_s: float, context: rclpy.Context) -> None:
+        super().__init__('robosalmon_mission', context=context)
+        self.sc = scenario
+        self.progress = progress
+        self.tick_len_ns = tick_ns(scenario.tick_hz)
+        self.end_tick = math.floor(scenario.duration_s * scenario.tick_hz + 1e-9)
+        self.tail_ticks = round(MISSION_TAIL_S * scenario.tick_hz)
+        self.limits = tail_limits(scenario)
+        self.has_mission = bool(scenario.waypoints)
+        self.closed_loop = scenario.controller.controller != 'none'
+        self.pieces: dict[int, dict[str, object]] = {}
+        self.next_tick = 0
+        self.out = Collected()
+        self.queued = not self.has_mission
+        self.last_progress = 0.0
+        self.last_row_wall = time.monotonic()
+        self.silence_timeout_s = silence_timeout_s
+        self.started = False
+        self.path_pub = self.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
+        self.start_client: Client[Trigger.Request, Trigger.Response] = self.create_client(
+            Trigger, 'sim/start')
+        subs = (
+            (Odometry, 'odom', 'odom'), (TailState, 'tail/state', 'state'),
+            (TailCommand, 'tail/command', 'command'),
+            (JointState, 'tail/servo_setpoint', 'setpoint'),
+            (HeadingReference, 'guidance/heading_reference', 'reference'),
+            (GuidanceStatus, 'guidance/status', 'status'),
+            (TwistStamped, 'env/current', 'current'),
+        )
+        self.types = {key: msg_type for msg_type, topic, key in subs}
+        for msg_type, topic, key in subs:
+            if key == 'status':
+                self.create_subscription(msg_type, topic, self.on_status, STREAM_QOS)
+            else:
+                # raw: stored as bytes and decoded after the run, so collecting costs the
+                # graph almost nothing
+                self.create_subscription(msg_type, topic, self.collector(key), STREAM_QOS,
+                                         raw=True)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 100)
+        self.watch = self.create_timer(0.2, self.check_silence, clock=steady_clock())
+        self.child_check: Callable[[], str | None] | None = None
+        self.dead_node: str | None = None
+        self.ready_since: float | None = None
+        self.dead_since = 0.0
+
+    # (topic, publishers, subscribers) the graph must show before tick 0: every lock-step link
+    # and every stream this node records
+    LINKS = (
+        ('odom', 1, 4), ('tail/state', 1, 1), ('tail/command', 1, 2),
+        ('tail/servo_setpoint', 1, 2), ('guidance/heading_reference', 1, 2),
+        ('guidance/status', 1, 1), ('env/current', 1, 2),
+    )
+
+    def graph_ready(self) -> bool:
+        for topic, pubs, subs in self.LINKS:
+            if self.count_publishers(topic) < pubs or self.count_subscribers(topic) < subs:
+                self.ready_since = None
+                return False
+        if self.ready_since is None:
+            self.ready_since = time.monotonic()
+        return time.monotonic() - self.ready_since > 0.5
+
+    def publish_waypoints(self) -> None:
+        if self.has_mission:
+            self.path_pub.publish(m.path_from_waypoints(self.sc.waypoints, ns_stamp(0)))
+
+    def on_status(self, status: GuidanceStatus) -> None:
+        if status.message.startswith('queued'):
+            self.queued = True
+            return
+        if status.state == GuidanceStatus.STATE_REJECTED:
+            self.out.failure = f'guidance rejected the mission: {status.message}'
+            self.out.done = True
+            return
+        self.store('status', tick_of(status.header.stamp, self.tick_len_ns), status)
+
+    def collector(self, key: str) -> Callable[[bytes], None]:
+        def store_raw(data: bytes) -> None:
+            self.store(key, round(raw_stamp_ns(data) / self.tick_len_ns), data)
+        return store_raw
+
+    def store(self, key: str, k: int, item: object) -> None:
+        if k < self.next_tick:
+            return
+        self.pieces.setdefault(k, {})[key] = item
+        self.assemble()
+
+    def needed(self) -> tuple[str, ...]:
+        return PIECES
+
+    def assemble(self) -> None:
+        while not self.out.done:
+            got = self.pieces.get(self.next_tick)
+            if got is None or any(p not in got for p in self.needed()):
+                return
+            k = self.next_tick
+            self.pieces.pop(k)
+            self.out.raw_rows.append((k, got))
+            self.last_row_wall = time.monotonic()
+            self.next_tick += 1
+            status = cast(GuidanceStatus, got['status'])
+            if (self.has_mission and self.out.completed_tick is None
+                    and status.state == GuidanceStatus.STATE_COMPLETED):
+                self.out.completed_tick = k
+            done_tick = self.out.completed_tick
+            if done_tick is not None and k >= done_tick + self.tail_ticks:
+                self.out.done = True
+            if k >= self.end_tick:
+                self.out.done = True
+            now = time.monotonic()
+            if self.progress is not None and (now - self.last_progress > 0.5 or self.out.done):
+                self.last_progress = now
+                index = status.active_index
+                self.progress(k / self.sc.tick_hz, self.sc.duration_s, index,
+                              len(self.sc.waypoints))
+
+    def row(self, k: int, got: dict[str, object]) -> np.ndarray:
+        """One trajectory.csv row (the COLUMNS of robosalmon sim) from the messages of tick k."""
+        def decode(key: str) -> Any:
+            return deserialize_message(got[key], self.types[key])  # type: ignore[arg-type]
+
+        meas = m.measurement_from_odometry(decode('odom'))
+        state: TailState = decode('state')
+        cmd: TailCommand = decode('command')
+        setpoint, _ = m.servo_from_joint_state(decode('setpoint'))
+        ref: HeadingReference = decode('reference')
+        status = cast(GuidanceStatus, got['status'])
+        current = m.current_from_message(decode('current'))
+        try:
+            applied = limit_command(self.limits, CoreCommand(
+                cmd.frequency_hz, cmd.amplitude_rad, cmd.offset_rad)).offset_rad
+        except Exception:
+            applied = math.nan
+        yaw_ref = frames.enu_yaw_to_ned_yaw(ref.yaw_rad) if self.closed_loop else math.nan
+        cross = status.cross_track_m if self.has_mission else math.nan
+        index = float(status.active_index) if self.has_mission else math.nan
+        values = {
+            't_s': k / self.sc.tick_hz, 'north_m': meas.north_m, 'east_m': meas.east_m,
+            'down_m': meas.down_m, 'roll_rad': meas.roll_rad, 'pitch_rad': meas.pitch_rad,
+            'yaw_rad': meas.yaw_rad, 'u_m_s': meas.u_m_s, 'v_m_s': meas.v_m_s,
+            'w_m_s': meas.w_m_s, 'p_rad_s': meas.p_rad_s, 'q_rad_s': meas.q_rad_s,
+            'r_rad_s': meas.r_rad_s, 'servo_cmd_rad': setpoint,
+            'servo_rad': state.servo_angle_rad, 'servo_current_a': state.servo_current_a,
+            'tail_offset_rad': applied, 'fin_tip_y_m': -state.fin_tip_y_m,
+            'fin_angle_rad': -state.fin_angle_rad, 'thrust_n': state.thrust_n,
+            'yaw_ref_rad': yaw_ref, 'cross_track_m': cross, 'waypoint_index': index,
+            'current_north_m_s': current[0], 'current_east_m_s': current[1],
+            'current_down_m_s': current[2], 'servo_rate_rad_s': state.servo_rate_rad_s,
+            'servo_voltage_v': state.servo_voltage_v, 'lateral_force_n': -state.lateral_force_n,
+            'yaw_moment_n_m': -state.yaw_moment_n_m, 'servo_energy_j': state.servo_energy_j,
+        }
+        return np.array([values[c] for c in COLUMNS], dtype=np.float64)
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.level == DiagnosticStatus.ERROR and status.name.endswith('plant_simulator'):
+                failure = f'{status.name}: {status.message}'
+                if self.dead_node:
+                    failure += f' ({self.dead_node})'
+                self.out.failure = failure
+                self.out.done = True
+
+    def check_silence(self) -> None:
+        if self.child_check is not None and self.dead_node is None:
+            self.dead_node = self.child_check()
+            if self.dead_node:
+                self.dead_since = time.monotonic()
+                self.get_logger().error(f'{self.dead_node}; waiting for the plant to report')
+        if self.dead_node and time.monotonic() - self.dead_since > self.silence_timeout_s:
+            self.out.failure = self.dead_node
+            self.out.done = True
+            return
+        if self.started and time.monotonic() - self.last_row_wall > self.silence_timeout_s:
+            missing = sorted(set(PIECES) - set(self.pieces.get(self.next_tick, {})))
+            self.out.failure = (f'no complete tick {self.next_tick} for '
+                                f'{self.silence_timeout_s:.0f} s; missing: {", ".join(missing)}')
+            self.out.done = True
+
+
+@dataclass(frozen=True)
+class MissionOutcome:
+    result: RunResult
+    failure: str | None
+    exit_codes: dict[str, int | None]
+
+
+def _spin_until(executor: rclpy.executors.Executor, predicate: Callable[[], bool],
+                timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return True
+
+
+def run_mission(
+    scenario: Scenario, out_dir: Path, single_process: bool = False,
+    domain_id: int | None = None, progress: ProgressCallback | None = None,
+    startup_timeout_s: float = 60.0, silence_timeout_s: float = 20.0,
+) -> MissionOutcome:
+    """Run a mission on the node graph; returns the collected run and how it ended."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    params_file = out_dir / 'node_params.yaml'
+    write_params_file(params_file, node_parameters(scenario, start='on_request'))
+    env = ros_environment(domain_id, out_dir / 'log')
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR')})
+    for key in ('ROS_DOMAIN_ID', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        if key in env:
+            os.environ[key] = env[key]
+    ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
+                f'__ns:={scenario.namespace}']
+    children: dict[str, subprocess.Popen[bytes]] = {}
+    nodes: list[Node] = []
+    context = rclpy.Context()
+    rclpy.init(args=['robosalmon_mission', *ros_args], context=context)
+    executor = make_executor_for(context)
+    monitor = None
+    try:
+        monitor = MissionMonitor(scenario, progress, silence_timeout_s, context)
+        executor.add_node(monitor)
+        if single_process:
+            nodes = compose_nodes(context)
+            for node in nodes:
+                executor.add_node(node)
+        else:
+            for name in NODES:
+                with (out_dir / f'{name}.log').open('wb') as log_file:
+                    children[name] = subprocess.Popen(
+                        [*executable(name), *ros_args], env=env, stdout=log_file,
+                        stderr=subprocess.STDOUT)
+
+            def child_problem() -> str | None:
+                for name, proc in children.items():
+                    code = proc.poll()
+                    if code is not None:
+                        return f'{name} exited with code {code} (see {out_dir / (name + ".log")})'
+                return None
+
+            monitor.child_check = child_problem
+        monitor.publish_waypoints()
+        ready = _spin_until(
+            executor, lambda: monitor.out.done or (
+                monitor.start_client.service_is_ready() and monitor.queued
+                and monitor.graph_ready()), startup_timeout_s)
+        if not ready:
+            monitor.out.failure = ('the graph did not come up within '
+                                   f'{startup_timeout_s:.0f} s (sim/start or the guidance node)')
+        elif not monitor.out.done:
+            future = monitor.start_client.call_async(Trigger.Request())
+            monitor.started = True
+            monitor.last_row_wall = time.monotonic()
+            _spin_until(executor, lambda: future.done() or monitor.out.done, 30.0)
+            _spin_until(executor, lambda: monitor.out.done, 1e9)
+    finally:
+        codes = stop_children(children)
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        if monitor is not None:
+            monitor.destroy_node()
+        rclpy.try_shutdown(context=context)
+    collected = monitor.out if monitor is not None else Collected(failure='no monitor')
+    rows = [monitor.row(k, got) for k, got in collected.raw_rows] if monitor else []
+    table = np.array(rows) if rows else np.zeros((0, len(COLUMNS)))
+    done_tick = collected.completed_tick
+    reached = 0
+    if scenario.waypoints and len(table):
+        reached = int(table[-1, COLUMNS.index('waypoint_index')])
+    result = RunResult(
+        scenario=scenario, log=table,
+        end_reason='mission_completed' if done_tick is not None else (
+            'failed' if collected.failure else 'duration'),
+        mission_completed=done_tick is not None,
+        mission_time_s=None if done_tick is None else done_tick / scenario.tick_hz,
+        waypoints_reached=reached,
+        final_state=None,
+    )
+    bad_exit = {k: v for k, v in codes.items() if v != 0}
+    failure = collected.failure
+    if failure is None and bad_exit:
+        failure = 'nodes did not exit cleanly: ' + ', '.join(
+            f'{k}={v}' for k, v in bad_exit.items())
+    return MissionOutcome(result=result, failure=failure, exit_codes=codes)
+
+
+def make_executor_for(context: rclpy.Context) -> rclpy.executors.Executor:
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+def compose_nodes(context: rclpy.Context) -> list[Node]:
+    """The five nodes of the graph in this process (what --single-process runs)."""
+    from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
+    from robosalmon_ros.nodes.heading_controller import HeadingController
+    from robosalmon_ros.nodes.los_guidance import LosGuidance
+    from robosalmon_ros.nodes.plant_simulator import PlantSimulator
+    from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
+
+    return [cls(context=context) for cls in (PlantSimulator, CurrentDisturbance, LosGuidance,
+                                             HeadingController, TailServoDriver)]
+
+
+def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float = 15.0
+                  ) -> dict[str, int | None]:
+    """SIGINT every node, wait for it, kill what does not stop; returns the exit codes."""
+    for proc in children.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    codes: dict[str, int | None] = {}
+    deadline = time.monotonic() + timeout_s
+    for name, proc in children.items():
+        try:
+            codes[name] = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            codes[name] = None
+    return codes
+
+
+def waypoints_of(scenario: Scenario) -> tuple[Waypoint, ...]:
+    return scenario.waypoints

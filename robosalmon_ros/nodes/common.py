@@ -1,0 +1,292 @@
+"""What every RoboSalmon node shares: QoS, tick stamps, parameter declaration, diagnostics, main().
+
+Kept free of physics: the nodes only translate between messages and the core.
+"""
+
+import math
+import signal
+import struct
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from robosalmon_ros.core.errors import RoboSalmonError
+
+# waypoints: a late guidance node still gets the mission
+WAYPOINTS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+)
+# odom, tail/*, guidance/*, env/current: reliable and keep-all, so nothing on its way to a file is
+# dropped (a slow reader back-pressures the writer instead)
+STREAM_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_ALL, depth=1000,
+)
+CLOCK_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+)
+STEADY = ClockType.STEADY_TIME
+NS_PER_S = 1_000_000_000
+
+
+def steady_clock() -> Clock:
+    """A wall clock that sim time never touches (time-outs, diagnostics cadence)."""
+    return Clock(clock_type=STEADY)
+
+
+def tick_ns(tick_hz: float) -> int:
+    """Length of one tick in integer nanoseconds (tick k is stamped k * tick_ns exactly)."""
+    return round(NS_PER_S / tick_hz)
+
+
+def stamp_ns(stamp: Time) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def ns_stamp(ns: int) -> Time:
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def raw_stamp_ns(data: bytes) -> int:
+    """header.stamp of a serialized (CDR, little-endian) message whose first field is a Header:
+    the 4-byte encapsulation, then int32 sec and uint32 nanosec."""
+    sec, nanosec = struct.unpack_from('<iI', data, 4)
+    return int(sec) * NS_PER_S + int(nanosec)
+
+
+def tick_of(stamp: Time, tick_length_ns: int) -> int:
+    """The tick index a stamp belongs to (stamps are exact multiples of the tick)."""
+    return round(stamp_ns(stamp) / tick_length_ns)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A declared parameter: default, description with its unit, and optional range or choices."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+
+
+def _descriptor(spec: Param) -> ParameterDescriptor:
+    text = spec.description
+    if spec.choices:
+        text += f' (one of: {", ".join(spec.choices)})'
+    desc = ParameterDescriptor(description=text, read_only=spec.read_only)
+    if isinstance(spec.default, list):
+        # an empty list needs the type spelled out
+        desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+    if spec.low is not None and spec.high is not None:
+        if isinstance(spec.default, bool):
+            pass
+        elif isinstance(spec.default, int):
+            desc.integer_range = [IntegerRange(
+                from_value=int(spec.low), to_value=int(spec.high), step=1)]
+        elif isinstance(spec.default, float):
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    return desc
+
+
+class StartupError(RuntimeError):
+    """A node cannot start: a parameter is out of range or the configuration is inconsistent."""
+
+
+@dataclass
+class ParamTable:
+    """Declares a node's parameters and checks choices and array ranges on every change."""
+
+    node: Node
+    specs: Sequence[Param]
+    on_change: Callable[[dict[str, Any]], str | None] | None = None
+    by_name: dict[str, Param] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.by_name = {s.name: s for s in self.specs}
+        for spec in self.specs:
+            try:
+                self.node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            except InvalidParameterValueException as exc:
+                raise StartupError(f'parameter {spec.name}: {exc}') from None
+            problem = self.check(spec, self.node.get_parameter(spec.name).value)
+            if problem:
+                raise StartupError(problem)
+        self.node.add_on_set_parameters_callback(self._on_set)
+
+    def check(self, spec: Param, value: Any) -> str | None:
+        if spec.choices and value not in spec.choices:
+            return f'parameter {spec.name} = {value!r} is not one of {", ".join(spec.choices)}'
+        if isinstance(value, float) and not math.isfinite(value):
+            return f'parameter {spec.name} must be finite, got {value}'
+        if isinstance(value, list | tuple) and spec.low is not None and spec.high is not None:
+            for v in value:
+                if not (math.isfinite(float(v)) and spec.low <= float(v) <= spec.high):
+                    return (f'parameter {spec.name}: {v} outside [{spec.low}, {spec.high}]')
+        return None
+
+    def _on_set(self, params: list[Parameter[Any]]) -> SetParametersResult:
+        changed: dict[str, Any] = {}
+        for p in params:
+            spec = self.by_name.get(p.name)
+            if spec is None:
+                continue
+            problem = self.check(spec, p.value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+            changed[p.name] = p.value
+        if changed and self.on_change is not None:
+            problem = self.on_change(changed)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    def value(self, name: str) -> Any:
+        return self.node.get_parameter(name).value
+
+    def values(self) -> dict[str, Any]:
+        return {s.name: self.value(s.name) for s in self.specs}
+
+
+class Diagnostics:
+    """One DiagnosticStatus ``<namespace>/<node>`` on /diagnostics, at 1 Hz (wall clock) and at
+    once whenever the level changes."""
+
+    LEVELS: ClassVar[dict[bytes, str]] = {
+        DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
+        DiagnosticStatus.ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE',
+    }
+
+    def __init__(self, node: Node, hardware_id: str = 'robosalmon_sim') -> None:
+        self.node = node
+        ns = node.get_namespace().rstrip('/')
+        self.name = f'{ns}/{node.get_name()}'
+        self.hardware_id = hardware_id
+        self.level = DiagnosticStatus.OK
+        self.message = 'starting'
+        self.values: dict[str, str] = {}
+        self.pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.timer = node.create_timer(1.0, self.publish, clock=steady_clock())
+
+    def set(self, level: bytes | int, message: str, **values: object) -> None:
+        level_byte = level if isinstance(level, bytes) else bytes([level])
+        changed = level_byte != self.level
+        if changed and level_byte != DiagnosticStatus.OK:
+            self.node.get_logger().warning(f'{self.LEVELS.get(level_byte, "?")}: {message}')
+        self.level = level_byte
+        self.message = message
+        self.values.update({k: str(v) for k, v in values.items()})
+        if changed:
+            self.publish()
+
+    def update(self, **values: object) -> None:
+        self.values.update({k: str(v) for k, v in values.items()})
+
+    def publish(self) -> None:
+        status = DiagnosticStatus(
+            level=self.level, name=self.name, message=self.message,
+            hardware_id=self.hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in self.values.items()],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(array)
+
+
+def make_executor() -> rclpy.executors.Executor:
+    """The events executor: several times the single-threaded executor's message rate."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the spin loop checks it between events (our own handlers, so a
+    signal never lands inside the C++ executor)."""
+
+    def __init__(self) -> None:
+        self.stop = False
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self.handle)
+
+    def handle(self, _signum: int, _frame: object) -> None:
+        self.stop = True
+
+
+def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None = None,
+               flag: StopFlag | None = None) -> int:
+    """Spin until SIGINT/SIGTERM, then destroy the nodes and shut down; returns the exit code.
+
+    A loop of spin_once, not spin(): this rclpy's EventsExecutor.spin() neither fires timers nor
+    returns on a signal.
+    """
+    executor = executor or make_executor()
+    context = nodes[0].context if nodes else None
+    flag = flag or StopFlag()
+    flag.install()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while not flag.stop and rclpy.ok(context=context):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return 0
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """main() of a node executable: init, build the node, spin, exit 0 on SIGINT/SIGTERM.
+
+    A start-up error (a parameter out of range, an inconsistent configuration) is printed and
+    gives exit code 2.
+    """
+    flag = StopFlag()
+    flag.install()
+    rclpy.init(args=list(sys.argv if args is None else args),
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = factory()
+    except (StartupError, RoboSalmonError) as exc:
+        print(f'[ERROR] start-up failed: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    if flag.stop:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 0
+    return spin_nodes([node], flag=flag)
+
+
+def wall_seconds() -> float:
+    return time.monotonic()

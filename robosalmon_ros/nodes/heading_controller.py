@@ -1,0 +1,227 @@
+"""heading_controller: PID or sliding-mode steering from ``odom`` and the heading reference.
+
+Lock-step: computes tick k once ``odom`` (k) and ``guidance/heading_reference`` (k) have both
+arrived (only ``odom`` with ``controller: none``) and publishes ``tail/command`` (k) with the
+gait's frequency and amplitude and the offset. ``controller`` and every gain can be changed at
+run time; the change takes effect at the next tick and the switch is bumpless. Bad input (NaN in
+odom or the reference) holds the last offset and is reported on /diagnostics.
+"""
+
+import math
+from typing import Any
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+
+from robosalmon_msgs.msg import ControllerState as ControllerStateMsg
+from robosalmon_msgs.msg import HeadingReference, TailCommand
+from robosalmon_ros.config import load_identified
+from robosalmon_ros.core import frames
+from robosalmon_ros.core.control import (
+    CONTROLLER_TYPES,
+    ControllerConfig,
+    ControllerState,
+    IsmcGains,
+    PidGains,
+    design_smc,
+    heading_control_step,
+)
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.schedule import schedule_value
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes.common import (
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParamTable,
+    StartupError,
+    run_node,
+    stamp_ns,
+    tick_ns,
+    tick_of,
+)
+
+PARAMS = (
+    Param('tick_hz', 50.0, 'control rate, Hz (the tick)', 1.0, 1000.0, read_only=True),
+    Param('lockstep', True, 'compute each tick once odom and the reference of it arrived',
+          read_only=True),
+    Param('controller', 'pid', 'heading controller', choices=CONTROLLER_TYPES),
+    Param('pid.kp', 0.3, 'PID proportional gain, rad offset per rad', 0.0, 20.0),
+    Param('pid.ki', 0.02, 'PID integral gain, rad offset per rad s', 0.0, 20.0),
+    Param('pid.kd', 0.1, 'PID derivative gain on yaw rate, rad offset per rad/s', 0.0, 20.0),
+    Param('smc.poles', [-1.2, -1.6], 'SMC sliding-mode poles, 1/s (negative)', -50.0, -1e-3),
+    Param('smc.eta', 0.1, 'SMC switching gain, rad/s', 0.0, 10.0),
+    Param('smc.phi', 0.4, 'SMC boundary-layer width, rad', 1e-3, 10.0),
+    Param('ismc.lambda', 0.25, 'integral SMC bandwidth, 1/s', 0.0, 10.0),
+    Param('ismc.k_d', 0.5, 'integral SMC damping gain', 0.0, 20.0),
+    Param('ismc.k_sigma', 0.05, 'integral SMC switching gain, rad', 0.0, 10.0),
+    Param('ismc.phi_b', 0.1, 'integral SMC boundary layer, rad/s', 1e-3, 10.0),
+    Param('max_offset_deg', 20.0, 'tail offset saturation, deg', 0.1, 45.0),
+    Param('filter_tau_s', 0.5, 'recoil filter time constant, s', 0.01, 10.0),
+    Param('transfer_tau_s', 1.0, 'decay of the bump left by a controller switch, s', 0.01, 30.0),
+    Param('gait.frequency_hz', 1.0, 'cruise tail-beat frequency, Hz', 0.0, 2.0),
+    Param('gait.amplitude_deg', 20.0, 'cruise tail-beat amplitude, deg', 0.0, 30.0),
+    Param('offset_schedule.t_s', [], 'open-loop offset step times, s (controller none)',
+          0.0, 1e9),
+    Param('offset_schedule.offset_deg', [], 'open-loop offsets, deg (controller none)',
+          -45.0, 45.0),
+)
+
+
+class HeadingController(Node):
+    """Heading control on the tail offset (model.md §5)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('heading_controller', **kwargs)
+        self.identified = load_identified()
+        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        try:
+            self.config = self.make_config(self.table.values())
+        except RoboSalmonError as exc:
+            raise StartupError(str(exc)) from None
+        self.pending: ControllerConfig | None = None
+        self.gait = self.read_gait(self.table.values())
+        self.schedule = self.read_schedule(self.table.values())
+        self.dt = 1.0 / self.table.value('tick_hz')
+        self.tick_len_ns = tick_ns(self.table.value('tick_hz'))
+        self.lockstep = bool(self.table.value('lockstep'))
+        self.state = ControllerState()
+        self.odoms: dict[int, Odometry] = {}
+        self.refs: dict[int, HeadingReference] = {}
+        self.latest_ref: HeadingReference | None = None
+        self.last_offset = 0.0
+        self.pub = self.create_publisher(TailCommand, 'tail/command', STREAM_QOS)
+        self.state_pub = self.create_publisher(
+            ControllerStateMsg, 'controller/state', STREAM_QOS)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS)
+        self.create_subscription(
+            HeadingReference, 'guidance/heading_reference', self.on_reference, STREAM_QOS)
+        self.diag = Diagnostics(self)
+        self.diag.set(0, 'waiting for odom', controller=self.config.controller)
+
+    # ---- parameters -----------------------------------------------------------------------------
+    def make_config(self, p: dict[str, Any]) -> ControllerConfig:
+        ident = self.identified
+        poles = tuple(p['smc.poles'])
+        if len(poles) != 2:
+            raise RoboSalmonError('smc.poles needs two values')
+        return ControllerConfig(
+            controller=p['controller'],
+            pid=PidGains(kp=p['pid.kp'], ki=p['pid.ki'], kd=p['pid.kd']),
+            smc=design_smc(np.array(ident.a_matrix), np.array(ident.b_vector),
+                           (poles[0], poles[1]), p['smc.eta'], p['smc.phi']),
+            ismc=IsmcGains(nomoto_k=ident.nomoto_k, nomoto_t=ident.nomoto_t,
+                           lam=p['ismc.lambda'], k_d=p['ismc.k_d'], k_sigma=p['ismc.k_sigma'],
+                           phi_b=p['ismc.phi_b']),
+            max_offset_rad=math.radians(p['max_offset_deg']),
+            filter_tau_s=p['filter_tau_s'],
+            transfer_tau_s=p['transfer_tau_s'],
+        )
+
+    @staticmethod
+    def read_gait(p: dict[str, Any]) -> tuple[float, float]:
+        return p['gait.frequency_hz'], math.radians(p['gait.amplitude_deg'])
+
+    @staticmethod
+    def read_schedule(p: dict[str, Any]) -> tuple[tuple[float, float], ...]:
+        times, offsets = list(p['offset_schedule.t_s']), list(p['offset_schedule.offset_deg'])
+        if len(times) != len(offsets):
+            raise RoboSalmonError('offset_schedule.t_s and offset_deg differ in length')
+        if times != sorted(times):
+            raise RoboSalmonError('offset_schedule.t_s must be increasing')
+        return tuple((t, math.radians(o)) for t, o in zip(times, offsets, strict=True))
+
+    def on_params(self, changed: dict[str, Any]) -> str | None:
+        values = {**self.table.values(), **changed}
+        try:
+            config = self.make_config(values)
+            schedule = self.read_schedule(values)
+        except RoboSalmonError as exc:
+            return str(exc)
+        # applied at the next tick boundary
+        self.pending = config
+        self.gait = self.read_gait(values)
+        self.schedule = schedule
+        return None
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    def on_odom(self, msg: Odometry) -> None:
+        if not self.lockstep:
+            self.compute(msg, self.latest_ref)
+            return
+        k = tick_of(msg.header.stamp, self.tick_len_ns)
+        self.odoms[k] = msg
+        self.try_compute(k)
+
+    def on_reference(self, msg: HeadingReference) -> None:
+        self.latest_ref = msg
+        if self.lockstep:
+            k = tick_of(msg.header.stamp, self.tick_len_ns)
+            self.refs[k] = msg
+            self.try_compute(k)
+
+    def try_compute(self, k: int) -> None:
+        if k not in self.odoms:
+            return
+        needs_ref = self.config.controller != 'none' or (
+            self.pending is not None and self.pending.controller != 'none')
+        if needs_ref and k not in self.refs:
+            return
+        odom = self.odoms.pop(k)
+        ref = self.refs.pop(k, None)
+        for old in [j for j in self.odoms if j < k]:
+            del self.odoms[old]
+        for old in [j for j in self.refs if j < k]:
+            del self.refs[old]
+        self.compute(odom, ref)
+
+    # ---- the step -------------------------------------------------------------------------------
+    def compute(self, odom: Odometry, ref: HeadingReference | None) -> None:
+        if self.pending is not None:
+            self.config, self.pending = self.pending, None
+            self.diag.update(controller=self.config.controller)
+        meas = m.measurement_from_odometry(odom)
+        t_s = stamp_ns(odom.header.stamp) * 1e-9
+        cfg = self.config
+        offset = self.last_offset
+        out = None
+        if cfg.controller == 'none':
+            offset = schedule_value(self.schedule, t_s, 0.0)
+        elif ref is None:
+            self.diag.set(1, 'no heading reference yet; holding the last offset')
+        else:
+            yaw_ref = frames.enu_yaw_to_ned_yaw(ref.yaw_rad)
+            try:
+                self.state, out = heading_control_step(
+                    cfg, self.state, meas.yaw_rad, meas.r_rad_s, meas.v_m_s, yaw_ref,
+                    -ref.yaw_rate_rad_s, self.dt)
+                offset = out.offset_rad
+                if self.diag.message != 'running':
+                    self.diag.set(0, 'running')
+            except RoboSalmonError as exc:
+                self.diag.set(1, f'bad input, holding the last offset: {exc}')
+        self.last_offset = offset
+        frequency, amplitude = self.gait
+        cmd = TailCommand(frequency_hz=frequency, amplitude_rad=amplitude, offset_rad=offset)
+        # stamped with the odom it answers, in real time too (the latency is measurable)
+        cmd.header.stamp = odom.header.stamp
+        self.pub.publish(cmd)
+        if self.state_pub.get_subscription_count() == 0:
+            return
+        state = ControllerStateMsg(controller=cfg.controller, offset_rad=offset)
+        state.header.stamp = cmd.header.stamp
+        if out is not None:
+            state.heading_error_rad = out.error_rad
+            state.integrator = out.integrator
+            state.sliding_surface = out.sliding_surface
+            state.saturated = out.saturated
+        self.state_pub.publish(state)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(HeadingController, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

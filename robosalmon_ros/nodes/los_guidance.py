@@ -1,0 +1,301 @@
+"""los_guidance: waypoint manager and LOS guidance.
+
+Inputs: ``odom``; ``waypoints`` (nav_msgs/Path, frame ``map``, reliable + transient-local); the
+``follow_waypoints`` action. Outputs every tick: ``guidance/heading_reference`` (ENU yaw and yaw
+rate) and ``guidance/status``. A new path replaces the active mission, an identical one is ignored,
+an empty one ends it (the vehicle holds its heading). A path with NaN/infinite values, a wrong
+frame id or unusable legs is rejected with a log line and a status; the active mission carries on.
+The law and its parameters switch at run time, at the next tick.
+"""
+
+import math
+from typing import Any
+
+from nav_msgs.msg import Odometry, Path
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
+from rclpy.node import Node
+from rclpy.task import Future
+
+from robosalmon_msgs.action import FollowWaypoints
+from robosalmon_msgs.msg import GuidanceStatus, HeadingReference
+from robosalmon_ros.core import frames
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.guidance import (
+    LAWS,
+    STATE_ACTIVE,
+    STATE_COMPLETED,
+    GuidanceParams,
+    GuidanceState,
+    Waypoint,
+    guidance_step,
+    start_mission,
+    validate_waypoints,
+)
+from robosalmon_ros.core.schedule import schedule_value
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes.common import (
+    STREAM_QOS,
+    WAYPOINTS_QOS,
+    Diagnostics,
+    Param,
+    ParamTable,
+    StartupError,
+    run_node,
+    stamp_ns,
+)
+
+PARAMS = (
+    Param('tick_hz', 50.0, 'guidance rate, Hz (the tick)', 1.0, 1000.0, read_only=True),
+    Param('lockstep', True, 'stamp outputs with the odom stamp (sim)', read_only=True),
+    Param('law', 'pursuit', 'LOS law', choices=LAWS),
+    Param('acceptance_radius_m', 1.7, 'circle of acceptance / switching radius, m', 0.05, 100.0),
+    Param('lookahead_m', 2.0, 'lookahead distance Delta, m', 0.05, 100.0),
+    Param('ilos_kappa', 0.3, 'ILOS integral gain kappa', 0.0, 10.0),
+    Param('alos_gamma', 0.02, 'ALOS adaptation gain gamma', 0.0, 10.0),
+    Param('heading_steps.t_s', [], 'heading steps without a mission: times, s', 0.0, 1e9),
+    Param('heading_steps.yaw_deg', [], 'heading steps: NED yaw, deg', -360.0, 360.0),
+)
+
+
+class LosGuidance(Node):
+    """Waypoint missions with pursuit, lookahead, integral or adaptive LOS (model.md §6)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('los_guidance', **kwargs)
+        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        try:
+            self.params = self.make_params(self.table.values())
+            self.steps = self.read_steps(self.table.values())
+        except RoboSalmonError as exc:
+            raise StartupError(str(exc)) from None
+        self.pending_params: GuidanceParams | None = None
+        self.dt = 1.0 / self.table.value('tick_hz')
+        self.lockstep = bool(self.table.value('lockstep'))
+        self.mission: GuidanceState | None = None
+        self.pending_path: tuple[Waypoint, ...] | None = None
+        self.pending_clear = False
+        self.hold_yaw: float | None = None
+        self.last_yaw = 0.0
+        self.goal: ServerGoalHandle[Any, Any, Any] | None = None
+        self.goal_done: Future[FollowWaypoints.Result] | None = None
+        self.ref_pub = self.create_publisher(
+            HeadingReference, 'guidance/heading_reference', STREAM_QOS)
+        self.status_pub = self.create_publisher(GuidanceStatus, 'guidance/status', STREAM_QOS)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS)
+        self.create_subscription(Path, 'waypoints', self.on_path, WAYPOINTS_QOS)
+        self.action = ActionServer(
+            self, FollowWaypoints, 'follow_waypoints', execute_callback=self.execute,
+            goal_callback=self.on_goal, cancel_callback=lambda _g: CancelResponse.ACCEPT,
+        )
+        self.diag = Diagnostics(self)
+        self.diag.set(0, 'idle: no mission')
+
+    # ---- parameters -----------------------------------------------------------------------------
+    @staticmethod
+    def make_params(p: dict[str, Any]) -> GuidanceParams:
+        return GuidanceParams(
+            law=p['law'], acceptance_radius_m=p['acceptance_radius_m'],
+            lookahead_m=p['lookahead_m'], ilos_kappa=p['ilos_kappa'],
+            alos_gamma=p['alos_gamma'],
+        )
+
+    @staticmethod
+    def read_steps(p: dict[str, Any]) -> tuple[tuple[float, float], ...]:
+        times, yaws = list(p['heading_steps.t_s']), list(p['heading_steps.yaw_deg'])
+        if len(times) != len(yaws) or times != sorted(times):
+            raise RoboSalmonError('heading_steps.t_s must be increasing and as long as yaw_deg')
+        return tuple((t, math.radians(y)) for t, y in zip(times, yaws, strict=True))
+
+    def on_params(self, changed: dict[str, Any]) -> str | None:
+        values = {**self.table.values(), **changed}
+        try:
+            self.pending_params = self.make_params(values)
+            self.steps = self.read_steps(values)
+        except RoboSalmonError as exc:
+            return str(exc)
+        return None
+
+    # ---- missions -------------------------------------------------------------------------------
+    def accept_path(self, waypoints: tuple[Waypoint, ...], source: str) -> str | None:
+        """Validate and queue a mission; returns the reason when it is rejected."""
+        if not waypoints:
+            self.pending_path = None
+            self.pending_clear = True
+            self.get_logger().info(f'empty {source}: mission ended, holding the heading')
+            return None
+        try:
+            waypoints = validate_waypoints(waypoints, self.params.acceptance_radius_m)
+        except RoboSalmonError as exc:
+            return str(exc)
+        active = self.mission.waypoints if self.mission is not None else None
+        if waypoints in (active, self.pending_path):
+            self.get_logger().info(f'{source} identical to the active mission: ignored')
+            return None
+        self.pending_path = waypoints
+        self.pending_clear = False
+        self.get_logger().info(f'{source}: new mission of {len(waypoints)} waypoints')
+        # tells a waiting mission command that the path is here before tick 0
+        queued = self.status(self.state_code(), message=f'queued {len(waypoints)} waypoints')
+        queued.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(queued)
+        return None
+
+    def reject(self, reason: str, source: str) -> None:
+        self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')
+        self.diag.set(1, f'rejected {source}: {reason}')
+        status = self.status(GuidanceStatus.STATE_REJECTED, message=reason)
+        self.status_pub.publish(status)
+
+    def on_path(self, msg: Path) -> None:
+        try:
+            waypoints = m.waypoints_from_path(msg)
+        except RoboSalmonError as exc:
+            self.reject(str(exc), 'waypoints')
+            return
+        reason = self.accept_path(waypoints, 'waypoints')
+        if reason:
+            self.reject(reason, 'waypoints')
+        elif self.goal is not None and waypoints:
+            self.finish_goal(aborted=True, message='preempted by a waypoints message')
+
+    def on_goal(self, goal: FollowWaypoints.Goal) -> GoalResponse:
+        try:
+            waypoints = m.waypoints_from_path(goal.path)
+            if not waypoints:
+                raise RoboSalmonError('the goal has no poses')
+            validate_waypoints(waypoints, self.params.acceptance_radius_m)
+        except RoboSalmonError as exc:
+            self.reject(str(exc), 'follow_waypoints goal')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    async def execute(self, goal_handle: ServerGoalHandle[Any, Any, Any]
+                      ) -> FollowWaypoints.Result:
+        if self.goal is not None:
+            self.finish_goal(aborted=True, message='preempted by a new goal')
+        waypoints = m.waypoints_from_path(goal_handle.request.path)
+        self.mission = None  # a new goal restarts even an identical mission
+        self.accept_path(waypoints, 'follow_waypoints goal')
+        self.goal = goal_handle
+        done: Future[FollowWaypoints.Result] = Future()
+        self.goal_done = done
+        result: FollowWaypoints.Result = await done
+        return result
+
+    def finish_goal(self, aborted: bool = False, canceled: bool = False,
+                    message: str = '') -> None:
+        goal, done = self.goal, self.goal_done
+        self.goal = None
+        self.goal_done = None
+        if goal is None or done is None:
+            return
+        mission = self.mission
+        result = FollowWaypoints.Result()
+        result.completed = bool(mission and mission.mission_state == STATE_COMPLETED)
+        result.waypoints_reached = mission.active_index if mission else 0
+        result.mission_time_s = float(mission.completed_at_s or 0.0) if mission else 0.0
+        result.message = message
+        if canceled:
+            goal.canceled()
+        elif aborted:
+            goal.abort()
+        else:
+            goal.succeed()
+        done.set_result(result)
+
+    # ---- the tick -------------------------------------------------------------------------------
+    def on_odom(self, msg: Odometry) -> None:
+        meas = m.measurement_from_odometry(msg)
+        t_s = stamp_ns(msg.header.stamp) * 1e-9
+        if self.pending_params is not None:
+            self.params, self.pending_params = self.pending_params, None
+        if not meas.finite():
+            self.diag.set(1, 'odom is not finite: holding the last reference')
+        else:
+            self.last_yaw = meas.yaw_rad
+            self.update_mission(meas, t_s)
+        yaw_ref, rate_ref, status = self.reference(meas, t_s)
+        stamp = msg.header.stamp if self.lockstep else self.get_clock().now().to_msg()
+        ref = HeadingReference(yaw_rad=frames.ned_yaw_to_enu_yaw(yaw_ref),
+                               yaw_rate_rad_s=-rate_ref)
+        ref.header.stamp = stamp
+        ref.header.frame_id = m.WORLD_FRAME
+        self.ref_pub.publish(ref)
+        status.header.stamp = stamp
+        self.status_pub.publish(status)
+        if self.goal is not None:
+            self.goal_tick(status)
+
+    def update_mission(self, meas: m.Measurement, t_s: float) -> None:
+        if self.hold_yaw is None:
+            self.hold_yaw = meas.yaw_rad
+        if self.pending_clear:
+            self.pending_clear = False
+            self.mission = None
+            self.hold_yaw = meas.yaw_rad
+            self.diag.set(0, 'idle: mission ended by an empty path')
+        if self.pending_path is not None:
+            self.mission = start_mission(self.pending_path, meas.north_m, meas.east_m,
+                                         meas.yaw_rad)
+            self.pending_path = None
+            self.diag.set(0, 'mission active', waypoints=len(self.mission.waypoints))
+
+    def reference(self, meas: m.Measurement, t_s: float) -> tuple[float, float, GuidanceStatus]:
+        hold = self.hold_yaw if self.hold_yaw is not None else 0.0
+        if self.mission is None or not meas.finite():
+            if self.mission is not None:
+                return self.mission.last_yaw_ref_rad, 0.0, self.status(self.state_code())
+            yaw = schedule_value(self.steps, t_s, hold)
+            return yaw, 0.0, self.status(GuidanceStatus.STATE_IDLE)
+        was_active = self.mission.mission_state == STATE_ACTIVE
+        self.mission, out = guidance_step(
+            self.params, self.mission, meas.north_m, meas.east_m, t_s, self.dt,
+            meas.north_rate_m_s, meas.east_rate_m_s)
+        if was_active and out.mission_state == STATE_COMPLETED:
+            self.get_logger().info(f'mission completed at t = {t_s:.2f} s')
+            self.diag.set(0, 'mission completed')
+        status = self.status(self.state_code(), out.distance_m, out.cross_track_m)
+        return out.yaw_ref_rad, out.yaw_rate_ref_rad_s, status
+
+    def state_code(self) -> int:
+        if self.mission is None:
+            return int(GuidanceStatus.STATE_IDLE)
+        if self.mission.mission_state == STATE_COMPLETED:
+            return int(GuidanceStatus.STATE_COMPLETED)
+        return int(GuidanceStatus.STATE_ACTIVE)
+
+    def status(self, state: int, distance: float = 0.0, cross_track: float = 0.0,
+               message: str = '') -> GuidanceStatus:
+        mission = self.mission
+        return GuidanceStatus(
+            state=state, law=self.params.law,
+            active_index=mission.active_index if mission else 0,
+            waypoint_count=len(mission.waypoints) if mission else 0,
+            distance_m=float(distance), cross_track_m=float(cross_track), message=message,
+        )
+
+    def goal_tick(self, status: GuidanceStatus) -> None:
+        goal = self.goal
+        if goal is None:
+            return
+        if goal.is_cancel_requested:
+            self.mission = None
+            self.hold_yaw = self.last_yaw
+            self.finish_goal(canceled=True, message='canceled: holding the heading')
+            return
+        if status.state == GuidanceStatus.STATE_COMPLETED:
+            self.finish_goal(message='all waypoints reached')
+            return
+        feedback = FollowWaypoints.Feedback(
+            active_index=status.active_index, distance_remaining_m=status.distance_m,
+            cross_track_m=status.cross_track_m)
+        goal.publish_feedback(feedback)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(LosGuidance, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,278 @@
+"""plant_simulator: the simulated vehicle and the time master of the simulated graph.
+
+Lock-step (default): publishes ``odom`` for tick k (and ``/clock`` every ``clock_every_ticks``),
+waits for ``tail/servo_setpoint`` (k) and, with ``use_current``, ``env/current`` (k), publishes
+``tail/state`` and ``tail/wrench`` for tick k, integrates to k + 1 and starts the next tick. Before
+tick 0 it waits until its inputs have publishers and its outputs subscribers, and with
+``start: on_request`` for the ``sim/start`` service. A tick that waits longer than
+``stall_timeout_s`` (wall clock) is reported on /diagnostics naming the silent inputs.
+Real time (``lockstep: false``): a wall-clock timer with the latest inputs.
+"""
+
+import math
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import TwistStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from robosalmon_msgs.msg import TailState
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.params import VehicleParams
+from robosalmon_ros.core.plant import (
+    PlantOutputs,
+    build_plant_model,
+    check_servo_step,
+    initial_state,
+    plant_outputs,
+    plant_step,
+    substeps,
+)
+from robosalmon_ros.core.servo import SERVO_PROFILES, ServoParams
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes.common import (
+    CLOCK_QOS,
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParamTable,
+    StartupError,
+    ns_stamp,
+    run_node,
+    steady_clock,
+    tick_ns,
+    tick_of,
+    wall_seconds,
+)
+
+PARAMS = (
+    Param('tick_hz', 50.0, 'tick (servo frame) rate, Hz', 1.0, 1000.0, read_only=True),
+    Param('dt_s', 0.005, 'RK4 sub-step, s; must divide the tick', 1e-5, 0.1, read_only=True),
+    Param('lockstep', True, 'wait for every input of a tick before integrating it',
+          read_only=True),
+    Param('start', 'auto', 'start tick 0 when peers match (auto) or on sim/start',
+          choices=('auto', 'on_request'), read_only=True),
+    Param('stall_timeout_s', 10.0, 'wall-clock wait for a tick input before a stall is reported',
+          0.1, 3600.0),
+    Param('clock_every_ticks', 5, 'publish /clock every this many ticks', 1, 1000),
+    Param('use_current', True, 'wait for env/current each tick (a current node runs)',
+          read_only=True),
+    Param('min_odom_subscribers', 3, 'odom readers to wait for before tick 0 (guidance, '
+          'controller, current)', 0, 100, read_only=True),
+    Param('servo.profile', 'default', 'servo gain profile', choices=tuple(SERVO_PROFILES),
+          read_only=True),
+    Param('model.eta_t', 0.2, 'surge reactive-force calibration', 0.01, 2.0, read_only=True),
+    Param('model.k_d', 5.0, 'hull surge-drag calibration', 0.1, 20.0, read_only=True),
+    Param('model.thrust', 'large_amplitude', 'thrust model',
+          choices=('large_amplitude', 'small_amplitude'), read_only=True),
+    Param('model.inertial_recoil', False, 'inertial reaction of the tail links', read_only=True),
+    Param('model.tendon_bias_deg', 0.0, 'tendon pre-tension bias, deg', -10.0, 10.0,
+          read_only=True),
+    Param('model.buoyancy_ratio', 1.0, 'B / W', 0.9, 1.1, read_only=True),
+    Param('initial.north_m', 0.0, 'initial north, m (NED)', -1e6, 1e6, read_only=True),
+    Param('initial.east_m', 0.0, 'initial east, m (NED)', -1e6, 1e6, read_only=True),
+    Param('initial.yaw_deg', 0.0, 'initial NED yaw, deg', -360.0, 360.0, read_only=True),
+    Param('initial.u_m_s', 0.0, 'initial surge, m/s', 0.0, 1.0, read_only=True),
+)
+
+
+class PlantSimulator(Node):
+    """The RoboSalmon plant: servo, tendon tail, Lighthill thrust, 6-DOF body with current."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('plant_simulator', **kwargs)
+        self.table = ParamTable(self, PARAMS)
+        p = self.table.values()
+        servo = ServoParams(profile=p['servo.profile'])
+        try:
+            vehicle = VehicleParams(
+                eta_t=p['model.eta_t'], k_d=p['model.k_d'],
+                inertial_recoil=p['model.inertial_recoil'],
+                tendon_bias_rad=math.radians(p['model.tendon_bias_deg']),
+                buoyancy_ratio=p['model.buoyancy_ratio'],
+            )
+            self.tick_s = 1.0 / p['tick_hz']
+            self.n_sub = substeps(self.tick_s, p['dt_s'])
+            check_servo_step(servo, p['dt_s'])
+        except RoboSalmonError as exc:
+            raise StartupError(str(exc)) from None
+        self.model = build_plant_model(vehicle, servo, p['model.thrust'])
+        self.state = initial_state(
+            p['initial.north_m'], p['initial.east_m'], math.radians(p['initial.yaw_deg']),
+            p['initial.u_m_s'],
+        )
+        self.tick_len_ns = tick_ns(p['tick_hz'])
+        self.lockstep = bool(p['lockstep'])
+        self.use_current = bool(p['use_current'])
+        self.k = 0
+        self.started = False
+        self.start_requested = p['start'] == 'auto'
+        self.setpoints: dict[int, float] = {}
+        self.currents: dict[int, np.ndarray] = {}
+        self.latest_setpoint = 0.0
+        self.latest_current = np.zeros(3)
+        self.waiting_since = 0.0
+        self.matched_since: float | None = None
+        self.stalled = False
+        self.odom_pub = self.create_publisher(Odometry, 'odom', STREAM_QOS)
+        self.state_pub = self.create_publisher(TailState, 'tail/state', STREAM_QOS)
+        self.wrench_pub = self.create_publisher(WrenchStamped, 'tail/wrench', STREAM_QOS)
+        self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
+        self.create_subscription(JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS)
+        self.current_sub = self.create_subscription(
+            TwistStamped, 'env/current', self.on_current, STREAM_QOS)
+        self.create_service(Trigger, 'sim/start', self.on_start)
+        self.diag = Diagnostics(self)
+        self.diag.set(0, 'waiting for peers before tick 0', tick=0)
+        wall = steady_clock()
+        if self.lockstep:
+            self.barrier = self.create_timer(0.02, self.check_barrier, clock=wall)
+            self.create_timer(0.1, self.check_stall, clock=wall)
+        else:
+            self.barrier = self.create_timer(self.tick_s, self.realtime_tick, clock=wall)
+
+    # ---- lock-step ------------------------------------------------------------------------------
+    def silent_inputs(self) -> list[str]:
+        names = []
+        if self.k not in self.setpoints:
+            names.append('tail/servo_setpoint')
+        if self.use_current and self.k not in self.currents:
+            names.append('env/current')
+        return names
+
+    def check_barrier(self) -> None:
+        inputs_ok = self.count_publishers('tail/servo_setpoint') > 0 and (
+            not self.use_current or self.count_publishers('env/current') > 0)
+        readers = max(1, self.table.value('min_odom_subscribers'))
+        outputs_ok = self.odom_pub.get_subscription_count() >= readers
+        if not (inputs_ok and outputs_ok and self.start_requested):
+            self.matched_since = None
+            return
+        # matched here is not yet matched everywhere: hold the condition a moment
+        if self.matched_since is None:
+            self.matched_since = wall_seconds()
+        if wall_seconds() - self.matched_since < 0.5:
+            return
+        self.barrier.cancel()
+        self.started = True
+        self.diag.set(0, 'running', tick=0)
+        self.get_logger().info('peers matched: starting at tick 0')
+        self.publish_tick()
+
+    def on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.start_requested = True
+        response.success = True
+        response.message = 'started' if self.started else 'starting once peers are matched'
+        return response
+
+    def publish_tick(self) -> None:
+        stamp = ns_stamp(self.k * self.tick_len_ns)
+        if self.k % self.table.value('clock_every_ticks') == 0:
+            self.clock_pub.publish(Clock(clock=stamp))
+        self.odom_pub.publish(m.odometry_from_state(self.state.x, stamp))
+        self.waiting_since = wall_seconds()
+        self.try_advance()
+
+    def on_setpoint(self, msg: JointState) -> None:
+        try:
+            angle, _ = m.servo_from_joint_state(msg)
+        except ValueError as exc:
+            self.diag.set(1, f'ignored a setpoint: {exc}')
+            return
+        if not math.isfinite(angle):
+            self.diag.set(1, 'ignored a non-finite setpoint; holding the last one')
+            return
+        self.latest_setpoint = angle
+        if self.lockstep:
+            k = tick_of(msg.header.stamp, self.tick_len_ns)
+            if k >= self.k:
+                self.setpoints[k] = angle
+                self.try_advance()
+
+    def on_current(self, msg: TwistStamped) -> None:
+        current = m.current_from_message(msg)
+        if not np.all(np.isfinite(current)):
+            self.diag.set(1, 'ignored a non-finite current; holding the last one')
+            return
+        self.latest_current = current
+        if self.lockstep:
+            k = tick_of(msg.header.stamp, self.tick_len_ns)
+            if k >= self.k:
+                self.currents[k] = current
+                self.try_advance()
+
+    def try_advance(self) -> None:
+        if not self.started or self.silent_inputs():
+            return
+        setpoint = self.setpoints.pop(self.k)
+        current = self.currents.pop(self.k) if self.use_current else np.zeros(3)
+        self.step(setpoint, current, ns_stamp(self.k * self.tick_len_ns))
+        if self.stalled:
+            self.stalled = False
+            self.diag.set(0, 'running again')
+        self.publish_tick()
+
+    def step(self, setpoint: float, current: np.ndarray, stamp: Time) -> None:
+        out = plant_outputs(self.model, self.state, setpoint, current)
+        self.state_pub.publish(self.tail_state(out, setpoint, stamp))
+        if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
+            self.wrench_pub.publish(m.wrench_message(out, stamp))
+        self.state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
+                                self.n_sub)
+        self.k += 1
+        if not np.all(np.isfinite(self.state.x)):
+            self.diag.set(2, f'the state diverged at tick {self.k}')
+            raise RoboSalmonError(f'plant state diverged at tick {self.k}')
+        self.diag.update(tick=self.k, sim_time_s=f'{self.k * self.tick_s:.2f}')
+
+    def tail_state(self, out: PlantOutputs, setpoint: float, stamp: Time) -> TailState:
+        msg = TailState()
+        msg.header.stamp = stamp
+        msg.header.frame_id = m.BODY_FRAME
+        x = self.state.x
+        msg.servo_angle_rad = float(x[12])
+        msg.servo_rate_rad_s = float(x[13])
+        msg.servo_current_a = out.servo_current_a
+        msg.servo_voltage_v = out.servo_voltage_v
+        msg.servo_setpoint_rad = float(setpoint)
+        msg.joint_angles_rad = list(out.joint_angles_rad)
+        # body-frame fin tip in FLU on the wire
+        msg.fin_tip_x_m = out.fin_tip_x_m
+        msg.fin_tip_y_m = -out.fin_tip_y_m
+        msg.fin_angle_rad = -out.fin_angle_rad
+        msg.thrust_n = out.thrust_n
+        msg.lateral_force_n = -out.lateral_force_n
+        msg.yaw_moment_n_m = -out.yaw_moment_n_m
+        msg.servo_energy_j = float(x[15])
+        return msg
+
+    def check_stall(self) -> None:
+        if not self.started or self.stalled:
+            return
+        silent = self.silent_inputs()
+        waited = wall_seconds() - self.waiting_since
+        if silent and waited > self.table.value('stall_timeout_s'):
+            self.stalled = True
+            self.diag.set(2, f'stalled at tick {self.k}: no {", ".join(silent)} for '
+                             f'{waited:.1f} s', silent_inputs=','.join(silent))
+
+    # ---- real time ------------------------------------------------------------------------------
+    def realtime_tick(self) -> None:
+        self.started = True
+        stamp = self.get_clock().now().to_msg()
+        self.odom_pub.publish(m.odometry_from_state(self.state.x, stamp))
+        self.step(self.latest_setpoint, self.latest_current, stamp)
+        self.clock_pub.publish(Clock(clock=stamp))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PlantSimulator, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

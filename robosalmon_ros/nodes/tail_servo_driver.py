@@ -1,0 +1,107 @@
+"""tail_servo_driver: tail-beat generator from ``tail/command`` to ``tail/servo_setpoint``.
+
+Lock-step: one setpoint per command, stamped like it. Real time: a wall-clock timer at the servo
+frame rate with the latest command. A command with NaN or infinite fields is ignored (the last
+good one is kept) and reported on /diagnostics. Setpoints never leave +-max_angle_deg.
+"""
+
+import math
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from robosalmon_msgs.msg import TailCommand
+from robosalmon_ros.core.errors import ParameterError
+from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, limit_command, tail_beat_step
+from robosalmon_ros.core.gait import TailCommand as CoreCommand
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes.common import (
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParamTable,
+    run_node,
+    steady_clock,
+)
+
+PARAMS = (
+    Param('tick_hz', 50.0, 'servo frame rate, Hz', 1.0, 1000.0, read_only=True),
+    Param('lockstep', True, 'one setpoint per command (sim) instead of a wall-clock timer',
+          read_only=True),
+    Param('max_angle_deg', 45.0, 'servo setpoint limit, deg', 1.0, 80.0),
+    Param('max_offset_deg', 20.0, 'tail offset limit, deg', 0.0, 45.0),
+    Param('max_amplitude_deg', 30.0, 'tail-beat amplitude limit, deg', 0.0, 45.0),
+    Param('max_frequency_hz', 2.0, 'tail-beat frequency limit, Hz', 0.0, 5.0),
+    Param('max_rate_rad_s', 5.74, 'setpoint rate limit, rad/s (servo no-load speed)', 0.1, 20.0),
+)
+
+
+class TailServoDriver(Node):
+    """Tail-beat generator with angle, offset and rate limits."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('tail_servo_driver', **kwargs)
+        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        self.limits = self.make_limits(self.table.values())
+        self.dt = 1.0 / self.table.value('tick_hz')
+        self.state = TailBeatState()
+        self.command = CoreCommand(0.0, 0.0, 0.0)
+        self.pub = self.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
+        self.create_subscription(TailCommand, 'tail/command', self.on_command, STREAM_QOS)
+        self.diag = Diagnostics(self)
+        self.diag.set(0, 'waiting for tail/command')
+        self.lockstep = bool(self.table.value('lockstep'))
+        if not self.lockstep:
+            self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
+
+    @staticmethod
+    def make_limits(p: dict[str, Any]) -> TailBeatLimits:
+        return TailBeatLimits(
+            max_angle_rad=math.radians(p['max_angle_deg']),
+            max_offset_rad=max(1e-9, math.radians(p['max_offset_deg'])),
+            max_amplitude_rad=max(1e-9, math.radians(p['max_amplitude_deg'])),
+            max_frequency_hz=max(1e-9, p['max_frequency_hz']),
+            max_rate_rad_s=p['max_rate_rad_s'],
+        )
+
+    def on_params(self, changed: dict[str, Any]) -> str | None:
+        values = {**self.table.values(), **changed}
+        try:
+            self.limits = self.make_limits(values)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
+    def on_command(self, msg: TailCommand) -> None:
+        command = CoreCommand(msg.frequency_hz, msg.amplitude_rad, msg.offset_rad)
+        try:
+            limit_command(self.limits, command)
+        except ParameterError as exc:
+            self.diag.set(1, f'ignored tail/command: {exc}; keeping the last one')
+            if self.lockstep:  # the tick still needs its setpoint
+                self.emit(msg.header.stamp)
+            return
+        self.command = command
+        if self.diag.message != 'running':
+            self.diag.set(0, 'running')
+        if self.lockstep:
+            self.emit(msg.header.stamp)
+
+    def emit(self, stamp: Time) -> None:
+        last = self.state.last_setpoint_rad
+        self.state, setpoint, _ = tail_beat_step(self.limits, self.state, self.command, self.dt)
+        self.pub.publish(m.joint_state(setpoint, (setpoint - last) / self.dt, stamp))
+        self.diag.update(setpoint_rad=f'{setpoint:.4f}')
+
+    def realtime_tick(self) -> None:
+        self.emit(self.get_clock().now().to_msg())
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(TailServoDriver, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

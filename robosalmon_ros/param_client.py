@@ -1,0 +1,45 @@
+"""Setting a parameter of a running node over its parameter service (``ros2 param set``)."""
+
+import time
+
+import rclpy
+from rcl_interfaces.srv import SetParameters
+from rclpy.client import Client
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class ParamClientError(RuntimeError):
+    """The node's parameter service could not be reached or did not answer."""
+
+
+def set_remote_parameter(node_name: str, name: str, value: object, timeout_s: float = 10.0
+                         ) -> str | None:
+    """Set ``name`` on ``node_name``; returns None on success, else the node's reason."""
+    target = node_name if node_name.startswith('/') else f'/{node_name}'
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = Node('robosalmon_param', context=context)
+        client: Client[SetParameters.Request, SetParameters.Response] = node.create_client(
+            SetParameters, f'{target}/set_parameters')
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise ParamClientError(f'no parameter service {target}/set_parameters')
+        request = SetParameters.Request()
+        request.parameters = [Parameter(name, value=value).to_parameter_msg()]  # type: ignore[call-overload]
+        future = client.call_async(request)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + timeout_s
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise ParamClientError(f'{target} did not answer within {timeout_s} s')
+            executor.spin_once(timeout_sec=0.05)
+        response = future.result()
+        if response is None or not response.results:
+            raise ParamClientError(f'{target} returned no result')
+        result = response.results[0]
+        return None if result.successful else result.reason
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -1,0 +1,77 @@
+"""Helpers of the graph tests: real node processes over DDS on this worker's ROS domain."""
+
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+REPO = Path(__file__).resolve().parent.parent
+BIN = REPO / 'install' / 'robosalmon_ros' / 'lib' / 'robosalmon_ros'
+SIM_YAML = REPO / 'config' / 'sim.yaml'
+NODES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
+         'tail_servo_driver')
+
+
+def ros_env(tmp: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_LOG_DIR'] = str(tmp / 'ros_log')
+    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(REPO / 'config' / 'fastdds_fast_discovery.xml')
+    env.pop('RMW_IMPLEMENTATION', None)
+    return env
+
+
+def start_node(name: str, namespace: str, tmp: Path, *extra: str) -> subprocess.Popen[bytes]:
+    """One node as `ros2 run robosalmon_ros <name>` runs it (the installed executable)."""
+    exe = BIN / name
+    assert exe.is_file(), f'{exe} missing: run make setup'
+    log = (tmp / f'{name}.log').open('wb')
+    return subprocess.Popen(
+        [str(exe), '--ros-args', '--params-file', str(SIM_YAML), '-r', f'__ns:={namespace}',
+         *extra], env=ros_env(tmp), stdout=log, stderr=subprocess.STDOUT)
+
+
+def stop(procs: dict[str, subprocess.Popen[bytes]], timeout_s: float = 20.0) -> dict[str, int]:
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    codes = {}
+    for name, proc in procs.items():
+        try:
+            codes[name] = proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes[name] = -999
+    return codes
+
+
+@contextmanager
+def ros_node(name: str, namespace: str) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node(name, namespace=namespace, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor: SingleThreadedExecutor, predicate: Callable[[], bool],
+               timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=0.02)
+    return predicate()

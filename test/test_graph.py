@@ -1,0 +1,176 @@
+"""The node graph with real processes over DDS (loopback, this worker's domain): a mission from
+the installed executables, bad input, run-time switching, the action, determinism against the
+pure core, a killed node (architecture.md §3-4, issue: the ROS 2 node graph)."""
+
+import csv
+import math
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from graph_helpers import NODES, REPO, ros_env, ros_node, spin_until, start_node, stop
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from rclpy.action import ActionClient
+
+from robosalmon_msgs.action import FollowWaypoints
+from robosalmon_msgs.msg import GuidanceStatus, TailCommand
+from robosalmon_ros.core.guidance import Waypoint
+from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.nodes.messages import measurement_from_odometry, path_from_waypoints
+from robosalmon_ros.param_client import set_remote_parameter
+
+ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+MISSION = [Waypoint(8.0, 0.0), Waypoint(8.0, 6.0)]
+
+
+def domain() -> str:
+    return os.environ['ROS_DOMAIN_ID']
+
+
+@pytest.fixture
+def graph(tmp_path: Path):  # type: ignore[no-untyped-def]
+    """The five nodes started one by one from install/ (start: auto), namespace /fish1."""
+    procs = {name: start_node(name, '/fish1', tmp_path) for name in NODES}
+    yield procs
+    codes = stop(procs)
+    assert codes == dict.fromkeys(NODES, 0), codes
+
+
+def test_mission_from_installed_executables_with_bad_input_and_switching(graph) -> None:  # type: ignore[no-untyped-def]
+    with ros_node('tester', '/fish1') as (node, executor):
+        statuses: list[GuidanceStatus] = []
+        commands: list[TailCommand] = []
+        odoms: list[Odometry] = []
+        node.create_subscription(GuidanceStatus, 'guidance/status', statuses.append, STREAM_QOS)
+        node.create_subscription(TailCommand, 'tail/command', commands.append, STREAM_QOS)
+        node.create_subscription(Odometry, 'odom', odoms.append, STREAM_QOS)
+        pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
+        assert spin_until(executor, lambda: len(odoms) > 10, 60.0), 'the graph did not start'
+        pub.publish(path_from_waypoints(tuple(MISSION), ns_stamp(0)))
+        assert spin_until(executor, lambda: any(s.state == GuidanceStatus.STATE_ACTIVE
+                                                and s.waypoint_count == 2 for s in statuses), 30)
+        # bad input: NaN pose, wrong frame id; the active mission carries on
+        bad = path_from_waypoints((Waypoint(float('nan'), 1.0), Waypoint(5.0, 5.0)), ns_stamp(0))
+        pub.publish(bad)
+        wrong = path_from_waypoints((Waypoint(20.0, 0.0),), ns_stamp(0))
+        wrong.header.frame_id = 'odom'
+        n_before = len(statuses)
+        pub.publish(wrong)
+        assert spin_until(executor, lambda: sum(
+            s.state == GuidanceStatus.STATE_REJECTED for s in statuses[n_before - 50:]) >= 1, 30)
+        rejected = [s for s in statuses if s.state == GuidanceStatus.STATE_REJECTED]
+        assert any('not finite' in s.message for s in rejected) or any(
+            "'odom'" in s.message for s in rejected)
+        # identical path: ignored (the mission does not restart)
+        pub.publish(path_from_waypoints(tuple(MISSION), ns_stamp(0)))
+        # switch controller and law mid-mission through the parameter service
+        n_cmd = len(commands)
+        assert set_remote_parameter('/fish1/heading_controller', 'controller', 'smc') is None
+        assert set_remote_parameter('/fish1/los_guidance', 'law', 'lookahead') is None
+        reason = set_remote_parameter('/fish1/heading_controller', 'pid.kp', -3.0)
+        assert reason is not None and 'out of range' in reason
+        done = subprocess.run([str(ROBOSALMON), 'param', '/fish1/los_guidance', 'law', 'carrot'],
+                              env=ros_env(Path('/tmp')), capture_output=True, text=True,
+                              timeout=60, check=False)
+        assert done.returncode == 2 and 'carrot' in done.stderr
+        assert spin_until(executor, lambda: any(
+            s.state == GuidanceStatus.STATE_COMPLETED for s in statuses), 240.0)
+        final = [s for s in statuses if s.state == GuidanceStatus.STATE_COMPLETED][-1]
+        assert final.active_index == 2
+        assert final.law == 'lookahead'
+        offsets = np.array([c.offset_rad for c in commands[n_cmd - 5:]])
+        assert np.max(np.abs(np.diff(offsets))) < math.radians(3.0)  # no jump at the switch
+        meas = measurement_from_odometry(odoms[-1])
+        assert math.hypot(meas.north_m - 8.0, meas.east_m - 6.0) < 3.0
+        stamps = [o.header.stamp.sec * 1e9 + o.header.stamp.nanosec for o in odoms]
+        assert np.all(np.diff(stamps) == 20_000_000)  # lock-step: every tick, in order
+
+
+def test_follow_waypoints_action_feedback_and_cancel(graph) -> None:  # type: ignore[no-untyped-def]
+    with ros_node('action_tester', '/fish1') as (node, executor):
+        client = ActionClient(node, FollowWaypoints, 'follow_waypoints')
+        assert client.wait_for_server(timeout_sec=60.0)
+        feedback: list[FollowWaypoints.Feedback] = []
+        goal = FollowWaypoints.Goal(path=path_from_waypoints(tuple(MISSION), ns_stamp(0)))
+        sent = client.send_goal_async(
+            goal, feedback_callback=lambda f: feedback.append(f.feedback))
+        assert spin_until(executor, sent.done, 60.0)
+        handle = sent.result()
+        assert handle.accepted
+        assert spin_until(executor, lambda: len(feedback) > 20, 60.0)
+        assert feedback[-1].active_index == 0
+        assert 0.0 < feedback[-1].distance_remaining_m < 10.0
+        cancel = handle.cancel_goal_async()
+        assert spin_until(executor, cancel.done, 30.0)
+        result = handle.get_result_async()
+        assert spin_until(executor, result.done, 30.0)
+        from action_msgs.msg import GoalStatus
+
+        assert result.result().status == GoalStatus.STATUS_CANCELED
+        assert result.result().result.completed is False
+        # a goal with a bad path is rejected
+        bad = FollowWaypoints.Goal(path=PathMsg())
+        bad.path.header.frame_id = 'map'
+        sent = client.send_goal_async(bad)
+        assert spin_until(executor, sent.done, 30.0)
+        assert not sent.result().accepted
+
+
+def read_csv(path: Path) -> np.ndarray:
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    return np.array([[float(v) if v else math.nan for v in r] for r in rows[1:]])
+
+
+def run_cli(*args: str, timeout: float = 600.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(ROBOSALMON), *args], env=ros_env(Path('/tmp')),
+                          capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def test_graph_matches_the_core_and_is_deterministic(tmp_path: Path) -> None:
+    mission = tmp_path / 'mission.yaml'
+    mission.write_text(
+        'duration_s: 120.0\n'
+        'waypoints: [{north_m: 8.0, east_m: 0.0}, {north_m: 8.0, east_m: 6.0}]\n'
+        'current: {model: gauss_markov, speed_m_s: 0.04, direction_deg: 90.0, sigma: 0.003,'
+        ' seed: 3}\n')
+    sim = run_cli('sim', str(mission), '--out', str(tmp_path / 'sim'))
+    assert sim.returncode == 0, sim.stderr
+    runs = {}
+    for name, extra in (('processes', []), ('again', []), ('single', ['--single-process'])):
+        done = run_cli('mission', str(mission), '--out', str(tmp_path / name),
+                       '--domain-id', domain(), *extra)
+        assert done.returncode == 0, done.stdout + done.stderr
+        runs[name] = (tmp_path / name / 'trajectory.csv').read_text()
+    assert runs['processes'] == runs['again']  # bit-identical repeated runs
+    assert runs['processes'] == runs['single']  # processes against one process
+    graph = read_csv(tmp_path / 'processes' / 'trajectory.csv')
+    core = read_csv(tmp_path / 'sim' / 'trajectory.csv')
+    assert graph.shape == core.shape
+    assert np.nanmax(np.abs(graph[:, 1:3] - core[:, 1:3])) < 1e-3  # within 1 mm
+    assert np.array_equal(np.isnan(graph), np.isnan(core))
+
+
+def test_killed_node_stops_the_mission_with_the_silent_input(tmp_path: Path) -> None:
+    out = tmp_path / 'run'
+    proc = subprocess.Popen(
+        [str(ROBOSALMON), 'mission', '--out', str(out), '--domain-id', domain()],
+        env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120.0
+    log = out / 'tail_servo_driver.log'
+    while time.monotonic() < deadline and not (out / 'plant_simulator.log').exists():
+        time.sleep(0.2)
+    time.sleep(8.0)  # let the mission run
+    assert proc.poll() is None
+    killed = subprocess.run(['pkill', '-KILL', '-f', f'tail_servo_driver.*{out}'], check=False)
+    assert killed.returncode == 0, 'no tail_servo_driver process found'
+    stdout, stderr = proc.communicate(timeout=120.0)
+    assert proc.returncode == 1, stdout + stderr
+    assert 'tail/servo_setpoint' in stderr
+    assert 'stalled' in stderr
+    assert log.exists()
+    assert (out / 'summary.json').is_file()  # what was collected is still written
