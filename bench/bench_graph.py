@@ -87,7 +87,8 @@ print(json.dumps(lat[len(lat) // 5:]))
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--sim-seconds', type=float, default=100.0)
+    parser.add_argument('--sim-seconds', type=float, default=250.0,
+                        help='mission time-out; the square mission completes at about 208 s')
     parser.add_argument('--domain-id', type=int, default=90)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -103,7 +104,7 @@ def main() -> None:
                                 str(args.domain_id)], e, tmp / 'single')
         rtf_procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
                               e, tmp / 'procs')
-        print(f'== lock-step real-time factor, {args.sim_seconds:.0f} s of the square mission ==')
+        print('== lock-step real-time factor, the square mission (about 208 s) ==')
         print(f'pure core (robosalmon sim)   {rtf_core:8.1f} x')
         print(f'graph, one process           {rtf_single:8.1f} x   (target >= 40 x; '
               f'core / single = {rtf_core / rtf_single:.0f})')
