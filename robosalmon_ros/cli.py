@@ -52,11 +52,9 @@ class Progress:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     """robosalmon sim FILE [--out DIR]."""
-    from robosalmon_ros.config import load_identified, load_scenario
+    from robosalmon_ros.config import load_scenario
     from robosalmon_ros.core.errors import RoboSalmonError
-    from robosalmon_ros.core.metrics import summarize
     from robosalmon_ros.core.runner import run_scenario
-    from robosalmon_ros.sim_output import provenance, write_csv, write_plot, write_summary
 
     path = Path(args.file)
     try:
@@ -80,36 +78,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     progress.close()
     wall = time.monotonic() - wall
-    summary = summarize(result)
-    identified = load_identified()
-    prov = provenance(scenario.resolved, args.command_line, {
-        'scenario_file': str(path),
-        'identified_model': {
-            'nomoto_k': identified.nomoto_k, 'nomoto_t_s': identified.nomoto_t,
-            'a_matrix': [list(r) for r in identified.a_matrix],
-            'b_vector': list(identified.b_vector),
-        },
-        'smc_design': {
-            'k': list(scenario.controller.smc.k), 'h': list(scenario.controller.smc.h),
-            'hb': scenario.controller.smc.hb,
-        },
-        'wall_time_s': wall,
-    })
-    write_csv(out / 'trajectory.csv', result.output_rows)
-    write_summary(out / 'summary.json', summary, prov)
-    write_plot(out / 'plot.png', result, f'{path.stem} ({scenario.controller.controller})')
-    sim_t = summary['end_time_s']
-    print(f'{path.stem}: {result.end_reason} at t = {sim_t:.2f} s '
-          f'({sim_t / max(wall, 1e-9):.0f}x real time)')
-    for key in ('mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg',
-                'settling_time_s', 'mission_completed', 'mission_time_s', 'waypoints_reached',
-                'cross_track_mean_m', 'cross_track_max_m', 'servo_energy_j'):
-        value = summary[key]
-        if value is None:
-            continue
-        text = f'{value:.4g}' if isinstance(value, float) and math.isfinite(value) else str(value)
-        print(f'  {key:20s} {text}')
-    print(f'  outputs in {out}')
+    summary = write_run_outputs(
+        result, out, f'{path.stem} ({scenario.controller.controller})',
+        {'scenario_file': str(path), 'wall_time_s': wall}, args.command_line)
+    print_summary(path.stem, summary, wall, out)
     return EXIT_OK
 
 

@@ -12,7 +12,9 @@ same whichever process computes it and however it is stepped.
 """
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,6 +66,26 @@ class CurrentParams:
             raise ParameterError('speed_max_m_s must be >= speed_min_m_s')
         if abs(self.vertical_rad) > 0.5 * math.pi:
             raise ParameterError('vertical angle must lie within +-90 deg')
+
+
+def current_params_from_config(values: Mapping[str, Any]) -> CurrentParams:
+    """CurrentParams from the configuration keys shared by scenario files and the
+    current_disturbance node (degrees where the key says so; speed_max_m_s None or < 0: none).
+
+    Raises:
+        ParameterError: a value is out of range.
+    """
+    speed_max = values['speed_max_m_s']
+    return CurrentParams(
+        model=values['model'], speed_m_s=values['speed_m_s'],
+        direction_rad=math.radians(values['direction_deg']),
+        vertical_rad=math.radians(values['vertical_deg']), mu=values['mu'],
+        sigma=values['sigma'], direction_mu=values['direction_mu'],
+        direction_sigma=math.radians(values['direction_sigma_deg']),
+        speed_min_m_s=values['speed_min_m_s'],
+        speed_max_m_s=math.inf if speed_max is None or speed_max < 0.0 else speed_max,
+        seed=values['seed'],
+    )
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,11 @@ from robosalmon_ros.core.control import (
     PidGains,
     design_smc,
 )
-from robosalmon_ros.core.current import CURRENT_MODELS, CurrentParams
+from robosalmon_ros.core.current import (
+    CURRENT_MODELS,
+    CurrentParams,
+    current_params_from_config,
+)
 from robosalmon_ros.core.errors import (
     GuidanceError,
     ParameterError,
@@ -326,18 +330,8 @@ def parse_scenario(
         raise ScenarioError('controller.type', 'none cannot follow waypoints or heading steps')
     if offsets and ctrl['type'] != 'none':
         raise ScenarioError('offset_schedule', 'needs controller.type: none')
-    cur = doc['current']
     try:
-        current = CurrentParams(
-            model=cur['model'], speed_m_s=cur['speed_m_s'],
-            direction_rad=math.radians(cur['direction_deg']),
-            vertical_rad=math.radians(cur['vertical_deg']), mu=cur['mu'], sigma=cur['sigma'],
-            direction_mu=cur['direction_mu'],
-            direction_sigma=math.radians(cur['direction_sigma_deg']),
-            speed_min_m_s=cur['speed_min_m_s'],
-            speed_max_m_s=math.inf if cur['speed_max_m_s'] is None else cur['speed_max_m_s'],
-            seed=cur['seed'],
-        )
+        current = current_params_from_config(doc['current'])
     except ParameterError as exc:
         raise ScenarioError('current', str(exc)) from None
     model_doc = doc['model']

@@ -5,7 +5,6 @@ which depends only on the seed and k (counter-based noise), so any process gives
 Real time: a wall-clock timer at the tick rate. TwistStamped in ``map`` (ENU), linear part only.
 """
 
-import math
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -15,10 +14,10 @@ from rclpy.node import Node
 
 from robosalmon_ros.core.current import (
     CURRENT_MODELS,
-    CurrentParams,
     CurrentState,
     current_advance,
     current_ned,
+    current_params_from_config,
     current_start,
 )
 from robosalmon_ros.core.errors import RoboSalmonError
@@ -67,7 +66,7 @@ class CurrentDisturbance(Node):
         self.table = ParamTable(self, PARAMS)
         p = self.table.values()
         try:
-            self.params = self.make_params(p)
+            self.params = current_params_from_config(p)
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None
         self.dt = 1.0 / p['tick_hz']
@@ -81,19 +80,6 @@ class CurrentDisturbance(Node):
             self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
         else:
             self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
-
-    @staticmethod
-    def make_params(p: dict[str, Any]) -> CurrentParams:
-        return CurrentParams(
-            model=p['model'], speed_m_s=p['speed_m_s'],
-            direction_rad=math.radians(p['direction_deg']),
-            vertical_rad=math.radians(p['vertical_deg']), mu=p['mu'], sigma=p['sigma'],
-            direction_mu=p['direction_mu'],
-            direction_sigma=math.radians(p['direction_sigma_deg']),
-            speed_min_m_s=p['speed_min_m_s'],
-            speed_max_m_s=math.inf if p['speed_max_m_s'] < 0.0 else p['speed_max_m_s'],
-            seed=p['seed'],
-        )
 
     def on_odom(self, data: bytes) -> None:
         stamp = raw_stamp_ns(data)
