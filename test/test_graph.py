@@ -174,3 +174,26 @@ def test_killed_node_stops_the_mission_with_the_silent_input(tmp_path: Path) -> 
     assert 'stalled' in stderr
     assert log.exists()
     assert (out / 'summary.json').is_file()  # what was collected is still written
+
+
+def test_real_time_mode_runs_on_the_wall_clock(tmp_path: Path) -> None:
+    """lockstep: false: the plant integrates on a wall-clock timer with the latest inputs."""
+    extra = ('-p', 'lockstep:=false', '-p', 'use_sim_time:=false')
+    procs = {name: start_node(name, '/tank', tmp_path, *extra) for name in NODES}
+    try:
+        with ros_node('rt_tester', '/tank') as (node, executor):
+            odoms: list[float] = []
+            commands: list[TailCommand] = []
+            node.create_subscription(Odometry, 'odom', lambda _m: odoms.append(time.monotonic()),
+                                     STREAM_QOS)
+            node.create_subscription(TailCommand, 'tail/command', commands.append, STREAM_QOS)
+            assert spin_until(executor, lambda: len(odoms) > 20, 60.0)
+            start, n0 = time.monotonic(), len(odoms)
+            spin_until(executor, lambda: False, 4.0)
+            rate = (len(odoms) - n0) / (time.monotonic() - start)
+            assert 35.0 < rate < 60.0  # 50 Hz on the wall clock (loaded 2-core margin)
+            assert len(commands) > 50
+            assert all(math.isfinite(c.offset_rad) for c in commands)
+    finally:
+        codes = stop(procs)
+    assert codes == dict.fromkeys(NODES, 0), codes
