@@ -34,7 +34,6 @@ from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, T
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.core.gait import limit_command
-from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.core.runner import COLUMNS, MISSION_TAIL_S, RunResult, tail_limits
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.graph import NODES, node_parameters, write_params_file
@@ -412,6 +411,3 @@ def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float
             codes[name] = None
     return codes
 
-
-def waypoints_of(scenario: Scenario) -> tuple[Waypoint, ...]:
-    return scenario.waypoints
