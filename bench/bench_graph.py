@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +53,7 @@ def latency(domain: int, tmp: Path, seconds: float) -> tuple[float, float, int]:
         [str(BIN / n), '--ros-args', '--params-file', str(REPO / 'config' / 'sim.yaml'),
          '-p', 'lockstep:=false', '-p', 'use_sim_time:=false', '-r', '__ns:=/bench'],
         env=e, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for n in NODES]
-    code = f'''
+    code = f"""
 import time, rclpy, json
 from rclpy.node import Node
 from rclpy.experimental import EventsExecutor
@@ -64,15 +63,17 @@ from robosalmon_ros.nodes.common import STREAM_QOS, stamp_ns
 rclpy.init()
 n = Node('probe', namespace='/bench')
 odom, cmd = {{}}, {{}}
-n.create_subscription(Odometry, 'odom', lambda m: odom.setdefault(stamp_ns(m.header.stamp), time.perf_counter()), STREAM_QOS)
-n.create_subscription(TailCommand, 'tail/command', lambda m: cmd.setdefault(stamp_ns(m.header.stamp), time.perf_counter()), STREAM_QOS)
+def arrival(store):
+    return lambda m: store.setdefault(stamp_ns(m.header.stamp), time.perf_counter())
+n.create_subscription(Odometry, 'odom', arrival(odom), STREAM_QOS)
+n.create_subscription(TailCommand, 'tail/command', arrival(cmd), STREAM_QOS)
 ex = EventsExecutor(); ex.add_node(n)
 t0 = time.perf_counter()
 while time.perf_counter() - t0 < {seconds + 8.0}:
     ex.spin_once(timeout_sec=0.05)
 lat = [1e3 * (cmd[k] - odom[k]) for k in cmd if k in odom]
 print(json.dumps(lat[len(lat) // 5:]))
-'''
+"""
     try:
         done = subprocess.run([sys.executable, '-c', code], env=e, capture_output=True,
                               text=True, check=True)

@@ -177,13 +177,10 @@ class MissionMonitor(Node):
         self.pieces.setdefault(k, {})[key] = item
         self.assemble()
 
-    def needed(self) -> tuple[str, ...]:
-        return PIECES
-
     def assemble(self) -> None:
         while not self.out.done:
             got = self.pieces.get(self.next_tick)
-            if got is None or any(p not in got for p in self.needed()):
+            if got is None or any(p not in got for p in PIECES):
                 return
             k = self.next_tick
             self.pieces.pop(k)

@@ -26,7 +26,3 @@ else:
         """Compile ``func`` in nopython mode, caching the machine code next to the source."""
         return cast(F, numba.njit(cache=True, fastmath=False, error_model='numpy')(func))
 
-
-def python_version(func: F) -> F:
-    """The uncompiled Python function behind a :func:`jit` function (for benchmarks)."""
-    return cast(F, getattr(func, 'py_func', func))
