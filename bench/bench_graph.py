@@ -36,14 +36,19 @@ def env(domain: int, tmp: Path) -> dict[str, str]:
     return e
 
 
-def timed_run(args: list[str], e: dict[str, str], out: Path) -> float:
-    """Wall seconds of the run itself (summary.json's wall_time_s) and its sim seconds."""
+def timed_run(args: list[str], e: dict[str, str], out: Path) -> tuple[float, float]:
+    """Real-time factors of one run: sim seconds over the command's wall seconds (start-up,
+    run, shutdown, collection), and over the lock-step phase alone (tick 0 to the last tick;
+    the whole run for the pure core)."""
     done = subprocess.run([str(ROBOSALMON), *args, '--out', str(out)], env=e,
                           capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f'{args} failed: {done.stderr[-2000:]}')
     summary = json.loads((out / 'summary.json').read_text())
-    return summary['end_time_s'] / summary['provenance']['wall_time_s']
+    provenance = summary['provenance']
+    sim_s = summary['end_time_s']
+    run_s = provenance.get('phase_wall_time_s', {}).get('run_s', provenance['wall_time_s'])
+    return sim_s / provenance['wall_time_s'], sim_s / run_s
 
 
 def latency(domain: int, tmp: Path, seconds: float) -> tuple[float, float, int]:
@@ -100,17 +105,20 @@ def main() -> None:
             'waypoints: [{north_m: 10.0, east_m: 0.0}, {north_m: 10.0, east_m: 10.0},'
             ' {north_m: 0.0, east_m: 10.0}, {north_m: 0.0, east_m: 0.0}]\n')
         e = env(args.domain_id, tmp)
-        rtf_core = timed_run(['sim', str(mission)], e, tmp / 'sim')
-        rtf_single = timed_run(['mission', str(mission), '--single-process', '--domain-id',
-                                str(args.domain_id)], e, tmp / 'single')
-        rtf_procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
-                              e, tmp / 'procs')
-        print('== lock-step real-time factor, the square mission (about 208 s) ==')
-        print(f'pure core (robosalmon sim)   {rtf_core:8.1f} x')
-        print(f'graph, one process           {rtf_single:8.1f} x   (target >= 40 x; '
-              f'core / single = {rtf_core / rtf_single:.0f})')
-        print(f'graph, separate processes    {rtf_procs:8.1f} x   (target >= 15 x; '
-              f'single / processes = {rtf_single / rtf_procs:.2f})')
+        core, _ = timed_run(['sim', str(mission)], e, tmp / 'sim')
+        single = timed_run(['mission', str(mission), '--single-process', '--domain-id',
+                            str(args.domain_id)], e, tmp / 'single')
+        procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
+                          e, tmp / 'procs')
+        print('== real-time factor, the square mission (about 208 s) ==')
+        print('                              lock-step phase   whole command')
+        print(f'pure core (robosalmon sim)    {core:8.1f} x        {core:8.1f} x')
+        print(f'graph, one process            {single[1]:8.1f} x        {single[0]:8.1f} x'
+              '   (target >= 40 x)')
+        print(f'graph, separate processes     {procs[1]:8.1f} x        {procs[0]:8.1f} x'
+              '   (target >= 15 x)')
+        print(f'ratios (lock-step phase): core / one process = {core / single[1]:.1f}, '
+              f'one process / processes = {single[1] / procs[1]:.2f}')
         median, p99, n = latency(args.domain_id + 1, tmp, 10.0)
         print('\n== real-time mode: odom -> tail/command latency (separate processes) ==')
         print(f'median {median:.2f} ms, p99 {p99:.2f} ms over {n} ticks (target p99 < 2 ms)')

@@ -157,7 +157,9 @@ def cmd_mission(args: argparse.Namespace) -> int:
         outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
         {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'single_process'
          if args.single_process else 'processes', 'failure': outcome.failure,
-         'node_exit_codes': outcome.exit_codes}, args.command_line)
+         'node_exit_codes': outcome.exit_codes,
+         'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
+        args.command_line)
     print_summary(path.stem, summary, wall, out)
     if outcome.failure:
         print(f'robosalmon mission: FAILED: {outcome.failure}', file=sys.stderr)

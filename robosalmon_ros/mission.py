@@ -7,6 +7,7 @@ own node, starts the plant (``sim/start``), assembles one row per tick from the 
 SIGINT when the mission completes or times out, and writes the same outputs as ``robosalmon sim``.
 """
 
+import gc
 import math
 import os
 import signal
@@ -16,7 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import cast
 
 import numpy as np
 import rclpy
@@ -26,30 +27,30 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.client import Client
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
 from robosalmon_ros.core import frames
+from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.core.gait import limit_command
 from robosalmon_ros.core.runner import COLUMNS, MISSION_TAIL_S, RunResult, tail_limits
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.graph import NODES, node_parameters, write_params_file
 from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
     WAYPOINTS_QOS,
     ns_stamp,
-    raw_stamp_ns,
     steady_clock,
     tick_ns,
-    tick_of,
 )
 
 REPO = Path(__file__).resolve().parent.parent
-PIECES = ('odom', 'state', 'command', 'setpoint', 'reference', 'status', 'current')
+# one message of each per tick makes a row; the servo setpoint comes from tail/state (the plant
+# reports the setpoint it applied), which saves the graph a delivery per tick
+PIECES = ('odom', 'state', 'command', 'reference', 'status', 'current')
 ProgressCallback = Callable[[float, float, int, int], None]
 
 
@@ -114,20 +115,15 @@ class MissionMonitor(Node):
         subs = (
             (Odometry, 'odom', 'odom'), (TailState, 'tail/state', 'state'),
             (TailCommand, 'tail/command', 'command'),
-            (JointState, 'tail/servo_setpoint', 'setpoint'),
             (HeadingReference, 'guidance/heading_reference', 'reference'),
             (GuidanceStatus, 'guidance/status', 'status'),
             (TwistStamped, 'env/current', 'current'),
         )
-        self.types = {key: msg_type for msg_type, topic, key in subs}
         for msg_type, topic, key in subs:
-            if key == 'status':
-                self.create_subscription(msg_type, topic, self.on_status, STREAM_QOS)
-            else:
-                # raw: stored as bytes and decoded after the run, so collecting costs the
-                # graph almost nothing
-                self.create_subscription(msg_type, topic, self.collector(key), STREAM_QOS,
-                                         raw=True)
+            # raw: stored as bytes and decoded after the run, so collecting costs the graph
+            # almost nothing
+            callback = self.on_status if key == 'status' else self.collector(key)
+            self.create_subscription(msg_type, topic, callback, STREAM_QOS, raw=True)
         self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 100)
         self.watch = self.create_timer(0.2, self.check_silence, clock=steady_clock())
         self.child_check: Callable[[], str | None] | None = None
@@ -139,7 +135,7 @@ class MissionMonitor(Node):
     # and every stream this node records
     LINKS = (
         ('odom', 1, 4), ('tail/state', 1, 1), ('tail/command', 1, 2),
-        ('tail/servo_setpoint', 1, 2), ('guidance/heading_reference', 1, 2),
+        ('tail/servo_setpoint', 1, 1), ('guidance/heading_reference', 1, 2),
         ('guidance/status', 1, 1), ('env/current', 1, 2),
     )
 
@@ -156,7 +152,8 @@ class MissionMonitor(Node):
         if self.has_mission:
             self.path_pub.publish(m.path_from_waypoints(self.sc.waypoints, ns_stamp(0)))
 
-    def on_status(self, status: GuidanceStatus) -> None:
+    def on_status(self, data: bytes) -> None:
+        status = wire.decode_guidance_status(data)
         if status.message.startswith('queued'):
             self.queued = True
             return
@@ -164,11 +161,11 @@ class MissionMonitor(Node):
             self.out.failure = f'guidance rejected the mission: {status.message}'
             self.out.done = True
             return
-        self.store('status', tick_of(status.header.stamp, self.tick_len_ns), status)
+        self.store('status', round(status.stamp_ns / self.tick_len_ns), status)
 
     def collector(self, key: str) -> Callable[[bytes], None]:
         def store_raw(data: bytes) -> None:
-            self.store(key, round(raw_stamp_ns(data) / self.tick_len_ns), data)
+            self.store(key, round(wire.stamp_of(data) / self.tick_len_ns), data)
         return store_raw
 
     def store(self, key: str, k: int, item: object) -> None:
@@ -187,7 +184,7 @@ class MissionMonitor(Node):
             self.out.raw_rows.append((k, got))
             self.last_row_wall = time.monotonic()
             self.next_tick += 1
-            status = cast(GuidanceStatus, got['status'])
+            status = cast(wire.GuidanceStatusWire, got['status'])
             if (self.has_mission and self.out.completed_tick is None
                     and status.state == GuidanceStatus.STATE_COMPLETED):
                 self.out.completed_tick = k
@@ -205,22 +202,20 @@ class MissionMonitor(Node):
 
     def row(self, k: int, got: dict[str, object]) -> np.ndarray:
         """One trajectory.csv row (the COLUMNS of robosalmon sim) from the messages of tick k."""
-        def decode(key: str) -> Any:
-            return deserialize_message(got[key], self.types[key])  # type: ignore[arg-type]
+        def raw(key: str) -> bytes:
+            return cast(bytes, got[key])
 
-        meas = m.measurement_from_odometry(decode('odom'))
-        state: TailState = decode('state')
-        cmd: TailCommand = decode('command')
-        setpoint, _ = m.servo_from_joint_state(decode('setpoint'))
-        ref: HeadingReference = decode('reference')
-        status = cast(GuidanceStatus, got['status'])
-        current = m.current_from_message(decode('current'))
+        meas = m.measurement_from_odometry(wire.decode_odometry(raw('odom')))
+        state = m.tail_state_reading(wire.decode_tail_state(raw('state')))
+        cmd = wire.decode_tail_command(raw('command')).values
+        ref = wire.decode_heading_reference(raw('reference')).values
+        status = cast(wire.GuidanceStatusWire, got['status'])
+        current = m.current_from_twist(wire.decode_twist_stamped(raw('current')))
         try:
-            applied = limit_command(self.limits, CoreCommand(
-                cmd.frequency_hz, cmd.amplitude_rad, cmd.offset_rad)).offset_rad
-        except Exception:
+            applied = limit_command(self.limits, CoreCommand(*cmd)).offset_rad
+        except RoboSalmonError:
             applied = math.nan
-        yaw_ref = frames.enu_yaw_to_ned_yaw(ref.yaw_rad) if self.closed_loop else math.nan
+        yaw_ref = frames.enu_yaw_to_ned_yaw(ref[0]) if self.closed_loop else math.nan
         cross = status.cross_track_m if self.has_mission else math.nan
         index = float(status.active_index) if self.has_mission else math.nan
         values = {
@@ -228,7 +223,7 @@ class MissionMonitor(Node):
             'down_m': meas.down_m, 'roll_rad': meas.roll_rad, 'pitch_rad': meas.pitch_rad,
             'yaw_rad': meas.yaw_rad, 'u_m_s': meas.u_m_s, 'v_m_s': meas.v_m_s,
             'w_m_s': meas.w_m_s, 'p_rad_s': meas.p_rad_s, 'q_rad_s': meas.q_rad_s,
-            'r_rad_s': meas.r_rad_s, 'servo_cmd_rad': setpoint,
+            'r_rad_s': meas.r_rad_s, 'servo_cmd_rad': state.servo_setpoint_rad,
             'servo_rad': state.servo_angle_rad, 'servo_current_a': state.servo_current_a,
             'tail_offset_rad': applied, 'fin_tip_y_m': -state.fin_tip_y_m,
             'fin_angle_rad': -state.fin_angle_rad, 'thrust_n': state.thrust_n,
@@ -268,9 +263,14 @@ class MissionMonitor(Node):
 
 @dataclass(frozen=True)
 class MissionOutcome:
+    """The collected run, how it ended, and wall seconds per phase: ``startup_s`` (nodes up and
+    matched), ``run_s`` (tick 0 to the last tick collected), ``shutdown_s``, ``collect_s``
+    (decoding the recorded messages into rows)."""
+
     result: RunResult
     failure: str | None
     exit_codes: dict[str, int | None]
+    timing_s: dict[str, float] = field(default_factory=dict)
 
 
 def _spin_until(executor: rclpy.executors.Executor, predicate: Callable[[], bool],
@@ -305,6 +305,7 @@ def run_mission(
     rclpy.init(args=['robosalmon_mission', *ros_args], context=context)
     executor = make_executor_for(context)
     monitor = None
+    marks = {'begin': time.monotonic()}
     try:
         monitor = MissionMonitor(scenario, progress, silence_timeout_s, context)
         executor.add_node(monitor)
@@ -328,6 +329,7 @@ def run_mission(
 
             monitor.child_check = child_problem
         monitor.publish_waypoints()
+        gc.freeze()  # as in spin_nodes
         ready = _spin_until(
             executor, lambda: monitor.out.done or (
                 monitor.start_client.service_is_ready() and monitor.queued
@@ -336,12 +338,14 @@ def run_mission(
             monitor.out.failure = ('the graph did not come up within '
                                    f'{startup_timeout_s:.0f} s (sim/start or the guidance node)')
         elif not monitor.out.done:
+            marks['start'] = time.monotonic()
             future = monitor.start_client.call_async(Trigger.Request())
             monitor.started = True
             monitor.last_row_wall = time.monotonic()
             _spin_until(executor, lambda: future.done() or monitor.out.done, 30.0)
             _spin_until(executor, lambda: monitor.out.done, 1e9)
     finally:
+        marks['end'] = time.monotonic()
         codes = stop_children(children)
         executor.shutdown()
         for node in nodes:
@@ -349,8 +353,14 @@ def run_mission(
         if monitor is not None:
             monitor.destroy_node()
         rclpy.try_shutdown(context=context)
+    marks['stopped'] = time.monotonic()
     collected = monitor.out if monitor is not None else Collected(failure='no monitor')
     rows = [monitor.row(k, got) for k, got in collected.raw_rows] if monitor else []
+    marks['collected'] = time.monotonic()
+    start = marks.get('start', marks['end'])
+    timing_s = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,
+                'shutdown_s': marks['stopped'] - marks['end'],
+                'collect_s': marks['collected'] - marks['stopped']}
     table = np.array(rows) if rows else np.zeros((0, len(COLUMNS)))
     done_tick = collected.completed_tick
     reached = 0
@@ -370,7 +380,7 @@ def run_mission(
     if failure is None and bad_exit:
         failure = 'nodes did not exit cleanly: ' + ', '.join(
             f'{k}={v}' for k, v in bad_exit.items())
-    return MissionOutcome(result=result, failure=failure, exit_codes=codes)
+    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s)
 
 
 def make_executor_for(context: rclpy.Context) -> rclpy.executors.Executor:

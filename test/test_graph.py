@@ -15,12 +15,14 @@ from graph_helpers import NODES, REPO, ros_env, ros_node, spin_until, start_node
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.action import ActionClient
+from rclpy.serialization import serialize_message
 
 from robosalmon_msgs.action import FollowWaypoints
 from robosalmon_msgs.msg import GuidanceStatus, TailCommand
 from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 from robosalmon_ros.nodes.messages import measurement_from_odometry, path_from_waypoints
+from robosalmon_ros.nodes.wire import decode_odometry
 from robosalmon_ros.param_client import set_remote_parameter
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
@@ -84,7 +86,7 @@ def test_mission_from_installed_executables_with_bad_input_and_switching(graph) 
         assert final.law == 'lookahead'
         offsets = np.array([c.offset_rad for c in commands[n_cmd - 5:]])
         assert np.max(np.abs(np.diff(offsets))) < math.radians(3.0)  # no jump at the switch
-        meas = measurement_from_odometry(odoms[-1])
+        meas = measurement_from_odometry(decode_odometry(serialize_message(odoms[-1])))
         assert math.hypot(meas.north_m - 8.0, meas.east_m - 6.0) < 3.0
         stamps = [o.header.stamp.sec * 1e9 + o.header.stamp.nanosec for o in odoms]
         assert np.all(np.diff(stamps) == 20_000_000)  # lock-step: every tick, in order
@@ -197,3 +199,34 @@ def test_real_time_mode_runs_on_the_wall_clock(tmp_path: Path) -> None:
     finally:
         codes = stop(procs)
     assert codes == dict.fromkeys(NODES, 0), codes
+
+
+def test_two_missions_at_once_in_separate_domains(tmp_path: Path) -> None:
+    """Two graphs with the same topic names and /clock, side by side in two domains: each run
+    completes and matches its own pure-core run, so nothing crossed between them."""
+    base = int(domain())
+    missions = {
+        'north': ('waypoints: [{north_m: 8.0, east_m: 0.0}, {north_m: 8.0, east_m: 6.0}]\n'
+                  'controller: {type: pid}\n', base + 20),
+        'south': ('waypoints: [{north_m: 6.0, east_m: 0.0}, {north_m: 6.0, east_m: -6.0}]\n'
+                  'controller: {type: smc}\n', base + 30),
+    }
+    procs = {}
+    for name, (text, domain_id) in missions.items():
+        path = tmp_path / f'{name}.yaml'
+        path.write_text('duration_s: 80.0\n' + text)
+        sim = run_cli('sim', str(path), '--out', str(tmp_path / f'{name}_sim'))
+        assert sim.returncode == 0, sim.stderr
+        procs[name] = subprocess.Popen(
+            [str(ROBOSALMON), 'mission', str(path), '--out', str(tmp_path / name),
+             '--domain-id', str(domain_id)], env=ros_env(tmp_path), stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=600.0)
+        assert proc.returncode == 0, f'{name}: {stdout}{stderr}'
+        graph = read_csv(tmp_path / name / 'trajectory.csv')
+        core = read_csv(tmp_path / f'{name}_sim' / 'trajectory.csv')
+        assert graph.shape == core.shape
+        assert np.nanmax(np.abs(graph[:, 1:3] - core[:, 1:3])) < 1e-3
+    ends = {name: read_csv(tmp_path / name / 'trajectory.csv')[-1, 1:3] for name in missions}
+    assert ends['north'][1] > 4.0 and ends['south'][1] < -4.0  # each flew its own mission

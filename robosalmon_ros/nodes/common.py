@@ -3,14 +3,14 @@
 Kept free of physics: the nodes only translate between messages and the core.
 """
 
+import gc
 import math
 import signal
-import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -47,6 +47,7 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
 )
 STEADY = ClockType.STEADY_TIME
+T = TypeVar('T')
 NS_PER_S = 1_000_000_000
 
 
@@ -66,13 +67,6 @@ def stamp_ns(stamp: Time) -> int:
 
 def ns_stamp(ns: int) -> Time:
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
-
-
-def raw_stamp_ns(data: bytes) -> int:
-    """header.stamp of a serialized (CDR, little-endian) message whose first field is a Header:
-    the 4-byte encapsulation, then int32 sec and uint32 nanosec."""
-    sec, nanosec = struct.unpack_from('<iI', data, 4)
-    return int(sec) * NS_PER_S + int(nanosec)
 
 
 def tick_of(stamp: Time, tick_length_ns: int) -> int:
@@ -188,7 +182,7 @@ class Diagnostics:
         self.hardware_id = hardware_id
         self.level = DiagnosticStatus.OK
         self.message = 'starting'
-        self.values: dict[str, str] = {}
+        self.values: dict[str, object] = {}
         self.pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.timer = node.create_timer(1.0, self.publish, clock=steady_clock())
 
@@ -199,18 +193,32 @@ class Diagnostics:
             self.node.get_logger().warning(f'{self.LEVELS.get(level_byte, "?")}: {message}')
         self.level = level_byte
         self.message = message
-        self.values.update({k: str(v) for k, v in values.items()})
+        self.values.update(values)
         if changed:
             self.publish()
 
     def update(self, **values: object) -> None:
-        self.values.update({k: str(v) for k, v in values.items()})
+        """Values for the next report (formatted when published: cheap to call every tick)."""
+        self.values.update(values)
+
+    def decoded(self, decode: Callable[[bytes], T], data: bytes, what: str) -> T | None:
+        """``decode(data)``, or None with a WARN naming ``what`` when the bytes are malformed
+        or the frames wrong (the caller keeps its last safe state)."""
+        try:
+            return decode(data)
+        except RoboSalmonError as exc:
+            self.set(1, f'ignored {what}: {exc}')
+            return None
+
+    @staticmethod
+    def text(value: object) -> str:
+        return f'{value:.6g}' if isinstance(value, float) else str(value)
 
     def publish(self) -> None:
         status = DiagnosticStatus(
             level=self.level, name=self.name, message=self.message,
             hardware_id=self.hardware_id,
-            values=[KeyValue(key=k, value=v) for k, v in self.values.items()],
+            values=[KeyValue(key=k, value=self.text(v)) for k, v in self.values.items()],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
@@ -252,6 +260,8 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     flag.install()
     for node in nodes:
         executor.add_node(node)
+    # everything built so far lives as long as the node: keep it out of the collector's scans
+    gc.freeze()
     try:
         while not flag.stop and rclpy.ok(context=context):
             executor.spin_once(timeout_sec=0.1)

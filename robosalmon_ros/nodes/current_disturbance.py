@@ -7,7 +7,6 @@ Real time: a wall-clock timer at the tick rate. TwistStamped in ``map`` (ENU), l
 
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -22,14 +21,13 @@ from robosalmon_ros.core.current import (
 )
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
     Diagnostics,
     Param,
     ParamTable,
     StartupError,
-    ns_stamp,
-    raw_stamp_ns,
     run_node,
     steady_clock,
     tick_ns,
@@ -82,22 +80,24 @@ class CurrentDisturbance(Node):
             self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
 
     def on_odom(self, data: bytes) -> None:
-        stamp = raw_stamp_ns(data)
+        stamp = self.diag.decoded(wire.stamp_of, data, 'odom')
+        if stamp is None:
+            return
         k = round(stamp / self.tick_len_ns)
         if k < self.state.index:
             self.diag.set(1, f'odom of tick {k} arrived after tick {self.state.index}: ignored')
             return
         while self.state.index < k:
             self.state = current_advance(self.params, self.state, self.dt)
-        self.publish(ns_stamp(stamp))
+        self.publish(stamp)
 
     def realtime_tick(self) -> None:
-        self.publish(self.get_clock().now().to_msg())
+        self.publish(self.get_clock().now().nanoseconds)
         self.state = current_advance(self.params, self.state, self.dt)
 
-    def publish(self, stamp: Time) -> None:
-        self.pub.publish(m.current_message(current_ned(self.params, self.state), stamp))
-        self.diag.update(speed_m_s=f'{self.state.speed_m_s:.4f}', tick=self.state.index)
+    def publish(self, stamp_ns: int) -> None:
+        self.pub.publish(m.current_bytes(current_ned(self.params, self.state), stamp_ns))
+        self.diag.update(speed_m_s=self.state.speed_m_s, tick=self.state.index)
 
 
 def main(args: list[str] | None = None) -> int:

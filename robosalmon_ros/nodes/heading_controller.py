@@ -30,16 +30,16 @@ from robosalmon_ros.core.control import (
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
     Diagnostics,
     Param,
     ParamTable,
     StartupError,
+    ns_stamp,
     run_node,
-    stamp_ns,
     tick_ns,
-    tick_of,
 )
 
 PARAMS = (
@@ -87,16 +87,17 @@ class HeadingController(Node):
         self.tick_len_ns = tick_ns(self.table.value('tick_hz'))
         self.lockstep = bool(self.table.value('lockstep'))
         self.state = ControllerState()
-        self.odoms: dict[int, Odometry] = {}
-        self.refs: dict[int, HeadingReference] = {}
-        self.latest_ref: HeadingReference | None = None
+        self.odoms: dict[int, tuple[int, m.Measurement]] = {}
+        self.refs: dict[int, wire.Stamped] = {}
+        self.latest_ref: wire.Stamped | None = None
         self.last_offset = 0.0
         self.pub = self.create_publisher(TailCommand, 'tail/command', STREAM_QOS)
         self.state_pub = self.create_publisher(
             ControllerStateMsg, 'controller/state', STREAM_QOS)
-        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS)
-        self.create_subscription(
-            HeadingReference, 'guidance/heading_reference', self.on_reference, STREAM_QOS)
+        # the tick's messages travel serialized (see nodes/wire.py)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
+        self.create_subscription(HeadingReference, 'guidance/heading_reference',
+                                 self.on_reference, STREAM_QOS, raw=True)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for odom', controller=self.config.controller)
 
@@ -146,18 +147,24 @@ class HeadingController(Node):
         return None
 
     # ---- inputs ---------------------------------------------------------------------------------
-    def on_odom(self, msg: Odometry) -> None:
-        if not self.lockstep:
-            self.compute(msg, self.latest_ref)
+    def on_odom(self, data: bytes) -> None:
+        odom = self.diag.decoded(m.measurement_from_bytes, data, 'odom')
+        if odom is None:
             return
-        k = tick_of(msg.header.stamp, self.tick_len_ns)
-        self.odoms[k] = msg
+        if not self.lockstep:
+            self.compute(odom, self.latest_ref)
+            return
+        k = round(odom[0] / self.tick_len_ns)
+        self.odoms[k] = odom
         self.try_compute(k)
 
-    def on_reference(self, msg: HeadingReference) -> None:
+    def on_reference(self, data: bytes) -> None:
+        msg = self.diag.decoded(wire.decode_heading_reference, data, 'the heading reference')
+        if msg is None:
+            return
         self.latest_ref = msg
         if self.lockstep:
-            k = tick_of(msg.header.stamp, self.tick_len_ns)
+            k = round(msg.stamp_ns / self.tick_len_ns)
             self.refs[k] = msg
             self.try_compute(k)
 
@@ -177,12 +184,13 @@ class HeadingController(Node):
         self.compute(odom, ref)
 
     # ---- the step -------------------------------------------------------------------------------
-    def compute(self, odom: Odometry, ref: HeadingReference | None) -> None:
+    def compute(self, odom: tuple[int, m.Measurement], ref: wire.Stamped | None) -> None:
+        """The tail command answering ``odom`` (stamp ns, measurement)."""
         if self.pending is not None:
             self.config, self.pending = self.pending, None
             self.diag.update(controller=self.config.controller)
-        meas = m.measurement_from_odometry(odom)
-        t_s = stamp_ns(odom.header.stamp) * 1e-9
+        odom_stamp, meas = odom
+        t_s = odom_stamp * 1e-9
         cfg = self.config
         offset = self.last_offset
         out = None
@@ -191,11 +199,11 @@ class HeadingController(Node):
         elif ref is None:
             self.diag.set(1, 'no heading reference yet; holding the last offset')
         else:
-            yaw_ref = frames.enu_yaw_to_ned_yaw(ref.yaw_rad)
+            yaw_ref = frames.enu_yaw_to_ned_yaw(ref.values[0])
             try:
                 self.state, out = heading_control_step(
                     cfg, self.state, meas.yaw_rad, meas.r_rad_s, meas.v_m_s, yaw_ref,
-                    -ref.yaw_rate_rad_s, self.dt)
+                    -ref.values[1], self.dt)
                 offset = out.offset_rad
                 if self.diag.message != 'running':
                     self.diag.set(0, 'running')
@@ -203,14 +211,12 @@ class HeadingController(Node):
                 self.diag.set(1, f'bad input, holding the last offset: {exc}')
         self.last_offset = offset
         frequency, amplitude = self.gait
-        cmd = TailCommand(frequency_hz=frequency, amplitude_rad=amplitude, offset_rad=offset)
         # stamped with the odom it answers, in real time too (the latency is measurable)
-        cmd.header.stamp = odom.header.stamp
-        self.pub.publish(cmd)
+        self.pub.publish(wire.encode_tail_command(odom_stamp, frequency, amplitude, offset))
         if self.state_pub.get_subscription_count() == 0:
             return
         state = ControllerStateMsg(controller=cfg.controller, offset_rad=offset)
-        state.header.stamp = cmd.header.stamp
+        state.header.stamp = ns_stamp(odom_stamp)
         if out is not None:
             state.heading_error_rad = out.error_rad
             state.integrator = out.integrator

@@ -34,6 +34,7 @@ from robosalmon_ros.core.guidance import (
 )
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
     WAYPOINTS_QOS,
@@ -42,7 +43,6 @@ from robosalmon_ros.nodes.common import (
     ParamTable,
     StartupError,
     run_node,
-    stamp_ns,
 )
 
 PARAMS = (
@@ -82,7 +82,8 @@ class LosGuidance(Node):
         self.ref_pub = self.create_publisher(
             HeadingReference, 'guidance/heading_reference', STREAM_QOS)
         self.status_pub = self.create_publisher(GuidanceStatus, 'guidance/status', STREAM_QOS)
-        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS)
+        # the tick's messages travel serialized (see nodes/wire.py)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
         self.create_subscription(Path, 'waypoints', self.on_path, WAYPOINTS_QOS)
         self.action = ActionServer(
             self, FollowWaypoints, 'follow_waypoints', execute_callback=self.execute,
@@ -136,16 +137,15 @@ class LosGuidance(Node):
         self.pending_clear = False
         self.get_logger().info(f'{source}: new mission of {len(waypoints)} waypoints')
         # tells a waiting mission command that the path is here before tick 0
-        queued = self.status(self.state_code(), message=f'queued {len(waypoints)} waypoints')
-        queued.header.stamp = self.get_clock().now().to_msg()
-        self.status_pub.publish(queued)
+        self.publish_status(self.status(
+            self.state_code(), message=f'queued {len(waypoints)} waypoints',
+            stamp_ns=self.get_clock().now().nanoseconds))
         return None
 
     def reject(self, reason: str, source: str) -> None:
         self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')
         self.diag.set(1, f'rejected {source}: {reason}')
-        status = self.status(GuidanceStatus.STATE_REJECTED, message=reason)
-        self.status_pub.publish(status)
+        self.publish_status(self.status(int(GuidanceStatus.STATE_REJECTED), message=reason))
 
     def on_path(self, msg: Path) -> None:
         try:
@@ -205,25 +205,26 @@ class LosGuidance(Node):
         done.set_result(result)
 
     # ---- the tick -------------------------------------------------------------------------------
-    def on_odom(self, msg: Odometry) -> None:
-        meas = m.measurement_from_odometry(msg)
-        t_s = stamp_ns(msg.header.stamp) * 1e-9
+    def on_odom(self, data: bytes) -> None:
+        decoded = self.diag.decoded(m.measurement_from_bytes, data, 'odom')
+        if decoded is None:
+            return
+        odom_stamp, measured = decoded
+        t_s = odom_stamp * 1e-9
         if self.pending_params is not None:
             self.params, self.pending_params = self.pending_params, None
-        if not meas.finite():
+        meas = measured if measured.finite() else None
+        if meas is None:
             self.diag.set(1, 'odom is not finite: holding the last reference')
-        else:
+        if meas is not None:
             self.last_yaw = meas.yaw_rad
             self.update_mission(meas, t_s)
         yaw_ref, rate_ref, status = self.reference(meas, t_s)
-        stamp = msg.header.stamp if self.lockstep else self.get_clock().now().to_msg()
-        ref = HeadingReference(yaw_rad=frames.ned_yaw_to_enu_yaw(yaw_ref),
-                               yaw_rate_rad_s=-rate_ref)
-        ref.header.stamp = stamp
-        ref.header.frame_id = m.WORLD_FRAME
-        self.ref_pub.publish(ref)
-        status.header.stamp = stamp
-        self.status_pub.publish(status)
+        stamp = odom_stamp if self.lockstep else self.get_clock().now().nanoseconds
+        self.ref_pub.publish(wire.encode_heading_reference(
+            stamp, frames.ned_yaw_to_enu_yaw(yaw_ref), -rate_ref, m.WORLD_FRAME))
+        status = status._replace(stamp_ns=stamp)
+        self.publish_status(status)
         if self.goal is not None:
             self.goal_tick(status)
 
@@ -241,13 +242,16 @@ class LosGuidance(Node):
             self.pending_path = None
             self.diag.set(0, 'mission active', waypoints=len(self.mission.waypoints))
 
-    def reference(self, meas: m.Measurement, t_s: float) -> tuple[float, float, GuidanceStatus]:
+    def reference(self, meas: m.Measurement | None, t_s: float
+                  ) -> tuple[float, float, wire.GuidanceStatusWire]:
+        """(NED yaw reference, rad; yaw-rate reference, rad/s; status) of this tick; without a
+        usable measurement, the last reference."""
         hold = self.hold_yaw if self.hold_yaw is not None else 0.0
-        if self.mission is None or not meas.finite():
+        if self.mission is None or meas is None:
             if self.mission is not None:
                 return self.mission.last_yaw_ref_rad, 0.0, self.status(self.state_code())
             yaw = schedule_value(self.steps, t_s, hold)
-            return yaw, 0.0, self.status(GuidanceStatus.STATE_IDLE)
+            return yaw, 0.0, self.status(int(GuidanceStatus.STATE_IDLE))
         was_active = self.mission.mission_state == STATE_ACTIVE
         self.mission, out = guidance_step(
             self.params, self.mission, meas.north_m, meas.east_m, t_s, self.dt,
@@ -266,16 +270,22 @@ class LosGuidance(Node):
         return int(GuidanceStatus.STATE_ACTIVE)
 
     def status(self, state: int, distance: float = 0.0, cross_track: float = 0.0,
-               message: str = '') -> GuidanceStatus:
+               message: str = '', stamp_ns: int = 0) -> wire.GuidanceStatusWire:
         mission = self.mission
-        return GuidanceStatus(
-            state=state, law=self.params.law,
-            active_index=mission.active_index if mission else 0,
-            waypoint_count=len(mission.waypoints) if mission else 0,
-            distance_m=float(distance), cross_track_m=float(cross_track), message=message,
+        return wire.GuidanceStatusWire(
+            stamp_ns, '', state, self.params.law,
+            mission.active_index if mission else 0,
+            len(mission.waypoints) if mission else 0,
+            float(distance), float(cross_track), message,
         )
 
-    def goal_tick(self, status: GuidanceStatus) -> None:
+    def publish_status(self, status: wire.GuidanceStatusWire) -> None:
+        self.status_pub.publish(wire.encode_guidance_status(
+            status.stamp_ns, status.state, status.law, status.active_index,
+            status.waypoint_count, status.distance_m, status.cross_track_m, status.message,
+            status.frame_id))
+
+    def goal_tick(self, status: wire.GuidanceStatusWire) -> None:
         goal = self.goal
         if goal is None:
             return

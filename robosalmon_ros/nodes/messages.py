@@ -5,18 +5,18 @@ Every frame conversion goes through :mod:`robosalmon_ros.core.frames`.
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import TwistStamped, WrenchStamped
-from nav_msgs.msg import Odometry, Path
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Path
 from numpy.typing import NDArray
-from sensor_msgs.msg import JointState
 
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import GuidanceError
 from robosalmon_ros.core.guidance import Waypoint
+from robosalmon_ros.nodes import wire
 
 if TYPE_CHECKING:
     from robosalmon_ros.core.plant import PlantOutputs
@@ -49,36 +49,38 @@ class Measurement:
         return all(math.isfinite(v) for v in self.__dict__.values())
 
 
-def odometry_from_state(x: NDArray[np.float64], stamp: Time) -> Odometry:
-    """Odometry (map/ENU, twist in base_link/FLU) from a kernel state vector (NED/FRD)."""
-    msg = Odometry()
-    msg.header.stamp = stamp
-    msg.header.frame_id = WORLD_FRAME
-    msg.child_frame_id = BODY_FRAME
-    pos = msg.pose.pose.position
-    pos.x, pos.y, pos.z = frames.ned_to_enu_position(float(x[0]), float(x[1]), float(x[2]))
+def odometry_bytes(x: NDArray[np.float64], stamp_ns: int) -> bytes:
+    """Serialized Odometry (map/ENU, twist in base_link/FLU) from a kernel state (NED/FRD)."""
+    position = frames.ned_to_enu_position(float(x[0]), float(x[1]), float(x[2]))
     q = frames.ned_euler_to_enu_quaternion(float(x[3]), float(x[4]), float(x[5]))
-    ori = msg.pose.pose.orientation
-    ori.x, ori.y, ori.z, ori.w = q
-    lin = msg.twist.twist.linear
-    lin.x, lin.y, lin.z = frames.frd_to_flu_vector(float(x[6]), float(x[7]), float(x[8]))
-    ang = msg.twist.twist.angular
-    ang.x, ang.y, ang.z = frames.frd_to_flu_vector(float(x[9]), float(x[10]), float(x[11]))
-    return msg
+    linear = frames.frd_to_flu_vector(float(x[6]), float(x[7]), float(x[8]))
+    angular = frames.frd_to_flu_vector(float(x[9]), float(x[10]), float(x[11]))
+    return wire.encode_odometry(stamp_ns, WORLD_FRAME, BODY_FRAME, (*position, *q),
+                                (*linear, *angular))
 
 
-def measurement_from_odometry(msg: Odometry) -> Measurement:
-    """NED/FRD measurement from Odometry; the ground velocity from body velocity and attitude."""
-    p = msg.pose.pose.position
-    north, east, down = frames.enu_to_ned_position(p.x, p.y, p.z)
-    o = msg.pose.pose.orientation
-    roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(o.x, o.y, o.z, o.w)
-    lin = msg.twist.twist.linear
-    ang = msg.twist.twist.angular
-    u, v, w = frames.flu_to_frd_vector(lin.x, lin.y, lin.z)
-    pr, qr, rr = frames.flu_to_frd_vector(ang.x, ang.y, ang.z)
+def measurement_from_odometry(odom: wire.Odometry) -> Measurement:
+    """NED/FRD measurement from Odometry; the ground velocity from body velocity and attitude.
+
+    Raises:
+        WireError: the frames are not ``map`` and ``base_link``.
+    """
+    if odom.frame_id != WORLD_FRAME or odom.child_frame_id != BODY_FRAME:
+        raise wire.WireError(f'odom frames are {odom.frame_id!r} -> {odom.child_frame_id!r}, '
+                             f'expected {WORLD_FRAME!r} -> {BODY_FRAME!r}')
+    north, east, down = frames.enu_to_ned_position(*odom.position)
+    roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(*odom.orientation)
+    u, v, w = frames.flu_to_frd_vector(*odom.linear)
+    pr, qr, rr = frames.flu_to_frd_vector(*odom.angular)
     n_dot, e_dot, _ = frames.body_to_ned_velocity(roll, pitch, yaw, u, v, w)
     return Measurement(north, east, down, roll, pitch, yaw, u, v, w, pr, qr, rr, n_dot, e_dot)
+
+
+def measurement_from_bytes(data: bytes) -> tuple[int, Measurement]:
+    """(stamp ns, measurement) of a serialized ``odom``; WireError when malformed or in the
+    wrong frames."""
+    odom = wire.decode_odometry(data)
+    return odom.stamp_ns, measurement_from_odometry(odom)
 
 
 def waypoints_from_path(msg: Path) -> tuple[Waypoint, ...]:
@@ -120,40 +122,88 @@ def path_from_waypoints(waypoints: tuple[Waypoint, ...], stamp: Time) -> Path:
     return msg
 
 
-def current_message(current_ned: NDArray[np.float64], stamp: Time) -> TwistStamped:
-    """env/current: the water velocity in ``map`` (ENU)."""
-    msg = TwistStamped()
-    msg.header.stamp = stamp
-    msg.header.frame_id = WORLD_FRAME
-    lin = msg.twist.linear
-    lin.x, lin.y, lin.z = frames.ned_to_enu_position(
+def current_bytes(current_ned: NDArray[np.float64], stamp_ns: int) -> bytes:
+    """Serialized env/current: the water velocity in ``map`` (ENU), TwistStamped."""
+    linear = frames.ned_to_enu_position(
         float(current_ned[0]), float(current_ned[1]), float(current_ned[2]))
-    return msg
+    return wire.encode_twist_stamped(stamp_ns, WORLD_FRAME, linear)
 
 
-def current_from_message(msg: TwistStamped) -> NDArray[np.float64]:
-    """NED water velocity from env/current."""
-    lin = msg.twist.linear
-    return np.array(frames.enu_to_ned_position(lin.x, lin.y, lin.z))
+def current_from_twist(twist: wire.Stamped) -> NDArray[np.float64]:
+    """NED water velocity from a decoded env/current.
+
+    Raises:
+        WireError: the frame is not ``map``.
+    """
+    if twist.frame_id != WORLD_FRAME:
+        raise wire.WireError(f'env/current frame is {twist.frame_id!r}, expected '
+                             f'{WORLD_FRAME!r}')
+    lin = twist.values
+    return np.array(frames.enu_to_ned_position(lin[0], lin[1], lin[2]))
 
 
-def joint_state(position_rad: float, velocity_rad_s: float, stamp: Time) -> JointState:
-    msg = JointState()
-    msg.header.stamp = stamp
-    msg.name = [SERVO_JOINT]
-    msg.position = [float(position_rad)]
-    msg.velocity = [float(velocity_rad_s)]
-    return msg
+def joint_state_bytes(position_rad: float, velocity_rad_s: float, stamp_ns: int) -> bytes:
+    """Serialized JointState of the ``tail_servo`` joint."""
+    return wire.encode_joint_state(stamp_ns, (SERVO_JOINT,), (float(position_rad),),
+                                   (float(velocity_rad_s),))
 
 
-def servo_from_joint_state(msg: JointState) -> tuple[float, float]:
-    """(angle, rate) of the ``tail_servo`` joint; ValueError when the joint is absent."""
+def servo_from_joint_state(msg: wire.JointStateWire) -> tuple[float, float]:
+    """(angle, rate) of the ``tail_servo`` joint; WireError when the joint is absent."""
     if SERVO_JOINT not in msg.name:
-        raise ValueError(f'joint {SERVO_JOINT!r} not in {list(msg.name)}')
-    i = list(msg.name).index(SERVO_JOINT)
+        raise wire.WireError(f'joint {SERVO_JOINT!r} not in {list(msg.name)}')
+    i = msg.name.index(SERVO_JOINT)
     angle = float(msg.position[i]) if i < len(msg.position) else math.nan
     rate = float(msg.velocity[i]) if i < len(msg.velocity) else 0.0
     return angle, rate
+
+
+def setpoint_from_bytes(data: bytes) -> tuple[int, float]:
+    """(stamp ns, servo angle rad) of a serialized ``tail/servo_setpoint``."""
+    msg = wire.decode_joint_state(data)
+    return msg.stamp_ns, servo_from_joint_state(msg)[0]
+
+
+def current_from_bytes(data: bytes) -> tuple[int, NDArray[np.float64]]:
+    """(stamp ns, NED water velocity m/s) of a serialized ``env/current``."""
+    msg = wire.decode_twist_stamped(data)
+    return msg.stamp_ns, current_from_twist(msg)
+
+
+def tail_state_bytes(x: NDArray[np.float64], out: 'PlantOutputs', setpoint_rad: float,
+                     stamp_ns: int) -> bytes:
+    """Serialized TailState: servo and joints in the tail's starboard-positive convention, fin
+    position, angle, forces and moments in base_link (FLU)."""
+    return wire.encode_tail_state(stamp_ns, BODY_FRAME, (
+        float(x[12]), float(x[13]), out.servo_current_a, out.servo_voltage_v,
+        float(setpoint_rad), *out.joint_angles_rad,
+        out.fin_tip_x_m, -out.fin_tip_y_m, -out.fin_angle_rad, out.thrust_n,
+        -out.lateral_force_n, -out.yaw_moment_n_m, float(x[15]),
+    ))
+
+
+class TailStateReading(NamedTuple):
+    """A decoded TailState, fields and conventions as on the wire (see TailState.msg)."""
+
+    servo_angle_rad: float
+    servo_rate_rad_s: float
+    servo_current_a: float
+    servo_voltage_v: float
+    servo_setpoint_rad: float
+    joint_angles_rad: tuple[float, ...]
+    fin_tip_x_m: float
+    fin_tip_y_m: float
+    fin_angle_rad: float
+    thrust_n: float
+    lateral_force_n: float
+    yaw_moment_n_m: float
+    servo_energy_j: float
+
+
+def tail_state_reading(msg: wire.Stamped) -> TailStateReading:
+    v = msg.values
+    return TailStateReading(v[0], v[1], v[2], v[3], v[4], tuple(v[5:15]), v[15], v[16], v[17],
+                            v[18], v[19], v[20], v[21])
 
 
 def wrench_message(out: 'PlantOutputs', stamp: Time) -> WrenchStamped:

@@ -13,7 +13,6 @@ import math
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -25,7 +24,6 @@ from robosalmon_msgs.msg import TailState
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.plant import (
-    PlantOutputs,
     build_plant_model,
     check_servo_step,
     initial_state,
@@ -46,7 +44,6 @@ from robosalmon_ros.nodes.common import (
     run_node,
     steady_clock,
     tick_ns,
-    tick_of,
     wall_seconds,
 )
 
@@ -106,6 +103,9 @@ class PlantSimulator(Node):
             p['initial.north_m'], p['initial.east_m'], math.radians(p['initial.yaw_deg']),
             p['initial.u_m_s'],
         )
+        # load the compiled kernels now, not inside tick 0 (a cache load takes ~0.3 s)
+        plant_outputs(self.model, self.state, 0.0, np.zeros(3))
+        plant_step(self.model, self.state, 0.0, np.zeros(3), self.tick_s, self.n_sub)
         self.tick_len_ns = tick_ns(p['tick_hz'])
         self.lockstep = bool(p['lockstep'])
         self.use_current = bool(p['use_current'])
@@ -123,9 +123,11 @@ class PlantSimulator(Node):
         self.state_pub = self.create_publisher(TailState, 'tail/state', STREAM_QOS)
         self.wrench_pub = self.create_publisher(WrenchStamped, 'tail/wrench', STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
-        self.create_subscription(JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS)
+        # the tick's messages travel serialized (see nodes/wire.py)
+        self.create_subscription(JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS,
+                                 raw=True)
         self.current_sub = self.create_subscription(
-            TwistStamped, 'env/current', self.on_current, STREAM_QOS)
+            TwistStamped, 'env/current', self.on_current, STREAM_QOS, raw=True)
         self.create_service(Trigger, 'sim/start', self.on_start)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for peers before tick 0', tick=0)
@@ -171,37 +173,39 @@ class PlantSimulator(Node):
         return response
 
     def publish_tick(self) -> None:
-        stamp = ns_stamp(self.k * self.tick_len_ns)
+        stamp = self.k * self.tick_len_ns
         if self.k % self.table.value('clock_every_ticks') == 0:
-            self.clock_pub.publish(Clock(clock=stamp))
-        self.odom_pub.publish(m.odometry_from_state(self.state.x, stamp))
+            self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
+        self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
         self.waiting_since = wall_seconds()
         self.try_advance()
 
-    def on_setpoint(self, msg: JointState) -> None:
-        try:
-            angle, _ = m.servo_from_joint_state(msg)
-        except ValueError as exc:
-            self.diag.set(1, f'ignored a setpoint: {exc}')
+    def on_setpoint(self, data: bytes) -> None:
+        decoded = self.diag.decoded(m.setpoint_from_bytes, data, 'tail/servo_setpoint')
+        if decoded is None:
             return
+        stamp, angle = decoded
         if not math.isfinite(angle):
             self.diag.set(1, 'ignored a non-finite setpoint; holding the last one')
             return
         self.latest_setpoint = angle
         if self.lockstep:
-            k = tick_of(msg.header.stamp, self.tick_len_ns)
+            k = round(stamp / self.tick_len_ns)
             if k >= self.k:
                 self.setpoints[k] = angle
                 self.try_advance()
 
-    def on_current(self, msg: TwistStamped) -> None:
-        current = m.current_from_message(msg)
+    def on_current(self, data: bytes) -> None:
+        decoded = self.diag.decoded(m.current_from_bytes, data, 'env/current')
+        if decoded is None:
+            return
+        stamp, current = decoded
         if not np.all(np.isfinite(current)):
             self.diag.set(1, 'ignored a non-finite current; holding the last one')
             return
         self.latest_current = current
         if self.lockstep:
-            k = tick_of(msg.header.stamp, self.tick_len_ns)
+            k = round(stamp / self.tick_len_ns)
             if k >= self.k:
                 self.currents[k] = current
                 self.try_advance()
@@ -211,45 +215,26 @@ class PlantSimulator(Node):
             return
         setpoint = self.setpoints.pop(self.k)
         current = self.currents.pop(self.k) if self.use_current else np.zeros(3)
-        self.step(setpoint, current, ns_stamp(self.k * self.tick_len_ns))
+        self.step(setpoint, current, self.k * self.tick_len_ns)
         if self.stalled:
             self.stalled = False
             self.diag.set(0, 'running again')
         self.publish_tick()
 
-    def step(self, setpoint: float, current: np.ndarray, stamp: Time) -> None:
+    def step(self, setpoint: float, current: np.ndarray, stamp: int) -> None:
+        """Publish tail/state (and tail/wrench) of the tick stamped ``stamp`` (ns), then
+        integrate to the next tick."""
         out = plant_outputs(self.model, self.state, setpoint, current)
-        self.state_pub.publish(self.tail_state(out, setpoint, stamp))
+        self.state_pub.publish(m.tail_state_bytes(self.state.x, out, setpoint, stamp))
         if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
-            self.wrench_pub.publish(m.wrench_message(out, stamp))
+            self.wrench_pub.publish(m.wrench_message(out, ns_stamp(stamp)))
         self.state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
                                 self.n_sub)
         self.k += 1
         if not np.all(np.isfinite(self.state.x)):
             self.diag.set(2, f'the state diverged at tick {self.k}')
             raise RoboSalmonError(f'plant state diverged at tick {self.k}')
-        self.diag.update(tick=self.k, sim_time_s=f'{self.k * self.tick_s:.2f}')
-
-    def tail_state(self, out: PlantOutputs, setpoint: float, stamp: Time) -> TailState:
-        msg = TailState()
-        msg.header.stamp = stamp
-        msg.header.frame_id = m.BODY_FRAME
-        x = self.state.x
-        msg.servo_angle_rad = float(x[12])
-        msg.servo_rate_rad_s = float(x[13])
-        msg.servo_current_a = out.servo_current_a
-        msg.servo_voltage_v = out.servo_voltage_v
-        msg.servo_setpoint_rad = float(setpoint)
-        msg.joint_angles_rad = list(out.joint_angles_rad)
-        # body-frame fin tip in FLU on the wire
-        msg.fin_tip_x_m = out.fin_tip_x_m
-        msg.fin_tip_y_m = -out.fin_tip_y_m
-        msg.fin_angle_rad = -out.fin_angle_rad
-        msg.thrust_n = out.thrust_n
-        msg.lateral_force_n = -out.lateral_force_n
-        msg.yaw_moment_n_m = -out.yaw_moment_n_m
-        msg.servo_energy_j = float(x[15])
-        return msg
+        self.diag.update(tick=self.k, sim_time_s=self.k * self.tick_s)
 
     def check_stall(self) -> None:
         if not self.started or self.stalled:
@@ -264,10 +249,10 @@ class PlantSimulator(Node):
     # ---- real time ------------------------------------------------------------------------------
     def realtime_tick(self) -> None:
         self.started = True
-        stamp = self.get_clock().now().to_msg()
-        self.odom_pub.publish(m.odometry_from_state(self.state.x, stamp))
+        stamp = self.get_clock().now().nanoseconds
+        self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
         self.step(self.latest_setpoint, self.latest_current, stamp)
-        self.clock_pub.publish(Clock(clock=stamp))
+        self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
 
 
 def main(args: list[str] | None = None) -> int:

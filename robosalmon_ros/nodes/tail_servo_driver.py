@@ -8,7 +8,6 @@ good one is kept) and reported on /diagnostics. Setpoints never leave +-max_angl
 import math
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -17,6 +16,7 @@ from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, limit_command, tail_beat_step
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
     Diagnostics,
@@ -49,7 +49,8 @@ class TailServoDriver(Node):
         self.state = TailBeatState()
         self.command = CoreCommand(0.0, 0.0, 0.0)
         self.pub = self.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
-        self.create_subscription(TailCommand, 'tail/command', self.on_command, STREAM_QOS)
+        self.create_subscription(TailCommand, 'tail/command', self.on_command, STREAM_QOS,
+                                 raw=True)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for tail/command')
         self.lockstep = bool(self.table.value('lockstep'))
@@ -74,29 +75,32 @@ class TailServoDriver(Node):
             return str(exc)
         return None
 
-    def on_command(self, msg: TailCommand) -> None:
-        command = CoreCommand(msg.frequency_hz, msg.amplitude_rad, msg.offset_rad)
+    def on_command(self, data: bytes) -> None:
+        msg = self.diag.decoded(wire.decode_tail_command, data, 'tail/command')
+        if msg is None:
+            return
+        command = CoreCommand(*msg.values)
         try:
             limit_command(self.limits, command)
         except ParameterError as exc:
             self.diag.set(1, f'ignored tail/command: {exc}; keeping the last one')
             if self.lockstep:  # the tick still needs its setpoint
-                self.emit(msg.header.stamp)
+                self.emit(msg.stamp_ns)
             return
         self.command = command
         if self.diag.message != 'running':
             self.diag.set(0, 'running')
         if self.lockstep:
-            self.emit(msg.header.stamp)
+            self.emit(msg.stamp_ns)
 
-    def emit(self, stamp: Time) -> None:
+    def emit(self, stamp_ns: int) -> None:
         last = self.state.last_setpoint_rad
         self.state, setpoint, _ = tail_beat_step(self.limits, self.state, self.command, self.dt)
-        self.pub.publish(m.joint_state(setpoint, (setpoint - last) / self.dt, stamp))
-        self.diag.update(setpoint_rad=f'{setpoint:.4f}')
+        self.pub.publish(m.joint_state_bytes(setpoint, (setpoint - last) / self.dt, stamp_ns))
+        self.diag.update(setpoint_rad=setpoint)
 
     def realtime_tick(self) -> None:
-        self.emit(self.get_clock().now().to_msg())
+        self.emit(self.get_clock().now().nanoseconds)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,314 @@
+"""CDR encoders and decoders for the messages of the lock-step tick.
+
+The tick's messages go over raw (serialized) publishers and subscriptions: building and converting
+rclpy message objects cost 10-70 us each (an Odometry, with its two covariance arrays, 70 us to
+receive), several times the rest of a tick. These functions write and read the same bytes as
+``rclpy.serialization`` (plain CDR, little-endian, as rmw_fastrtps sends it; the tests check them
+byte for byte) for the fixed layouts of our messages.
+
+CDR rules used here: a 4-byte encapsulation header (``00 01 00 00``: CDR, little-endian), then
+the fields in order, each aligned to its size counted from the end of that header; a string is a
+uint32 length (including the NUL), the bytes and a NUL; a sequence is a uint32 count and its
+elements; a fixed array has no count.
+
+Stamps are integer nanoseconds (``header.stamp``: int32 sec, uint32 nanosec).
+"""
+
+import math
+import struct
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+from robosalmon_ros.core.errors import RoboSalmonError
+
+NS_PER_S = 1_000_000_000
+CDR_LE = b'\x00\x01\x00\x00'
+
+_U32 = struct.Struct('<I')
+_HEADER = struct.Struct('<iII')  # sec, nanosec, frame_id length
+_STAMP = struct.Struct('<iI')
+_ZERO_COV = bytes(36 * 8)
+_ODOM_POSE = struct.Struct('<7d')
+_ODOM_TWIST = struct.Struct('<6d')
+_POSE_AND_TWIST = struct.Struct('<7d288x6d')  # pose, pose covariance, twist
+_TAIL_STATE = struct.Struct('<22d')
+_TAIL_COMMAND = struct.Struct('<3d')
+_HEADING_REFERENCE = struct.Struct('<2d')
+_TWIST = struct.Struct('<6d')
+_STATUS_NUMBERS = struct.Struct('<II')
+_STATUS_DOUBLES = struct.Struct('<2d')
+
+
+class WireError(RoboSalmonError):
+    """Bytes that are not a well-formed CDR message of the expected type, or a message whose
+    frame ids are not the expected ones."""
+
+
+class Odometry(NamedTuple):
+    """nav_msgs/Odometry without its covariances: position (m), orientation (quaternion x, y, z,
+    w), linear (m/s) and angular (rad/s) velocity, in the message's own frames."""
+
+    stamp_ns: int
+    frame_id: str
+    child_frame_id: str
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    linear: tuple[float, float, float]
+    angular: tuple[float, float, float]
+
+
+class Stamped(NamedTuple):
+    """A header and the float64 fields that follow it, in message order."""
+
+    stamp_ns: int
+    frame_id: str
+    values: tuple[float, ...]
+
+
+class JointStateWire(NamedTuple):
+    stamp_ns: int
+    frame_id: str
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class GuidanceStatusWire(NamedTuple):
+    stamp_ns: int
+    frame_id: str
+    state: int
+    law: str
+    active_index: int
+    waypoint_count: int
+    distance_m: float
+    cross_track_m: float
+    message: str
+
+
+# ---- writing ------------------------------------------------------------------------------------
+def _string(text: str, offset: int) -> bytes:
+    """A CDR string starting at ``offset`` (its uint32 length aligned to 4)."""
+    raw = text.encode() + b'\x00'
+    return bytes((-offset) % 4) + _U32.pack(len(raw)) + raw
+
+
+def _header(stamp_ns: int, frame_id: str) -> bytes:
+    """Encapsulation and std_msgs/Header."""
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    raw = frame_id.encode() + b'\x00'
+    return CDR_LE + _HEADER.pack(sec, nanosec, len(raw)) + raw
+
+
+def _pad(buffer: bytes, align: int) -> bytes:
+    """Zero padding that aligns the next field of a buffer that starts with the encapsulation."""
+    return bytes((-(len(buffer) - 4)) % align)
+
+
+def _with_doubles(head: bytes, packer: struct.Struct, values: Sequence[float]) -> bytes:
+    return head + _pad(head, 8) + packer.pack(*values)
+
+
+def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str,
+                    pose: Sequence[float], twist: Sequence[float]) -> bytes:
+    """nav_msgs/Odometry with zero covariances.
+
+    Args:
+        pose: position x, y, z (m) and orientation quaternion x, y, z, w.
+        twist: linear x, y, z (m/s) and angular x, y, z (rad/s), in ``child_frame_id``.
+    """
+    head = _header(stamp_ns, frame_id)
+    head += _string(child_frame_id, len(head) - 4)
+    return (head + _pad(head, 8) + _ODOM_POSE.pack(*pose) + _ZERO_COV
+            + _ODOM_TWIST.pack(*twist) + _ZERO_COV)
+
+
+def encode_tail_state(stamp_ns: int, frame_id: str, values: Sequence[float]) -> bytes:
+    """robosalmon_msgs/TailState: its 22 float64 fields in message order (the 10 joint angles
+    as the sixth to fifteenth)."""
+    return _with_doubles(_header(stamp_ns, frame_id), _TAIL_STATE, values)
+
+
+def encode_tail_command(stamp_ns: int, frequency_hz: float, amplitude_rad: float,
+                        offset_rad: float, frame_id: str = '') -> bytes:
+    """robosalmon_msgs/TailCommand."""
+    return _with_doubles(_header(stamp_ns, frame_id), _TAIL_COMMAND,
+                         (frequency_hz, amplitude_rad, offset_rad))
+
+
+def encode_heading_reference(stamp_ns: int, yaw_rad: float, yaw_rate_rad_s: float,
+                             frame_id: str) -> bytes:
+    """robosalmon_msgs/HeadingReference (ENU yaw, rad; yaw rate, rad/s)."""
+    return _with_doubles(_header(stamp_ns, frame_id), _HEADING_REFERENCE,
+                         (yaw_rad, yaw_rate_rad_s))
+
+
+def encode_twist_stamped(stamp_ns: int, frame_id: str, linear: Sequence[float],
+                         angular: Sequence[float] = (0.0, 0.0, 0.0)) -> bytes:
+    """geometry_msgs/TwistStamped."""
+    return _with_doubles(_header(stamp_ns, frame_id), _TWIST, (*linear, *angular))
+
+
+def encode_joint_state(stamp_ns: int, name: Sequence[str], position: Sequence[float],
+                       velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                       frame_id: str = '') -> bytes:
+    """sensor_msgs/JointState."""
+    out = _header(stamp_ns, frame_id)
+    out += _pad(out, 4) + _U32.pack(len(name))
+    for item in name:
+        out += _string(item, len(out) - 4)
+    for values in (position, velocity, effort):
+        out += _pad(out, 4) + _U32.pack(len(values))
+        if values:
+            out += _pad(out, 8) + struct.pack(f'<{len(values)}d', *values)
+    return out
+
+
+def encode_guidance_status(stamp_ns: int, state: int, law: str, active_index: int,
+                           waypoint_count: int, distance_m: float, cross_track_m: float,
+                           message: str = '', frame_id: str = '') -> bytes:
+    """robosalmon_msgs/GuidanceStatus."""
+    out = _header(stamp_ns, frame_id) + bytes((state,))
+    out += _string(law, len(out) - 4)
+    out += _pad(out, 4) + _STATUS_NUMBERS.pack(active_index, waypoint_count)
+    out += _pad(out, 8) + _STATUS_DOUBLES.pack(distance_m, cross_track_m)
+    return out + _string(message, len(out) - 4)
+
+
+# ---- reading ------------------------------------------------------------------------------------
+# Offsets below count from the start of the buffer; CDR alignment counts from byte 4.
+def _aligned(pos: int, size: int) -> int:
+    return pos + (-(pos - 4)) % size
+
+
+def _string_at(data: bytes, pos: int) -> tuple[str, int]:
+    """The CDR string whose length field is at (or after padding from) ``pos``; and the offset
+    after it."""
+    pos = _aligned(pos, 4)
+    (length,) = _U32.unpack_from(data, pos)
+    start, end = pos + 4, pos + 4 + length
+    if length == 0 or end > len(data) or data[end - 1] != 0:
+        raise WireError(f'malformed string of length {length} at byte {pos}')
+    try:
+        return bytes(data[start:end - 1]).decode(), end
+    except UnicodeDecodeError as exc:
+        raise WireError(f'string at byte {start} is not UTF-8: {exc}') from None
+
+
+def _header_at(data: bytes, what: str) -> tuple[int, str, int]:
+    """(stamp ns, frame_id, offset after the header) of a message that starts with a Header."""
+    if len(data) < 17 or data[:2] != CDR_LE[:2]:
+        raise WireError(f'{what}: not a little-endian CDR message '
+                        f'({len(data)} bytes, starts {bytes(data[:4]).hex()})')
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    frame_id, pos = _string_at(data, 12)
+    return sec * NS_PER_S + nanosec, frame_id, pos
+
+
+def _unpack_at(packer: struct.Struct, data: bytes, pos: int, what: str) -> tuple[Any, ...]:
+    if pos + packer.size > len(data):
+        raise WireError(f'{what} ends at byte {len(data)}; its fields need {pos + packer.size}')
+    return packer.unpack_from(data, pos)
+
+
+def stamp_of(data: bytes) -> int:
+    """header.stamp (ns) of a serialized message whose first field is a Header."""
+    if len(data) < 12:
+        raise WireError(f'{len(data)} bytes are too short for a stamped message')
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return int(sec) * NS_PER_S + int(nanosec)
+
+
+def decode_odometry(data: bytes) -> Odometry:
+    """nav_msgs/Odometry (covariances skipped)."""
+    try:
+        stamp, frame_id, pos = _header_at(data, 'Odometry')
+        child, pos = _string_at(data, pos)
+    except struct.error as exc:
+        raise WireError(f'Odometry: {exc}') from None
+    pos = _aligned(pos, 8)
+    f = _unpack_at(_POSE_AND_TWIST, data, pos, 'Odometry')
+    if pos + _POSE_AND_TWIST.size + 288 > len(data):
+        raise WireError('Odometry ends inside its twist covariance')
+    return Odometry(stamp, frame_id, child, (f[0], f[1], f[2]), (f[3], f[4], f[5], f[6]),
+                    (f[7], f[8], f[9]), (f[10], f[11], f[12]))
+
+
+def _decode_doubles(data: bytes, packer: struct.Struct, what: str) -> Stamped:
+    try:
+        stamp, frame_id, pos = _header_at(data, what)
+    except struct.error as exc:
+        raise WireError(f'{what}: {exc}') from None
+    return Stamped(stamp, frame_id, _unpack_at(packer, data, _aligned(pos, 8), what))
+
+
+def decode_tail_state(data: bytes) -> Stamped:
+    """robosalmon_msgs/TailState: the 22 float64 fields in message order."""
+    return _decode_doubles(data, _TAIL_STATE, 'TailState')
+
+
+def decode_tail_command(data: bytes) -> Stamped:
+    """robosalmon_msgs/TailCommand: (frequency_hz, amplitude_rad, offset_rad)."""
+    return _decode_doubles(data, _TAIL_COMMAND, 'TailCommand')
+
+
+def decode_heading_reference(data: bytes) -> Stamped:
+    """robosalmon_msgs/HeadingReference: (yaw_rad, yaw_rate_rad_s), ENU."""
+    return _decode_doubles(data, _HEADING_REFERENCE, 'HeadingReference')
+
+
+def decode_twist_stamped(data: bytes) -> Stamped:
+    """geometry_msgs/TwistStamped: (linear x, y, z, angular x, y, z)."""
+    return _decode_doubles(data, _TWIST, 'TwistStamped')
+
+
+def decode_joint_state(data: bytes) -> JointStateWire:
+    """sensor_msgs/JointState."""
+    try:
+        stamp, frame_id, pos = _header_at(data, 'JointState')
+        pos = _aligned(pos, 4)
+        (count,) = _U32.unpack_from(data, pos)
+        pos += 4
+        if count > len(data):
+            raise WireError(f'JointState claims {count} names in {len(data)} bytes')
+        names = []
+        for _ in range(count):
+            name, pos = _string_at(data, pos)
+            names.append(name)
+        sequences: list[tuple[float, ...]] = []
+        for _ in range(3):
+            pos = _aligned(pos, 4)
+            (n,) = _U32.unpack_from(data, pos)
+            pos += 4
+            if n == 0:
+                sequences.append(())
+                continue
+            pos = _aligned(pos, 8)
+            if pos + 8 * n > len(data):
+                raise WireError(f'JointState: a sequence of {n} float64 runs past the end')
+            sequences.append(struct.unpack_from(f'<{n}d', data, pos))
+            pos += 8 * n
+    except struct.error as exc:
+        raise WireError(f'JointState: {exc}') from None
+    return JointStateWire(stamp, frame_id, tuple(names), *sequences)
+
+
+def decode_guidance_status(data: bytes) -> GuidanceStatusWire:
+    """robosalmon_msgs/GuidanceStatus."""
+    try:
+        stamp, frame_id, pos = _header_at(data, 'GuidanceStatus')
+        state = data[pos]
+        law, pos = _string_at(data, pos + 1)
+        pos = _aligned(pos, 4)
+        active_index, waypoint_count = _unpack_at(_STATUS_NUMBERS, data, pos, 'GuidanceStatus')
+        pos = _aligned(pos + 8, 8)
+        distance, cross_track = _unpack_at(_STATUS_DOUBLES, data, pos, 'GuidanceStatus')
+        message, _ = _string_at(data, pos + 16)
+    except (struct.error, IndexError) as exc:
+        raise WireError(f'GuidanceStatus: {exc}') from None
+    return GuidanceStatusWire(stamp, frame_id, state, law, active_index, waypoint_count,
+                              distance, cross_track, message)
+
+
+def all_finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in values)

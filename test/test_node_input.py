@@ -1,0 +1,136 @@
+"""Bad bytes on the tick's topics: each node logs a WARN naming the input, keeps its last safe
+state and never raises (the callbacks are called as the executor would call them)."""
+
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
+from robosalmon_ros.nodes.heading_controller import HeadingController
+from robosalmon_ros.nodes.los_guidance import LosGuidance
+from robosalmon_ros.nodes.plant_simulator import PlantSimulator
+from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
+
+ODOM_0 = m.odometry_bytes(np.zeros(16), 0)
+WRONG_FRAME_ODOM = wire.encode_odometry(0, 'odom', 'base_link', (0, 0, 0, 0, 0, 0, 1), (0,) * 6)
+GARBAGE = (b'', b'\x00\x01\x00\x00', b'\xff' * 40, ODOM_0[:50], b'\x00\x00\x00\x00' + ODOM_0[4:])
+
+
+@contextmanager
+def node_of(cls: type[Node]) -> Iterator[Any]:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = cls(context=context)
+    published: list[bytes] = []
+    for pub in node.publishers:
+        if pub.topic_name.endswith(('/odom', 'tail/command', 'tail/servo_setpoint',
+                                    'guidance/heading_reference', 'env/current')):
+            pub.publish = published.append  # type: ignore[method-assign]
+    node.published = published
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def assert_warned(node: Any, what: str) -> None:
+    assert node.diag.level == DiagnosticStatus.WARN
+    assert what in node.diag.message, node.diag.message
+
+
+@pytest.mark.parametrize('bad', GARBAGE)
+def test_guidance_ignores_bad_odom(bad: bytes) -> None:
+    with node_of(LosGuidance) as node:
+        node.on_odom(bad)
+        assert_warned(node, 'ignored odom')
+        assert node.published == []
+        node.on_odom(ODOM_0)  # a good tick afterwards is answered
+        assert len(node.published) == 1
+        assert wire.decode_heading_reference(node.published[0]).stamp_ns == 0
+
+
+def test_guidance_and_controller_ignore_odom_in_the_wrong_frame() -> None:
+    with node_of(LosGuidance) as guidance:
+        guidance.on_odom(WRONG_FRAME_ODOM)
+        assert_warned(guidance, "'odom'")
+        assert guidance.published == []
+    with node_of(HeadingController) as controller:
+        controller.on_odom(WRONG_FRAME_ODOM)
+        assert_warned(controller, 'frames')
+        assert controller.odoms == {}
+
+
+@pytest.mark.parametrize('bad', GARBAGE)
+def test_controller_ignores_bad_odom_and_reference(bad: bytes) -> None:
+    with node_of(HeadingController) as node:
+        node.on_odom(bad)
+        assert_warned(node, 'ignored odom')
+        node.on_reference(bad[:20])  # 50 bytes of an Odometry would pass for a reference
+        assert_warned(node, 'ignored the heading reference')
+        assert node.published == []
+        node.on_odom(ODOM_0)
+        node.on_reference(wire.encode_heading_reference(0, math.pi / 2, 0.0, 'map'))
+        assert len(node.published) == 1
+        assert math.isfinite(wire.decode_tail_command(node.published[0]).values[2])
+
+
+def test_controller_holds_the_offset_on_a_nan_reference() -> None:
+    with node_of(HeadingController) as node:
+        node.on_odom(ODOM_0)
+        node.on_reference(wire.encode_heading_reference(0, 1.0, 0.0, 'map'))
+        first = wire.decode_tail_command(node.published[-1]).values[2]
+        node.on_odom(m.odometry_bytes(np.zeros(16), 20_000_000))
+        node.on_reference(wire.encode_heading_reference(20_000_000, math.nan, 0.0, 'map'))
+        assert_warned(node, 'holding the last offset')
+        assert wire.decode_tail_command(node.published[-1]).values[2] == first
+
+
+@pytest.mark.parametrize('bad', GARBAGE)
+def test_driver_ignores_bad_commands(bad: bytes) -> None:
+    with node_of(TailServoDriver) as node:
+        node.on_command(bad[:20])  # (50 bytes of an Odometry pass for a command)
+        assert_warned(node, 'ignored tail/command')
+        assert node.published == []
+        node.on_command(wire.encode_tail_command(0, 1.0, 10.0, -7.0))  # far out of range
+        (angle, _) = m.servo_from_joint_state(wire.decode_joint_state(node.published[-1]))
+        assert abs(angle) <= math.radians(45.0)
+
+
+@pytest.mark.parametrize('bad', GARBAGE)
+def test_plant_ignores_bad_setpoints_and_currents(bad: bytes) -> None:
+    with node_of(PlantSimulator) as node:
+        node.started = True  # as after the start barrier, at tick 0
+        node.on_setpoint(bad)
+        assert_warned(node, 'ignored tail/servo_setpoint')
+        node.on_current(bad)
+        assert_warned(node, 'ignored env/current')
+        wrong_joint = wire.encode_joint_state(0, ('elbow',), (0.1,))
+        node.on_setpoint(wrong_joint)
+        assert_warned(node, "'tail_servo'")
+        wrong_frame = wire.encode_twist_stamped(0, 'base_link', (0.1, 0.0, 0.0))
+        node.on_current(wrong_frame)
+        assert_warned(node, 'frame')
+        assert node.k == 0 and node.published == []  # tick 0 still waits for good inputs
+        node.on_setpoint(m.joint_state_bytes(0.1, 0.0, 0))
+        node.on_current(m.current_bytes(np.zeros(3), 0))
+        assert node.k == 1
+        assert wire.decode_odometry(node.published[-1]).stamp_ns == 20_000_000
+
+
+def test_current_node_ignores_bad_odom() -> None:
+    with node_of(CurrentDisturbance) as node:
+        node.on_odom(b'\x00\x01')
+        assert_warned(node, 'ignored odom')
+        assert node.published == []
+        node.on_odom(ODOM_0)
+        assert wire.decode_twist_stamped(node.published[-1]).frame_id == 'map'
