@@ -16,6 +16,7 @@ CONSOLE_SCRIPTS = [
     'heading_controller = robosalmon_ros.nodes.heading_controller:main',
     'los_guidance = robosalmon_ros.nodes.los_guidance:main',
     'current_disturbance = robosalmon_ros.nodes.current_disturbance:main',
+    'mcap_recorder = robosalmon_ros.nodes.mcap_recorder:main',
 ]
 
 setup(

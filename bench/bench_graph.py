@@ -101,7 +101,7 @@ def main() -> None:
         tmp = Path(tmp_name)
         mission = tmp / 'mission.yaml'
         mission.write_text(
-            f'duration_s: {args.sim_seconds}\n'
+            f'duration_s: {args.sim_seconds}\nrecord: false\n'  # the graph alone
             'waypoints: [{north_m: 10.0, east_m: 0.0}, {north_m: 10.0, east_m: 10.0},'
             ' {north_m: 0.0, east_m: 10.0}, {north_m: 0.0, east_m: 0.0}]\n')
         e = env(args.domain_id, tmp)

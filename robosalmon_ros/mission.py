@@ -140,8 +140,10 @@ class MissionMonitor(Node):
     )
 
     def graph_ready(self) -> bool:
+        extra = 1 if self.sc.record else 0  # the recorder reads every stream too
         for topic, pubs, subs in self.LINKS:
-            if self.count_publishers(topic) < pubs or self.count_subscribers(topic) < subs:
+            if (self.count_publishers(topic) < pubs
+                    or self.count_subscribers(topic) < subs + extra):
                 self.ready_since = None
                 return False
         if self.ready_since is None:
@@ -309,15 +311,17 @@ def run_mission(
     try:
         monitor = MissionMonitor(scenario, progress, silence_timeout_s, context)
         executor.add_node(monitor)
+        recorder_args = ['-p', f'output:={out_dir / "bag"}', '-p', 'use_sim_time:=true']
         if single_process:
-            nodes = compose_nodes(context)
+            nodes = compose_nodes(context, out_dir / 'bag' if scenario.record else None)
             for node in nodes:
                 executor.add_node(node)
         else:
-            for name in NODES:
+            for name in (*NODES, 'mcap_recorder') if scenario.record else NODES:
+                extra = recorder_args if name == 'mcap_recorder' else []
                 with (out_dir / f'{name}.log').open('wb') as log_file:
                     children[name] = subprocess.Popen(
-                        [*executable(name), *ros_args], env=env, stdout=log_file,
+                        [*executable(name), *ros_args, *extra], env=env, stdout=log_file,
                         stderr=subprocess.STDOUT)
 
             def child_problem() -> str | None:
@@ -389,16 +393,24 @@ def make_executor_for(context: rclpy.Context) -> rclpy.executors.Executor:
     return EventsExecutor(context=context)
 
 
-def compose_nodes(context: rclpy.Context) -> list[Node]:
-    """The five nodes of the graph in this process (what --single-process runs)."""
+def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]:
+    """The five nodes of the graph in this process (what --single-process runs), and the
+    recorder writing to ``bag`` when given."""
+    from rclpy.parameter import Parameter
+
     from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
     from robosalmon_ros.nodes.heading_controller import HeadingController
     from robosalmon_ros.nodes.los_guidance import LosGuidance
+    from robosalmon_ros.nodes.mcap_recorder import McapRecorder
     from robosalmon_ros.nodes.plant_simulator import PlantSimulator
     from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
 
-    return [cls(context=context) for cls in (PlantSimulator, CurrentDisturbance, LosGuidance,
-                                             HeadingController, TailServoDriver)]
+    nodes: list[Node] = [cls(context=context) for cls in (
+        PlantSimulator, CurrentDisturbance, LosGuidance, HeadingController, TailServoDriver)]
+    if bag is not None:
+        nodes.append(McapRecorder(context=context, parameter_overrides=[
+            Parameter('output', value=str(bag)), Parameter('use_sim_time', value=True)]))
+    return nodes
 
 
 def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float = 15.0

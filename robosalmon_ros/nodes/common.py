@@ -92,8 +92,8 @@ def _descriptor(spec: Param) -> ParameterDescriptor:
     if spec.choices:
         text += f' (one of: {", ".join(spec.choices)})'
     desc = ParameterDescriptor(description=text, read_only=spec.read_only)
-    if isinstance(spec.default, list):
-        # an empty list needs the type spelled out
+    if spec.default == []:
+        # an empty list needs the type spelled out (our empty lists hold numbers)
         desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
     if spec.low is not None and spec.high is not None:
         if isinstance(spec.default, bool):

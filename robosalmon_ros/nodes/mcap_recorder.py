@@ -1,0 +1,223 @@
+"""mcap_recorder: records the graph's topics to an MCAP bag in rosbag2 layout.
+
+Raw (serialized) subscriptions, so nothing is decoded on the hot path. Topics are discovered
+every ``discovery_period_s`` (topics that appear later are picked up); the default set is every
+topic but ``/parameter_events``, ``/rosout`` and hidden ones, or the ``topics`` list. Each topic
+is subscribed reliable when all its publishers are (else best effort), transient-local when all
+are, keep-all. ``log_time`` is the node's clock (sim time with ``use_sim_time``), refined by the
+header stamp for stamped types (``/clock`` goes out only every few ticks); ``publish_time`` equals
+it. SIGINT/SIGTERM finalize the bag; a write error (unwritable folder,
+full disk) is an ERROR, and the node exits 1 with what was written intact.
+"""
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+
+from robosalmon_ros.bag.msgdef import MessageDefinitionError, msg_text
+from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
+from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.common import (
+    Diagnostics,
+    Param,
+    ParamTable,
+    StartupError,
+    run_node,
+    steady_clock,
+)
+
+PARAMS = (
+    Param('output', 'bag', 'bag folder to create (must not exist or be empty)', read_only=True),
+    Param('topics', [''], 'topics to record (relative names resolve in the namespace); '
+          'empty: all', read_only=True),
+    Param('discovery_period_s', 0.5, 'how often new topics are looked for, s', 0.05, 60.0,
+          read_only=True),
+    Param('flush_period_s', 1.0, 'a chunk is closed and flushed at least this often, s',
+          0.05, 60.0, read_only=True),
+)
+EXCLUDED = ('/parameter_events', '/rosout')
+# a stamp may lead the node's sim clock by this much (the plant publishes /clock every few ticks)
+STAMP_LEAD_NS = 1_000_000_000
+_INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+
+
+def message_class(type_name: str) -> Any:
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def qos_yaml(infos: list[TopicEndpointInfo]) -> str:
+    """The publishers' QoS as rosbag2's ``offered_qos_profiles`` (metadata version 9)."""
+    def name(value: Any) -> str:
+        return str(getattr(value, 'name', value)).lower()
+
+    profiles = []
+    for info in infos:
+        q = info.qos_profile
+        profiles.append({
+            'history': name(q.history), 'depth': int(q.depth),
+            'reliability': name(q.reliability), 'durability': name(q.durability),
+            'deadline': _INFINITE, 'lifespan': _INFINITE, 'liveliness': name(q.liveliness),
+            'liveliness_lease_duration': _INFINITE, 'avoid_ros_namespace_conventions': False,
+        })
+    return yaml.safe_dump(profiles, sort_keys=False) if profiles else ''
+
+
+def subscription_qos(infos: list[TopicEndpointInfo]) -> QoSProfile:
+    """Keep-all, compatible with every publisher: reliable or transient-local only when all
+    of them offer it."""
+    reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    latched = bool(infos) and all(
+        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL, depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def is_stamped(type_name: str) -> bool:
+    """Whether the type's first field is a std_msgs/Header."""
+    try:
+        text = msg_text(type_name)
+    except MessageDefinitionError:
+        return False
+    for line in text.splitlines():
+        code = line.split('#', 1)[0].split()
+        if len(code) >= 2 and '=' not in code[1]:
+            return code[0] in ('std_msgs/Header', 'Header')
+    return False
+
+
+class McapRecorder(Node):
+    """Raw subscriptions to the graph's topics, written to one rosbag2 MCAP bag."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('mcap_recorder', **kwargs)
+        self.table = ParamTable(self, PARAMS)
+        p = self.table.values()
+        wanted = [t for t in p['topics'] if t]
+        self.wanted = {self.resolve_topic_name(t) for t in wanted} if wanted else None
+        self.failed: str | None = None
+        self.diag = Diagnostics(self, hardware_id='robosalmon_recorder')
+        try:
+            self.bag = BagWriter(self.resolve_path(p['output']),
+                                 flush_period_s=p['flush_period_s'])
+        except BagError as exc:
+            raise StartupError(str(exc)) from None
+        self.recording: dict[str, TopicInfo] = {}
+        self.stamped: dict[str, bool] = {}
+        self.get_logger().info(f'recording to {self.bag.directory}')
+        self.diag.set(0, f'recording to {self.bag.directory}', messages=0)
+        wall = steady_clock()
+        self.create_timer(p['discovery_period_s'], self.discover, clock=wall)
+        self.create_timer(min(0.25, p['flush_period_s'] / 2), self.flush, clock=wall)
+        self.discover()
+
+    @staticmethod
+    def resolve_path(output: str) -> Path:
+        return Path(output).expanduser().resolve()
+
+    def discover(self) -> None:
+        if self.failed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.recording or not types:
+                continue
+            if self.wanted is not None and topic not in self.wanted:
+                continue
+            if self.wanted is None and (topic in EXCLUDED or '/_' in topic):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            self.start_topic(topic, types[0], infos)
+
+    def start_topic(self, topic: str, type_name: str, infos: list[TopicEndpointInfo]) -> None:
+        try:
+            msg_type = message_class(type_name)
+            info = self.bag.add_topic(topic, type_name, qos_yaml(infos),
+                                      str(infos[0].topic_type_hash))
+        except (ImportError, AttributeError, MessageDefinitionError) as exc:
+            self.diag.set(1, f'cannot record {topic} ({type_name}): {exc}')
+            self.recording[topic] = TopicInfo(topic, type_name, '', '', -1)
+            return
+        except BagError as exc:
+            self.fail(str(exc))
+            return
+        self.recording[topic] = info
+        self.stamped[topic] = is_stamped(type_name)
+        self.create_subscription(msg_type, topic, self.recorder(info),
+                                 subscription_qos(infos), raw=True)
+        self.get_logger().info(f'recording {topic} ({type_name})')
+
+    def recorder(self, info: TopicInfo) -> Any:
+        stamped = self.stamped[info.name]
+
+        # one argument: this rclpy's EventsExecutor fails on (data, MessageInfo) callbacks of raw
+        # subscriptions (SystemError), so publish_time is the log time
+        def record(data: bytes) -> None:
+            if self.failed:
+                return
+            log_ns = self.get_clock().now().nanoseconds
+            if stamped:
+                try:
+                    stamp = wire.stamp_of(data)
+                except wire.WireError:
+                    stamp = log_ns
+                if log_ns <= stamp <= log_ns + STAMP_LEAD_NS:
+                    log_ns = stamp
+            try:
+                self.bag.write(info, log_ns, log_ns, data)
+            except BagError as exc:
+                self.fail(str(exc))
+        return record
+
+    def flush(self) -> None:
+        if self.failed:
+            return
+        try:
+            self.bag.flush_if_due()
+        except BagError as exc:
+            self.fail(str(exc))
+            return
+        self.diag.update(messages=self.bag.message_count, topics=len(self.bag.topics))
+
+    def fail(self, message: str) -> None:
+        self.failed = message
+        self.diag.set(2, f'recording stopped: {message}')
+        self.get_logger().error(f'recording stopped: {message}')
+        self.context.try_shutdown()
+
+    def destroy_node(self) -> None:
+        if not self.failed:
+            try:
+                self.bag.close()
+                self.get_logger().info(
+                    f'closed {self.bag.directory}: {self.bag.message_count} messages')
+            except BagError as exc:
+                self.failed = str(exc)
+                self.get_logger().error(str(exc))
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    holder: list[McapRecorder] = []
+
+    def build() -> McapRecorder:
+        holder.append(McapRecorder())
+        return holder[-1]
+
+    code = run_node(build, args)
+    return 1 if code == 0 and holder and holder[0].failed else code
+

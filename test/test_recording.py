@@ -1,0 +1,119 @@
+"""Missions recorded to MCAP in rosbag2 layout, read back with rosbags and mcap; a recorder killed
+with SIGKILL loses at most its last second (architecture.md §5)."""
+
+import contextlib
+import json
+import signal
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+
+import yaml
+from graph_helpers import BIN, NODES, ros_env, ros_node, spin_until, start_node, stop
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+from nav_msgs.msg import Odometry
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from test_graph import MISSION, ROBOSALMON, domain
+
+from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.nodes.messages import path_from_waypoints
+
+TICK_TOPICS = ('odom', 'tail/state', 'tail/command', 'tail/servo_setpoint',
+               'guidance/heading_reference', 'guidance/status', 'env/current')
+
+
+def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
+    mission = tmp_path / 'mission.yaml'
+    mission.write_text('duration_s: 90.0\n'
+                       'waypoints: [{north_m: 5.0, east_m: 0.0}, {north_m: 5.0, east_m: 4.0}]\n')
+    done = subprocess.run(
+        [str(ROBOSALMON), 'mission', str(mission), '--out', str(tmp_path / 'run'),
+         '--domain-id', domain()], env=ros_env(tmp_path), capture_output=True, text=True,
+        timeout=600, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    ticks = round(summary['end_time_s'] * 50) + 1  # tick 0 to the last tick collected
+    bag = tmp_path / 'run' / 'bag'
+    assert sorted(p.name for p in bag.iterdir()) == ['bag_0.mcap', 'metadata.yaml']
+    counts: Counter[str] = Counter()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)  # custom types from the stored msgdefs
+            counts[connection.topic] += 1
+    assert types['/robosalmon/tail/state'] == 'robosalmon_msgs/msg/TailState'
+    for topic in TICK_TOPICS:
+        # every tick the mission collected is in the bag (the graph may run a tick further)
+        assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 2, topic
+    assert counts['/robosalmon/waypoints'] == 1 and counts['/clock'] >= ticks // 5
+    assert '/parameter_events' not in counts
+    with (bag / 'bag_0.mcap').open('rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == sum(counts.values())
+        assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+        for channel in summary.channels.values():
+            assert channel.message_encoding == 'cdr'
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
+            assert 'reliability' in channel.metadata['offered_qos_profiles']
+        assert sum(1 for _ in reader.iter_decoded_messages()) == sum(counts.values())
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {'zstd'}
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    assert meta['message_count'] == sum(counts.values())
+    by_topic = {t['topic_metadata']['name']: t['message_count']
+                for t in meta['topics_with_message_count']}
+    assert by_topic == dict(counts)
+    # sim time: log times are the ticks' times
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
+        odom = [c for c in reader.connections if c.topic == '/robosalmon/odom']
+        stamps = [t for _, t, _ in reader.messages(connections=odom)]
+    assert stamps[:3] == [0, 20_000_000, 40_000_000]
+
+
+def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None:
+    procs = {name: start_node(name, '/fish1', tmp_path) for name in NODES}
+    bag = tmp_path / 'bag'
+    procs['mcap_recorder'] = subprocess.Popen(
+        [str(BIN / 'mcap_recorder'), '--ros-args', '-r', '__ns:=/fish1', '-p',
+         f'output:={bag}', '-p', 'use_sim_time:=true'], env=ros_env(tmp_path),
+        stdout=(tmp_path / 'recorder.log').open('wb'), stderr=subprocess.STDOUT)
+    try:
+        with ros_node('kill_tester', '/fish1') as (node, executor):
+            arrivals: list[tuple[float, int]] = []  # (wall s, stamp ns)
+            node.create_subscription(Odometry, 'odom', lambda m: arrivals.append((
+                time.monotonic(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)),
+                STREAM_QOS)
+            pub = node.create_publisher(type(path_from_waypoints((), ns_stamp(0))),
+                                        'waypoints', WAYPOINTS_QOS)
+            pub.publish(path_from_waypoints(tuple(MISSION), ns_stamp(0)))
+            assert spin_until(executor, lambda: len(arrivals) > 1500, 240.0)
+            procs['mcap_recorder'].send_signal(signal.SIGKILL)
+            killed_at = time.monotonic()
+            procs['mcap_recorder'].wait(timeout=10)
+            old = {stamp for t, stamp in arrivals if t < killed_at - 1.0}
+    finally:
+        codes = stop(procs)
+    assert codes['mcap_recorder'] == -signal.SIGKILL
+    recorded: set[int] = set()
+    with (bag / 'bag_0.mcap').open('rb') as f:
+        channels: dict[int, str] = {}
+        with contextlib.suppress(McapError):  # the killed file ends mid-record
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and channels[record.channel_id] == '/fish1/odom':
+                    recorded.add(wire.stamp_of(record.data))
+    assert recorded, 'nothing read back from the killed bag'
+    # every odom older than a second before the kill, from the recorder's first tick on
+    expected = {s for s in old if s >= min(recorded)}
+    assert len(expected) > 500
+    assert len(expected & recorded) >= 0.99 * len(expected), (len(recorded), len(expected))
