@@ -53,29 +53,43 @@ def msg_text(type_name: str) -> str:
     raise MessageDefinitionError(f'no {pkg}/{kind}/{name}.msg under {share_dirs()}')
 
 
+def fields(text: str) -> list[tuple[str, str]]:
+    """(type, name) of each field of a ``.msg`` text, in order; comments and constants
+    (``NAME=value``) left out, array and bound suffixes kept on the type."""
+    out = []
+    for line in text.splitlines():
+        words = line.split('#', 1)[0].split()
+        if len(words) < 2 or '=' in words[1] or (len(words) > 2 and words[2].startswith('=')):
+            continue
+        out.append((words[0], words[1]))
+    return out
+
+
 def dependencies(type_name: str, text: str) -> list[str]:
     """The non-primitive field types of a ``.msg`` text, as ``pkg/msg/Type``, in order."""
     pkg = type_name.split('/')[0]
     found: list[str] = []
-    for line in text.splitlines():
-        code = line.split('#', 1)[0].strip()
-        if not code:
-            continue
-        words = code.split()
-        if len(words) < 2 or '=' in words[1] or (len(words) > 2 and words[2].startswith('=')):
-            continue  # not a field, or a constant (NAME=value)
-        base = words[0].split('[')[0].split('<=')[0]
+    for field_type, _ in fields(text):
+        base = field_type.split('[')[0].split('<=')[0]
         if base in PRIMITIVES:
             continue
         if base == 'Header':
             base = 'std_msgs/Header'
         if '/' not in base:
             base = f'{pkg}/{base}'
-        dep_pkg, short = base.split('/')[0], base.split('/')[-1]
-        full = f'{dep_pkg}/msg/{short}'
+        full = f'{base.split("/")[0]}/msg/{base.split("/")[-1]}'
         if full not in found:
             found.append(full)
     return found
+
+
+def starts_with_header(type_name: str) -> bool:
+    """Whether the type's first field is a std_msgs/Header (False for an unknown type)."""
+    try:
+        first = fields(msg_text(type_name))[:1]
+    except MessageDefinitionError:
+        return False
+    return bool(first) and first[0][0] in ('std_msgs/Header', 'Header')
 
 
 @cache

@@ -69,11 +69,6 @@ def ns_stamp(ns: int) -> Time:
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
 
-def tick_of(stamp: Time, tick_length_ns: int) -> int:
-    """The tick index a stamp belongs to (stamps are exact multiples of the tick)."""
-    return round(stamp_ns(stamp) / tick_length_ns)
-
-
 @dataclass(frozen=True)
 class Param:
     """A declared parameter: default, description with its unit, and optional range or choices."""

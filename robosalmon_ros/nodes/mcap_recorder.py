@@ -24,7 +24,7 @@ from rclpy.qos import (
 )
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
-from robosalmon_ros.bag.msgdef import MessageDefinitionError, msg_text
+from robosalmon_ros.bag.msgdef import MessageDefinitionError, starts_with_header
 from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
 from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
@@ -86,19 +86,6 @@ def subscription_qos(infos: list[TopicEndpointInfo]) -> QoSProfile:
     )
 
 
-def is_stamped(type_name: str) -> bool:
-    """Whether the type's first field is a std_msgs/Header."""
-    try:
-        text = msg_text(type_name)
-    except MessageDefinitionError:
-        return False
-    for line in text.splitlines():
-        code = line.split('#', 1)[0].split()
-        if len(code) >= 2 and '=' not in code[1]:
-            return code[0] in ('std_msgs/Header', 'Header')
-    return False
-
-
 class McapRecorder(Node):
     """Raw subscriptions to the graph's topics, written to one rosbag2 MCAP bag."""
 
@@ -116,7 +103,6 @@ class McapRecorder(Node):
         except BagError as exc:
             raise StartupError(str(exc)) from None
         self.recording: dict[str, TopicInfo] = {}
-        self.stamped: dict[str, bool] = {}
         self.get_logger().info(f'recording to {self.bag.directory}')
         self.diag.set(0, f'recording to {self.bag.directory}', messages=0)
         wall = steady_clock()
@@ -156,13 +142,12 @@ class McapRecorder(Node):
             self.fail(str(exc))
             return
         self.recording[topic] = info
-        self.stamped[topic] = is_stamped(type_name)
         self.create_subscription(msg_type, topic, self.recorder(info),
                                  subscription_qos(infos), raw=True)
         self.get_logger().info(f'recording {topic} ({type_name})')
 
     def recorder(self, info: TopicInfo) -> Any:
-        stamped = self.stamped[info.name]
+        stamped = starts_with_header(info.type)
 
         # one argument: this rclpy's EventsExecutor fails on (data, MessageInfo) callbacks of raw
         # subscriptions (SystemError), so publish_time is the log time

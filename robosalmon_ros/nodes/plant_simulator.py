@@ -189,11 +189,7 @@ class PlantSimulator(Node):
             self.diag.set(1, 'ignored a non-finite setpoint; holding the last one')
             return
         self.latest_setpoint = angle
-        if self.lockstep:
-            k = round(stamp / self.tick_len_ns)
-            if k >= self.k:
-                self.setpoints[k] = angle
-                self.try_advance()
+        self.keep_input(self.setpoints, stamp, angle)
 
     def on_current(self, data: bytes) -> None:
         decoded = self.diag.decoded(m.current_from_bytes, data, 'env/current')
@@ -204,10 +200,15 @@ class PlantSimulator(Node):
             self.diag.set(1, 'ignored a non-finite current; holding the last one')
             return
         self.latest_current = current
+        self.keep_input(self.currents, stamp, current)
+
+    def keep_input(self, inputs: dict[int, Any], stamp_ns: int, value: Any) -> None:
+        """Lock-step: keep an input under its tick (a late one is dropped) and advance when the
+        tick is complete."""
         if self.lockstep:
-            k = round(stamp / self.tick_len_ns)
+            k = round(stamp_ns / self.tick_len_ns)
             if k >= self.k:
-                self.currents[k] = current
+                inputs[k] = value
                 self.try_advance()
 
     def try_advance(self) -> None:

@@ -14,7 +14,6 @@ elements; a fixed array has no count.
 Stamps are integer nanoseconds (``header.stamp``: int32 sec, uint32 nanosec).
 """
 
-import math
 import struct
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -309,6 +308,3 @@ def decode_guidance_status(data: bytes) -> GuidanceStatusWire:
     return GuidanceStatusWire(stamp, frame_id, state, law, active_index, waypoint_count,
                               distance, cross_track, message)
 
-
-def all_finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
