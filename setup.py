@@ -17,6 +17,7 @@ CONSOLE_SCRIPTS = [
     'los_guidance = robosalmon_ros.nodes.los_guidance:main',
     'current_disturbance = robosalmon_ros.nodes.current_disturbance:main',
     'mcap_recorder = robosalmon_ros.nodes.mcap_recorder:main',
+    'mcap_replayer = robosalmon_ros.nodes.mcap_replayer:main',
 ]
 
 setup(

@@ -228,6 +228,135 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
+    """Run a node executable in the foreground (Ctrl-C reaches it: it finalizes and exits)."""
+    import subprocess
+
+    from robosalmon_ros.mission import executable
+
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    args = ['--ros-args']
+    for p in params:
+        args += ['-p', p]
+    proc = subprocess.Popen([*executable(name), *args], env=env)
+    while True:
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            continue  # the node got the SIGINT too; wait for it to finish the bag
+
+
+def _yaml_list(items: Sequence[str]) -> str:
+    return '[' + ', '.join("'" + i.replace("'", "''") + "'" for i in items) + ']'
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """robosalmon record [--out DIR] [--topics T ...] [--use-sim-time] [--domain-id N]."""
+    out = Path(args.out) if args.out else default_run_dir('record') / 'bag'
+    params = [f'output:={out}']
+    if args.topics:
+        params.append(f'topics:={_yaml_list(args.topics)}')
+    if args.use_sim_time:
+        params.append('use_sim_time:=true')
+    print(f'recording to {out} (Ctrl-C stops and finalizes the bag)', file=sys.stderr)
+    code = _node_command('mcap_recorder', params, args.domain_id)
+    return EXIT_BAD_INPUT if code == 2 else code
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """robosalmon replay BAG [--rate R] [--start-offset S] [--topics ...] [--clock] [--loop]."""
+    if not Path(args.bag).exists():
+        print(f'robosalmon replay: no bag at {args.bag}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    params = [f'bag:={Path(args.bag).resolve()}', f'rate:={float(args.rate)}',
+              f'start_offset_s:={float(args.start_offset)}',
+              f'clock:={str(args.clock).lower()}', f'loop:={str(args.loop).lower()}',
+              f'wait_for_subscribers_s:={float(args.wait)}']
+    if args.topics:
+        params.append(f'topics:={_yaml_list(args.topics)}')
+    if args.remap:
+        params.append(f'remap:={_yaml_list(args.remap)}')
+    return _node_command('mcap_replayer', params, args.domain_id)
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    """robosalmon recover BAG [--out DIR]: a finalized, indexed copy of a killed bag."""
+    from robosalmon_ros.bag.recover import default_destination, recover
+    from robosalmon_ros.bag.writer import BagError
+
+    source = Path(args.bag)
+    out = Path(args.out) if args.out else default_destination(source)
+    try:
+        done = recover(source, out)
+    except BagError as exc:
+        print(f'robosalmon recover: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for problem in done.problems:
+        print(f'  {problem}', file=sys.stderr)
+    print(f'recovered {done.messages} messages on {done.topics} topics into {done.directory}')
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """robosalmon report BAG [--out DIR]: plots, summary.json, trajectory.csv, report.html."""
+    from robosalmon_ros.bag.report import write_report
+    from robosalmon_ros.bag.writer import BagError
+
+    source = Path(args.bag)
+    out = Path(args.out) if args.out else source.parent / f'{source.stem}_report'
+    try:
+        report = write_report(source, out, args.command_line)
+    except BagError as exc:
+        print(f'robosalmon report: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for problem in report.problems:
+        print(f'  {problem}', file=sys.stderr)
+    print(f'{source}: {report.rows} rows, plots: {", ".join(report.plots) or "none"}')
+    for key in ('mission_completed', 'mission_time_s', 'waypoints_reached',
+                'cross_track_mean_m', 'cross_track_max_m', 'mean_surge_m_s', 'servo_energy_j'):
+        value = report.summary.get(key)
+        if value is not None:
+            text = f'{value:.4g}' if isinstance(value, float) else str(value)
+            print(f'  {key:20s} {text}')
+    print(f'  report in {out / "report.html"}')
+    return EXIT_OK
+
+
+def cmd_replay_check(args: argparse.Namespace) -> int:
+    """robosalmon replay-check BAG: guidance and controller against the replayed bag."""
+    import json
+
+    from robosalmon_ros.bag.writer import BagError
+    from robosalmon_ros.config import config_dir
+    from robosalmon_ros.replay_check import run_replay_check
+
+    source = Path(args.bag)
+    params = Path(args.params) if args.params else source.resolve().parent / 'node_params.yaml'
+    if not params.is_file():
+        params = config_dir() / 'sim.yaml'
+    out = Path(args.out) if args.out else source.parent / f'{source.stem}_replay_check'
+    try:
+        result = run_replay_check(source, params, out, args.rate, args.domain_id)
+    except BagError as exc:
+        print(f'robosalmon replay-check: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    document = {'bag': str(source), 'params_file': str(params), 'passed': result.passed,
+                'failure': result.failure, 'tolerance': result.tolerance,
+                'topics': {t.topic: t.as_dict() for t in result.topics}}
+    (out / 'replay_check.json').write_text(json.dumps(document, indent=2) + '\n')
+    print(f'replay check of {source} (node parameters {params}):')
+    for t in result.topics:
+        print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '
+              f'matched {t.matched:6d}  max |diff| {t.max_abs_diff:.3g}')
+    if result.failure:
+        print(f'robosalmon replay-check: FAILED: {result.failure}', file=sys.stderr)
+    print('PASS' if result.passed else 'FAIL: the replayed outputs differ from the recording')
+    return EXIT_OK if result.passed else EXIT_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='robosalmon', description='RoboSalmon biomimetic AUV: simulation and tools.'
@@ -244,6 +373,42 @@ def build_parser() -> argparse.ArgumentParser:
                          help='compose all nodes in one process and executor')
     mission.add_argument('--domain-id', type=int, help='ROS domain of this run (0..101)')
     mission.set_defaults(func=cmd_mission)
+    record = sub.add_parser('record', help='record topics to an MCAP bag (mcap_recorder)')
+    record.add_argument('--out', help='bag folder to create (default: runs/record-<time>/bag)')
+    record.add_argument('--topics', nargs='+', metavar='TOPIC', help='topics (default: all)')
+    record.add_argument('--use-sim-time', action='store_true',
+                        help='log times from /clock (recording a simulation)')
+    record.add_argument('--domain-id', type=int, help='ROS domain')
+    record.set_defaults(func=cmd_record)
+    replay = sub.add_parser('replay', help='play a bag onto the graph (mcap_replayer)')
+    replay.add_argument('bag', help='bag folder or .mcap file')
+    replay.add_argument('--rate', type=float, default=1.0, help='rate factor (default 1)')
+    replay.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                        help='skip the first S seconds')
+    replay.add_argument('--topics', nargs='+', metavar='TOPIC', help='topics (default: all)')
+    replay.add_argument('--remap', nargs='+', metavar='OLD:=NEW', help='rename topics')
+    replay.add_argument('--clock', action='store_true', help='publish /clock from the bag')
+    replay.add_argument('--loop', action='store_true', help='play again and again')
+    replay.add_argument('--wait', type=float, default=10.0, metavar='S',
+                        help='longest wait for subscribers (default 10 s)')
+    replay.add_argument('--domain-id', type=int, help='ROS domain')
+    replay.set_defaults(func=cmd_replay)
+    recover_p = sub.add_parser('recover', help='a finalized, indexed copy of a killed bag')
+    recover_p.add_argument('bag', help='bag folder or .mcap file')
+    recover_p.add_argument('--out', help='new bag folder (default: BAG_recovered)')
+    recover_p.set_defaults(func=cmd_recover)
+    report = sub.add_parser('report', help='plots, summary, CSV and an HTML page from a bag')
+    report.add_argument('bag', help='bag folder or .mcap file')
+    report.add_argument('--out', help='output folder (default: BAG_report)')
+    report.set_defaults(func=cmd_report)
+    check = sub.add_parser('replay-check',
+                           help='replay regression: guidance and controller against a bag')
+    check.add_argument('bag', help='a mission bag (DIR/bag)')
+    check.add_argument('--params', help='node parameters (default: DIR/node_params.yaml)')
+    check.add_argument('--rate', type=float, default=5.0, help='replay rate (default 5)')
+    check.add_argument('--out', help='output folder (default: BAG_replay_check)')
+    check.add_argument('--domain-id', type=int, help='ROS domain')
+    check.set_defaults(func=cmd_replay_check)
     param = sub.add_parser('param', help='set a node parameter (what ros2 param set does)')
     param.add_argument('node', help='node name, e.g. /robosalmon/heading_controller')
     param.add_argument('name', help='parameter name, e.g. controller')

@@ -30,13 +30,13 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
-from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.core.gait import limit_command
 from robosalmon_ros.core.runner import COLUMNS, MISSION_TAIL_S, RunResult, tail_limits
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.nodes import columns as c
 from robosalmon_ros.nodes import messages as m
 from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
@@ -52,6 +52,9 @@ REPO = Path(__file__).resolve().parent.parent
 # reports the setpoint it applied), which saves the graph a delivery per tick
 PIECES = ('odom', 'state', 'command', 'reference', 'status', 'current')
 ProgressCallback = Callable[[float, float, int, int], None]
+RECORDER = 'mcap_recorder'
+# wall time the recorder gets, after the graph stopped, for the messages still queued for it
+RECORDER_DRAIN_S = 0.3
 
 
 def executable(name: str) -> list[str]:
@@ -207,34 +210,23 @@ class MissionMonitor(Node):
         def raw(key: str) -> bytes:
             return cast(bytes, got[key])
 
-        meas = m.measurement_from_odometry(wire.decode_odometry(raw('odom')))
-        state = m.tail_state_reading(wire.decode_tail_state(raw('state')))
-        cmd = wire.decode_tail_command(raw('command')).values
-        ref = wire.decode_heading_reference(raw('reference')).values
+        values = {'t_s': k / self.sc.tick_hz}
+        for key, columns in (('odom', c.odom_columns), ('state', c.tail_state_columns),
+                             ('command', c.tail_command_columns),
+                             ('reference', c.heading_reference_columns),
+                             ('current', c.current_columns)):
+            values.update(columns(raw(key))[1])
         status = cast(wire.GuidanceStatusWire, got['status'])
-        current = m.current_from_twist(wire.decode_twist_stamped(raw('current')))
         try:
-            applied = limit_command(self.limits, CoreCommand(*cmd)).offset_rad
+            cmd = CoreCommand(values['frequency_hz'], values['amplitude_rad'],
+                              values['tail_offset_rad'])
+            values['tail_offset_rad'] = limit_command(self.limits, cmd).offset_rad
         except RoboSalmonError:
-            applied = math.nan
-        yaw_ref = frames.enu_yaw_to_ned_yaw(ref[0]) if self.closed_loop else math.nan
-        cross = status.cross_track_m if self.has_mission else math.nan
-        index = float(status.active_index) if self.has_mission else math.nan
-        values = {
-            't_s': k / self.sc.tick_hz, 'north_m': meas.north_m, 'east_m': meas.east_m,
-            'down_m': meas.down_m, 'roll_rad': meas.roll_rad, 'pitch_rad': meas.pitch_rad,
-            'yaw_rad': meas.yaw_rad, 'u_m_s': meas.u_m_s, 'v_m_s': meas.v_m_s,
-            'w_m_s': meas.w_m_s, 'p_rad_s': meas.p_rad_s, 'q_rad_s': meas.q_rad_s,
-            'r_rad_s': meas.r_rad_s, 'servo_cmd_rad': state.servo_setpoint_rad,
-            'servo_rad': state.servo_angle_rad, 'servo_current_a': state.servo_current_a,
-            'tail_offset_rad': applied, 'fin_tip_y_m': -state.fin_tip_y_m,
-            'fin_angle_rad': -state.fin_angle_rad, 'thrust_n': state.thrust_n,
-            'yaw_ref_rad': yaw_ref, 'cross_track_m': cross, 'waypoint_index': index,
-            'current_north_m_s': current[0], 'current_east_m_s': current[1],
-            'current_down_m_s': current[2], 'servo_rate_rad_s': state.servo_rate_rad_s,
-            'servo_voltage_v': state.servo_voltage_v, 'lateral_force_n': -state.lateral_force_n,
-            'yaw_moment_n_m': -state.yaw_moment_n_m, 'servo_energy_j': state.servo_energy_j,
-        }
+            values['tail_offset_rad'] = math.nan
+        if not self.closed_loop:
+            values['yaw_ref_rad'] = math.nan
+        values['cross_track_m'] = status.cross_track_m if self.has_mission else math.nan
+        values['waypoint_index'] = float(status.active_index) if self.has_mission else math.nan
         return np.array([values[c] for c in COLUMNS], dtype=np.float64)
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -317,8 +309,8 @@ def run_mission(
             for node in nodes:
                 executor.add_node(node)
         else:
-            for name in (*NODES, 'mcap_recorder') if scenario.record else NODES:
-                extra = recorder_args if name == 'mcap_recorder' else []
+            for name in (*NODES, RECORDER) if scenario.record else NODES:
+                extra = recorder_args if name == RECORDER else []
                 with (out_dir / f'{name}.log').open('wb') as log_file:
                     children[name] = subprocess.Popen(
                         [*executable(name), *ros_args, *extra], env=env, stdout=log_file,
@@ -348,6 +340,9 @@ def run_mission(
             monitor.last_row_wall = time.monotonic()
             _spin_until(executor, lambda: future.done() or monitor.out.done, 30.0)
             _spin_until(executor, lambda: monitor.out.done, 1e9)
+            if single_process and scenario.record:
+                # the recorder shares the executor: let it take what is queued for it
+                _spin_until(executor, lambda: False, RECORDER_DRAIN_S)
     finally:
         marks['end'] = time.monotonic()
         codes = stop_children(children)
@@ -415,18 +410,26 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
 
 def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float = 15.0
                   ) -> dict[str, int | None]:
-    """SIGINT every node, wait for it, kill what does not stop; returns the exit codes."""
-    for proc in children.values():
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
+    """SIGINT every node, wait for it, kill what does not stop; returns the exit codes.
+
+    The recorder goes last, once the graph is quiet, so it writes what is still on its way.
+    """
     codes: dict[str, int | None] = {}
-    deadline = time.monotonic() + timeout_s
-    for name, proc in children.items():
-        try:
-            codes[name] = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            codes[name] = None
+    graph = {k: v for k, v in children.items() if k != RECORDER}
+    recorder = {k: v for k, v in children.items() if k == RECORDER}
+    for group in (graph, recorder):
+        if group is recorder and recorder:
+            time.sleep(RECORDER_DRAIN_S)
+        for proc in group.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        for name, proc in group.items():
+            try:
+                codes[name] = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+                codes[name] = None
     return codes
 

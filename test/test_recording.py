@@ -77,6 +77,56 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
         odom = [c for c in reader.connections if c.topic == '/robosalmon/odom']
         stamps = [t for _, t, _ in reader.messages(connections=odom)]
     assert stamps[:3] == [0, 20_000_000, 40_000_000]
+    check_report(tmp_path, tmp_path / 'run')
+    check_replay(tmp_path, tmp_path / 'run')
+
+
+def check_report(tmp_path: Path, run: Path) -> None:
+    """The report of the mission's bag gives the mission's own CSV and figures."""
+    done = subprocess.run([str(ROBOSALMON), 'report', str(run / 'bag')], capture_output=True,
+                          text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr
+    report = run / 'bag_report'
+    mission = json.loads((run / 'summary.json').read_text())
+    from_bag = json.loads((report / 'summary.json').read_text())
+    for key in ('mission_completed', 'mission_time_s', 'waypoints_reached', 'mean_surge_m_s',
+                'cross_track_mean_m', 'cross_track_max_m', 'strouhal', 'offset_rms_deg',
+                'servo_energy_j', 'end_time_s'):
+        assert from_bag[key] == mission[key], key
+    assert (report / 'trajectory.csv').read_text() == (run / 'trajectory.csv').read_text()
+    assert {p.name for p in report.glob('*.png')} == {
+        'trajectory.png', 'heading.png', 'tail.png', 'cross_track.png'}
+    assert (report / 'report.html').read_text().count('data:image/png;base64,') == 4
+
+
+def check_replay(tmp_path: Path, run: Path) -> None:
+    """Guidance and controller against the replayed bag give the recorded outputs exactly;
+    with other gains they do not, and the check says so."""
+    env = ros_env(tmp_path)
+    done = subprocess.run(
+        [str(ROBOSALMON), 'replay-check', str(run / 'bag'), '--rate', '20', '--domain-id',
+         domain()], env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    result = json.loads((run / 'bag_replay_check' / 'replay_check.json').read_text())
+    assert result['passed'] and set(result['topics']) == {
+        'guidance/heading_reference', 'guidance/status', 'tail/command'}
+    for figures in result['topics'].values():
+        assert figures['matched'] == figures['recorded'] > 1000
+        assert figures['max_abs_diff'] == 0.0
+    params = yaml.safe_load((run / 'node_params.yaml').read_text())
+    params['/**/heading_controller']['ros__parameters']['pid']['kp'] *= 1.5
+    changed = tmp_path / 'changed_params.yaml'
+    changed.write_text(yaml.safe_dump(params))
+    done = subprocess.run(
+        [str(ROBOSALMON), 'replay-check', str(run / 'bag'), '--rate', '20', '--params',
+         str(changed), '--out', str(tmp_path / 'changed'), '--domain-id', domain()], env=env,
+        capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 1, done.stdout + done.stderr
+    result = json.loads((tmp_path / 'changed' / 'replay_check.json').read_text())
+    assert not result['passed']
+    assert result['topics']['tail/command']['max_abs_diff'] > 1e-4
+    # guidance does not read the controller's gains: its outputs still match
+    assert result['topics']['guidance/heading_reference']['max_abs_diff'] == 0.0
 
 
 def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None:
@@ -117,3 +167,16 @@ def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None
     expected = {s for s in old if s >= min(recorded)}
     assert len(expected) > 500
     assert len(expected & recorded) >= 0.99 * len(expected), (len(recorded), len(expected))
+    # robosalmon recover: an indexed copy that rosbags opens, every salvaged message in it
+    done = subprocess.run([str(ROBOSALMON), 'recover', str(bag)], capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    assert 'not finalized' in done.stderr
+    recovered_odom: set[int] = set()
+    with AnyReader([tmp_path / 'bag_recovered'],
+                   default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == '/fish1/odom':
+                recovered_odom.add(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+    assert recovered_odom == recorded

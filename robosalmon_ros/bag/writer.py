@@ -61,7 +61,9 @@ class BagWriter:
     _dirty: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
-        if self.directory.exists() and any(self.directory.iterdir()):
+        if self.directory.exists() and not self.directory.is_dir():
+            raise BagError(f'{self.directory} exists and is not a folder')
+        if self.directory.is_dir() and any(self.directory.iterdir()):
             raise BagError(f'{self.directory} exists and is not empty')
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -81,8 +83,9 @@ class BagWriter:
         return f'{self.directory.name}_0.mcap'
 
     def add_topic(self, name: str, type_name: str, offered_qos_profiles: str = '',
-                  type_hash: str = '') -> TopicInfo:
-        """Register a topic (``pkg/msg/Type``); its schema once per type."""
+                  type_hash: str = '', definition: str | None = None) -> TopicInfo:
+        """Register a topic (``pkg/msg/Type``); its schema once per type, from ``definition``
+        (``ros2msg`` text) when given, else from the installed ``.msg`` files."""
         if name in self.topics:
             return self.topics[name]
         writer = self._require()
@@ -91,7 +94,8 @@ class BagWriter:
             if schema_id is None:
                 schema_id = writer.register_schema(
                     name=type_name, encoding='ros2msg',
-                    data=message_definition(type_name).encode())
+                    data=(message_definition(type_name) if definition is None
+                          else definition).encode())
                 self._schemas[type_name] = schema_id
             channel_id = writer.register_channel(
                 topic=name, message_encoding='cdr', schema_id=schema_id,

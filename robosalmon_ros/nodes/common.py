@@ -4,6 +4,7 @@ Kept free of physics: the nodes only translate between messages and the core.
 """
 
 import gc
+import importlib
 import math
 import signal
 import sys
@@ -49,6 +50,13 @@ CLOCK_QOS = QoSProfile(
 STEADY = ClockType.STEADY_TIME
 T = TypeVar('T')
 NS_PER_S = 1_000_000_000
+
+
+def message_class(type_name: str) -> Any:
+    """The Python class of a ROS type ``pkg/msg/Type``; ImportError/AttributeError/ValueError
+    when it is not installed or malformed."""
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 def steady_clock() -> Clock:
@@ -270,13 +278,14 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     return 0
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
+             flag: StopFlag | None = None) -> int:
     """main() of a node executable: init, build the node, spin, exit 0 on SIGINT/SIGTERM.
 
     A start-up error (a parameter out of range, an inconsistent configuration) is printed and
-    gives exit code 2.
+    gives exit code 2. A node that ends by itself sets ``flag.stop``.
     """
-    flag = StopFlag()
+    flag = flag or StopFlag()
     flag.install()
     rclpy.init(args=list(sys.argv if args is None else args),
                signal_handler_options=SignalHandlerOptions.NO)

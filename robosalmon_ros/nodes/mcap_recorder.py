@@ -10,7 +10,6 @@ it. SIGINT/SIGTERM finalize the bag; a write error (unwritable folder,
 full disk) is an ERROR, and the node exits 1 with what was written intact.
 """
 
-import importlib
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +31,7 @@ from robosalmon_ros.nodes.common import (
     Param,
     ParamTable,
     StartupError,
+    message_class,
     run_node,
     steady_clock,
 )
@@ -50,10 +50,6 @@ EXCLUDED = ('/parameter_events', '/rosout')
 STAMP_LEAD_NS = 1_000_000_000
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 
-
-def message_class(type_name: str) -> Any:
-    pkg, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 def qos_yaml(infos: list[TopicEndpointInfo]) -> str:
@@ -97,11 +93,13 @@ class McapRecorder(Node):
         self.wanted = {self.resolve_topic_name(t) for t in wanted} if wanted else None
         self.failed: str | None = None
         self.diag = Diagnostics(self, hardware_id='robosalmon_recorder')
+        self.opened: BagWriter | None = None  # destroy_node may come before the bag exists
         try:
             self.bag = BagWriter(self.resolve_path(p['output']),
                                  flush_period_s=p['flush_period_s'])
         except BagError as exc:
             raise StartupError(str(exc)) from None
+        self.opened = self.bag
         self.recording: dict[str, TopicInfo] = {}
         self.get_logger().info(f'recording to {self.bag.directory}')
         self.diag.set(0, f'recording to {self.bag.directory}', messages=0)
@@ -185,7 +183,7 @@ class McapRecorder(Node):
         self.context.try_shutdown()
 
     def destroy_node(self) -> None:
-        if not self.failed:
+        if self.opened is not None and not self.failed:
             try:
                 self.bag.close()
                 self.get_logger().info(

@@ -1,0 +1,495 @@
+"""``robosalmon report BAG``: plots, summary.json, trajectory.csv and one HTML page from any bag.
+
+The bag's topics are found by type and name (``odom``, ``tail/state``, ``tail/command``,
+``guidance/*``, ``env/current``, ``waypoints``, ``tail/servo_setpoint``, and from the vehicle
+``tail/servo_measured`` and ``imu/data``), in any namespace. Each is decoded into the columns of
+``robosalmon sim``'s trajectory.csv (nodes/columns.py) and sampled, last value held, on a uniform
+grid at the rate of odom (the tick, in simulation) or else of the fastest stream. A
+column the bag cannot give stays empty, and a summary key is null when its topics are missing.
+The summary figures are computed as for ``robosalmon sim`` (core/metrics.py), on a scenario
+rebuilt from the bag: the tick, the gait from ``tail/command``, the waypoints, the heading steps
+(or open-loop offset steps) seen in the reference (or command) stream. A completed mission's
+table ends one second after its last waypoint, where ``robosalmon mission`` ends the run.
+"""
+
+import base64
+import html
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robosalmon_ros.bag.reader import Bag, BagTopic, open_bag
+from robosalmon_ros.core import frames
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResult
+from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.nodes import columns as c
+from robosalmon_ros.nodes import wire
+
+Array = NDArray[np.float64]
+Decoder = Callable[[bytes], tuple[int, c.Columns]]
+NS_PER_S = 1_000_000_000
+STATE_COMPLETED = 2  # robosalmon_msgs/GuidanceStatus STATE_COMPLETED
+STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a heading step
+
+
+def _imu_columns(data: bytes) -> tuple[int, c.Columns]:
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu
+
+    try:
+        msg = deserialize_message(data, Imu)
+    except Exception as exc:  # rclpy raises its C layer's errors unwrapped
+        raise wire.WireError(f'Imu: {exc}') from None
+    q = msg.orientation
+    roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(q.x, q.y, q.z, q.w)
+    p, q_rate, r = frames.flu_to_frd_vector(
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
+    stamp = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
+    return stamp, {'roll_rad': roll, 'pitch_rad': pitch, 'yaw_rad': yaw, 'p_rad_s': p,
+                   'q_rad_s': q_rate, 'r_rad_s': r}
+
+
+@dataclass(frozen=True)
+class Role:
+    """A stream the report knows: its ROS type, the name it ends with, its decoder."""
+
+    key: str
+    type: str
+    suffix: str
+    decode: Decoder
+    unique_type: bool = True  # any topic of this type will do when no name matches
+
+
+# in priority order: a column comes from the first role that gives it
+ROLES = (
+    Role('odom', 'nav_msgs/msg/Odometry', 'odom', c.odom_columns),
+    Role('state', 'robosalmon_msgs/msg/TailState', 'tail/state', c.tail_state_columns),
+    Role('command', 'robosalmon_msgs/msg/TailCommand', 'tail/command', c.tail_command_columns),
+    Role('reference', 'robosalmon_msgs/msg/HeadingReference', 'guidance/heading_reference',
+         c.heading_reference_columns),
+    Role('status', 'robosalmon_msgs/msg/GuidanceStatus', 'guidance/status',
+         c.guidance_status_columns),
+    Role('current', 'geometry_msgs/msg/TwistStamped', 'env/current', c.current_columns, False),
+    Role('setpoint', 'sensor_msgs/msg/JointState', 'tail/servo_setpoint',
+         lambda d: c.servo_joint_columns(d, 'servo_cmd_rad', 'servo_setpoint_rate_rad_s'),
+         False),
+    Role('measured', 'sensor_msgs/msg/JointState', 'tail/servo_measured',
+         lambda d: c.servo_joint_columns(d, 'servo_rad', 'servo_rate_rad_s'), False),
+    Role('imu', 'sensor_msgs/msg/Imu', 'imu/data', _imu_columns),
+)
+BASE_ORDER = ('odom', 'state', 'measured', 'imu', 'setpoint', 'command', 'status')
+EXTRA = ('frequency_hz', 'amplitude_rad', 'state', 'waypoint_count')
+
+
+@dataclass(frozen=True)
+class Series:
+    """One stream's samples: stamps (ns, increasing) and its columns."""
+
+    topic: str
+    stamps_ns: NDArray[np.int64]
+    values: dict[str, Array]
+
+    def held(self, grid_ns: NDArray[np.int64], stale_ns: int) -> dict[str, Array]:
+        """Each column at the grid times: the last sample at or before, NaN before the first
+        sample and when the last is older than ``stale_ns``."""
+        idx = np.searchsorted(self.stamps_ns, grid_ns, side='right') - 1
+        ok = idx >= 0
+        safe = np.where(ok, idx, 0)
+        ok &= (grid_ns - self.stamps_ns[safe]) <= stale_ns
+        return {k: np.where(ok, v[safe], np.nan) for k, v in self.values.items()}
+
+    @property
+    def period_ns(self) -> int:
+        if self.stamps_ns.size < 2:
+            return 0
+        return int(np.median(np.diff(self.stamps_ns)))
+
+
+@dataclass
+class BagRun:
+    """What a bag holds, decoded: the streams, the waypoints and the table on the grid."""
+
+    bag: Bag
+    series: dict[str, Series] = field(default_factory=dict)
+    waypoints_ned: list[tuple[float, float]] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    tick_hz: float = 0.0
+    start_ns: int = 0
+    table: Array = field(default_factory=lambda: np.zeros((0, len(COLUMNS))))
+    extra: dict[str, Array] = field(default_factory=dict)
+
+    def has(self, *keys: str) -> bool:
+        return all(k in self.series for k in keys)
+
+
+def pick_topic(topics: dict[str, BagTopic], role: Role) -> BagTopic | None:
+    """The topic of a role: the busiest one of its type whose name ends with its suffix, else
+    (for a type only this role uses) the busiest of its type."""
+    of_type = [t for t in topics.values() if t.type == role.type]
+    named = [t for t in of_type if t.name == '/' + role.suffix
+             or t.name.endswith('/' + role.suffix)]
+    pool = named or (of_type if role.unique_type else [])
+    return max(pool, key=lambda t: t.count) if pool else None
+
+
+def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) -> Series | None:
+    stamps: list[int] = []
+    rows: list[c.Columns] = []
+    bad = 0
+    first_error = ''
+    for msg in bag.messages([topic.name]):
+        try:
+            stamp, row = role.decode(msg.data)
+        except wire.WireError as exc:
+            bad += 1
+            first_error = first_error or str(exc)
+            continue
+        stamps.append(stamp)
+        rows.append(row)
+    if bad:
+        problems.append(f'{topic.name}: {bad} messages could not be decoded ({first_error})')
+    if not rows:
+        return None
+    order = np.argsort(np.array(stamps, dtype=np.int64), kind='stable')
+    stamp_arr = np.array(stamps, dtype=np.int64)[order]
+    keys = rows[0].keys()
+    values = {k: np.array([r.get(k, math.nan) for r in rows], dtype=np.float64)[order]
+              for k in keys}
+    return Series(topic.name, stamp_arr, values)
+
+
+def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
+    """The last non-empty waypoints path in the bag, NED (north, east)."""
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.serialization import deserialize_message
+
+    topics = [t for t in bag.topics.values()
+              if t.type == 'nav_msgs/msg/Path' and t.name.endswith('waypoints')]
+    found: list[tuple[float, float]] = []
+    for topic in topics:
+        for msg in bag.messages([topic.name]):
+            try:
+                path = deserialize_message(msg.data, PathMsg)
+            except Exception as exc:  # rclpy raises its C layer's errors unwrapped
+                problems.append(f'{topic.name}: undecodable path ({exc})')
+                continue
+            points = []
+            for pose in path.poses:
+                north, east, _ = frames.enu_to_ned_position(
+                    pose.pose.position.x, pose.pose.position.y, pose.pose.position.z)
+                points.append((north, east))
+            if points and all(math.isfinite(v) for p in points for v in p):
+                found = points
+    return found
+
+
+def load_run(path: Path) -> BagRun:
+    """Open and decode a bag; raises BagError when it cannot be read at all."""
+    bag = open_bag(path)
+    run = BagRun(bag, problems=list(bag.problems))
+    topics = bag.topics
+    for role in ROLES:
+        topic = pick_topic(topics, role)
+        if topic is None:
+            continue
+        series = decode_series(bag, topic, role, run.problems)
+        if series is not None:
+            run.series[role.key] = series
+    run.waypoints_ned = read_waypoints(bag, run.problems)
+    # odom gives the tick in simulation; otherwise the fastest stream sets the grid
+    streams = [run.series[k] for k in BASE_ORDER if k in run.series]
+    timed = [s for s in streams if s.period_ns > 0]
+    base = run.series.get('odom') or (min(timed, key=lambda s: s.period_ns) if timed
+                                      else next(iter(streams), None))
+    if base is None:
+        run.problems.append('no stream the report knows (odom, tail/*, guidance/*, imu/data)')
+        return run
+    period = base.period_ns
+    if period <= 0:
+        run.problems.append(f'{base.topic} has a single message: no time series')
+        period = NS_PER_S
+    hz = NS_PER_S / period
+    run.tick_hz = float(round(hz)) if abs(hz - round(hz)) < 0.01 * hz and hz >= 1 else hz
+    step_ns = round(NS_PER_S / run.tick_hz)
+    run.start_ns = int(base.stamps_ns[0])
+    n = int((base.stamps_ns[-1] - run.start_ns) // step_ns) + 1
+    grid = run.start_ns + step_ns * np.arange(n, dtype=np.int64)
+    table = np.full((n, len(COLUMNS)), np.nan)
+    table[:, COLUMN['t_s']] = (grid - run.start_ns) / NS_PER_S
+    filled: set[str] = set()
+    for role in ROLES:
+        series = run.series.get(role.key)
+        if series is None:
+            continue
+        stale = max(NS_PER_S, 3 * series.period_ns, 2 * step_ns)
+        for key, values in series.held(grid, stale).items():
+            if key in COLUMN and key not in filled:
+                table[:, COLUMN[key]] = values
+                filled.add(key)
+            elif key in EXTRA and key not in run.extra:
+                run.extra[key] = values
+    state = run.extra.get('state')
+    if state is not None:
+        # a mission's run ends a second after its last waypoint, as robosalmon mission's does
+        done = np.nonzero(state == STATE_COMPLETED)[0]
+        if done.size:
+            end = int(done[0]) + round(MISSION_TAIL_S * run.tick_hz) + 1
+            table = table[:end]
+            run.extra = {k: v[:end] for k, v in run.extra.items()}
+    run.table = table
+    return run
+
+
+def _steps(t: Array, values: Array, min_jump: float, angle: bool) -> list[tuple[float, float]]:
+    """(t, new value) wherever the held value jumps by more than ``min_jump``."""
+    ok = np.isfinite(values)
+    t, values = t[ok], values[ok]
+    if values.size < 2:
+        return []
+    diff = np.diff(np.unwrap(values) if angle else values)
+    return [(float(t[i + 1]), float(values[i + 1]))
+            for i in np.nonzero(np.abs(diff) > min_jump)[0]]
+
+
+def scenario_of(run: BagRun) -> Scenario:
+    """The scenario the bag's run amounts to (for the metrics), from the defaults."""
+    from robosalmon_ros.config import load_defaults, load_identified
+    from robosalmon_ros.core.scenario import parse_scenario
+
+    t = run.table[:, COLUMN['t_s']]
+    every = max(1, round(run.tick_hz / 10.0))
+    while run.tick_hz % every and every > 1:
+        every -= 1
+    doc: dict[str, Any] = {
+        'duration_s': max(float(t[-1]), 1e-3), 'tick_hz': run.tick_hz,
+        'dt_s': 1.0 / run.tick_hz, 'output_rate_hz': run.tick_hz / every,
+    }
+    freq = run.extra.get('frequency_hz')
+    amp = run.extra.get('amplitude_rad')
+    if freq is not None and amp is not None and np.isfinite(freq).any():
+        doc['gait'] = {
+            'frequency_hz': float(np.clip(np.nanmedian(freq), 0.0, 2.0)),
+            'amplitude_deg': float(np.clip(math.degrees(float(np.nanmedian(amp))), 0.0, 30.0))}
+    odom = run.has('odom')
+    if odom:
+        row = run.table[0]
+        doc['initial'] = {'north_m': float(row[COLUMN['north_m']]),
+                          'east_m': float(row[COLUMN['east_m']]),
+                          'yaw_deg': math.degrees(float(row[COLUMN['yaw_rad']]))}
+    if run.waypoints_ned:
+        doc['waypoints'] = [{'north_m': n, 'east_m': e} for n, e in run.waypoints_ned]
+    elif run.has('reference'):
+        steps = _steps(t, run.table[:, COLUMN['yaw_ref_rad']], STEP_MIN_RAD, angle=True)
+        doc['heading_steps'] = [{'t_s': s, 'yaw_deg': math.degrees(v)} for s, v in steps]
+    else:
+        offsets = run.table[:, COLUMN['tail_offset_rad']]
+        doc['controller'] = {'type': 'none'}
+        doc['offset_schedule'] = [{'t_s': s, 'offset_deg': math.degrees(v)}
+                                  for s, v in _steps(t, offsets, math.radians(0.1), False)]
+    try:
+        return parse_scenario(doc, load_defaults(), load_identified())
+    except RoboSalmonError as exc:
+        run.problems.append(f"the bag's run does not make a scenario ({exc}); metrics use "
+                            'the defaults')
+        keep = {k: doc[k] for k in ('duration_s', 'tick_hz', 'dt_s', 'output_rate_hz')}
+        return parse_scenario({**keep, 'controller': {'type': 'none'}}, load_defaults(),
+                              load_identified())
+
+
+def run_result(run: BagRun, scenario: Scenario) -> RunResult:
+    state = run.extra.get('state')
+    completed_at: float | None = None
+    if state is not None:
+        done = np.nonzero(state == STATE_COMPLETED)[0]
+        if done.size:
+            completed_at = float(run.table[done[0], COLUMN['t_s']])
+    index = run.table[:, COLUMN['waypoint_index']]
+    reached = int(np.nanmax(index)) if np.isfinite(index).any() else 0
+    return RunResult(
+        scenario=scenario, log=run.table,
+        end_reason='mission_completed' if completed_at is not None else 'end of bag',
+        mission_completed=completed_at is not None, mission_time_s=completed_at,
+        waypoints_reached=reached, final_state=None)
+
+
+# summary keys and the streams each needs
+NEEDS = {
+    'mean_surge_m_s': ('odom',), 'strouhal': ('odom', 'state', 'command'),
+    'turning_diameter_m': ('odom', 'command'), 'overshoot_deg': ('odom', 'reference'),
+    'settling_time_s': ('odom', 'reference'), 'rise_time_s': ('odom', 'reference'),
+    'mission_completed': ('status',), 'mission_time_s': ('status',),
+    'waypoints_reached': ('status',), 'cross_track_mean_m': ('status',),
+    'cross_track_max_m': ('status',), 'servo_energy_j': ('state',),
+    'offset_rms_deg': ('command',),
+}
+
+
+def summarize_run(run: BagRun) -> tuple[dict[str, Any], RunResult]:
+    """summary.json's figures (null where the bag's topics do not allow them) and the run."""
+    from robosalmon_ros.core.metrics import summarize
+
+    scenario = scenario_of(run)
+    result = run_result(run, scenario)
+    summary = summarize(result)
+    for key, needs in NEEDS.items():
+        if not run.has(*needs):
+            summary[key] = None
+    if not run.waypoints_ned:
+        for key in ('mission_completed', 'mission_time_s', 'waypoints_reached',
+                    'cross_track_mean_m', 'cross_track_max_m'):
+            summary[key] = None
+    if not run.has('odom') and run.has('imu'):
+        summary['heading_source'] = 'imu/data'
+    summary['tick_hz'] = run.tick_hz
+    summary['start_time_ns'] = run.start_ns
+    summary['topics'] = {k: s.topic for k, s in run.series.items()}
+    return summary, result
+
+
+def write_plots(out: Path, run: BagRun, result: RunResult) -> dict[str, str]:
+    """One PNG per view the bag's topics allow; returns {file name: caption}."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    from robosalmon_ros.core.angles import ssa
+
+    log = run.table
+    t = log[:, COLUMN['t_s']]
+    written: dict[str, str] = {}
+
+    def save(fig: Any, name: str, caption: str) -> None:
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=90)
+        plt.close(fig)
+        written[name] = caption
+
+    if run.has('odom'):
+        fig, ax = plt.subplots(figsize=(7, 6))
+        ax.plot(log[:, COLUMN['east_m']], log[:, COLUMN['north_m']], lw=1.0, label='track')
+        if run.waypoints_ned:
+            start = (log[0, COLUMN['north_m']], log[0, COLUMN['east_m']])
+            legs = [start, *run.waypoints_ned]
+            ax.plot([p[1] for p in legs], [p[0] for p in legs], 'k--', lw=0.8, label='legs')
+            ax.plot([p[1] for p in run.waypoints_ned], [p[0] for p in run.waypoints_ned], 'o',
+                    color='C3', label='waypoints')
+        cn, ce = log[:, COLUMN['current_north_m_s']], log[:, COLUMN['current_east_m_s']]
+        if np.isfinite(cn).any() and np.nanmax(np.hypot(cn, ce)) > 1e-6:
+            idx = np.linspace(0, len(t) - 1, 12).astype(int)
+            ax.quiver(log[idx, COLUMN['east_m']], log[idx, COLUMN['north_m']], ce[idx], cn[idx],
+                      color='C2', angles='xy', label='current')
+        ax.set_xlabel('east (m)')
+        ax.set_ylabel('north (m)')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.legend(loc='best', fontsize=8)
+        ax.set_title('trajectory (NED, seen from above)')
+        save(fig, 'trajectory.png', 'Trajectory with waypoints and current arrows')
+    yaw = log[:, COLUMN['yaw_rad']]
+    if np.isfinite(yaw).any():
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ok = np.isfinite(yaw)
+        unwrapped = np.full_like(yaw, np.nan)
+        unwrapped[ok] = np.unwrap(yaw[ok])
+        ax.plot(t, np.degrees(unwrapped), lw=0.8, label='yaw')
+        ref = log[:, COLUMN['yaw_ref_rad']]
+        if np.isfinite(ref).any():
+            near = np.array([u + ssa(float(r) - float(u)) if math.isfinite(r + u) else math.nan
+                             for r, u in zip(ref, unwrapped, strict=True)])
+            ax.plot(t, np.degrees(near), 'k--', lw=1.0, label='reference')
+        ax.set_xlabel('t (s)')
+        ax.set_ylabel('heading (deg, NED, unwrapped)')
+        ax.legend(loc='best', fontsize=8)
+        save(fig, 'heading.png', 'Heading against the reference')
+    tail_cols = [('servo_cmd_rad', 'servo setpoint', 0.6), ('servo_rad', 'servo angle', 0.6),
+                 ('tail_offset_rad', 'tail offset', 1.2)]
+    if any(np.isfinite(log[:, COLUMN[k]]).any() for k, _, _ in tail_cols):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for key, label, width in tail_cols:
+            if np.isfinite(log[:, COLUMN[key]]).any():
+                ax.plot(t, np.degrees(log[:, COLUMN[key]]), lw=width, label=label)
+        ax.set_xlabel('t (s)')
+        ax.set_ylabel('angle (deg)')
+        ax.legend(loc='best', fontsize=8)
+        save(fig, 'tail.png', 'Tail offset and servo angle')
+    cross = log[:, COLUMN['cross_track_m']]
+    if run.has('status') and np.isfinite(cross).any():
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        ax.plot(t, cross, lw=0.8)
+        ax.axhline(0.0, color='k', lw=0.5)
+        ax.set_xlabel('t (s)')
+        ax.set_ylabel('cross-track error (m, + starboard)')
+        save(fig, 'cross_track.png', 'Cross-track error from the active leg')
+    del result
+    return written
+
+
+def write_html(path: Path, run: BagRun, summary: dict[str, Any], plots: dict[str, str]) -> None:
+    """One self-contained page: the figures, the plots (embedded), the topics, the problems."""
+    def cell(value: Any) -> str:
+        if isinstance(value, float):
+            return f'{value:.4g}' if math.isfinite(value) else 'n/a'
+        return html.escape('n/a' if value is None else str(value))
+
+    rows = ''.join(f'<tr><th>{html.escape(k)}</th><td>{cell(v)}</td></tr>'
+                   for k, v in summary.items() if not isinstance(v, dict | list))
+    topics = ''.join(
+        f'<tr><td>{html.escape(t.name)}</td><td>{html.escape(t.type)}</td>'
+        f'<td>{t.count}</td></tr>' for t in sorted(run.bag.topics.values(), key=lambda t: t.name))
+    images = ''.join(
+        f'<figure><img alt="{html.escape(cap)}" src="data:image/png;base64,'
+        f'{base64.b64encode((path.parent / name).read_bytes()).decode()}">'
+        f'<figcaption>{html.escape(cap)}</figcaption></figure>' for name, cap in plots.items())
+    problems = ''.join(f'<li>{html.escape(p)}</li>' for p in run.problems) or '<li>none</li>'
+    title = f'RoboSalmon run report: {run.bag.path.name}'
+    path.write_text(f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left}}
+img{{max-width:100%}}</style></head><body>
+<h1>{html.escape(title)}</h1>
+<p>Bag: <code>{html.escape(str(run.bag.path))}</code>; {run.bag.message_count} messages;
+grid {run.tick_hz:.4g} Hz, {len(run.table)} rows.</p>
+<h2>Figures</h2><table>{rows}</table>
+<h2>Plots</h2>{images or '<p>No plot: the bag has no stream to plot.</p>'}
+<h2>Topics</h2><table><tr><th>topic</th><th>type</th><th>messages</th></tr>{topics}</table>
+<h2>Problems found</h2><ul>{problems}</ul>
+</body></html>
+""")
+
+
+@dataclass(frozen=True)
+class Report:
+    directory: Path
+    summary: dict[str, Any]
+    plots: tuple[str, ...]
+    rows: int
+    problems: tuple[str, ...]
+
+
+def write_report(bag_path: Path, out: Path, command_line: list[str]) -> Report:
+    """Everything ``robosalmon report`` writes into ``out``; raises BagError for a bag that
+    cannot be read at all."""
+    from robosalmon_ros.sim_output import provenance, write_csv, write_summary
+
+    run = load_run(bag_path)
+    out.mkdir(parents=True, exist_ok=True)
+    if len(run.table) == 0:
+        summary: dict[str, Any] = {'topics': {}}
+        plots: dict[str, str] = {}
+        write_csv(out / 'trajectory.csv', run.table)
+    else:
+        summary, result = summarize_run(run)
+        write_csv(out / 'trajectory.csv', result.output_rows)
+        plots = write_plots(out, run, result)
+    prov = provenance({}, command_line, {'bag': str(bag_path), 'problems': run.problems,
+                                         'bag_messages': run.bag.message_count})
+    write_summary(out / 'summary.json', summary, prov)
+    write_html(out / 'report.html', run, summary, plots)
+    return Report(out, summary, tuple(plots), len(run.table), tuple(run.problems))

@@ -1,0 +1,199 @@
+"""mcap_replayer: republishes a bag's raw (serialized) messages on the original timeline.
+
+Message i goes out at ``start + (log_i - log_first) / rate`` on the wall clock (see bag/play.py),
+from a thread of its own, so the executor stays free for parameters and discovery. Before the
+timeline starts it waits (up to ``wait_for_subscribers_s``) until every played topic has a
+subscriber and has matched every subscriber the graph shows, sends the latched messages (a
+mission's waypoints) and lets them settle.
+``clock: true`` publishes ``/clock`` from the log times (and drops the recorded ``/clock``), as
+``ros2 bag play --clock`` does; consumers then run with ``use_sim_time``. Publishers are reliable
+(they match reliable and best-effort readers) and transient-local where the recording was.
+
+A bag that cannot be opened is a start-up error (exit 2). A truncated file, a folder without
+``metadata.yaml``, topics of unknown types: a WARN each, and what can be played is played.
+With ``exit_when_done`` (default) the node exits 0 after the last message.
+"""
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from robosalmon_ros.bag.play import (
+    PlayError,
+    Timeline,
+    is_latched,
+    parse_remaps,
+    recorded_depth,
+    remapped,
+    select_topics,
+    split_latched,
+)
+from robosalmon_ros.bag.reader import Bag, BagMessage, open_bag
+from robosalmon_ros.bag.writer import BagError
+from robosalmon_ros.nodes.common import (
+    CLOCK_QOS,
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParamTable,
+    StartupError,
+    StopFlag,
+    message_class,
+    ns_stamp,
+    run_node,
+)
+
+PARAMS = (
+    Param('bag', '', 'bag folder or .mcap file to play', read_only=True),
+    Param('rate', 1.0, 'playback rate factor (2.0: twice as fast)', 0.01, 1000.0,
+          read_only=True),
+    Param('start_offset_s', 0.0, 'skip this much of the bag from its first message, s',
+          0.0, 1e9, read_only=True),
+    Param('topics', [''], 'topics to play (as recorded); empty: all', read_only=True),
+    Param('remap', [''], 'topic renames /old:=/new (a name or a namespace prefix)',
+          read_only=True),
+    Param('clock', False, 'publish /clock from the log times', read_only=True),
+    Param('loop', False, 'start again after the last message', read_only=True),
+    Param('wait_for_subscribers_s', 10.0, 'longest wait for subscribers before playing, s',
+          0.0, 3600.0, read_only=True),
+    Param('exit_when_done', True, 'exit after the last message (unless loop)', read_only=True),
+)
+# after the subscribers matched and the latched messages went out: discovery finishes on the
+# subscriber side too before the first stream message
+SETTLE_S = 0.5
+
+
+
+class McapReplayer(Node):
+    """Plays one bag onto the graph."""
+
+    def __init__(self, flag: StopFlag | None = None, **kwargs: Any) -> None:
+        super().__init__('mcap_replayer', **kwargs)
+        self.thread: threading.Thread | None = None  # destroy_node may come before it exists
+        self.table = ParamTable(self, PARAMS)
+        p = self.table.values()
+        self.p = p
+        self.flag = flag
+        self.diag = Diagnostics(self, hardware_id='robosalmon_replayer')
+        if not p['bag']:
+            raise StartupError('parameter bag is empty: give the bag folder or .mcap file')
+        try:
+            self.bag: Bag = open_bag(Path(p['bag']).expanduser())
+            remaps = parse_remaps(p['remap'])
+        except (BagError, PlayError) as exc:
+            raise StartupError(str(exc)) from None
+        for problem in self.bag.problems:
+            self.diag.set(1, problem)
+        topics, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
+        for name in missing:
+            self.diag.set(1, f'topic {name} is not in the bag')
+        self.pubs: dict[str, Publisher[Any]] = {}
+        self.latched: set[str] = set()
+        for topic in topics:
+            try:
+                msg_type = message_class(topic.type)
+            except (ImportError, AttributeError, ValueError):
+                self.diag.set(1, f'skipping {topic.name}: unknown type {topic.type!r}')
+                continue
+            latched = is_latched(topic)
+            qos = QoSProfile(
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST,
+                depth=recorded_depth(topic)) if latched else STREAM_QOS
+            if latched:
+                self.latched.add(topic.name)
+            self.pubs[topic.name] = self.create_publisher(
+                msg_type, remapped(topic.name, remaps), qos)
+        if not self.pubs:
+            raise StartupError(f'nothing to play in {self.bag.path}')
+        self.clock_pub = (self.create_publisher(Clock, '/clock', CLOCK_QOS)
+                          if p['clock'] else None)
+        self.played = 0
+        self.diag.set(self.diag.level, f'waiting for subscribers ({len(self.pubs)} topics)',
+                      played=0)
+        self.thread = threading.Thread(target=self.play, name='replay', daemon=True)
+        self.thread.start()
+
+    def stopping(self) -> bool:
+        return (self.flag is not None and self.flag.stop) or not self.context.ok()
+
+    def wait_for_subscribers(self) -> None:
+        deadline = time.monotonic() + self.p['wait_for_subscribers_s']
+        while not self.stopping():
+            # every subscriber the graph shows has matched (not just the first one)
+            lonely = [n for n, pub in self.pubs.items() if pub.get_subscription_count() == 0
+                      or pub.get_subscription_count() < self.count_subscribers(pub.topic_name)]
+            if not lonely:
+                return
+            if time.monotonic() >= deadline:
+                if self.p['wait_for_subscribers_s'] > 0:
+                    self.get_logger().info(
+                        f'playing without subscribers on: {", ".join(sorted(lonely))}')
+                return
+            time.sleep(0.05)
+
+    def play(self) -> None:
+        try:
+            self.wait_for_subscribers()
+            offset_ns = round(self.p['start_offset_s'] * 1e9)
+            while not self.stopping():
+                self.play_once(offset_ns)
+                if not self.p['loop']:
+                    break
+            self.get_logger().info(f'played {self.played} messages')
+            self.diag.set(self.diag.level, 'done', played=self.played)
+        except BagError as exc:
+            self.diag.set(2, f'replay stopped: {exc}')
+        if self.p['exit_when_done'] and self.flag is not None:
+            self.flag.stop = True
+
+    def play_once(self, offset_ns: int) -> None:
+        before, timeline_msgs, start_ns = split_latched(
+            self.bag.messages(self.pubs), self.latched, offset_ns)
+        for msg in before:
+            self.send(msg)
+        if start_ns is None:
+            return
+        if before:
+            time.sleep(SETTLE_S)
+        timeline = Timeline(start_ns, self.p['rate'])
+        self.diag.set(self.diag.level, 'playing', played=self.played)
+        wall_start = time.monotonic()
+        last_clock: int | None = None
+        for msg in timeline_msgs:
+            if self.stopping():
+                return
+            delay = timeline.deadline_s(wall_start, msg.log_time_ns) - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            if self.clock_pub is not None and msg.log_time_ns != last_clock:
+                self.clock_pub.publish(Clock(clock=ns_stamp(msg.log_time_ns)))
+                last_clock = msg.log_time_ns
+            self.send(msg)
+
+    def send(self, msg: BagMessage) -> None:
+        self.pubs[msg.topic].publish(msg.data)
+        self.played += 1
+        self.diag.update(played=self.played)
+
+    def destroy_node(self) -> None:
+        if self.flag is not None:
+            self.flag.stop = True
+        if self.thread is not None:
+            self.thread.join(timeout=2.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    flag = StopFlag()
+    return run_node(lambda: McapReplayer(flag=flag), args, flag=flag)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,240 @@
+"""``robosalmon replay-check BAG``: the replay regression.
+
+Runs ``los_guidance`` and ``heading_controller`` (separate processes, the run's own node
+parameters) in a namespace of their own, replays the bag's ``odom`` and ``waypoints`` into it with
+``/clock`` (``mcap_replayer``), collects what the two nodes publish and compares it, tick by tick
+(by header stamp), with the ``guidance/heading_reference``, ``guidance/status`` and
+``tail/command`` the bag recorded. The nodes are deterministic functions of their inputs, so a
+run of the same code and parameters reproduces the recording to the last bit; a difference
+means the code, the parameters or the recording changed.
+"""
+
+import math
+import os
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from robosalmon_ros.bag.reader import Bag, open_bag
+from robosalmon_ros.bag.writer import BagError
+from robosalmon_ros.nodes import wire
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
+CHECK_NS = '/replay_check'
+# (topic under the namespace, decoder to comparable fields)
+COMPARED: dict[str, Callable[[bytes], tuple[int, tuple[float, ...]] | None]] = {}
+
+
+def _reference(data: bytes) -> tuple[int, tuple[float, ...]] | None:
+    msg = wire.decode_heading_reference(data)
+    return msg.stamp_ns, tuple(msg.values)
+
+
+def _command(data: bytes) -> tuple[int, tuple[float, ...]] | None:
+    msg = wire.decode_tail_command(data)
+    return msg.stamp_ns, tuple(msg.values)
+
+
+def _status(data: bytes) -> tuple[int, tuple[float, ...]] | None:
+    s = wire.decode_guidance_status(data)
+    if s.message.startswith('queued'):
+        return None  # sent on the waypoints' arrival, stamped by the clock, not a tick
+    return s.stamp_ns, (float(s.state), float(s.active_index), float(s.waypoint_count),
+                        s.distance_m, s.cross_track_m)
+
+
+COMPARED.update({'guidance/heading_reference': _reference, 'guidance/status': _status,
+                 'tail/command': _command})
+INPUTS = ('odom', 'waypoints')
+
+
+class ReplayCheckError(BagError):
+    """A bag the regression cannot run on (no odom, no recorded outputs)."""
+
+
+@dataclass
+class TopicComparison:
+    topic: str
+    recorded: int
+    replayed: int
+    matched: int
+    max_abs_diff: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {'recorded': self.recorded, 'replayed': self.replayed, 'matched': self.matched,
+                'max_abs_diff': self.max_abs_diff}
+
+
+@dataclass
+class CheckResult:
+    namespace: str
+    tolerance: float
+    topics: list[TopicComparison] = field(default_factory=list)
+    failure: str | None = None
+
+    @property
+    def passed(self) -> bool:
+        return self.failure is None and bool(self.topics) and all(
+            t.matched == t.recorded and t.max_abs_diff <= self.tolerance for t in self.topics)
+
+
+def recorded_namespace(bag: Bag) -> str:
+    """The namespace of the bag's odom topic ('/robosalmon' for '/robosalmon/odom')."""
+    odom = [t for t in bag.topics.values()
+            if t.type == 'nav_msgs/msg/Odometry' and t.name.endswith('/odom')]
+    if not odom:
+        raise ReplayCheckError(f'{bag.path} has no odom topic to replay')
+    return max(odom, key=lambda t: t.count).name[:-len('/odom')] or '/'
+
+
+def recorded_outputs(bag: Bag, ns: str) -> dict[str, dict[int, tuple[float, ...]]]:
+    out: dict[str, dict[int, tuple[float, ...]]] = {}
+    for topic, decode in COMPARED.items():
+        name = f'{ns.rstrip("/")}/{topic}'
+        if name not in bag.topics:
+            continue
+        samples: dict[int, tuple[float, ...]] = {}
+        for msg in bag.messages([name]):
+            got = decode(msg.data)
+            if got is not None:
+                samples[got[0]] = got[1]
+        out[topic] = samples
+    if not out:
+        raise ReplayCheckError(f'{bag.path} recorded none of {", ".join(COMPARED)} under {ns}')
+    return out
+
+
+def compare(recorded: dict[str, dict[int, tuple[float, ...]]],
+            replayed: dict[str, dict[int, tuple[float, ...]]], last_input_ns: int
+            ) -> list[TopicComparison]:
+    """Per topic: the recorded ticks up to the last replayed input, how many the replay gave,
+    and the largest field difference among them (inf for a NaN on one side only)."""
+    result = []
+    for topic, rec in recorded.items():
+        rep = replayed.get(topic, {})
+        due = {k: v for k, v in rec.items() if k <= last_input_ns}
+        worst = 0.0
+        matched = 0
+        for stamp, values in due.items():
+            other = rep.get(stamp)
+            if other is None:
+                continue
+            matched += 1
+            for a, b in zip(values, other, strict=True):
+                if math.isnan(a) and math.isnan(b):
+                    continue
+                diff = abs(a - b)
+                worst = max(worst, diff if math.isfinite(diff) else math.inf)
+        result.append(TopicComparison(topic, len(due), len(rep), matched, worst))
+    return result
+
+
+def graph_ready(node: 'Node') -> bool:
+    """Guidance and controller read the replayed odom (and guidance the waypoints), and this
+    node reads what both publish."""
+    return (node.count_subscribers(f'{CHECK_NS}/odom') >= 2
+            and node.count_subscribers(f'{CHECK_NS}/waypoints') >= 1
+            and all(node.count_publishers(f'{CHECK_NS}/{t}') >= 1 for t in COMPARED))
+
+
+def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: float,
+                     domain_id: int | None, timeout_s: float = 600.0,
+                     tolerance: float = 1e-9) -> CheckResult:
+    """Run the regression; the nodes' logs go to ``out_dir``."""
+    import rclpy
+    from rclpy.node import Node
+
+    from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand
+    from robosalmon_ros.mission import (
+        executable,
+        make_executor_for,
+        ros_environment,
+        stop_children,
+    )
+    from robosalmon_ros.nodes.common import STREAM_QOS
+
+    bag = open_bag(bag_path)
+    ns = recorded_namespace(bag)
+    recorded = recorded_outputs(bag, ns)
+    odom_name = f'{ns.rstrip("/")}/odom'
+    last_input_ns = max(wire.stamp_of(m.data) for m in bag.messages([odom_name]))
+    result = CheckResult(CHECK_NS, tolerance)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env = ros_environment(domain_id, out_dir / 'log')
+    os.environ.update({k: env[k] for k in (
+        'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
+        'FASTDDS_DEFAULT_PROFILES_FILE') if k in env})
+    context = rclpy.Context()
+    rclpy.init(args=['replay_check'], context=context)
+    executor = make_executor_for(context)
+    node = Node('replay_check', context=context)
+    replayed: dict[str, dict[int, tuple[float, ...]]] = {t: {} for t in COMPARED}
+    types = {'guidance/heading_reference': HeadingReference,
+             'guidance/status': GuidanceStatus, 'tail/command': TailCommand}
+
+    def collector(topic: str) -> Callable[[bytes], None]:
+        decode = COMPARED[topic]
+
+        def store(data: bytes) -> None:
+            got = decode(data)
+            if got is not None:
+                replayed[topic][got[0]] = got[1]
+        return store
+
+    for topic, msg_type in types.items():
+        node.create_subscription(msg_type, f'{CHECK_NS}/{topic}', collector(topic), STREAM_QOS,
+                                 raw=True)
+    executor.add_node(node)
+    children: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for name in ('los_guidance', 'heading_controller'):
+            with (out_dir / f'{name}.log').open('wb') as log:
+                children[name] = subprocess.Popen(
+                    [*executable(name), '--ros-args', '--params-file', str(params_file),
+                     '-r', f'__ns:={CHECK_NS}', '-p', 'use_sim_time:=true'],
+                    env=env, stdout=log, stderr=subprocess.STDOUT)
+        # the nodes first: every reader of the replayed stream must be there from its first tick
+        ready = time.monotonic() + 60.0
+        while not graph_ready(node) and time.monotonic() < ready:
+            executor.spin_once(timeout_sec=0.05)
+        if not graph_ready(node):
+            raise ReplayCheckError('los_guidance and heading_controller did not come up within '
+                                   f'60 s (see {out_dir})')
+        topics = "['" + "', '".join(f'{ns.rstrip("/")}/{t}' for t in INPUTS) + "']"
+        with (out_dir / 'mcap_replayer.log').open('wb') as log:
+            player = subprocess.Popen(
+                [*executable('mcap_replayer'), '--ros-args', '-p', f'bag:={bag_path}',
+                 '-p', f'topics:={topics}', '-p', f'remap:=["{ns}:={CHECK_NS}"]',
+                 '-p', 'clock:=true', '-p', f'rate:={rate}',
+                 '-p', 'wait_for_subscribers_s:=30.0'],
+                env=env, stdout=log, stderr=subprocess.STDOUT)
+        children['mcap_replayer'] = player
+        deadline = time.monotonic() + timeout_s
+        while player.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            dead = [n for n, p in children.items() if n != 'mcap_replayer' and p.poll()
+                    is not None]
+            if dead:
+                result.failure = f'{", ".join(dead)} exited during the replay (see {out_dir})'
+                break
+        if player.poll() is None and result.failure is None:
+            result.failure = f'the replay did not finish within {timeout_s:.0f} s'
+        elif player.returncode not in (0, None) and result.failure is None:
+            result.failure = (f'mcap_replayer exited with {player.returncode} '
+                              f'(see {out_dir / "mcap_replayer.log"})')
+        # the last inputs' outputs are still on their way
+        drain = time.monotonic() + 2.0
+        while time.monotonic() < drain:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        stop_children(children)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    result.topics = compare(recorded, replayed, last_input_ns)
+    return result

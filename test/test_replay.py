@@ -1,0 +1,100 @@
+"""mcap_replayer as a process: the recorded timeline, the rate factor, /clock, the start offset,
+latched waypoints first, damaged and missing bags (architecture.md §5)."""
+
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+from bag_helpers import TICK_NS, odom_at, write_bag
+from graph_helpers import BIN, ros_env, ros_node, spin_until
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from rosgraph_msgs.msg import Clock
+
+from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.common import CLOCK_QOS, STREAM_QOS, WAYPOINTS_QOS
+
+TICKS = 150  # 3 s at 50 Hz
+
+
+def replayer(tmp: Path, bag: Path, *params: str) -> subprocess.Popen[bytes]:
+    args = [str(BIN / 'mcap_replayer'), '--ros-args', '-p', f'bag:={bag}']
+    for p in params:
+        args += ['-p', p]
+    return subprocess.Popen(args, env=ros_env(tmp), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+
+
+def play(tmp: Path, bag: Path, *params: str) -> tuple[list[tuple[float, int]],
+                                                      list[tuple[float, int]], list[int], str]:
+    """Replay into a subscriber: (wall s, odom stamp), (wall s, path stamp), clock ns, log."""
+    odom: list[tuple[float, int]] = []
+    paths: list[tuple[float, int]] = []
+    clock: list[int] = []
+    with ros_node('replay_probe', '/fish') as (node, executor):
+        node.create_subscription(Odometry, 'odom', lambda d: odom.append(
+            (time.monotonic(), wire.stamp_of(d))), STREAM_QOS, raw=True)
+        node.create_subscription(PathMsg, 'waypoints', lambda m: paths.append(
+            (time.monotonic(), m.header.stamp.sec)), WAYPOINTS_QOS)
+        node.create_subscription(Clock, '/clock', lambda m: clock.append(
+            m.clock.sec * 10**9 + m.clock.nanosec), CLOCK_QOS)
+        proc = replayer(tmp, bag, *params)
+        assert spin_until(executor, lambda: proc.poll() is not None, 120.0), 'replay hung'
+        spin_until(executor, lambda: False, 0.3)  # the last messages on their way
+        log = proc.stdout.read().decode() if proc.stdout else ''
+        assert proc.returncode == 0, log
+    return odom, paths, clock, log
+
+
+def test_replay_keeps_the_recorded_timeline_and_its_rate(tmp_path: Path) -> None:
+    write_bag(tmp_path / 'bag', TICKS, ('waypoints', 'odom', 'clock'))
+    odom, paths, clock, _ = play(tmp_path, tmp_path / 'bag', 'clock:=true')
+    assert [s for _, s in odom] == [k * TICK_NS for k in range(TICKS)]  # all, in order
+    # the latched waypoints arrive before the stream starts
+    assert len(paths) == 1 and paths[0][0] <= odom[0][0]
+    arrival = np.array([t for t, _ in odom]) - odom[0][0]
+    recorded = np.arange(TICKS) * TICK_NS / 1e9
+    error_ms = np.abs(arrival - recorded) * 1e3
+    # absolute deadlines: the error does not grow along the bag (loose: a loaded 2-core machine)
+    assert np.median(error_ms) < 20.0 and np.percentile(error_ms, 90) < 50.0, error_ms
+    # /clock: the log times, increasing; the recorded /clock is replaced, not doubled
+    assert clock == sorted(clock) and clock[-1] == (TICKS - 1) * TICK_NS
+    assert set(clock) <= {k * TICK_NS for k in range(TICKS)} and len(clock) > 0.9 * TICKS
+    # twice as fast, from 1 s on: the span halves; the waypoints (t = 0) still come first
+    odom2, paths2, _, _ = play(tmp_path, tmp_path / 'bag', 'rate:=2.0', 'start_offset_s:=1.0')
+    assert odom2[0][1] == 50 * TICK_NS and len(odom2) == TICKS - 50
+    assert len(paths2) == 1 and paths2[0][0] <= odom2[0][0]
+    span = odom2[-1][0] - odom2[0][0]
+    expected = (TICKS - 51) * TICK_NS / 1e9 / 2.0
+    assert 0.8 * expected < span < expected + 0.5, span
+
+
+def test_a_truncated_bag_plays_what_it_holds_and_a_missing_one_is_an_error(
+        tmp_path: Path) -> None:
+    write_bag(tmp_path / 'bag', 3000, ('odom', 'command', 'state'))
+    data = (tmp_path / 'bag' / 'bag_0.mcap').read_bytes()
+    cut = tmp_path / 'killed.mcap'
+    cut.write_bytes(data[:int(len(data) * 0.6)])
+    odom, _, _, log = play(tmp_path, cut, 'rate:=50.0', "topics:=['/fish/odom']")
+    assert 'not finalized' in log
+    assert 0 < len(odom) < 3000
+    assert [s for _, s in odom] == [k * TICK_NS for k in range(len(odom))]
+    missing = replayer(tmp_path, tmp_path / 'nothing')
+    out, _ = missing.communicate(timeout=60)
+    assert missing.returncode == 2 and b'no bag at' in out
+
+
+def test_topics_of_unknown_types_are_skipped_and_the_rest_plays(tmp_path: Path) -> None:
+    from robosalmon_ros.bag.writer import BagWriter
+
+    bag = BagWriter(tmp_path / 'bag')
+    odom = bag.add_topic('/fish/odom', 'nav_msgs/msg/Odometry')
+    alien = bag.add_topic('/fish/alien', 'alien_msgs/msg/Probe', definition='int32 x\n')
+    for k in range(50):
+        bag.write(alien, k * TICK_NS, k * TICK_NS, b'\x00\x01\x00\x00\x07\x00\x00\x00')
+        bag.write(odom, k * TICK_NS, k * TICK_NS, odom_at(k))
+    bag.close()
+    received, _, _, log = play(tmp_path, tmp_path / 'bag', 'rate:=10.0')
+    assert "unknown type 'alien_msgs/msg/Probe'" in log
+    assert [s for _, s in received] == [k * TICK_NS for k in range(50)]
