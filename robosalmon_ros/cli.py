@@ -229,7 +229,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
-    """Run a node executable in the foreground (Ctrl-C reaches it: it finalizes and exits)."""
+    """Run a node executable in the foreground; SIGINT/SIGTERM go on to it (it finalizes and
+    exits) and its exit code is returned."""
+    import signal
     import subprocess
 
     from robosalmon_ros.mission import executable
@@ -242,11 +244,15 @@ def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
     for p in params:
         args += ['-p', p]
     proc = subprocess.Popen([*executable(name), *args], env=env)
-    while True:
-        try:
-            return proc.wait()
-        except KeyboardInterrupt:
-            continue  # the node got the SIGINT too; wait for it to finish the bag
+
+    def forward(signum: int, _frame: object) -> None:
+        # a signal to this process alone (kill, a supervisor) reaches the node too
+        if proc.poll() is None:
+            proc.send_signal(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, forward)
+    return proc.wait()
 
 
 def _yaml_list(items: Sequence[str]) -> str:

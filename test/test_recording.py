@@ -180,3 +180,37 @@ def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None
             if connection.topic == '/fish1/odom':
                 recovered_odom.add(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
     assert recovered_odom == recorded
+
+
+def test_robosalmon_record_keeps_every_message_of_a_1khz_stream(tmp_path: Path) -> None:
+    """robosalmon record in the foreground: topics picked up once they appear, nothing dropped
+    at 1 kHz (twenty times the tick), SIGINT finalizes the bag."""
+    bag = tmp_path / 'rec'
+    recorder = subprocess.Popen(
+        [str(ROBOSALMON), 'record', '--out', str(bag), '--topics', '/fish/odom',
+         '/fish/tail/command'], env=ros_env(tmp_path), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT)
+    sent = 2000
+    try:
+        with ros_node('record_feeder', '/fish') as (node, executor):
+            odom = node.create_publisher(Odometry, 'odom', STREAM_QOS)
+            assert spin_until(executor, lambda: odom.get_subscription_count() > 0, 60.0)
+            start = time.monotonic()
+            for k in range(sent):
+                odom.publish(wire.encode_odometry(k * 1_000_000, 'map', 'base_link',
+                                                  (0.0,) * 6 + (1.0,), (0.0,) * 6))
+                delay = start + (k + 1) * 1e-3 - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            spin_until(executor, lambda: False, 1.5)  # the recorder drains its queue
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        out, _ = recorder.communicate(timeout=60)
+    assert recorder.returncode == 0, out.decode()
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts == {'/fish/odom': sent}  # tail/command never appeared: not in the bag
+    with (bag / 'rec_0.mcap').open('rb') as f:
+        stamps = [wire.stamp_of(m.data) for _, _, m in make_reader(f).iter_messages()]
+    assert stamps == [k * 1_000_000 for k in range(sent)]
