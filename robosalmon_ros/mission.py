@@ -376,6 +376,9 @@ def run_mission(
     )
     bad_exit = {k: v for k, v in codes.items() if v != 0}
     failure = collected.failure
+    recording = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
+    if failure is None and recording:
+        failure = f'recording failed: {recording[0]}'
     if failure is None and bad_exit:
         failure = 'nodes did not exit cleanly: ' + ', '.join(
             f'{k}={v}' for k, v in bad_exit.items())

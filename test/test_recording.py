@@ -4,6 +4,7 @@ with SIGKILL loses at most its last second (architecture.md §5)."""
 import contextlib
 import json
 import signal
+import struct
 import subprocess
 import time
 from collections import Counter
@@ -156,7 +157,8 @@ def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None
     recorded: set[int] = set()
     with (bag / 'bag_0.mcap').open('rb') as f:
         channels: dict[int, str] = {}
-        with contextlib.suppress(McapError):  # the killed file ends mid-record
+        # the killed file ends mid-record (mcap raises EndOfFile or a struct.error there)
+        with contextlib.suppress(McapError, struct.error):
             for record in StreamReader(f).records:
                 if isinstance(record, Channel):
                     channels[record.id] = record.topic

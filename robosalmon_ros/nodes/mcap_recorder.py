@@ -7,7 +7,8 @@ is subscribed reliable when all its publishers are (else best effort), transient
 are, keep-all. ``log_time`` is the node's clock (sim time with ``use_sim_time``), refined by the
 header stamp for stamped types (``/clock`` goes out only every few ticks); ``publish_time`` equals
 it. SIGINT/SIGTERM finalize the bag; a write error (unwritable folder,
-full disk) is an ERROR, and the node exits 1 with what was written intact.
+full disk) is an ERROR, and the executable exits 1 with what was written intact (composed into a
+bigger process, the recorder only stops recording: ``failed`` says why).
 """
 
 from pathlib import Path
@@ -31,6 +32,7 @@ from robosalmon_ros.nodes.common import (
     Param,
     ParamTable,
     StartupError,
+    StopFlag,
     message_class,
     run_node,
     steady_clock,
@@ -85,15 +87,19 @@ def subscription_qos(infos: list[TopicEndpointInfo]) -> QoSProfile:
 class McapRecorder(Node):
     """Raw subscriptions to the graph's topics, written to one rosbag2 MCAP bag."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, flag: StopFlag | None = None, **kwargs: Any) -> None:
         super().__init__('mcap_recorder', **kwargs)
+        # destroy_node may come before the rest of __init__ (a bad parameter, no bag)
+        self.failed: str | None = None
+        self.opened: BagWriter | None = None
+        # the executable stops its own process on a write error; composed in a bigger process
+        # (robosalmon mission --single-process) the recorder stops recording and says so
+        self.flag = flag
         self.table = ParamTable(self, PARAMS)
         p = self.table.values()
         wanted = [t for t in p['topics'] if t]
         self.wanted = {self.resolve_topic_name(t) for t in wanted} if wanted else None
-        self.failed: str | None = None
         self.diag = Diagnostics(self, hardware_id='robosalmon_recorder')
-        self.opened: BagWriter | None = None  # destroy_node may come before the bag exists
         try:
             self.bag = BagWriter(self.resolve_path(p['output']),
                                  flush_period_s=p['flush_period_s'])
@@ -180,7 +186,8 @@ class McapRecorder(Node):
         self.failed = message
         self.diag.set(2, f'recording stopped: {message}')
         self.get_logger().error(f'recording stopped: {message}')
-        self.context.try_shutdown()
+        if self.flag is not None:
+            self.flag.stop = True
 
     def destroy_node(self) -> None:
         if self.opened is not None and not self.failed:
@@ -196,11 +203,12 @@ class McapRecorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     holder: list[McapRecorder] = []
+    flag = StopFlag()
 
     def build() -> McapRecorder:
-        holder.append(McapRecorder())
+        holder.append(McapRecorder(flag=flag))
         return holder[-1]
 
-    code = run_node(build, args)
+    code = run_node(build, args, flag=flag)
     return 1 if code == 0 and holder and holder[0].failed else code
 
