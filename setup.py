@@ -18,6 +18,7 @@ CONSOLE_SCRIPTS = [
     'current_disturbance = robosalmon_ros.nodes.current_disturbance:main',
     'mcap_recorder = robosalmon_ros.nodes.mcap_recorder:main',
     'mcap_replayer = robosalmon_ros.nodes.mcap_replayer:main',
+    'hardware_bridge = robosalmon_ros.nodes.hardware_bridge:main',
 ]
 
 setup(

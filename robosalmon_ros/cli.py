@@ -146,8 +146,19 @@ def cmd_mission(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_run_dir('mission')
     progress = Progress(path.stem)
     wall = time.monotonic()
-    outcome = run_mission(scenario, out, single_process=args.single_process,
-                          domain_id=args.domain_id, progress=progress)
+    if args.hil:
+        from robosalmon_ros.hil import HilPorts, run_hil_mission
+
+        if not (args.pololu_port and args.pic_port):
+            print('robosalmon mission: --hil needs --pololu-port and --pic-port',
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
+        outcome = run_hil_mission(scenario, out, HilPorts(
+            args.pololu_port, args.pic_port, calibration_file=args.calibration_file or ''),
+            domain_id=args.domain_id, progress=progress)
+    else:
+        outcome = run_mission(scenario, out, single_process=args.single_process,
+                              domain_id=args.domain_id, progress=progress)
     progress.close()
     wall = time.monotonic() - wall
     if len(outcome.result.log) == 0:
@@ -155,8 +166,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     summary = write_run_outputs(
         outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
-        {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'single_process'
-         if args.single_process else 'processes', 'failure': outcome.failure,
+        {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'hil' if args.hil else (
+             'single_process' if args.single_process else 'processes'), 'failure': outcome.failure,
          'node_exit_codes': outcome.exit_codes,
          'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
         args.command_line)
@@ -363,6 +374,58 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     return EXIT_OK if result.passed else EXIT_FAILED
 
 
+def cmd_fake_board(args: argparse.Namespace) -> int:
+    """robosalmon fake-board [--link-dir DIR]: the board emulator on two pseudo-terminals."""
+    import signal
+    import threading
+
+    from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
+
+    model = BoardModel(telemetry_hz=args.telemetry_hz, heading=args.heading,
+                       yaw_deg=args.yaw_deg, yaw_rate_deg_s=args.yaw_rate_deg_s)
+    board = FakeBoard(model, Path(args.link_dir) if args.link_dir else None)
+    board.start()
+    link = Path(args.link_dir) if args.link_dir else None
+    print(f'pololu: {link / "pololu" if link else board.pololu_path}')
+    print(f'pic: {link / "pic" if link else board.pic_path}', flush=True)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _s, _f: done.set())
+    done.wait()
+    board.stop()
+    print(f'fake-board: {len(board.log.commands)} Pololu commands, '
+          f'{board.log.frames_sent} telemetry frames', file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_calibrate_servo(args: argparse.Namespace) -> int:
+    """robosalmon calibrate-servo --pololu-port P --pic-port Q [--out FILE]."""
+    from robosalmon_ros.config import config_dir, load_calibration
+    from robosalmon_ros.core.servo_calibration import CalibrationError
+    from robosalmon_ros.hardware.calibrate import Sweep, run_calibration, write_calibration
+
+    try:
+        adc_per_rad = args.adc_per_rad or load_calibration().adc_per_rad
+        sweep = Sweep(args.from_us, args.to_us, args.step_us, args.dwell_s, args.margin_us)
+
+        def progress(pulse: float, adc: float) -> None:
+            print(f'  {pulse:7.1f} us -> {adc:7.1f} counts', file=sys.stderr)
+
+        run = run_calibration(args.pololu_port, args.pic_port, adc_per_rad, args.servo_channel,
+                              args.pololu_baud, args.pic_baud, sweep, progress)
+    except CalibrationError as exc:
+        print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    out = Path(args.out) if args.out else config_dir() / 'servo_calibration.yaml'
+    write_calibration(out, run, f'{args.pololu_port}, {args.pic_port}')
+    cal = run.calibration
+    print(f'neutral {cal.neutral_us:.1f} us, {cal.us_per_rad:.1f} us/rad, limits '
+          f'{cal.min_us:.0f}..{cal.max_us:.0f} us, pot {cal.adc_at_neutral:.1f} counts at '
+          f'neutral, {cal.adc_per_rad:.1f} counts/rad')
+    print(f'wrote {out}')
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='robosalmon', description='RoboSalmon biomimetic AUV: simulation and tools.'
@@ -378,6 +441,12 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('--single-process', action='store_true',
                          help='compose all nodes in one process and executor')
     mission.add_argument('--domain-id', type=int, help='ROS domain of this run (0..101)')
+    mission.add_argument('--hil', action='store_true',
+                         help='hardware in the loop: the real servo through hardware_bridge '
+                         '(real time)')
+    mission.add_argument('--pololu-port', help="--hil: the Pololu board's serial port")
+    mission.add_argument('--pic-port', help="--hil: the PIC's serial port")
+    mission.add_argument('--calibration-file', help='--hil: servo_calibration.yaml')
     mission.set_defaults(func=cmd_mission)
     record = sub.add_parser('record', help='record topics to an MCAP bag (mcap_recorder)')
     record.add_argument('--out', help='bag folder to create (default: runs/record-<time>/bag)')
@@ -415,6 +484,29 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--out', help='output folder (default: BAG_replay_check)')
     check.add_argument('--domain-id', type=int, help='ROS domain')
     check.set_defaults(func=cmd_replay_check)
+    fake = sub.add_parser('fake-board', help='the board emulator (Pololu + PIC on two PTYs)')
+    fake.add_argument('--link-dir', help='also make DIR/pololu and DIR/pic symlinks')
+    fake.add_argument('--telemetry-hz', type=float, default=100.0, help='POT_SAMPLE rate')
+    fake.add_argument('--heading', action='store_true', help='send HEADING frames too')
+    fake.add_argument('--yaw-deg', type=float, default=30.0, help='emulated heading, NED deg')
+    fake.add_argument('--yaw-rate-deg-s', type=float, default=0.0, help='its turn rate')
+    fake.set_defaults(func=cmd_fake_board)
+    calib = sub.add_parser('calibrate-servo',
+                           help='sweep the servo against the pot; write servo_calibration.yaml')
+    calib.add_argument('--pololu-port', required=True)
+    calib.add_argument('--pic-port', required=True)
+    calib.add_argument('--pololu-baud', type=int, default=9600)
+    calib.add_argument('--pic-baud', type=int, default=115200)
+    calib.add_argument('--servo-channel', type=int, default=0)
+    calib.add_argument('--from-us', type=float, default=900.0)
+    calib.add_argument('--to-us', type=float, default=2100.0)
+    calib.add_argument('--step-us', type=float, default=25.0)
+    calib.add_argument('--dwell-s', type=float, default=0.2)
+    calib.add_argument('--margin-us', type=float, default=50.0)
+    calib.add_argument('--adc-per-rad', type=float,
+                       help="the pot's counts per radian (default: the current calibration's)")
+    calib.add_argument('--out', help='file to write (default: config/servo_calibration.yaml)')
+    calib.set_defaults(func=cmd_calibrate_servo)
     param = sub.add_parser('param', help='set a node parameter (what ros2 param set does)')
     param.add_argument('node', help='node name, e.g. /robosalmon/heading_controller')
     param.add_argument('name', help='parameter name, e.g. controller')

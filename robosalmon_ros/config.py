@@ -8,15 +8,19 @@ prefix or any prefix on ``AMENT_PREFIX_PATH`` (a colcon or pip install).
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from robosalmon_ros.core.errors import ScenarioError
 from robosalmon_ros.core.scenario import IdentifiedModel, Scenario, parse_scenario
 
+if TYPE_CHECKING:
+    from robosalmon_ros.core.servo_calibration import ServoCalibration
+
 DEFAULTS_FILE = 'defaults.yaml'
 IDENTIFIED_FILE = 'identified_model.yaml'
+CALIBRATION_FILE = 'servo_calibration.yaml'
 
 
 def config_dir() -> Path:
@@ -86,3 +90,19 @@ def load_scenario(path: Path | None) -> Scenario:
         if data is not None and not isinstance(data, dict):
             raise ScenarioError('', f'{path}: the top level must be a mapping')
     return parse_scenario(data, load_defaults(), load_identified())
+
+
+def load_calibration(path: Path | None = None) -> 'ServoCalibration':
+    """The servo calibration (default: config/servo_calibration.yaml); CalibrationError names
+    the file and the key at fault."""
+    from robosalmon_ros.core.servo_calibration import CalibrationError, calibration_from_mapping
+
+    path = path or config_dir() / CALIBRATION_FILE
+    try:
+        data = load_yaml(path)
+    except ScenarioError as exc:
+        raise CalibrationError(str(exc)) from None
+    try:
+        return calibration_from_mapping(data)
+    except CalibrationError as exc:
+        raise CalibrationError(f'{path}: {exc}') from None

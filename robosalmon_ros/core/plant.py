@@ -242,3 +242,12 @@ def plant_outputs(
         current_body_m_s=(float(aux[k.A_UC]), float(aux[k.A_VC]), float(aux[k.A_WC])),
         joint_angles_rad=tuple(joints),
     )
+
+
+def with_measured_servo(state: PlantState, angle_rad: float, rate_rad_s: float) -> PlantState:
+    """The state with the servo arm where the real one was measured (hardware-in-the-loop: the
+    plant is built with ``prescribed_servo`` and integrates the measured rate over the tick)."""
+    x = state.x.copy()
+    x[k.S_BETA] = angle_rad
+    x[k.S_BETA_DOT] = rate_rad_s
+    return PlantState(t_s=state.t_s, x=x)

@@ -108,3 +108,50 @@ class PulseMapping:
         a = self.pulse_to_angle_rad(self.min_us)
         b = self.pulse_to_angle_rad(self.max_us)
         return min(a, b), max(a, b)
+
+
+@dataclass(frozen=True)
+class ServoState:
+    """The servo alone (no tail load): arm angle (rad), rate (rad/s), position-loop integral
+    (rad s), electrical energy drawn (J)."""
+
+    angle_rad: float = 0.0
+    rate_rad_s: float = 0.0
+    integral_rad_s: float = 0.0
+    energy_j: float = 0.0
+
+
+def servo_step(params: ServoParams, state: ServoState, setpoint_rad: float | None, dt_s: float,
+               n_sub: int = 5, stops_rad: tuple[float, float] | None = None) -> ServoState:
+    """Advance the servo of model.md §3.1 (the kernel's equations, without the tail's load) by
+    ``dt_s`` in ``n_sub`` semi-implicit Euler steps. ``setpoint_rad`` None: limp (no drive, the
+    loop integral is cleared). ``stops_rad``: mechanical end stops that stop the arm dead.
+
+    This is what the board emulator's servo runs; the plant integrates the same loop inside
+    its kernel with the tail attached.
+    """
+    kp, kd, ki = params.gains
+    h = dt_s / n_sub
+    angle, rate, integral, energy = (state.angle_rad, state.rate_rad_s, state.integral_rad_s,
+                                     state.energy_j)
+    vs = params.supply_v
+    for _ in range(n_sub):
+        if setpoint_rad is None:
+            volt, integral = 0.0, 0.0
+        else:
+            err = setpoint_rad - angle
+            v_unsat = kp * err - kd * rate + ki * integral
+            volt = min(vs, max(-vs, v_unsat))
+            if not ((v_unsat > vs and err > 0.0) or (v_unsat < -vs and err < 0.0)):
+                integral += err * h
+        omega_m = params.gear_ratio * rate
+        current = (volt - params.k_e_v_s_rad * omega_m) / params.resistance_ohm
+        omega_m_dot = (params.k_e_v_s_rad * current - params.viscous_n_m_s_rad * omega_m) / (
+            params.total_inertia_kg_m2)
+        rate += h * omega_m_dot / params.gear_ratio
+        angle += h * rate
+        energy += h * volt * current
+        if stops_rad is not None and not stops_rad[0] <= angle <= stops_rad[1]:
+            angle = min(stops_rad[1], max(stops_rad[0], angle))
+            rate = 0.0
+    return ServoState(angle, rate, integral, energy)

@@ -3,6 +3,7 @@
 Kept free of physics: the nodes only translate between messages and the core.
 """
 
+import contextlib
 import gc
 import importlib
 import math
@@ -293,7 +294,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         node = factory()
     except (StartupError, RoboSalmonError) as exc:
         print(f'[ERROR] start-up failed: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
+        # the context destroys the half-built node, whose destroy_node may trip over what
+        # __init__ never set: nothing of it is needed any more
+        with contextlib.suppress(Exception):
+            rclpy.try_shutdown()
         return 2
     if flag.stop:
         node.destroy_node()

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from sensor_msgs.msg import Imu
 
 from robosalmon_msgs.msg import ControllerState as ControllerStateMsg
 from robosalmon_msgs.msg import HeadingReference, TailCommand
@@ -62,6 +63,9 @@ PARAMS = (
     Param('transfer_tau_s', 1.0, 'decay of the bump left by a controller switch, s', 0.01, 30.0),
     Param('gait.frequency_hz', 1.0, 'cruise tail-beat frequency, Hz', 0.0, 2.0),
     Param('gait.amplitude_deg', 20.0, 'cruise tail-beat amplitude, deg', 0.0, 30.0),
+    Param('heading_source', 'odom', 'the heading measurement: odom (simulation, navigation) '
+          'or imu (imu/data from the hardware bridge; real time only)', choices=('odom', 'imu'),
+          read_only=True),
     Param('offset_schedule.t_s', [], 'open-loop offset step times, s (controller none)',
           0.0, 1e9),
     Param('offset_schedule.offset_deg', [], 'open-loop offsets, deg (controller none)',
@@ -94,8 +98,16 @@ class HeadingController(Node):
         self.pub = self.create_publisher(TailCommand, 'tail/command', STREAM_QOS)
         self.state_pub = self.create_publisher(
             ControllerStateMsg, 'controller/state', STREAM_QOS)
+        self.heading_source = self.table.value('heading_source')
+        if self.heading_source == 'imu' and self.lockstep:
+            raise StartupError('heading_source imu needs lockstep false (imu/data is not ticked)')
+        self.last_imu_ns: int | None = None
+        self.hold_ref: wire.Stamped | None = None
         # the tick's messages travel serialized (see nodes/wire.py)
-        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
+        if self.heading_source == 'odom':
+            self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
+        else:
+            self.create_subscription(Imu, 'imu/data', self.on_imu, STREAM_QOS)
         self.create_subscription(HeadingReference, 'guidance/heading_reference',
                                  self.on_reference, STREAM_QOS, raw=True)
         self.diag = Diagnostics(self)
@@ -157,6 +169,24 @@ class HeadingController(Node):
         k = round(odom[0] / self.tick_len_ns)
         self.odoms[k] = odom
         self.try_compute(k)
+
+    def on_imu(self, msg: Imu) -> None:
+        """Heading from the vehicle's sensor: one control step per tick (the sensor may run
+        faster). Without a heading reference the controller holds the first heading it saw."""
+        try:
+            stamp, meas = measurement_from_imu(msg)
+        except RoboSalmonError as exc:
+            self.diag.set(1, f'ignored imu/data: {exc}')
+            return
+        if self.last_imu_ns is not None and stamp - self.last_imu_ns < 0.9 * self.tick_len_ns:
+            return
+        self.last_imu_ns = stamp
+        if self.hold_ref is None:
+            self.hold_ref = wire.Stamped(stamp, m.WORLD_FRAME, (
+                frames.ned_yaw_to_enu_yaw(meas.yaw_rad), 0.0))
+            self.get_logger().info(
+                f'heading hold at {math.degrees(meas.yaw_rad):.1f} deg until a reference comes')
+        self.compute((stamp, meas), self.latest_ref or self.hold_ref)
 
     def on_reference(self, data: bytes) -> None:
         msg = self.diag.decoded(wire.decode_heading_reference, data, 'the heading reference')
@@ -223,6 +253,21 @@ class HeadingController(Node):
             state.sliding_surface = out.sliding_surface
             state.saturated = out.saturated
         self.state_pub.publish(state)
+
+
+def measurement_from_imu(msg: Imu) -> tuple[int, m.Measurement]:
+    """(stamp ns, measurement) from imu/data: yaw and yaw rate (NED/FRD); what the IMU does not
+    give (position, speeds, roll and pitch rates) is zero. RoboSalmonError for a non-finite or
+    unnormalized orientation."""
+    q = msg.orientation
+    values = (q.x, q.y, q.z, q.w, msg.angular_velocity.z)
+    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    if not all(math.isfinite(v) for v in values) or abs(norm - 1.0) > 1e-3:
+        raise RoboSalmonError('imu/data orientation is not a unit quaternion')
+    roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(q.x, q.y, q.z, q.w)
+    stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    return stamp, m.Measurement(0.0, 0.0, 0.0, roll, pitch, yaw, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                -msg.angular_velocity.z, 0.0, 0.0)
 
 
 def main(args: list[str] | None = None) -> int:

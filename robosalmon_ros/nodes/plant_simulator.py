@@ -30,9 +30,11 @@ from robosalmon_ros.core.plant import (
     plant_outputs,
     plant_step,
     substeps,
+    with_measured_servo,
 )
 from robosalmon_ros.core.servo import SERVO_PROFILES, ServoParams
 from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     CLOCK_QOS,
     STREAM_QOS,
@@ -61,6 +63,11 @@ PARAMS = (
           read_only=True),
     Param('min_odom_subscribers', 3, 'odom readers to wait for before tick 0 (guidance, '
           'controller, current)', 0, 100, read_only=True),
+    Param('servo_source', 'model', 'model: the simulated servo; measured: the real one '
+          '(tail/servo_measured from the hardware bridge, HIL; real time only)',
+          choices=('model', 'measured'), read_only=True),
+    Param('servo_stale_ms', 200.0, 'HIL: a servo measurement older than this is reported, ms',
+          1.0, 10000.0),
     Param('servo.profile', 'default', 'servo gain profile', choices=tuple(SERVO_PROFILES),
           read_only=True),
     Param('model.eta_t', 0.2, 'surge reactive-force calibration', 0.01, 2.0, read_only=True),
@@ -98,7 +105,12 @@ class PlantSimulator(Node):
             check_servo_step(servo, p['dt_s'])
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None
-        self.model = build_plant_model(vehicle, servo, p['model.thrust'])
+        self.hil = p['servo_source'] == 'measured'
+        if self.hil and p['lockstep']:
+            raise StartupError('servo_source measured (HIL) needs lockstep false: the real '
+                               'servo runs in real time')
+        self.model = build_plant_model(vehicle, servo, p['model.thrust'],
+                                       prescribed_servo=self.hil)
         self.state = initial_state(
             p['initial.north_m'], p['initial.east_m'], math.radians(p['initial.yaw_deg']),
             p['initial.u_m_s'],
@@ -128,6 +140,11 @@ class PlantSimulator(Node):
                                  raw=True)
         self.current_sub = self.create_subscription(
             TwistStamped, 'env/current', self.on_current, STREAM_QOS, raw=True)
+        self.measured: tuple[int, float, float] | None = None  # (wall ns, angle, rate)
+        self.hil_rate_rad_s = 0.0
+        if self.hil:
+            self.create_subscription(JointState, 'tail/servo_measured', self.on_measured,
+                                     STREAM_QOS, raw=True)
         self.create_service(Trigger, 'sim/start', self.on_start)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for peers before tick 0', tick=0)
@@ -191,6 +208,20 @@ class PlantSimulator(Node):
         self.latest_setpoint = angle
         self.keep_input(self.setpoints, stamp, angle)
 
+    def on_measured(self, data: bytes) -> None:
+        decoded = self.diag.decoded(wire.decode_joint_state, data, 'tail/servo_measured')
+        if decoded is None:
+            return
+        try:
+            angle, rate = m.servo_from_joint_state(decoded)
+        except RoboSalmonError as exc:
+            self.diag.set(1, f'ignored tail/servo_measured: {exc}')
+            return
+        if not (math.isfinite(angle) and math.isfinite(rate)):
+            self.diag.set(1, 'ignored a non-finite servo measurement; holding the last one')
+            return
+        self.measured = (self.get_clock().now().nanoseconds, angle, rate)
+
     def on_current(self, data: bytes) -> None:
         decoded = self.diag.decoded(m.current_from_bytes, data, 'env/current')
         if decoded is None:
@@ -225,12 +256,14 @@ class PlantSimulator(Node):
     def step(self, setpoint: float, current: np.ndarray, stamp: int) -> None:
         """Publish tail/state (and tail/wrench) of the tick stamped ``stamp`` (ns), then
         integrate to the next tick."""
-        out = plant_outputs(self.model, self.state, setpoint, current)
+        # HIL: the arm moves at the measured rate over the tick (prescribed-servo kernel)
+        rate = self.hil_rate_rad_s
+        out = plant_outputs(self.model, self.state, setpoint, current, rate)
         self.state_pub.publish(m.tail_state_bytes(self.state.x, out, setpoint, stamp))
         if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
             self.wrench_pub.publish(m.wrench_message(out, ns_stamp(stamp)))
         self.state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
-                                self.n_sub)
+                                self.n_sub, rate)
         self.k += 1
         if not np.all(np.isfinite(self.state.x)):
             self.diag.set(2, f'the state diverged at tick {self.k}')
@@ -251,9 +284,30 @@ class PlantSimulator(Node):
     def realtime_tick(self) -> None:
         self.started = True
         stamp = self.get_clock().now().nanoseconds
+        if self.hil:
+            self.apply_measured_servo(stamp)
         self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
         self.step(self.latest_setpoint, self.latest_current, stamp)
         self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
+
+    def apply_measured_servo(self, now_ns: int) -> None:
+        """HIL: the arm where the real servo is; without a fresh measurement the arm holds
+        still (rate 0) and the status says so."""
+        self.hil_rate_rad_s = 0.0
+        if self.measured is None:
+            self.state = with_measured_servo(self.state, self.state.servo_rad, 0.0)
+            self.diag.set(1, 'HIL: no tail/servo_measured yet; the arm holds still')
+            return
+        received_ns, angle, rate = self.measured
+        age_ms = (now_ns - received_ns) / 1e6
+        if age_ms > self.table.value('servo_stale_ms'):
+            self.state = with_measured_servo(self.state, angle, 0.0)
+            self.diag.set(1, f'HIL: the servo measurement is {age_ms:.0f} ms old; the arm holds')
+            return
+        self.state = with_measured_servo(self.state, angle, rate)
+        self.hil_rate_rad_s = rate
+        if self.diag.level != b'\x00':
+            self.diag.set(0, 'HIL: swimming with the measured servo')
 
 
 def main(args: list[str] | None = None) -> int:

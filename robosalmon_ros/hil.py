@@ -1,0 +1,182 @@
+"""``robosalmon mission --hil``: a mission with the real servo in the loop.
+
+The graph runs in real time (``lockstep: false``, wall clock): ``tail_servo_driver`` sends its
+setpoints to ``hardware_bridge`` (mode ``hil``), which drives the servo through the Pololu board
+and publishes the pot as ``tail/servo_measured``; ``plant_simulator`` (``servo_source:
+measured``) swims the simulated body with that servo. Everything is recorded; the run's table
+and figures come from the bag (bag/report.py), on the mission's own scenario. The mission ends
+one second after the last waypoint, at ``duration_s`` (wall seconds), or when a node fails.
+"""
+
+import os
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from nav_msgs.msg import Path as PathMsg
+from rclpy.node import Node
+
+from robosalmon_msgs.msg import GuidanceStatus
+from robosalmon_ros.bag.report import load_run, run_result
+from robosalmon_ros.bag.writer import BagError
+from robosalmon_ros.core.runner import MISSION_TAIL_S, RunResult
+from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.mission import (
+    RECORDER,
+    MissionOutcome,
+    executable,
+    make_executor_for,
+    ros_environment,
+    stop_children,
+)
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+
+BRIDGE = 'hardware_bridge'
+ProgressCallback = Callable[[float, float, int, int], None]
+
+
+@dataclass(frozen=True)
+class HilPorts:
+    pololu_port: str
+    pic_port: str
+    pololu_baud: int = 9600
+    pic_baud: int = 115200
+    calibration_file: str = ''
+
+
+@dataclass
+class HilWatch:
+    completed_at_s: float | None = None
+    active_index: int = 0
+    failure: str | None = None
+    last_status_wall: float = field(default_factory=time.monotonic)
+
+
+def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
+    params = {name: dict(values) for name, values in node_parameters(
+        scenario, start='auto', lockstep=False).items()}
+    params['plant_simulator']['servo_source'] = 'measured'
+    return params
+
+
+def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
+                    domain_id: int | None = None, progress: ProgressCallback | None = None,
+                    startup_timeout_s: float = 60.0) -> MissionOutcome:
+    """Run the mission against the real (or emulated) board; outputs from the recorded bag."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    params_file = out_dir / 'node_params.yaml'
+    write_params_file(params_file, hil_parameters(scenario), use_sim_time=False)
+    env = ros_environment(domain_id, out_dir / 'log')
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR',
+                                           'ROS_DOMAIN_ID', 'FASTDDS_DEFAULT_PROFILES_FILE')
+                       if k in env})
+    ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
+                f'__ns:={scenario.namespace}']
+    extra = {
+        RECORDER: ['-p', f'output:={out_dir / "bag"}'],
+        BRIDGE: ['-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
+                 '-p', f'pic_port:={ports.pic_port}', '-p', f'pololu_baud:={ports.pololu_baud}',
+                 '-p', f'pic_baud:={ports.pic_baud}'],
+    }
+    if ports.calibration_file:  # (an empty override does not parse)
+        extra[BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
+    context = rclpy.Context()
+    rclpy.init(args=['robosalmon_hil'], context=context)
+    executor = make_executor_for(context)
+    node = Node('robosalmon_hil_mission', namespace=scenario.namespace, context=context)
+    watch = HilWatch()
+    executor.add_node(node)
+
+    def on_status(data: bytes) -> None:
+        status = wire.decode_guidance_status(data)
+        if status.message.startswith('queued'):
+            return
+        watch.last_status_wall = time.monotonic()
+        watch.active_index = status.active_index
+        if status.state == GuidanceStatus.STATE_REJECTED:
+            watch.failure = f'guidance rejected the mission: {status.message}'
+        if status.state == GuidanceStatus.STATE_COMPLETED and watch.completed_at_s is None:
+            watch.completed_at_s = time.monotonic()
+
+    node.create_subscription(GuidanceStatus, 'guidance/status', on_status, STREAM_QOS,
+                             raw=True)
+    path_pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
+    children: dict[str, subprocess.Popen[bytes]] = {}
+    marks = {'begin': time.monotonic()}
+    try:
+        for name in (BRIDGE, *NODES, RECORDER):
+            with (out_dir / f'{name}.log').open('wb') as log:
+                children[name] = subprocess.Popen(
+                    [*executable(name), *ros_args, *extra.get(name, [])], env=env, stdout=log,
+                    stderr=subprocess.STDOUT)
+        if scenario.waypoints:
+            path_pub.publish(m.path_from_waypoints(scenario.waypoints, ns_stamp(0)))
+        deadline = time.monotonic() + startup_timeout_s
+        while node.count_publishers('odom') < 1 or node.count_subscribers('waypoints') < 2:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                watch.failure = f'the graph did not come up within {startup_timeout_s:.0f} s'
+                break
+        marks['start'] = time.monotonic()
+        end = marks['start'] + scenario.duration_s
+        last_progress = 0.0
+        while watch.failure is None and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if watch.completed_at_s is not None and now > watch.completed_at_s + MISSION_TAIL_S:
+                break
+            dead = [n for n, p in children.items() if p.poll() is not None]
+            if dead:
+                watch.failure = (f'{", ".join(dead)} exited (code '
+                                 f'{children[dead[0]].returncode}; see {out_dir})')
+            if progress is not None and now - last_progress > 0.5:
+                last_progress = now
+                progress(now - marks['start'], scenario.duration_s, watch.active_index,
+                         len(scenario.waypoints))
+    finally:
+        marks['end'] = time.monotonic()
+        codes = stop_children(children)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    marks['stopped'] = time.monotonic()
+    result = hil_result(scenario, out_dir / 'bag')
+    marks['collected'] = time.monotonic()
+    start = marks.get('start', marks['end'])
+    timing = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,
+              'shutdown_s': marks['stopped'] - marks['end'],
+              'collect_s': marks['collected'] - marks['stopped']}
+    failure = watch.failure
+    bad = {k: v for k, v in codes.items() if v != 0}
+    if failure is None and bad:
+        failure = 'nodes did not exit cleanly: ' + ', '.join(f'{k}={v}' for k, v in bad.items())
+    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing)
+
+
+def hil_result(scenario: Scenario, bag: Path) -> RunResult:
+    """The run as robosalmon sim would give it, from the bag (the scenario's own keys)."""
+    from robosalmon_ros.core.runner import COLUMNS
+
+    try:
+        run = load_run(bag)
+    except BagError:  # no bag (the graph never came up): an empty run
+        return RunResult(scenario, np.zeros((0, len(COLUMNS))), 'failed', False, None, 0, None)
+    if len(run.table) == 0:
+        return RunResult(scenario, run.table, 'failed', False, None, 0, None)
+    result = run_result(run, scenario)
+    # the real servo's electrics are not measured: no energy, current or voltage
+    for name in ('servo_energy_j', 'servo_current_a', 'servo_voltage_v'):
+        run.table[:, COLUMNS.index(name)] = np.nan
+    return RunResult(
+        scenario=scenario, log=run.table,
+        end_reason=result.end_reason if result.mission_completed else 'duration',
+        mission_completed=result.mission_completed,
+        mission_time_s=result.mission_time_s,
+        waypoints_reached=result.waypoints_reached, final_state=None)

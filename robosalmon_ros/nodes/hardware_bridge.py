@@ -1,0 +1,250 @@
+"""hardware_bridge: the tail servo through the Pololu Micro Serial Servo Controller, the shaft
+pot (and a heading sensor) through the PIC 18F2480 (hardware.md).
+
+``tail/servo_setpoint`` (JointState, joint ``tail_servo``) goes out as a set-absolute-position
+packet clamped to the calibrated pulse limits. PIC telemetry (RSP/1) becomes
+``tail/servo_measured`` (angle and rate) and, from HEADING frames, ``imu/data``. Board presence
+is telemetry within ``presence_timeout_ms``: absent at start, the node says so and keeps trying
+(the ports reopen with a back-off); lost mid-run, an ERROR at once and a neutral command if the
+Pololu port still takes writes; back, the start-up packets again. No setpoint for ``watchdog_ms``
+(wall time): neutral once, then hold. ``hardware/enable`` (std_srvs/SetBool) switches the servo
+on or limp, the operator's stop. ``mode``: ``hardware`` and ``hil`` drive the board (in ``hil``
+the plant simulator swims with ``tail/servo_measured``); ``absent`` opens no port and only
+reports. Serial I/O runs in its own threads (hardware/serial_port.py); telemetry is parsed and
+published in the reader thread as it arrives; callbacks never block on a port.
+"""
+
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import SetBool
+
+from robosalmon_ros.config import load_calibration
+from robosalmon_ros.core import frames
+from robosalmon_ros.core.bridge import BridgeConfig, BridgeCore, BridgeError
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.pic_telemetry import TelemetryParser
+from robosalmon_ros.hardware.serial_port import SerialPort
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes.common import (
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParamTable,
+    StartupError,
+    run_node,
+    steady_clock,
+)
+
+PARAMS = (
+    Param('mode', 'hardware', 'hardware: drive the board; hil: the same, the plant swims with '
+          'the measured servo; absent: no board, only report',
+          choices=('hardware', 'hil', 'absent'), read_only=True),
+    Param('pololu_port', '/dev/ttyUSB0', 'serial port of the Pololu servo controller',
+          read_only=True),
+    Param('pic_port', '/dev/ttyUSB1', 'serial port of the PIC telemetry', read_only=True),
+    Param('pololu_baud', 9600, 'Pololu baud rate, bps (the board auto-detects 2000..40000)',
+          2000, 40000, read_only=True),
+    Param('pic_baud', 115200, 'PIC baud rate, bps', 1200, 4000000, read_only=True),
+    Param('servo_channel', 0, 'servo number on the Pololu board', 0, 127, read_only=True),
+    Param('watchdog_ms', 500.0, 'no setpoint this long (wall time): neutral, then hold, ms',
+          1.0, 60000.0),
+    Param('presence_timeout_ms', 100.0, 'no telemetry this long: the board is absent, ms',
+          1.0, 60000.0),
+    Param('calibration_file', '', 'servo_calibration.yaml (empty: the shipped one)',
+          read_only=True),
+    Param('poll_period_ms', 5.0, 'how often presence and the watchdog are checked, ms',
+          1.0, 100.0, read_only=True),
+)
+SENSOR_FRAME = 'base_link'
+UNKNOWN_VARIANCE = 1e6  # rad^2: roll and pitch are not measured
+
+
+class HardwareBridge(Node):
+    """Setpoints to the Pololu board, PIC telemetry to measurements, presence and safety."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('hardware_bridge', **kwargs)
+        self.lock = threading.Lock()
+        self.pololu: SerialPort | None = None  # destroy_node may come before they exist
+        self.pic: SerialPort | None = None
+        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        p = self.table.values()
+        self.mode = p['mode']
+        try:
+            cal = load_calibration(Path(p['calibration_file']) if p['calibration_file'] else None)
+            config = BridgeConfig(p['servo_channel'], p['watchdog_ms'], p['presence_timeout_ms'])
+        except (RoboSalmonError, FileNotFoundError) as exc:
+            raise StartupError(str(exc)) from None
+        self.core = BridgeCore(cal, config)
+        self.parser = TelemetryParser()
+        self.diag = Diagnostics(self, hardware_id='robosalmon_board')
+        self.pololu_generation = 0
+        self.ever_present = False
+        self.last_latency_ms = math.nan
+        self.measured_pub = self.create_publisher(JointState, 'tail/servo_measured', STREAM_QOS)
+        self.imu_pub = self.create_publisher(Imu, 'imu/data', STREAM_QOS)
+        self.create_subscription(JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS,
+                                 raw=True)
+        self.create_service(SetBool, 'hardware/enable', self.on_enable)
+        if self.mode == 'absent':
+            self.diag.set(1, 'mode absent: no board is driven', board_present=False)
+            return
+        self.pololu = SerialPort(p['pololu_port'], p['pololu_baud'])
+        # telemetry is handled in the reader thread as it arrives (this rclpy's events executor
+        # has no guard conditions to wake it); the lock keeps the core to one thread at a time
+        self.pic = SerialPort(p['pic_port'], p['pic_baud'], on_data=self.on_telemetry)
+        # said before the reader thread can report the board present
+        self.report(1, f'board absent: no telemetry yet on {p["pic_port"]}')
+        self.pololu.start()
+        self.pic.start()
+        self.create_timer(p['poll_period_ms'] / 1000.0, self.poll, clock=steady_clock())
+
+    def on_params(self, changed: dict[str, Any]) -> str | None:
+        values = {**self.table.values(), **changed}
+        try:
+            self.core.config = BridgeConfig(values['servo_channel'], values['watchdog_ms'],
+                                            values['presence_timeout_ms'])
+        except BridgeError as exc:
+            return str(exc)
+        return None
+
+    def report(self, level: int, message: str) -> None:
+        self.diag.set(level, message, **self.counters())
+
+    def counters(self) -> dict[str, object]:
+        """The status's keys: presence, the parser's counters, the ports, the last latency."""
+        parser, core, pic, pololu = self.parser, self.core, self.pic, self.pololu
+        return {
+            'board_present': core.present, 'mode': self.mode, 'enabled': core.enabled,
+            'frames': parser.frames, 'drops': parser.drops, 'crc_errors': parser.bad_crc,
+            'rejected': parser.rejected, 'bad_headers': parser.bad_header,
+            'skipped_bytes': parser.skipped_bytes, 'resets': parser.resets,
+            'last_latency_ms': self.last_latency_ms, 'clamped_setpoints': core.clamped,
+            'last_pulse_us': math.nan if core.last_pulse_us is None else core.last_pulse_us,
+            'pololu_connected': bool(pololu and pololu.status.connected),
+            'pic_connected': bool(pic and pic.status.connected),
+            'port_error': (pic.status.last_error if pic else '') or (
+                pololu.status.last_error if pololu else ''),
+        }
+
+    # ---- setpoints and the operator -------------------------------------------------------------
+    def on_setpoint(self, data: bytes) -> None:
+        decoded = self.diag.decoded(m.setpoint_from_bytes, data, 'tail/servo_setpoint')
+        if decoded is None:
+            return
+        try:
+            with self.lock:
+                packet = self.core.on_setpoint(decoded[1], time.monotonic_ns())
+        except RoboSalmonError as exc:
+            self.diag.set(1, f'ignored tail/servo_setpoint: {exc}; holding the last one')
+            return
+        if packet is not None and self.pololu is not None:
+            self.pololu.send(packet)
+
+    def on_enable(self, request: SetBool.Request, response: SetBool.Response
+                  ) -> SetBool.Response:
+        with self.lock:
+            packets = self.core.set_enabled(bool(request.data))
+        sent = self.pololu is not None and self.pololu.send(packets)
+        state = 'on' if request.data else 'limp (servo off)'
+        response.success = bool(sent)
+        response.message = f'servo {state}' + ('' if sent else ': the Pololu port is not open')
+        self.get_logger().warning(f'hardware/enable: {response.message}')
+        self.report(0 if self.core.present else 1, f'servo {state}')
+        return response
+
+    # ---- telemetry, presence, watchdog ----------------------------------------------------------
+    def on_telemetry(self) -> None:
+        with self.lock:
+            self.handle_telemetry()
+
+    def handle_telemetry(self) -> None:
+        assert self.pic is not None and self.pololu is not None
+        was_present = self.core.present
+        for received_ns, chunk in self.pic.drain():
+            frames = self.parser.feed(chunk)
+            if not frames:
+                continue
+            servo, heading = self.core.on_frames(frames, received_ns)
+            ros_now = self.get_clock().now().nanoseconds
+            steady_now = time.monotonic_ns()
+            for s in servo:
+                stamp = ros_now - (steady_now - s.stamp_ns)
+                self.measured_pub.publish(m.joint_state_bytes(s.angle_rad, s.rate_rad_s, stamp))
+            for h in heading:
+                self.imu_pub.publish(imu_message(h.yaw_rad, h.yaw_rate_rad_s,
+                                                 ros_now - (steady_now - h.stamp_ns)))
+            self.last_latency_ms = (time.monotonic_ns() - received_ns) / 1e6
+        if self.core.present and not was_present:
+            if self.ever_present:
+                # back after a loss (a power cycle forgets the servo's state): start again
+                self.pololu.send(self.core.start_packets())
+            self.ever_present = True
+            self.report(0, 'board present')
+
+    def poll(self) -> None:
+        """The time-driven part: a reconnected Pololu port, a silent board, the watchdog (and
+        telemetry a wake-up missed)."""
+        with self.lock:
+            self.check_timeouts()
+
+    def check_timeouts(self) -> None:
+        assert self.pic is not None and self.pololu is not None
+        now = time.monotonic_ns()
+        if self.pololu.status.generation != self.pololu_generation:
+            # (re)connected: servo on and neutral before any setpoint
+            self.pololu_generation = self.pololu.status.generation
+            self.pololu.send(self.core.start_packets())
+        self.handle_telemetry()
+        if self.core.lost(now):
+            sent = self.pololu.send(self.core.neutral_packet())
+            self.report(2, 'board lost: no telemetry for '
+                        f'{self.core.config.presence_timeout_ms:.0f} ms'
+                        + ('; neutral sent' if sent else '; the Pololu port is gone too'))
+        packet = self.core.watchdog(now)
+        if packet is not None:
+            self.pololu.send(packet)
+            self.report(1, f'no tail/servo_setpoint for {self.core.config.watchdog_ms:.0f} ms: '
+                        'neutral, holding')
+        self.diag.update(**self.counters())
+
+    def destroy_node(self) -> None:
+        if self.pololu is not None:
+            if self.pololu.status.connected:
+                self.pololu.send(self.core.neutral_packet())  # leave the tail centred
+                time.sleep(0.05)
+            self.pololu.stop()
+        if self.pic is not None:
+            self.pic.stop()
+        super().destroy_node()
+
+
+def imu_message(yaw_ned_rad: float, yaw_rate_ned_rad_s: float, stamp_ns: int) -> Imu:
+    """imu/data from a heading: ENU orientation from the yaw alone (roll and pitch unknown, a
+    huge variance), FLU yaw rate, no acceleration (covariance -1: not provided)."""
+    msg = Imu()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg.header.frame_id = SENSOR_FRAME
+    q = frames.ned_euler_to_enu_quaternion(0.0, 0.0, yaw_ned_rad)
+    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = q
+    msg.orientation_covariance[0] = msg.orientation_covariance[4] = UNKNOWN_VARIANCE
+    msg.orientation_covariance[8] = math.radians(1.0) ** 2
+    msg.angular_velocity.z = -yaw_rate_ned_rad_s
+    msg.angular_velocity_covariance[0] = msg.angular_velocity_covariance[4] = UNKNOWN_VARIANCE
+    msg.angular_velocity_covariance[8] = math.radians(0.5) ** 2
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(HardwareBridge, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

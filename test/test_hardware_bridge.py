@@ -1,0 +1,349 @@
+"""hardware_bridge against the board emulator on real pseudo-terminals: setpoints to Pololu
+packets within the calibrated limits, telemetry to tail/servo_measured, the watchdog, the
+operator's enable, the board lost and back, and the calibration sweep (hardware issue §5)."""
+
+import json
+import math
+import os
+import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from graph_helpers import BIN, REPO, ros_env, ros_node, spin_until, stop
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from robosalmon_msgs.msg import HeadingReference, TailCommand
+from robosalmon_ros.bag.reader import open_bag
+from robosalmon_ros.config import load_calibration, load_scenario
+from robosalmon_ros.core import frames
+from robosalmon_ros.core.runner import run_scenario
+from robosalmon_ros.hardware.calibrate import Sweep, run_calibration
+from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
+from robosalmon_ros.nodes import messages as m
+from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.common import STREAM_QOS
+
+NS = '/hw'
+CAL = load_calibration()
+
+
+@contextmanager
+def board_and_bridge(tmp: Path, *params: str) -> Iterator[tuple[FakeBoard, subprocess.Popen[
+        bytes]]]:
+    board = FakeBoard(BoardModel(heading=True), tmp / 'ports')
+    board.start()
+    args = [str(BIN / 'hardware_bridge'), '--ros-args', '-r', f'__ns:={NS}',
+            '-p', f'pololu_port:={tmp / "ports" / "pololu"}',
+            '-p', f'pic_port:={tmp / "ports" / "pic"}']
+    for p in params:
+        args += ['-p', p]
+    bridge = subprocess.Popen(args, env=ros_env(tmp), stdout=(tmp / 'bridge.log').open('wb'),
+                              stderr=subprocess.STDOUT)
+    try:
+        yield board, bridge
+    finally:
+        code = stop({'bridge': bridge})['bridge']
+        board.stop()
+        assert code == 0, (tmp / 'bridge.log').read_text()
+
+
+class Probe:
+    """The test's node: setpoints out; measurements and the bridge's status in."""
+
+    def __init__(self, node: Node) -> None:
+        self.measured: list[tuple[float, float, float]] = []  # (wall s, angle, rate)
+        self.statuses: list[tuple[float, DiagnosticStatus]] = []
+        self.pub = node.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
+        node.create_subscription(JointState, 'tail/servo_measured', self.on_measured,
+                                 STREAM_QOS, raw=True)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self.on_diag, 50)
+        self.enable = node.create_client(SetBool, 'hardware/enable')
+
+    def on_measured(self, data: bytes) -> None:
+        angle, rate = m.servo_from_joint_state(wire.decode_joint_state(data))
+        self.measured.append((time.monotonic(), angle, rate))
+
+    def on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == f'{NS}/hardware_bridge':
+                self.statuses.append((time.monotonic(), status))
+
+    def level_since(self, since: float, level: bytes) -> float | None:
+        for t, status in self.statuses:
+            if t >= since and status.level == level:
+                return t
+        return None
+
+    def send(self, angle: float) -> None:
+        self.pub.publish(m.joint_state_bytes(angle, 0.0, time.time_ns()))
+
+
+def absolute_pulses(board: FakeBoard, since: float) -> list[float]:
+    return [c.half_us / 2.0 for t, c in list(board.log.commands)
+            if t >= since and c.command == 4 and c.half_us is not None]
+
+
+def test_setpoints_drive_the_servo_within_the_calibrated_limits(tmp_path: Path) -> None:
+    with board_and_bridge(tmp_path, 'watchdog_ms:=300.0') as (board, _), \
+            ros_node('probe', NS) as (node, executor):
+        probe = Probe(node)
+        assert spin_until(executor, lambda: bool(probe.measured), 30.0), 'no telemetry'
+        assert spin_until(executor, lambda: len(board.log.commands) >= 2, 10.0)
+        # start-up: servo on, then neutral (the calibrated zero-angle pulse)
+        first = [c for _, c in board.log.commands][:2]
+        assert first[0].command == 0 and first[0].on
+        assert first[1].command == 4 and first[1].half_us == round(2 * CAL.neutral_us)
+        assert spin_until(executor, lambda: any(
+            s.level == DiagnosticStatus.OK for _, s in probe.statuses), 10.0)
+        target = math.radians(20.0)
+        start = time.monotonic()
+        for _ in range(60):  # 1.2 s at 50 Hz
+            probe.send(target)
+            spin_until(executor, lambda: False, 0.02)
+        pulses = absolute_pulses(board, start)
+        assert pulses and pulses[-1] == pytest.approx(CAL.pulse_us(target), abs=0.5)
+        # the pot follows: the measured angle reaches the setpoint (through the board's own
+        # mapping, which differs from the shipped calibration by a few percent)
+        angle = probe.measured[-1][1]
+        assert abs(angle - target) < math.radians(3.0), math.degrees(angle)
+        # far outside, NaN and infinite: the limit pulse, and nothing for the bad ones
+        start = time.monotonic()
+        for value in (10.0, -10.0, math.nan, math.inf):
+            probe.send(value)
+            spin_until(executor, lambda: False, 0.05)
+        assert absolute_pulses(board, start) == [CAL.max_us, CAL.min_us] or absolute_pulses(
+            board, start) == [CAL.min_us, CAL.max_us]
+        for pulse in absolute_pulses(board, 0.0):
+            assert CAL.min_us <= pulse <= CAL.max_us
+        assert any('ignored tail/servo_setpoint' in s.message for _, s in probe.statuses)
+
+
+def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path) -> None:
+    with board_and_bridge(tmp_path, 'watchdog_ms:=300.0') as (board, _), \
+            ros_node('probe', NS) as (node, executor):
+        probe = Probe(node)
+        assert spin_until(executor, lambda: bool(probe.measured), 30.0)
+        for _ in range(10):
+            probe.send(math.radians(15.0))
+            spin_until(executor, lambda: False, 0.02)
+        last_setpoint = time.monotonic()
+        spin_until(executor, lambda: False, 1.5)
+        neutral = [t for t, c in board.log.commands
+                   if t > last_setpoint and c.command == 4]
+        assert len(neutral) == 1  # neutral once, then hold
+        assert 0.25 < neutral[0] - last_setpoint < 1.0, neutral[0] - last_setpoint
+        assert board.log.commands[-1][1].half_us == round(2 * CAL.neutral_us)
+        assert probe.level_since(last_setpoint, DiagnosticStatus.WARN) is not None
+        # the operator's stop: limp, and setpoints no longer go out
+        assert probe.enable.wait_for_service(10.0)
+        future = probe.enable.call_async(SetBool.Request(data=False))
+        assert spin_until(executor, future.done, 10.0) and future.result().success
+        assert spin_until(executor, lambda: not board.servo_on, 5.0)
+        start = time.monotonic()
+        for _ in range(10):
+            probe.send(math.radians(10.0))
+            spin_until(executor, lambda: False, 0.02)
+        assert absolute_pulses(board, start) == []
+        future = probe.enable.call_async(SetBool.Request(data=True))
+        assert spin_until(executor, future.done, 10.0) and future.result().success
+        assert spin_until(executor, lambda: board.servo_on, 5.0)
+
+
+def test_a_board_lost_mid_run_is_an_error_at_once_and_comes_back(tmp_path: Path) -> None:
+    with board_and_bridge(tmp_path) as (board, _), ros_node('probe', NS) as (node, executor):
+        probe = Probe(node)
+        assert spin_until(executor, lambda: bool(probe.measured), 30.0)
+        assert spin_until(executor, lambda: probe.level_since(0.0, DiagnosticStatus.OK)
+                          is not None, 10.0)
+        # telemetry stops, the Pololu port still takes writes: ERROR and a neutral command
+        board.silence(True)
+        silent_at = time.monotonic()
+        assert spin_until(executor, lambda: probe.level_since(
+            silent_at, DiagnosticStatus.ERROR) is not None, 5.0)
+        error_after = probe.level_since(silent_at, DiagnosticStatus.ERROR) - silent_at
+        # 100 ms presence time-out; the margin is for a loaded 2-core machine
+        assert error_after < 0.2 + 0.15, error_after
+        assert spin_until(executor, lambda: any(
+            c.command == 4 and c.half_us == round(2 * CAL.neutral_us)
+            for t, c in board.log.commands if t > silent_at), 5.0)
+        board.silence(False)
+        back = time.monotonic()
+        assert spin_until(executor, lambda: probe.level_since(back, DiagnosticStatus.OK)
+                          is not None, 5.0)
+        # the whole board goes (both ports vanish) and comes back at the same paths
+        board.stop()
+        gone = time.monotonic()
+        assert spin_until(executor, lambda: probe.level_since(
+            gone, DiagnosticStatus.ERROR) is not None, 5.0)
+        assert probe.level_since(gone, DiagnosticStatus.ERROR) - gone < 0.35
+        board.start()
+        back = time.monotonic()
+        n = len(probe.measured)
+        assert spin_until(executor, lambda: probe.level_since(
+            back, DiagnosticStatus.OK) is not None and len(probe.measured) > n + 10, 20.0)
+        # reconnected: the start-up packets again
+        assert any(c.command == 0 and c.on for t, c in board.log.commands if t > back)
+
+
+def test_absent_board_and_absent_mode_keep_the_node_up(tmp_path: Path) -> None:
+    ports = tmp_path / 'ports'
+    ports.mkdir()
+    args = [str(BIN / 'hardware_bridge'), '--ros-args', '-r', f'__ns:={NS}',
+            '-p', f'pololu_port:={ports / "pololu"}', '-p', f'pic_port:={ports / "pic"}']
+    bridge = subprocess.Popen(args, env=ros_env(tmp_path), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT)
+    board = FakeBoard(BoardModel(), ports)
+    try:
+        with ros_node('probe', NS) as (node, executor):
+            probe = Probe(node)
+            assert spin_until(executor, lambda: any(
+                'board absent' in s.message for _, s in probe.statuses), 20.0)
+            assert bridge.poll() is None
+            board.start()  # plugged in late: found by the back-off
+            assert spin_until(executor, lambda: len(probe.measured) > 10, 20.0)
+    finally:
+        codes = stop({'bridge': bridge})
+        board.stop()
+    assert codes['bridge'] == 0
+    for bad in ('pololu_baud:=57600', 'mode:=bogus'):
+        done = subprocess.run([*args, '-p', bad], env=ros_env(tmp_path), capture_output=True,
+                              text=True, timeout=60, check=False)
+        assert done.returncode == 2, done.stdout + done.stderr
+
+
+def test_calibration_against_the_emulator_recovers_its_mapping(tmp_path: Path) -> None:
+    model = BoardModel()
+    board = FakeBoard(model, tmp_path / 'ports')
+    board.start()
+    try:
+        run = run_calibration(str(tmp_path / 'ports' / 'pololu'), str(tmp_path / 'ports' / 'pic'),
+                              model.adc_per_rad, sweep=Sweep(dwell_s=0.15))
+    finally:
+        board.stop()
+    cal = run.calibration
+    # within a degree of servo travel (the sweep reads a servo still settling)
+    assert cal.neutral_us == pytest.approx(model.neutral_us, abs=8.0)
+    assert cal.us_per_rad == pytest.approx(model.us_per_rad, rel=0.03)
+    assert cal.adc_at_neutral == pytest.approx(model.adc_at_neutral, abs=3.0)
+    # the limits keep the margin inside the end stops
+    stop_low = model.neutral_us + model.us_per_rad * model.stop_low_rad
+    stop_high = model.neutral_us + model.us_per_rad * model.stop_high_rad
+    assert stop_low + 40.0 <= cal.min_us <= stop_low + 80.0
+    assert stop_high - 80.0 <= cal.max_us <= stop_high - 40.0
+
+
+def test_heading_hold_runs_on_the_imu_when_nothing_publishes_odom(tmp_path: Path) -> None:
+    """heading_controller with heading_source imu, fed by the bridge from HEADING frames (the
+    emulator's sensor reads 30 deg): it holds the first heading, and turns either way for a
+    reference on either side."""
+    with board_and_bridge(tmp_path) as _, ros_node('probe', NS) as (node, executor):
+        controller = subprocess.Popen(
+            [str(BIN / 'heading_controller'), '--ros-args', '-r', f'__ns:={NS}',
+             '-p', 'heading_source:=imu', '-p', 'lockstep:=false'], env=ros_env(tmp_path),
+            stdout=(tmp_path / 'controller.log').open('wb'), stderr=subprocess.STDOUT)
+        offsets: list[float] = []
+        node.create_subscription(TailCommand, 'tail/command', lambda d: offsets.append(
+            wire.decode_tail_command(d).values[2]), STREAM_QOS, raw=True)
+        ref_pub = node.create_publisher(HeadingReference, 'guidance/heading_reference',
+                                        STREAM_QOS)
+        try:
+            assert spin_until(executor, lambda: len(offsets) > 50, 30.0), 'no tail/command'
+            # heading hold: the reference is the first heading, the sensor does not move
+            assert max(abs(o) for o in offsets[-20:]) < math.radians(0.5)
+            turns = {}
+            for side, yaw_ned_deg in (('starboard', 50.0), ('port', 10.0)):
+                n = len(offsets)
+                deadline = time.monotonic() + 1.0
+                while time.monotonic() < deadline:
+                    ref_pub.publish(wire.encode_heading_reference(
+                        time.time_ns(), frames.ned_yaw_to_enu_yaw(math.radians(yaw_ned_deg)),
+                        0.0, 'map'))
+                    spin_until(executor, lambda: False, 0.02)
+                turns[side] = offsets[-1]
+                assert len(offsets) > n + 20
+            assert abs(turns['starboard']) > math.radians(2.0)
+            assert turns['starboard'] * turns['port'] < 0.0, turns
+        finally:
+            codes = stop({'controller': controller})
+        assert codes['controller'] == 0, (tmp_path / 'controller.log').read_text()
+    done = subprocess.run([str(BIN / 'heading_controller'), '--ros-args', '-p',
+                           'heading_source:=imu'], env=ros_env(tmp_path), capture_output=True,
+                          text=True, timeout=60, check=False)
+    assert done.returncode == 2 and 'lockstep false' in done.stderr
+
+
+def test_a_hil_mission_swims_with_the_emulated_servo(tmp_path: Path) -> None:
+    """robosalmon mission --hil against robosalmon fake-board (separate processes, real PTYs):
+    the simulated body swims with the servo the pot measures; the mission completes close to
+    the pure core's time for the same mission."""
+    mission = tmp_path / 'hil.yaml'
+    mission.write_text('duration_s: 60.0\nwaypoints: [{north_m: 3.0, east_m: 0.5}]\n')
+    robosalmon = REPO / '.venv' / 'bin' / 'robosalmon'
+    board = subprocess.Popen([str(robosalmon), 'fake-board', '--link-dir', str(tmp_path / 'p')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert board.stdout is not None
+        lines = [board.stdout.readline().strip(), board.stdout.readline().strip()]
+        assert lines == [f'pololu: {tmp_path / "p" / "pololu"}', f'pic: {tmp_path / "p" / "pic"}']
+        done = subprocess.run(
+            [str(robosalmon), 'mission', str(mission), '--hil', '--out', str(tmp_path / 'run'),
+             '--pololu-port', str(tmp_path / 'p' / 'pololu'),
+             '--pic-port', str(tmp_path / 'p' / 'pic'), '--domain-id',
+             os.environ['ROS_DOMAIN_ID']], env=ros_env(tmp_path), capture_output=True,
+            text=True, timeout=300, check=False)
+    finally:
+        board.send_signal(2)
+        board.wait(timeout=30)
+    assert done.returncode == 0, done.stdout + done.stderr
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['mission_completed'] and summary['waypoints_reached'] == 1
+    assert summary['provenance']['graph'] == 'hil'
+    assert summary['servo_energy_j'] is None  # the real servo's electrics are not measured
+    core = run_scenario(load_scenario(mission))
+    assert core.mission_time_s is not None
+    assert summary['mission_time_s'] == pytest.approx(core.mission_time_s, rel=0.15)
+    assert summary['mean_surge_m_s'] == pytest.approx(0.185, rel=0.15)
+    # the servo in the bag is the measured one, following the setpoints
+    bag = open_bag(tmp_path / 'run' / 'bag')
+    assert bag.topics['/robosalmon/tail/servo_measured'].count > 500
+
+
+def test_garbage_on_the_telemetry_line_is_counted_and_survived(tmp_path: Path) -> None:
+    import random
+
+    from robosalmon_ros.core import pic_telemetry as pic
+
+    with board_and_bridge(tmp_path) as (board, bridge), \
+            ros_node('probe', NS) as (node, executor):
+        probe = Probe(node)
+        assert spin_until(executor, lambda: len(probe.measured) > 20, 30.0)
+        rng = random.Random(7)
+        frame = bytearray(pic.encode_pot_sample(0, 0, 1023))
+        frame[9] ^= 0x10  # a bit flip: the CRC must catch it
+        for _ in range(20):
+            board.inject(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 60))))
+            board.inject(bytes(frame) + pic.SYNC + b'\x01\x01\x40')  # a cut, lying header
+            spin_until(executor, lambda: False, 0.03)
+        n = len(probe.measured)
+        assert spin_until(executor, lambda: len(probe.measured) > n + 50, 10.0)
+        assert bridge.poll() is None
+
+        def counter(key: str) -> int:
+            for _, status in reversed(probe.statuses):
+                values = {kv.key: kv.value for kv in status.values}
+                if key in values:
+                    return int(values[key])
+            return 0
+
+        assert spin_until(executor, lambda: counter('crc_errors') >= 10, 5.0)
+        assert counter('skipped_bytes') > 200
+        # no corrupt sample got through: every measured angle is one the servo can take
+        low, high = sorted((CAL.angle_of_adc_rad(0), CAL.angle_of_adc_rad(1023)))
+        assert all(low <= a <= high and abs(a) < math.radians(10.0)
+                   for _, a, _ in probe.measured)
