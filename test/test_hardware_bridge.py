@@ -23,7 +23,6 @@ from robosalmon_ros.bag.reader import open_bag
 from robosalmon_ros.config import load_calibration, load_scenario
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.runner import run_scenario
-from robosalmon_ros.hardware.calibrate import Sweep, run_calibration
 from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
 from robosalmon_ros.nodes import messages as m
 from robosalmon_ros.nodes import wire
@@ -211,6 +210,22 @@ def test_absent_board_and_absent_mode_keep_the_node_up(tmp_path: Path) -> None:
         codes = stop({'bridge': bridge})
         board.stop()
     assert codes['bridge'] == 0
+    # mode absent: no port is opened (the board's ports stay free), the status says so
+    board.start()
+    commands_before = len(board.log.commands)
+    absent = subprocess.Popen([*args, '-p', 'mode:=absent'], env=ros_env(tmp_path),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        with ros_node('probe2', NS) as (node, executor):
+            probe = Probe(node)
+            assert spin_until(executor, lambda: any(
+                'mode absent' in s.message for _, s in probe.statuses), 20.0)
+            spin_until(executor, lambda: False, 0.5)
+            assert probe.measured == [] and len(board.log.commands) == commands_before
+    finally:
+        codes = stop({'absent': absent})
+        board.stop()
+    assert codes['absent'] == 0
     for bad in ('pololu_baud:=57600', 'mode:=bogus'):
         done = subprocess.run([*args, '-p', bad], env=ros_env(tmp_path), capture_output=True,
                               text=True, timeout=60, check=False)
@@ -218,24 +233,40 @@ def test_absent_board_and_absent_mode_keep_the_node_up(tmp_path: Path) -> None:
 
 
 def test_calibration_against_the_emulator_recovers_its_mapping(tmp_path: Path) -> None:
-    model = BoardModel()
-    board = FakeBoard(model, tmp_path / 'ports')
-    board.start()
+    """robosalmon calibrate-servo against robosalmon fake-board: the file it writes holds the
+    emulator's own mapping, and the limits keep the margin inside its end stops."""
+    model = BoardModel()  # what robosalmon fake-board emulates
+    robosalmon = str(REPO / '.venv' / 'bin' / 'robosalmon')
+    board = subprocess.Popen([robosalmon, 'fake-board', '--link-dir', str(tmp_path / 'p')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out = tmp_path / 'servo_calibration.yaml'
     try:
-        run = run_calibration(str(tmp_path / 'ports' / 'pololu'), str(tmp_path / 'ports' / 'pic'),
-                              model.adc_per_rad, sweep=Sweep(dwell_s=0.15))
+        assert board.stdout is not None and board.stdout.readline().startswith('pololu: ')
+        done = subprocess.run(
+            [robosalmon, 'calibrate-servo', '--pololu-port', str(tmp_path / 'p' / 'pololu'),
+             '--pic-port', str(tmp_path / 'p' / 'pic'), '--dwell-s', '0.15', '--out', str(out)],
+            capture_output=True, text=True, timeout=300, check=False)
     finally:
-        board.stop()
-    cal = run.calibration
+        board.send_signal(2)
+        board.wait(timeout=30)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f'wrote {out}' in done.stdout
+    cal = load_calibration(out)
     # within a degree of servo travel (the sweep reads a servo still settling)
     assert cal.neutral_us == pytest.approx(model.neutral_us, abs=8.0)
     assert cal.us_per_rad == pytest.approx(model.us_per_rad, rel=0.03)
     assert cal.adc_at_neutral == pytest.approx(model.adc_at_neutral, abs=3.0)
-    # the limits keep the margin inside the end stops
     stop_low = model.neutral_us + model.us_per_rad * model.stop_low_rad
     stop_high = model.neutral_us + model.us_per_rad * model.stop_high_rad
     assert stop_low + 40.0 <= cal.min_us <= stop_low + 80.0
     assert stop_high - 80.0 <= cal.max_us <= stop_high - 40.0
+    # no telemetry: a clear error, exit 1
+    (tmp_path / 'dead').touch()
+    done = subprocess.run(
+        [robosalmon, 'calibrate-servo', '--pololu-port', str(tmp_path / 'dead'),
+         '--pic-port', str(tmp_path / 'dead'), '--out', str(tmp_path / 'x.yaml')],
+        capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 1 and 'no pot telemetry' in done.stderr, done.stderr
 
 
 def test_heading_hold_runs_on_the_imu_when_nothing_publishes_odom(tmp_path: Path) -> None:
