@@ -98,3 +98,28 @@ def test_topics_of_unknown_types_are_skipped_and_the_rest_plays(tmp_path: Path) 
     received, _, _, log = play(tmp_path, tmp_path / 'bag', 'rate:=10.0')
     assert "unknown type 'alien_msgs/msg/Probe'" in log
     assert [s for _, s in received] == [k * TICK_NS for k in range(50)]
+
+
+def test_robosalmon_replay_loops_until_sigint(tmp_path: Path) -> None:
+    """The replay command in the foreground: --loop plays the bag again and again, a SIGINT to
+    the command stops the node, exit 0."""
+    import signal
+
+    from test_graph import ROBOSALMON
+
+    write_bag(tmp_path / 'bag', 50, ('odom',))
+    with ros_node('loop_probe', '/fish') as (node, executor):
+        stamps: list[int] = []
+        node.create_subscription(Odometry, 'odom', lambda d: stamps.append(wire.stamp_of(d)),
+                                 STREAM_QOS, raw=True)
+        proc = subprocess.Popen(
+            [str(ROBOSALMON), 'replay', str(tmp_path / 'bag'), '--loop', '--rate', '10'],
+            env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        try:
+            assert spin_until(executor, lambda: len(stamps) >= 130, 60.0), len(stamps)
+        finally:
+            proc.send_signal(signal.SIGINT)
+            out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out.decode()
+    # each pass is the whole bag in order
+    assert stamps[:100] == [k * TICK_NS for k in range(50)] * 2

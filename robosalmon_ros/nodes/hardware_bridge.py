@@ -108,8 +108,10 @@ class HardwareBridge(Node):
     def on_params(self, changed: dict[str, Any]) -> str | None:
         values = {**self.table.values(), **changed}
         try:
-            self.core.config = BridgeConfig(values['servo_channel'], values['watchdog_ms'],
-                                            values['presence_timeout_ms'])
+            config = BridgeConfig(values['servo_channel'], values['watchdog_ms'],
+                                  values['presence_timeout_ms'])
+            with self.lock:
+                self.core.config = config
         except BridgeError as exc:
             return str(exc)
         return None
