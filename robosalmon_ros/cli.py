@@ -407,10 +407,14 @@ def cmd_calibrate_servo(args: argparse.Namespace) -> int:
     try:
         adc_per_rad = args.adc_per_rad or load_calibration().adc_per_rad
         sweep = Sweep(args.from_us, args.to_us, args.step_us, args.dwell_s, args.margin_us)
+    except CalibrationError as exc:
+        print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
 
-        def progress(pulse: float, adc: float) -> None:
-            print(f'  {pulse:7.1f} us -> {adc:7.1f} counts', file=sys.stderr)
+    def progress(pulse: float, adc: float) -> None:
+        print(f'  {pulse:7.1f} us -> {adc:7.1f} counts', file=sys.stderr)
 
+    try:
         run = run_calibration(args.pololu_port, args.pic_port, adc_per_rad, args.servo_channel,
                               args.pololu_baud, args.pic_baud, sweep, progress)
     except CalibrationError as exc:

@@ -3,9 +3,11 @@
 The graph runs in real time (``lockstep: false``, wall clock): ``tail_servo_driver`` sends its
 setpoints to ``hardware_bridge`` (mode ``hil``), which drives the servo through the Pololu board
 and publishes the pot as ``tail/servo_measured``; ``plant_simulator`` (``servo_source:
-measured``) swims the simulated body with that servo. Everything is recorded; the run's table
-and figures come from the bag (bag/report.py), on the mission's own scenario. The mission ends
-one second after the last waypoint, at ``duration_s`` (wall seconds), or when a node fails.
+measured``) swims the simulated body with that servo. The waypoints go out once the board is
+present. Everything is recorded; the run's table and figures come from the bag
+(bag/report.py), on the mission's own scenario. The mission ends one second after the last
+waypoint, at ``duration_s`` (wall seconds), or fails when a node exits, guidance falls silent
+for SILENCE_S or the bridge reports an ERROR (the board lost).
 """
 
 import os
@@ -17,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 
@@ -39,6 +42,8 @@ from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 
 BRIDGE = 'hardware_bridge'
+SILENCE_S = 10.0  # no guidance/status this long (wall): a node is stuck
+STATUS_GRACE_S = 5.0  # the first status may take this long after the waypoints
 ProgressCallback = Callable[[float, float, int, int], None]
 
 
@@ -53,10 +58,14 @@ class HilPorts:
 
 @dataclass
 class HilWatch:
+    """What the mission command sees of the graph (wall seconds)."""
+
     completed_at_s: float | None = None
     active_index: int = 0
     failure: str | None = None
     last_status_wall: float = field(default_factory=time.monotonic)
+    board_present: bool = False
+    started: bool = False
 
 
 def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
@@ -105,8 +114,18 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
         if status.state == GuidanceStatus.STATE_COMPLETED and watch.completed_at_s is None:
             watch.completed_at_s = time.monotonic()
 
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if not status.name.endswith('/hardware_bridge'):
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            watch.board_present = values.get('board_present') == 'True'
+            if status.level == DiagnosticStatus.ERROR and watch.started:
+                watch.failure = f'{status.name}: {status.message}'
+
     node.create_subscription(GuidanceStatus, 'guidance/status', on_status, STREAM_QOS,
                              raw=True)
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
     path_pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
     children: dict[str, subprocess.Popen[bytes]] = {}
     marks = {'begin': time.monotonic()}
@@ -116,14 +135,20 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                 children[name] = subprocess.Popen(
                     [*executable(name), *ros_args, *extra.get(name, [])], env=env, stdout=log,
                     stderr=subprocess.STDOUT)
-        if scenario.waypoints:
-            path_pub.publish(m.path_from_waypoints(scenario.waypoints, ns_stamp(0)))
         deadline = time.monotonic() + startup_timeout_s
-        while node.count_publishers('odom') < 1 or node.count_subscribers('waypoints') < 2:
+        while (node.count_publishers('odom') < 1 or node.count_subscribers('waypoints') < 2
+               or not watch.board_present):
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
-                watch.failure = f'the graph did not come up within {startup_timeout_s:.0f} s'
+                watch.failure = (f'the board is absent ({ports.pic_port} sends no telemetry)'
+                                 if not watch.board_present else
+                                 f'the graph did not come up within {startup_timeout_s:.0f} s')
                 break
+        # the mission starts with the servo in the loop
+        if scenario.waypoints and watch.failure is None:
+            path_pub.publish(m.path_from_waypoints(scenario.waypoints, ns_stamp(0)))
+        watch.started = True
+        watch.last_status_wall = time.monotonic() + STATUS_GRACE_S
         marks['start'] = time.monotonic()
         end = marks['start'] + scenario.duration_s
         last_progress = 0.0
@@ -132,6 +157,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
             now = time.monotonic()
             if watch.completed_at_s is not None and now > watch.completed_at_s + MISSION_TAIL_S:
                 break
+            if now - watch.last_status_wall > SILENCE_S:
+                watch.failure = f'no guidance/status for {SILENCE_S:.0f} s (see {out_dir})'
             dead = [n for n, p in children.items() if p.poll() is not None]
             if dead:
                 watch.failure = (f'{", ".join(dead)} exited (code '

@@ -162,7 +162,10 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     ns = recorded_namespace(bag)
     recorded = recorded_outputs(bag, ns)
     odom_name = f'{ns.rstrip("/")}/odom'
-    last_input_ns = max(wire.stamp_of(m.data) for m in bag.messages([odom_name]))
+    stamps = [wire.stamp_of(m.data) for m in bag.messages([odom_name])]
+    if not stamps:
+        raise ReplayCheckError(f'{bag.path}: {odom_name} holds no message')
+    last_input_ns = max(stamps)
     result = CheckResult(CHECK_NS, tolerance)
     out_dir.mkdir(parents=True, exist_ok=True)
     env = ros_environment(domain_id, out_dir / 'log')
@@ -203,8 +206,9 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
         while not graph_ready(node) and time.monotonic() < ready:
             executor.spin_once(timeout_sec=0.05)
         if not graph_ready(node):
-            raise ReplayCheckError('los_guidance and heading_controller did not come up within '
-                                   f'60 s (see {out_dir})')
+            result.failure = ('los_guidance and heading_controller did not come up within '
+                              f'60 s (see {out_dir})')
+            return result
         topics = "['" + "', '".join(f'{ns.rstrip("/")}/{t}' for t in INPUTS) + "']"
         with (out_dir / 'mcap_replayer.log').open('wb') as log:
             player = subprocess.Popen(

@@ -230,3 +230,31 @@ def test_the_report_of_a_vehicle_bag_with_imu_and_servo_topics(tmp_path: Path) -
     assert float(row['r_rad_s']) == pytest.approx(0.1)
     assert float(row['servo_rad']) == pytest.approx(0.9 * float(row['servo_cmd_rad']))
     assert row['north_m'] == ''
+
+
+def test_damaged_bags_give_what_can_be_read_or_a_bag_error(tmp_path: Path) -> None:
+    """Random bit flips anywhere in a finalized bag (chunks, summary, footer): reading, the
+    report and recovery either work on what is readable or raise BagError, nothing else."""
+    import random
+
+    write_bag(tmp_path / 'bag', 3000, ('waypoints', 'odom', 'command', 'state'))
+    data = (tmp_path / 'bag' / 'bag_0.mcap').read_bytes()
+    rng = random.Random(3)
+    outcomes = {'read': 0, 'error': 0}
+    for trial in range(12):
+        damaged = bytearray(data)
+        for _ in range(rng.randrange(1, 6)):
+            damaged[rng.randrange(len(damaged))] ^= 1 << rng.randrange(8)
+        path = tmp_path / f'damaged{trial}.mcap'
+        path.write_bytes(bytes(damaged))
+        try:
+            bag = open_bag(path)
+            count = sum(1 for _ in bag.messages())
+            write_report(path, tmp_path / f'report{trial}', ['test'])
+            recover(path, tmp_path / f'recovered{trial}')
+        except BagError:
+            outcomes['error'] += 1
+            continue
+        outcomes['read'] += 1
+        assert count <= 1 + 3 * 3000
+    assert outcomes['read'] > 0, outcomes

@@ -113,3 +113,29 @@ def test_bad_bridge_configurations_are_refused() -> None:
                    {'presence_timeout_ms': math.nan}):
         with pytest.raises(BridgeError):
             BridgeConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_half_us_rounding_stays_inside_a_fitted_limit() -> None:
+    cal = ServoCalibration(neutral_us=1500.0, us_per_rad=572.958, min_us=1000.3,
+                           max_us=2000.3, adc_at_neutral=512.0, adc_per_rad=217.087)
+    core = BridgeCore(cal)
+    (high,) = decoded(core.on_setpoint(10.0, 0) or b'')
+    (low,) = decoded(core.on_setpoint(-10.0, 0) or b'')
+    assert high.half_us == 4000 and low.half_us == 2001  # 2000.0 and 1000.5 us
+
+
+def test_a_periodic_hello_keeps_the_rate_and_a_boot_hello_restarts_it() -> None:
+    core = BridgeCore(CAL)
+    parser = pic.TelemetryParser()
+
+    def feed(data: bytes, host_ms: int) -> list[float]:
+        servo, _ = core.on_frames(parser.feed(data), host_ms * MS)
+        return [s.rate_rad_s for s in servo]
+
+    feed(pic.encode_pot_sample(0, 0, 512), 1)
+    assert feed(pic.encode_hello(1, 100, 5000) + pic.encode_pot_sample(1, 10_000, 540), 12)[0] > 1
+    (after_boot,) = feed(pic.encode_hello(1, 100, 5000, pic.HELLO_FLAG_BOOT)
+                         + pic.encode_pot_sample(0, 20_000, 560), 23)
+    assert after_boot == 0.0
+    core.on_frames(parser.feed(pic.encode_error(3, 'ADC timeout')), 30 * MS)
+    assert [(e.code, e.text) for e in core.pic_errors] == [(3, 'ADC timeout')]

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import IO, NamedTuple
 
 import yaml
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
@@ -81,18 +80,20 @@ class Bag:
         return sum(t.count for t in self.topics.values())
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """The messages in log-time order; a file damaged inside (a chunk that does not
+        decompress, a bad record) ends its stream there with a line in ``problems``."""
         wanted = None if topics is None else set(topics)
-        streams = [_file_messages(f, wanted) for f in self.files]
+        streams = [self._guarded(f, wanted) for f in self.files]
         yield from heapq.merge(*streams, key=lambda msg: msg.log_time_ns)
 
-    def time_range_ns(self) -> tuple[int, int] | None:
-        """(first, last) log time, or None for a bag without messages."""
-        first = last = None
-        for msg in self.messages():
-            if first is None:
-                first = msg.log_time_ns
-            last = msg.log_time_ns
-        return None if first is None or last is None else (first, last)
+    def _guarded(self, f: _File, wanted: set[str] | None) -> Iterator[BagMessage]:
+        try:
+            yield from _file_messages(f, wanted)
+        except Exception as exc:  # mcap, zstd and struct errors of a damaged file alike
+            problem = (f'{f.path.name} is damaged inside ({type(exc).__name__}: '
+                       f'{str(exc)[:120]}): what comes after is not read')
+            if problem not in self.problems:
+                self.problems.append(problem)
 
 
 def open_bag(path: Path) -> Bag:
@@ -168,7 +169,7 @@ def _indexed_topics(stream: IO[bytes]) -> dict[str, BagTopic] | None:
     """Topics and counts from the summary section, or None when the file has none."""
     try:
         summary = make_reader(stream).get_summary()
-    except (McapError, ValueError, EOFError, AssertionError):
+    except Exception:  # any damage to the summary: the file is salvaged record by record
         return None
     if summary is None or summary.statistics is None:
         return None

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from robosalmon_ros.core import pololu
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.core.pic_telemetry import Frame, Heading, Hello, PotSample
+from robosalmon_ros.core.pic_telemetry import ErrorReport, Frame, Heading, Hello, PotSample
 from robosalmon_ros.core.servo_calibration import ServoCalibration
 
 NS_PER_US = 1000
@@ -88,9 +88,12 @@ class ClockOffset:
 
 def setpoint_packet(cal: ServoCalibration, channel: int, angle_rad: float) -> tuple[bytes, float]:
     """The set-absolute-position packet for a servo angle, clamped to the calibrated pulse
-    limits, and the pulse sent (µs). Raises CalibrationError for a non-finite angle."""
-    pulse = cal.pulse_us(angle_rad)
-    half_us = pololu.pulse_us_to_half_us(pulse)
+    limits, and the pulse sent (µs). Raises CalibrationError for a non-finite angle.
+
+    The half-µs rounding stays inside the limits too (a fitted limit is rarely a half-µs).
+    """
+    half_us = pololu.pulse_us_to_half_us(cal.pulse_us(angle_rad))
+    half_us = min(math.floor(2.0 * cal.max_us), max(math.ceil(2.0 * cal.min_us), half_us))
     return pololu.set_position_absolute(channel, half_us), half_us / 2.0
 
 
@@ -114,6 +117,7 @@ class BridgeCore:
     last_pulse_us: float | None = None
     clamped: int = 0
     hello: Hello | None = None
+    pic_errors: list[ErrorReport] = field(default_factory=list)  # the node reports, then clears
     _offset: ClockOffset = field(init=False)
     _last_pot: tuple[int, float] | None = field(default=None, init=False)  # (pic us, angle)
 
@@ -141,8 +145,7 @@ class BridgeCore:
         packet, pulse = setpoint_packet(self.cal, self.config.servo_channel, angle_rad)
         self.last_setpoint_ns = now_ns
         self.watchdog_fired = False
-        wanted = self.cal.neutral_us + self.cal.us_per_rad * angle_rad
-        if abs(wanted - pulse) > 0.5:
+        if self.cal.clamp_angle_rad(angle_rad) != angle_rad:
             self.clamped += 1
         if not self.enabled:
             return None
@@ -165,8 +168,12 @@ class BridgeCore:
             payload = frame.payload
             if isinstance(payload, Hello):
                 self.hello = payload
-                self._offset.reset()
-                self._last_pot = None
+                if payload.is_reset:  # a PIC that restarted: its clock starts again
+                    self._offset.reset()
+                    self._last_pot = None
+                continue
+            if isinstance(payload, ErrorReport):
+                self.pic_errors.append(payload)
                 continue
             if frame.t_us_unwrapped is None:
                 continue
@@ -194,6 +201,7 @@ class BridgeCore:
         if now_ns - self.last_frame_ns > self.config.presence_timeout_ms * NS_PER_MS:
             self.present = False
             self._last_pot = None
+            self._offset.reset()  # the board that comes back may have restarted
             return True
         return False
 

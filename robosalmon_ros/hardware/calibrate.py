@@ -40,6 +40,16 @@ class Sweep:
     dwell_s: float = 0.2
     margin_us: float = 50.0
 
+    def __post_init__(self) -> None:
+        for name in ('from_us', 'to_us'):
+            value = getattr(self, name)
+            if not 500.0 <= value <= 2500.0:
+                raise CalibrationError(f'{name} = {value} outside 500..2500 us')
+        if not (self.step_us > 0.0 and self.dwell_s > 0.0 and self.margin_us >= 0.0):
+            raise CalibrationError('step_us and dwell_s must be > 0, margin_us >= 0')
+        if abs(self.to_us - self.from_us) < 10.0 * self.step_us:
+            raise CalibrationError('the sweep needs at least 10 steps')
+
     def pulses(self) -> list[float]:
         n = round(abs(self.to_us - self.from_us) / self.step_us) + 1
         return [float(v) for v in np.linspace(self.from_us, self.to_us, n)]
@@ -121,7 +131,9 @@ def run_calibration(pololu_port: str, pic_port: str, adc_per_rad: float, channel
         board.send(pololu.set_position_absolute(
             channel, pololu.pulse_us_to_half_us(calibration.neutral_us)))
         time.sleep(0.1)
-    except CalibrationError:
+    except BaseException:
+        # whatever stopped the sweep (no telemetry, Ctrl-C), it may have left the servo pushing
+        # against an end stop: let it go limp
         board.send(pololu.set_parameters(channel, on=False))
         time.sleep(0.1)
         raise

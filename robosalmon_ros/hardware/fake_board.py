@@ -50,6 +50,7 @@ class BoardModel:
     heading: bool = False
     yaw_deg: float = 30.0
     yaw_rate_deg_s: float = 0.0
+    servo_channel: int = 0  # the board output the tail servo is plugged into
     seed: int = 1
 
     def angle_of_pulse_rad(self, pulse_us: float) -> float:
@@ -198,7 +199,9 @@ class FakeBoard:
             sent_frame = False
             t_us = int((now - start) * 1e6) & 0xFFFFFFFF
             if now >= next_hello:
-                out += pic.encode_hello(1, round(self.model.telemetry_hz), 5000)
+                # the first HELLO after a start says so (the host restarts its clock then)
+                flags = pic.HELLO_FLAG_BOOT if now == start or next_hello == start else 0
+                out += pic.encode_hello(1, round(self.model.telemetry_hz), 5000, flags)
                 next_hello += 1.0
             if now >= next_frame:
                 adc = self.model.adc_of_angle(angle, rng.gauss(0.0, self.model.adc_noise))
@@ -223,6 +226,8 @@ class FakeBoard:
 
     def _apply(self, command: pololu.PololuCommand, now: float) -> None:
         self.log.commands.append((now, command))
+        if command.servo != self.model.servo_channel:
+            return  # logged, but for another output of the board
         with self._lock:
             if command.on is not None:
                 self._on = command.on

@@ -28,6 +28,7 @@ class PortStatus:
     bytes_in: int = 0
     bytes_out: int = 0
     write_failures: int = 0
+    callback_errors: int = 0
 
 
 @dataclass
@@ -126,7 +127,11 @@ class SerialPort:
                 self.status.bytes_in += len(data)
                 self._incoming.put((self.clock_ns(), bytes(data)))
                 if self.on_data is not None:
-                    self.on_data()
+                    try:
+                        self.on_data()
+                    except Exception as exc:  # the reader must outlive its consumer's bugs
+                        self.status.callback_errors += 1
+                        self.status.last_error = f'on_data failed: {exc!r}'
 
     def _write_loop(self) -> None:
         while not self._stop.is_set():

@@ -3,8 +3,10 @@
 One function per message: it returns the header stamp (ns) and the columns the message gives,
 in the core's conventions (NED, FRD; the tail's positions and forces starboard positive, so the
 sign of FLU y flips). ``robosalmon mission`` builds its rows from them and ``robosalmon report``
-its table, so a mission's CSV and the report of its bag agree column for column. Every function
-raises WireError on malformed bytes or wrong frame ids.
+its table. The mission then applies what only it knows (the tail offset after the driver's
+limits; no reference or cross-track error without a controller or a mission), so the two agree
+column for column on a closed-loop mission. Every function raises WireError on malformed bytes
+or wrong frame ids.
 """
 
 from robosalmon_ros.core import frames

@@ -86,6 +86,7 @@ class HardwareBridge(Node):
         self.diag = Diagnostics(self, hardware_id='robosalmon_board')
         self.pololu_generation = 0
         self.ever_present = False
+        self.neutral_sent = False
         self.last_latency_ms = math.nan
         self.measured_pub = self.create_publisher(JointState, 'tail/servo_measured', STREAM_QOS)
         self.imu_pub = self.create_publisher(Imu, 'imu/data', STREAM_QOS)
@@ -131,6 +132,7 @@ class HardwareBridge(Node):
             'last_pulse_us': math.nan if core.last_pulse_us is None else core.last_pulse_us,
             'pololu_connected': bool(pololu and pololu.status.connected),
             'pic_connected': bool(pic and pic.status.connected),
+            'reader_errors': pic.status.callback_errors if pic else 0,
             'port_error': (pic.status.last_error if pic else '') or (
                 pololu.status.last_error if pololu else ''),
         }
@@ -158,7 +160,9 @@ class HardwareBridge(Node):
         response.success = bool(sent)
         response.message = f'servo {state}' + ('' if sent else ': the Pololu port is not open')
         self.get_logger().warning(f'hardware/enable: {response.message}')
-        self.report(0 if self.core.present else 1, f'servo {state}')
+        with self.lock:
+            if self.pololu is not None:
+                self.update_status()
         return response
 
     # ---- telemetry, presence, watchdog ----------------------------------------------------------
@@ -183,12 +187,15 @@ class HardwareBridge(Node):
                 self.imu_pub.publish(imu_message(h.yaw_rad, h.yaw_rate_rad_s,
                                                  ros_now - (steady_now - h.stamp_ns)))
             self.last_latency_ms = (time.monotonic_ns() - received_ns) / 1e6
+        for error in self.core.pic_errors:
+            self.diag.set(1, f'the PIC reports error {error.code}: {error.text}')
+        self.core.pic_errors.clear()
         if self.core.present and not was_present:
             if self.ever_present:
                 # back after a loss (a power cycle forgets the servo's state): start again
                 self.pololu.send(self.core.start_packets())
             self.ever_present = True
-            self.report(0, 'board present')
+            self.update_status()
 
     def poll(self) -> None:
         """The time-driven part: a reconnected Pololu port, a silent board, the watchdog (and
@@ -204,21 +211,45 @@ class HardwareBridge(Node):
             self.pololu_generation = self.pololu.status.generation
             self.pololu.send(self.core.start_packets())
         self.handle_telemetry()
+        self.pololu.drain()  # the controller sends nothing back; an echoing line must not pile up
         if self.core.lost(now):
-            sent = self.pololu.send(self.core.neutral_packet())
-            self.report(2, 'board lost: no telemetry for '
-                        f'{self.core.config.presence_timeout_ms:.0f} ms'
-                        + ('; neutral sent' if sent else '; the Pololu port is gone too'))
+            # centre the tail if the port still takes writes (not while the operator has it limp)
+            self.neutral_sent = self.core.enabled and self.pololu.send(self.core.neutral_packet())
         packet = self.core.watchdog(now)
         if packet is not None:
             self.pololu.send(packet)
-            self.report(1, f'no tail/servo_setpoint for {self.core.config.watchdog_ms:.0f} ms: '
-                        'neutral, holding')
+        self.update_status()
         self.diag.update(**self.counters())
+
+    def status_now(self) -> tuple[int, str]:
+        """The level and message the bridge's state calls for (checked every poll, so a
+        passing warning, such as an ignored setpoint, clears once its cause is gone)."""
+        core = self.core
+        assert self.pololu is not None
+        if not core.present and self.ever_present:
+            tail = '; neutral sent' if self.neutral_sent else (
+                '; the servo is limp' if not core.enabled else '; the Pololu port is gone too')
+            return 2, (f'board lost: no telemetry for {core.config.presence_timeout_ms:.0f} ms'
+                       + tail)
+        if not core.present:
+            return 1, f'board absent: no telemetry yet on {self.table.value("pic_port")}'
+        if not core.enabled:
+            return 1, 'servo limp (hardware/enable false)'
+        if core.watchdog_fired:
+            return 1, (f'no tail/servo_setpoint for {core.config.watchdog_ms:.0f} ms: '
+                       'neutral, holding')
+        if not self.pololu.status.connected:
+            return 2, f'the Pololu port is gone: {self.pololu.status.last_error}'
+        return 0, 'board present'
+
+    def update_status(self) -> None:
+        level, message = self.status_now()
+        if (self.diag.level, self.diag.message) != (bytes([level]), message):
+            self.report(level, message)
 
     def destroy_node(self) -> None:
         if self.pololu is not None:
-            if self.pololu.status.connected:
+            if self.pololu.status.connected and self.core.enabled:
                 self.pololu.send(self.core.neutral_packet())  # leave the tail centred
                 time.sleep(0.05)
             self.pololu.stop()

@@ -111,7 +111,8 @@ class HeadingController(Node):
         self.create_subscription(HeadingReference, 'guidance/heading_reference',
                                  self.on_reference, STREAM_QOS, raw=True)
         self.diag = Diagnostics(self)
-        self.diag.set(0, 'waiting for odom', controller=self.config.controller)
+        source = 'odom' if self.heading_source == 'odom' else 'imu/data'
+        self.diag.set(0, f'waiting for {source}', controller=self.config.controller)
 
     # ---- parameters -----------------------------------------------------------------------------
     def make_config(self, p: dict[str, Any]) -> ControllerConfig:

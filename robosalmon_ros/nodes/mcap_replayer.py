@@ -88,6 +88,7 @@ class McapReplayer(Node):
             remaps = parse_remaps(p['remap'])
         except (BagError, PlayError) as exc:
             raise StartupError(str(exc)) from None
+        self.reported = set(self.bag.problems)
         for problem in self.bag.problems:
             self.diag.set(1, problem)
         topics, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
@@ -143,23 +144,29 @@ class McapReplayer(Node):
             self.wait_for_subscribers()
             offset_ns = round(self.p['start_offset_s'] * 1e9)
             while not self.stopping():
-                self.play_once(offset_ns)
-                if not self.p['loop']:
+                played = self.play_once(offset_ns)
+                for problem in self.bag.problems:
+                    if problem not in self.reported:
+                        self.reported.add(problem)
+                        self.diag.set(1, problem)
+                if not (self.p['loop'] and played):
                     break
             self.get_logger().info(f'played {self.played} messages')
             self.diag.set(self.diag.level, 'done', played=self.played)
-        except BagError as exc:
+        except Exception as exc:  # the thread must end the node, whatever went wrong
             self.diag.set(2, f'replay stopped: {exc}')
-        if self.p['exit_when_done'] and self.flag is not None:
-            self.flag.stop = True
+        finally:
+            if self.p['exit_when_done'] and self.flag is not None:
+                self.flag.stop = True
 
-    def play_once(self, offset_ns: int) -> None:
+    def play_once(self, offset_ns: int) -> bool:
+        """One pass; False when it had no timeline to play (nothing after the offset)."""
         before, timeline_msgs, start_ns = split_latched(
             self.bag.messages(self.pubs), self.latched, offset_ns)
         for msg in before:
             self.send(msg)
         if start_ns is None:
-            return
+            return False
         if before:
             time.sleep(SETTLE_S)
         timeline = Timeline(start_ns, self.p['rate'])
@@ -168,7 +175,7 @@ class McapReplayer(Node):
         last_clock: int | None = None
         for msg in timeline_msgs:
             if self.stopping():
-                return
+                return True
             delay = timeline.deadline_s(wall_start, msg.log_time_ns) - time.monotonic()
             if delay > 0.0:
                 time.sleep(delay)
@@ -176,6 +183,7 @@ class McapReplayer(Node):
                 self.clock_pub.publish(Clock(clock=ns_stamp(msg.log_time_ns)))
                 last_clock = msg.log_time_ns
             self.send(msg)
+        return True
 
     def send(self, msg: BagMessage) -> None:
         self.pubs[msg.topic].publish(msg.data)
