@@ -121,8 +121,8 @@ def print_summary(label: str, summary: dict[str, object], wall: float, out: Path
                 'settling_time_s', 'mission_completed', 'mission_time_s', 'waypoints_reached',
                 'cross_track_mean_m', 'cross_track_max_m', 'servo_energy_j'):
         value = summary[key]
-        if value is None:
-            continue
+        if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            continue  # null in summary.json: not applicable or not measured
         text = f'{value:.4g}' if isinstance(value, float) and math.isfinite(value) else str(value)
         print(f'  {key:20s} {text}')
     print(f'  outputs in {out}')
