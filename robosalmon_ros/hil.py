@@ -7,7 +7,7 @@ measured``) swims the simulated body with that servo. The waypoints go out once 
 present. Everything is recorded; the run's table and figures come from the bag
 (bag/report.py), on the mission's own scenario. The mission ends one second after the last
 waypoint, at ``duration_s`` (wall seconds), or fails when a node exits, guidance falls silent
-for SILENCE_S or the bridge reports an ERROR (the board lost).
+for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S.
 """
 
 import os
@@ -44,6 +44,9 @@ from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 BRIDGE = 'hardware_bridge'
 SILENCE_S = 10.0  # no guidance/status this long (wall): a node is stuck
 STATUS_GRACE_S = 5.0  # the first status may take this long after the waypoints
+# the bridge's ERROR (the board lost) this long ends the mission; a shorter gap (a loaded
+# machine, a noisy cable) only holds the arm still meanwhile
+BOARD_LOST_S = 2.0
 ProgressCallback = Callable[[float, float, int, int], None]
 
 
@@ -65,6 +68,7 @@ class HilWatch:
     failure: str | None = None
     last_status_wall: float = field(default_factory=time.monotonic)
     board_present: bool = False
+    board_error: tuple[float, str] | None = None  # (since, the bridge's ERROR)
     started: bool = False
 
 
@@ -120,8 +124,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                 continue
             values = {kv.key: kv.value for kv in status.values}
             watch.board_present = values.get('board_present') == 'True'
-            if status.level == DiagnosticStatus.ERROR and watch.started:
-                watch.failure = f'{status.name}: {status.message}'
+            if status.level != DiagnosticStatus.ERROR:
+                watch.board_error = None
+            elif watch.board_error is None:
+                watch.board_error = (time.monotonic(), f'{status.name}: {status.message}')
 
     node.create_subscription(GuidanceStatus, 'guidance/status', on_status, STREAM_QOS,
                              raw=True)
@@ -157,6 +163,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
             now = time.monotonic()
             if watch.completed_at_s is not None and now > watch.completed_at_s + MISSION_TAIL_S:
                 break
+            if watch.board_error is not None and now - watch.board_error[0] > BOARD_LOST_S:
+                watch.failure = f'{watch.board_error[1]} (for {BOARD_LOST_S:.0f} s)'
             if now - watch.last_status_wall > SILENCE_S:
                 watch.failure = f'no guidance/status for {SILENCE_S:.0f} s (see {out_dir})'
             dead = [n for n, p in children.items() if p.poll() is not None]

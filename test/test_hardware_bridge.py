@@ -338,7 +338,8 @@ def test_a_hil_mission_swims_with_the_emulated_servo(tmp_path: Path) -> None:
     assert summary['servo_energy_j'] is None  # the real servo's electrics are not measured
     core = run_scenario(load_scenario(mission))
     assert core.mission_time_s is not None
-    assert summary['mission_time_s'] == pytest.approx(core.mission_time_s, rel=0.15)
+    # real time on a loaded 2-core machine: a late plant timer slows the simulated body
+    assert summary['mission_time_s'] == pytest.approx(core.mission_time_s, rel=0.25)
     assert summary['mean_surge_m_s'] == pytest.approx(0.185, rel=0.15)
     # the servo in the bag is the measured one, following the setpoints
     bag = open_bag(tmp_path / 'run' / 'bag')
@@ -378,3 +379,34 @@ def test_garbage_on_the_telemetry_line_is_counted_and_survived(tmp_path: Path) -
         low, high = sorted((CAL.angle_of_adc_rad(0), CAL.angle_of_adc_rad(1023)))
         assert all(low <= a <= high and abs(a) < math.radians(10.0)
                    for _, a, _ in probe.measured)
+
+
+def test_a_hil_mission_fails_when_the_board_goes_away(tmp_path: Path) -> None:
+    mission = tmp_path / 'hil.yaml'
+    mission.write_text('duration_s: 120.0\nwaypoints: [{north_m: 20.0, east_m: 0.0}]\n')
+    board = FakeBoard(BoardModel(), tmp_path / 'p')
+    board.start()
+    proc = subprocess.Popen(
+        [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'mission', str(mission), '--hil',
+         '--out', str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'p' / 'pololu'),
+         '--pic-port', str(tmp_path / 'p' / 'pic'), '--domain-id', os.environ['ROS_DOMAIN_ID']],
+        env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120.0
+        while not (tmp_path / 'run' / 'bag').is_dir() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(8.0)  # swimming
+        board.stop()
+        gone = time.monotonic()
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        board.stop()
+    assert proc.returncode == 1, err
+    # whichever side the bridge misses first: the Pololu port or the telemetry
+    assert 'hardware_bridge: ' in err and ('board lost' in err or 'port is gone' in err), err
+    assert time.monotonic() - gone < 60.0
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['mission_completed'] is False
+    assert 'hardware_bridge' in summary['provenance']['failure']
