@@ -4,7 +4,9 @@ Lock-step: computes tick k once ``odom`` (k) and ``guidance/heading_reference`` 
 arrived (only ``odom`` with ``controller: none``) and publishes ``tail/command`` (k) with the
 gait's frequency and amplitude and the offset. ``controller`` and every gain can be changed at
 run time; the change takes effect at the next tick and the switch is bumpless. Bad input (NaN in
-odom or the reference) holds the last offset and is reported on /diagnostics.
+odom or the reference) holds the last offset and is reported on /diagnostics. On the vehicle
+(``heading_source: imu``, real time) the heading comes from ``imu/data`` instead of ``odom``,
+one step per tick, holding the first heading seen until a reference arrives.
 """
 
 import math

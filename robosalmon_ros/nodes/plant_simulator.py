@@ -6,7 +6,10 @@ waits for ``tail/servo_setpoint`` (k) and, with ``use_current``, ``env/current``
 tick 0 it waits until its inputs have publishers and its outputs subscribers, and with
 ``start: on_request`` for the ``sim/start`` service. A tick that waits longer than
 ``stall_timeout_s`` (wall clock) is reported on /diagnostics naming the silent inputs.
-Real time (``lockstep: false``): a wall-clock timer with the latest inputs.
+Real time (``lockstep: false``): a wall-clock timer with the latest inputs. Hardware in the loop
+(``servo_source: measured``, real time only): the arm is where ``tail/servo_measured`` (the
+hardware bridge's pot) says, moving at its measured rate over the tick; a measurement older than
+``servo_stale_ms`` holds the arm still, with a WARN.
 """
 
 import math
