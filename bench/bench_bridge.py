@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_graph import env as bench_env  # the benches' one loopback environment
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = REPO / 'install' / 'robosalmon_ros' / 'lib' / 'robosalmon_ros'
@@ -119,9 +120,7 @@ def through_the_bridge(seconds: float, tmp: Path, domain: int) -> tuple[list[flo
     cal = load_calibration()
     board = FakeBoard(link_dir=tmp / 'ports')
     board.start()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_LOG_DIR=str(tmp / 'log'),
-               FASTDDS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds_fast_discovery.xml'))
+    env = bench_env(domain, tmp)
     bridge = subprocess.Popen(
         [str(BIN / 'hardware_bridge'), '--ros-args', '-p',
          f'pololu_port:={tmp / "ports" / "pololu"}', '-p', f'pic_port:={tmp / "ports" / "pic"}',

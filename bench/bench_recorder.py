@@ -39,6 +39,7 @@ from pathlib import Path
 
 import rclpy
 import yaml
+from bench_graph import env  # the benches' one loopback environment
 from mcap.reader import make_reader
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
@@ -89,15 +90,6 @@ print(json.dumps({'counts': counts, 'first_ns': span[0], 'last_ns': span[1]}), f
 MISSION = ('duration_s: 100.0\nrecord: {record}\n'
            'waypoints: [{{north_m: 3.5, east_m: 0.0}}, {{north_m: 3.5, east_m: 3.5}},'
            ' {{north_m: 0.0, east_m: 3.5}}, {{north_m: 0.0, east_m: 0.0}}]\n')
-
-
-def env(domain: int, tmp: Path) -> dict[str, str]:
-    e = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-             ROS_LOG_DIR=str(tmp / 'log'),
-             FASTDDS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds_fast_discovery.xml'),
-             MPLBACKEND='Agg')
-    e.pop('RMW_IMPLEMENTATION', None)
-    return e
 
 
 def proc_stat(pid: int) -> tuple[int, float] | None:

@@ -10,7 +10,6 @@ waypoint, at ``duration_s`` (wall seconds), or fails when a node exits, guidance
 for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S.
 """
 
-import os
 import subprocess
 import time
 from collections.abc import Callable
@@ -34,8 +33,8 @@ from robosalmon_ros.mission import (
     MissionOutcome,
     executable,
     make_executor_for,
-    ros_environment,
     stop_children,
+    use_ros_environment,
 )
 from robosalmon_ros.nodes import messages as m
 from robosalmon_ros.nodes import wire
@@ -86,10 +85,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
     write_params_file(params_file, hil_parameters(scenario), use_sim_time=False)
-    env = ros_environment(domain_id, out_dir / 'log')
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR',
-                                           'ROS_DOMAIN_ID', 'FASTDDS_DEFAULT_PROFILES_FILE')
-                       if k in env})
+    env = use_ros_environment(domain_id, out_dir / 'log')
     ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
                 f'__ns:={scenario.namespace}']
     extra = {

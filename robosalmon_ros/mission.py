@@ -80,6 +80,19 @@ def ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
     return env
 
 
+# what a ROS context created in this process reads from the environment
+IN_PROCESS_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
+                   'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def use_ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
+    """:func:`ros_environment`, also applied to this process (for the command's own node);
+    returns it for the child processes."""
+    env = ros_environment(domain_id, log_dir)
+    os.environ.update({k: env[k] for k in IN_PROCESS_KEYS if k in env})
+    return env
+
+
 @dataclass
 class Collected:
     """Rows assembled so far and how the run ended."""
@@ -286,11 +299,7 @@ def run_mission(
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
     write_params_file(params_file, node_parameters(scenario, start='on_request'))
-    env = ros_environment(domain_id, out_dir / 'log')
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR')})
-    for key in ('ROS_DOMAIN_ID', 'FASTDDS_DEFAULT_PROFILES_FILE'):
-        if key in env:
-            os.environ[key] = env[key]
+    env = use_ros_environment(domain_id, out_dir / 'log')
     ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
                 f'__ns:={scenario.namespace}']
     children: dict[str, subprocess.Popen[bytes]] = {}

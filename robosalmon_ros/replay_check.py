@@ -10,7 +10,6 @@ means the code, the parameters or the recording changed.
 """
 
 import math
-import os
 import subprocess
 import time
 from collections.abc import Callable
@@ -26,8 +25,6 @@ if TYPE_CHECKING:
     from rclpy.node import Node
 
 CHECK_NS = '/replay_check'
-# (topic under the namespace, decoder to comparable fields)
-COMPARED: dict[str, Callable[[bytes], tuple[int, tuple[float, ...]] | None]] = {}
 
 
 def _reference(data: bytes) -> tuple[int, tuple[float, ...]] | None:
@@ -48,8 +45,10 @@ def _status(data: bytes) -> tuple[int, tuple[float, ...]] | None:
                         s.distance_m, s.cross_track_m)
 
 
-COMPARED.update({'guidance/heading_reference': _reference, 'guidance/status': _status,
-                 'tail/command': _command})
+# topic under the namespace: its decoder to (stamp, the fields compared)
+COMPARED: dict[str, Callable[[bytes], tuple[int, tuple[float, ...]] | None]] = {
+    'guidance/heading_reference': _reference, 'guidance/status': _status,
+    'tail/command': _command}
 INPUTS = ('odom', 'waypoints')
 
 
@@ -153,8 +152,8 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     from robosalmon_ros.mission import (
         executable,
         make_executor_for,
-        ros_environment,
         stop_children,
+        use_ros_environment,
     )
     from robosalmon_ros.nodes.common import STREAM_QOS
 
@@ -168,10 +167,7 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     last_input_ns = max(stamps)
     result = CheckResult(CHECK_NS, tolerance)
     out_dir.mkdir(parents=True, exist_ok=True)
-    env = ros_environment(domain_id, out_dir / 'log')
-    os.environ.update({k: env[k] for k in (
-        'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
-        'FASTDDS_DEFAULT_PROFILES_FILE') if k in env})
+    env = use_ros_environment(domain_id, out_dir / 'log')
     context = rclpy.Context()
     rclpy.init(args=['replay_check'], context=context)
     executor = make_executor_for(context)

@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.bag.reader import Bag, BagTopic, open_bag
-from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
@@ -36,23 +35,6 @@ Decoder = Callable[[bytes], tuple[int, c.Columns]]
 NS_PER_S = 1_000_000_000
 STATE_COMPLETED = 2  # robosalmon_msgs/GuidanceStatus STATE_COMPLETED
 STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a heading step
-
-
-def _imu_columns(data: bytes) -> tuple[int, c.Columns]:
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Imu
-
-    try:
-        msg = deserialize_message(data, Imu)
-    except Exception as exc:  # rclpy raises its C layer's errors unwrapped
-        raise wire.WireError(f'Imu: {exc}') from None
-    q = msg.orientation
-    roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(q.x, q.y, q.z, q.w)
-    p, q_rate, r = frames.flu_to_frd_vector(
-        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
-    stamp = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
-    return stamp, {'roll_rad': roll, 'pitch_rad': pitch, 'yaw_rad': yaw, 'p_rad_s': p,
-                   'q_rad_s': q_rate, 'r_rad_s': r}
 
 
 @dataclass(frozen=True)
@@ -81,7 +63,7 @@ ROLES = (
          False),
     Role('measured', 'sensor_msgs/msg/JointState', 'tail/servo_measured',
          lambda d: c.servo_joint_columns(d, 'servo_rad', 'servo_rate_rad_s'), False),
-    Role('imu', 'sensor_msgs/msg/Imu', 'imu/data', _imu_columns),
+    Role('imu', 'sensor_msgs/msg/Imu', 'imu/data', c.imu_columns),
 )
 BASE_ORDER = ('odom', 'state', 'measured', 'imu', 'setpoint', 'command', 'status')
 EXTRA = ('frequency_hz', 'amplitude_rad', 'state', 'waypoint_count')
@@ -165,9 +147,12 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
 
 
 def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
-    """The last non-empty waypoints path in the bag, NED (north, east)."""
+    """The last valid non-empty waypoints path in the bag, NED (north, east): read as
+    los_guidance reads it, so a path guidance rejected (a wrong frame, NaN) is not drawn."""
     from nav_msgs.msg import Path as PathMsg
     from rclpy.serialization import deserialize_message
+
+    from robosalmon_ros.nodes.messages import waypoints_from_path
 
     topics = [t for t in bag.topics.values()
               if t.type == 'nav_msgs/msg/Path' and t.name.endswith('waypoints')]
@@ -175,17 +160,15 @@ def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
     for topic in topics:
         for msg in bag.messages([topic.name]):
             try:
-                path = deserialize_message(msg.data, PathMsg)
+                waypoints = waypoints_from_path(deserialize_message(msg.data, PathMsg))
+            except RoboSalmonError as exc:
+                problems.append(f'{topic.name}: a path guidance rejects ({exc})')
+                continue
             except Exception as exc:  # rclpy raises its C layer's errors unwrapped
                 problems.append(f'{topic.name}: undecodable path ({exc})')
                 continue
-            points = []
-            for pose in path.poses:
-                north, east, _ = frames.enu_to_ned_position(
-                    pose.pose.position.x, pose.pose.position.y, pose.pose.position.z)
-                points.append((north, east))
-            if points and all(math.isfinite(v) for p in points for v in p):
-                found = points
+            if waypoints:
+                found = [(w.north_m, w.east_m) for w in waypoints]
     return found
 
 
@@ -352,7 +335,7 @@ def summarize_run(run: BagRun) -> tuple[dict[str, Any], RunResult]:
     return summary, result
 
 
-def write_plots(out: Path, run: BagRun, result: RunResult) -> dict[str, str]:
+def write_plots(out: Path, run: BagRun) -> dict[str, str]:
     """One PNG per view the bag's topics allow; returns {file name: caption}."""
     import matplotlib
 
@@ -426,7 +409,6 @@ def write_plots(out: Path, run: BagRun, result: RunResult) -> dict[str, str]:
         ax.set_xlabel('t (s)')
         ax.set_ylabel('cross-track error (m, + starboard)')
         save(fig, 'cross_track.png', 'Cross-track error from the active leg')
-    del result
     return written
 
 
@@ -487,7 +469,7 @@ def write_report(bag_path: Path, out: Path, command_line: list[str]) -> Report:
     else:
         summary, result = summarize_run(run)
         write_csv(out / 'trajectory.csv', result.output_rows)
-        plots = write_plots(out, run, result)
+        plots = write_plots(out, run)
     prov = provenance({}, command_line, {'bag': str(bag_path), 'problems': run.problems,
                                          'bag_messages': run.bag.message_count})
     write_summary(out / 'summary.json', summary, prov)

@@ -77,3 +77,17 @@ def servo_joint_columns(data: bytes, angle: str, rate: str) -> tuple[int, Column
     msg = wire.decode_joint_state(data)
     position, velocity = m.servo_from_joint_state(msg)
     return msg.stamp_ns, {angle: position, rate: velocity}
+
+
+def imu_columns(data: bytes) -> tuple[int, Columns]:
+    """imu/data (the hardware bridge's heading): attitude and body rates."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu
+
+    try:
+        msg = deserialize_message(data, Imu)
+    except Exception as exc:  # rclpy raises its C layer's errors unwrapped
+        raise wire.WireError(f'Imu: {exc}') from None
+    stamp, (roll, pitch, yaw), (p, q, r) = m.imu_attitude(msg)
+    return stamp, {'roll_rad': roll, 'pitch_rad': pitch, 'yaw_rad': yaw, 'p_rad_s': p,
+                   'q_rad_s': q, 'r_rad_s': r}

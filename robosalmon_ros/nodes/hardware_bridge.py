@@ -85,7 +85,6 @@ class HardwareBridge(Node):
         self.parser = TelemetryParser()
         self.diag = Diagnostics(self, hardware_id='robosalmon_board')
         self.pololu_generation = 0
-        self.ever_present = False
         self.neutral_sent = False
         self.last_latency_ms = math.nan
         self.measured_pub = self.create_publisher(JointState, 'tail/servo_measured', STREAM_QOS)
@@ -173,6 +172,7 @@ class HardwareBridge(Node):
     def handle_telemetry(self) -> None:
         assert self.pic is not None and self.pololu is not None
         was_present = self.core.present
+        seen_before = self.core.last_frame_ns is not None
         for received_ns, chunk in self.pic.drain():
             frames = self.parser.feed(chunk)
             if not frames:
@@ -191,10 +191,9 @@ class HardwareBridge(Node):
             self.diag.set(1, f'the PIC reports error {error.code}: {error.text}')
         self.core.pic_errors.clear()
         if self.core.present and not was_present:
-            if self.ever_present:
+            if seen_before:
                 # back after a loss (a power cycle forgets the servo's state): start again
                 self.pololu.send(self.core.start_packets())
-            self.ever_present = True
             self.update_status()
 
     def poll(self) -> None:
@@ -226,7 +225,7 @@ class HardwareBridge(Node):
         passing warning, such as an ignored setpoint, clears once its cause is gone)."""
         core = self.core
         assert self.pololu is not None
-        if not core.present and self.ever_present:
+        if not core.present and core.last_frame_ns is not None:  # seen, then silent
             tail = '; neutral sent' if self.neutral_sent else (
                 '; the servo is limp' if not core.enabled else '; the Pololu port is gone too')
             return 2, (f'board lost: no telemetry for {core.config.presence_timeout_ms:.0f} ms'

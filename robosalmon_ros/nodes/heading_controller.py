@@ -259,18 +259,12 @@ class HeadingController(Node):
 
 
 def measurement_from_imu(msg: Imu) -> tuple[int, m.Measurement]:
-    """(stamp ns, measurement) from imu/data: yaw and yaw rate (NED/FRD); what the IMU does not
-    give (position, speeds, roll and pitch rates) is zero. RoboSalmonError for a non-finite or
-    unnormalized orientation."""
-    q = msg.orientation
-    values = (q.x, q.y, q.z, q.w, msg.angular_velocity.z)
-    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
-    if not all(math.isfinite(v) for v in values) or abs(norm - 1.0) > 1e-3:
-        raise RoboSalmonError('imu/data orientation is not a unit quaternion')
-    roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(q.x, q.y, q.z, q.w)
-    stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-    return stamp, m.Measurement(0.0, 0.0, 0.0, roll, pitch, yaw, 0.0, 0.0, 0.0, 0.0, 0.0,
-                                -msg.angular_velocity.z, 0.0, 0.0)
+    """(stamp ns, measurement) from imu/data: attitude and rates (NED/FRD); what the IMU does
+    not give (position, speeds) is zero. WireError for a non-finite or unnormalized
+    orientation."""
+    stamp, (roll, pitch, yaw), (p, q, r) = m.imu_attitude(msg)
+    return stamp, m.Measurement(0.0, 0.0, 0.0, roll, pitch, yaw, 0.0, 0.0, 0.0, p, q, r,
+                                0.0, 0.0)
 
 
 def main(args: list[str] | None = None) -> int:

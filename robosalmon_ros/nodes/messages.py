@@ -19,6 +19,8 @@ from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.nodes import wire
 
 if TYPE_CHECKING:
+    from sensor_msgs.msg import Imu
+
     from robosalmon_ros.core.plant import PlantOutputs
 
 WORLD_FRAME = 'map'
@@ -102,6 +104,21 @@ def waypoints_from_path(msg: Path) -> tuple[Waypoint, ...]:
         north, east, _ = frames.enu_to_ned_position(x, y, 0.0)
         out.append(Waypoint(north, east))
     return tuple(out)
+
+
+def imu_attitude(msg: 'Imu') -> tuple[int, tuple[float, float, float], tuple[float, float, float]]:
+    """(stamp ns, NED roll/pitch/yaw rad, FRD rates p/q/r rad/s) of an ``imu/data`` message.
+
+    Raises:
+        WireError: the orientation is not a finite unit quaternion, or a rate is not finite.
+    """
+    q, w = msg.orientation, msg.angular_velocity
+    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    if not all(math.isfinite(v) for v in (norm, w.x, w.y, w.z)) or abs(norm - 1.0) > 1e-3:
+        raise wire.WireError('imu/data orientation is not a finite unit quaternion')
+    stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    return (stamp, frames.enu_quaternion_to_ned_euler(q.x, q.y, q.z, q.w),
+            frames.flu_to_frd_vector(w.x, w.y, w.z))
 
 
 def path_from_waypoints(waypoints: tuple[Waypoint, ...], stamp: Time) -> Path:
