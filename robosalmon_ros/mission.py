@@ -42,6 +42,7 @@ from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
     WAYPOINTS_QOS,
+    SpinSlices,
     ns_stamp,
     steady_clock,
     tick_ns,
@@ -55,6 +56,8 @@ ProgressCallback = Callable[[float, float, int, int], None]
 RECORDER = 'mcap_recorder'
 # wall time the recorder gets, after the graph stopped, for the messages still queued for it
 RECORDER_DRAIN_S = 0.3
+# wall seconds between the checks of the spin loops' conditions
+SLICE_S = 0.05
 
 
 def executable(name: str) -> list[str]:
@@ -142,6 +145,7 @@ class MissionMonitor(Node):
             self.create_subscription(msg_type, topic, callback, STREAM_QOS, raw=True)
         self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 100)
         self.watch = self.create_timer(0.2, self.check_silence, clock=steady_clock())
+        self.slices = SpinSlices(self, SLICE_S)
         self.child_check: Callable[[], str | None] | None = None
         self.dead_node: str | None = None
         self.ready_since: float | None = None
@@ -211,6 +215,8 @@ class MissionMonitor(Node):
                 self.out.done = True
             if k >= self.end_tick:
                 self.out.done = True
+            if self.out.done:
+                self.slices.end_slice()  # the run's wall time ends here, not at the slice's end
             now = time.monotonic()
             if self.progress is not None and (now - self.last_progress > 0.5 or self.out.done):
                 self.last_progress = now
@@ -280,13 +286,13 @@ class MissionOutcome:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
-def _spin_until(executor: rclpy.executors.Executor, predicate: Callable[[], bool],
-                timeout_s: float) -> bool:
+def _spin_until(executor: rclpy.executors.Executor, slices: SpinSlices,
+                predicate: Callable[[], bool], timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:
             return False
-        executor.spin_once(timeout_sec=0.05)
+        slices.spin(executor)
     return True
 
 
@@ -336,7 +342,7 @@ def run_mission(
         monitor.publish_waypoints()
         gc.freeze()  # as in spin_nodes
         ready = _spin_until(
-            executor, lambda: monitor.out.done or (
+            executor, monitor.slices, lambda: monitor.out.done or (
                 monitor.start_client.service_is_ready() and monitor.queued
                 and monitor.graph_ready()), startup_timeout_s)
         if not ready:
@@ -347,11 +353,12 @@ def run_mission(
             future = monitor.start_client.call_async(Trigger.Request())
             monitor.started = True
             monitor.last_row_wall = time.monotonic()
-            _spin_until(executor, lambda: future.done() or monitor.out.done, 30.0)
-            _spin_until(executor, lambda: monitor.out.done, 1e9)
+            _spin_until(executor, monitor.slices, lambda: future.done() or monitor.out.done,
+                        30.0)
+            _spin_until(executor, monitor.slices, lambda: monitor.out.done, 1e9)
             if single_process and scenario.record:
                 # the recorder shares the executor: let it take what is queued for it
-                _spin_until(executor, lambda: False, RECORDER_DRAIN_S)
+                _spin_until(executor, monitor.slices, lambda: False, RECORDER_DRAIN_S)
     finally:
         marks['end'] = time.monotonic()
         codes = stop_children(children)

@@ -31,6 +31,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from robosalmon_ros.core.errors import RoboSalmonError
 
@@ -237,11 +238,13 @@ def make_executor() -> rclpy.executors.Executor:
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM; the spin loop checks it between events (our own handlers, so a
-    signal never lands inside the C++ executor)."""
+    """Set by SIGINT/SIGTERM; the spin loop checks it between slices (our own handlers, so a
+    signal never lands inside the C++ executor). ``on_stop`` runs in the handler: spin_nodes
+    ends the slice there, so a lock-step node stops within one callback of the signal."""
 
     def __init__(self) -> None:
         self.stop = False
+        self.on_stop: Callable[[], object] | None = None
 
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -249,26 +252,55 @@ class StopFlag:
 
     def handle(self, _signum: int, _frame: object) -> None:
         self.stop = True
+        if self.on_stop is not None:
+            self.on_stop()
+
+
+class SpinSlices:
+    """Spins an executor in slices of wall time that a steady-clock timer on ``node`` ends.
+
+    Not spin_once: this rclpy's EventsExecutor returns to Python after every callback in
+    spin_once (and checks the context each time), about 6 us a delivery, while
+    spin_until_future_complete stays in C++ between callbacks. Its timeout is no bound under
+    load (it returns only when the queue runs dry), so the timer completes the future.
+    """
+
+    def __init__(self, node: Node, period_s: float) -> None:
+        self.period_s = period_s
+        self.future: Future[None] = Future()
+        self.timer = node.create_timer(period_s, self.end_slice, clock=steady_clock())
+
+    def end_slice(self) -> None:
+        if not self.future.done():
+            self.future.set_result(None)
+
+    def spin(self, executor: rclpy.executors.Executor) -> None:
+        """Run callbacks until the next timer tick (at most ``period_s``, about)."""
+        self.future = Future()
+        executor.spin_until_future_complete(self.future, timeout_sec=self.period_s)
 
 
 def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None = None,
                flag: StopFlag | None = None) -> int:
     """Spin until SIGINT/SIGTERM, then destroy the nodes and shut down; returns the exit code.
 
-    A loop of spin_once, not spin(): this rclpy's EventsExecutor.spin() neither fires timers nor
-    returns on a signal.
+    A loop of short slices, not spin(): this rclpy's EventsExecutor.spin() neither fires timers
+    nor returns on a signal.
     """
     executor = executor or make_executor()
     context = nodes[0].context if nodes else None
     flag = flag or StopFlag()
     flag.install()
+    slices = SpinSlices(nodes[0], 0.1)
+    # queued, not called: the handler may interrupt the future's own lock
+    flag.on_stop = lambda: executor.create_task(slices.end_slice)
     for node in nodes:
         executor.add_node(node)
     # everything built so far lives as long as the node: keep it out of the collector's scans
     gc.freeze()
     try:
         while not flag.stop and rclpy.ok(context=context):
-            executor.spin_once(timeout_sec=0.1)
+            slices.spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
