@@ -4,7 +4,6 @@ Every frame conversion goes through :mod:`robosalmon_ros.core.frames`.
 """
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -28,9 +27,9 @@ BODY_FRAME = 'base_link'
 SERVO_JOINT = 'tail_servo'
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """What the core's guidance and controllers need from ``odom``, in NED/FRD."""
+class Measurement(NamedTuple):
+    """What the core's guidance and controllers need from ``odom``, in NED/FRD (a NamedTuple:
+    three nodes build one every tick, at a third of a frozen dataclass's cost)."""
 
     north_m: float
     east_m: float
@@ -48,7 +47,7 @@ class Measurement:
     east_rate_m_s: float
 
     def finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.__dict__.values())
+        return all(map(math.isfinite, self))
 
 
 def odometry_bytes(x: NDArray[np.float64], stamp_ns: int) -> bytes:

@@ -230,7 +230,7 @@ class PlantSimulator(Node):
         if decoded is None:
             return
         stamp, current = decoded
-        if not np.all(np.isfinite(current)):
+        if not np.isfinite(current).all():
             self.diag.set(1, 'ignored a non-finite current; holding the last one')
             return
         self.latest_current = current
@@ -268,7 +268,7 @@ class PlantSimulator(Node):
         self.state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
                                 self.n_sub, rate)
         self.k += 1
-        if not np.all(np.isfinite(self.state.x)):
+        if not np.isfinite(self.state.x).all():
             self.diag.set(2, f'the state diverged at tick {self.k}')
             raise RoboSalmonError(f'plant state diverged at tick {self.k}')
         self.diag.update(tick=self.k, sim_time_s=self.k * self.tick_s)
