@@ -57,7 +57,7 @@ NAMESPACE = '/rbench'
 MB = 1e6
 
 # the baseline receiver: raw subscriptions that count what they get, spun as mcap_recorder is
-# (run_node: our signal handlers, the events executor, spin_once loop); prints JSON at SIGINT
+# (run_node: our signal handlers, the events executor, its spin loop); prints JSON at SIGINT
 SINK = """
 import json, sys, time
 import rclpy

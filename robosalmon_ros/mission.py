@@ -159,13 +159,30 @@ class MissionMonitor(Node):
         ('guidance/status', 1, 1), ('env/current', 1, 2),
     )
 
-    def graph_ready(self) -> bool:
+    def unmatched_links(self) -> list[str]:
+        """The links of LINKS the graph does not show yet, with what it shows."""
         extra = 1 if self.sc.record else 0  # the recorder reads every stream too
+        missing = []
         for topic, pubs, subs in self.LINKS:
-            if (self.count_publishers(topic) < pubs
-                    or self.count_subscribers(topic) < subs + extra):
-                self.ready_since = None
-                return False
+            have_pubs, have_subs = self.count_publishers(topic), self.count_subscribers(topic)
+            if have_pubs < pubs or have_subs < subs + extra:
+                missing.append(f'{topic} ({have_pubs}/{pubs} publishers, '
+                               f'{have_subs}/{subs + extra} subscribers)')
+        return missing
+
+    def not_ready(self) -> str:
+        """What the start is still waiting for, for the start-up failure."""
+        waiting = self.unmatched_links()
+        if not self.start_client.service_is_ready():
+            waiting.append('the sim/start service')
+        if not self.queued:
+            waiting.append('los_guidance reporting the mission queued')
+        return '; '.join(waiting) or 'nothing (the start came too late)'
+
+    def graph_ready(self) -> bool:
+        if self.unmatched_links():
+            self.ready_since = None
+            return False
         if self.ready_since is None:
             self.ready_since = time.monotonic()
         return time.monotonic() - self.ready_since > 0.5
@@ -346,8 +363,8 @@ def run_mission(
                 monitor.start_client.service_is_ready() and monitor.queued
                 and monitor.graph_ready()), startup_timeout_s)
         if not ready:
-            monitor.out.failure = ('the graph did not come up within '
-                                   f'{startup_timeout_s:.0f} s (sim/start or the guidance node)')
+            monitor.out.failure = (f'the graph did not come up within {startup_timeout_s:.0f} s;'
+                                   f' waiting for: {monitor.not_ready()}')
         elif not monitor.out.done:
             marks['start'] = time.monotonic()
             future = monitor.start_client.call_async(Trigger.Request())

@@ -230,3 +230,21 @@ def test_two_missions_at_once_in_separate_domains(tmp_path: Path) -> None:
         assert np.nanmax(np.abs(graph[:, 1:3] - core[:, 1:3])) < 1e-3
     ends = {name: read_csv(tmp_path / name / 'trajectory.csv')[-1, 1:3] for name in missions}
     assert ends['north'][1] > 4.0 and ends['south'][1] < -4.0  # each flew its own mission
+
+
+def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -> None:
+    """Start-up times out (0.2 s: no node process is up that soon): the failure lists what the
+    start waited for, and every node stops on SIGINT (a node still importing exits by the
+    signal, -2, not 0)."""
+    from robosalmon_ros.config import config_dir, load_scenario
+    from robosalmon_ros.mission import run_mission
+
+    square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
+    outcome = run_mission(square, tmp_path / 'run', domain_id=int(domain()),
+                          startup_timeout_s=0.2)
+    assert outcome.failure is not None
+    assert 'did not come up within 0 s; waiting for: odom (0/1 publishers' in outcome.failure
+    assert 'the sim/start service' in outcome.failure
+    assert 'los_guidance reporting the mission queued' in outcome.failure
+    assert set(NODES) <= set(outcome.exit_codes), outcome.exit_codes
+    assert None not in outcome.exit_codes.values(), outcome.exit_codes  # none had to be killed
