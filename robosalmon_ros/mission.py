@@ -56,6 +56,8 @@ ProgressCallback = Callable[[float, float, int, int], None]
 RECORDER = 'mcap_recorder'
 # wall time the recorder gets, after the graph stopped, for the messages still queued for it
 RECORDER_DRAIN_S = 0.3
+# wall seconds a node that did not stop gets to write its stacks before SIGKILL
+STACK_DUMP_WAIT_S = 0.5
 # wall seconds between the checks of the spin loops' conditions
 SLICE_S = 0.05
 
@@ -414,7 +416,9 @@ def run_mission(
         failure = f'recording failed: {recording[0]}'
     if failure is None and bad_exit:
         failure = 'nodes did not exit cleanly: ' + ', '.join(
-            f'{k}={v}' for k, v in bad_exit.items())
+            f'{k}={v}' if v is not None else
+            f'{k} did not stop on SIGINT and was killed (its stacks: {out_dir / (k + ".log")})'
+            for k, v in bad_exit.items())
     return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s)
 
 
@@ -446,7 +450,8 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
 
 def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float = 15.0
                   ) -> dict[str, int | None]:
-    """SIGINT every node, wait for it, kill what does not stop; returns the exit codes.
+    """SIGINT every node, wait for it, kill what does not stop (after SIGUSR1, which has the
+    node write its threads' stacks to its log); returns the exit codes (None: killed).
 
     The recorder goes last, once the graph is quiet, so it writes what is still on its way.
     """
@@ -464,6 +469,9 @@ def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float
             try:
                 codes[name] = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                # the node's faulthandler writes every thread's stack to its log first
+                proc.send_signal(signal.SIGUSR1)
+                time.sleep(STACK_DUMP_WAIT_S)
                 proc.kill()
                 proc.wait()
                 codes[name] = None

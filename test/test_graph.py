@@ -6,6 +6,7 @@ import csv
 import math
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -248,3 +249,46 @@ def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -
     assert 'los_guidance reporting the mission queued' in outcome.failure
     assert set(NODES) <= set(outcome.exit_codes), outcome.exit_codes
     assert None not in outcome.exit_codes.values(), outcome.exit_codes  # none had to be killed
+
+
+STUCK_NODE = """
+import time
+from rclpy.node import Node
+from robosalmon_ros.nodes.common import run_node, steady_clock
+
+
+class Stuck(Node):
+    def __init__(self) -> None:
+        super().__init__('stuck')
+        self.create_timer(0.05, self.never_returns, clock=steady_clock())
+
+    def never_returns(self) -> None:
+        print('stuck now', flush=True)
+        while True:
+            time.sleep(1.0)
+
+
+raise SystemExit(run_node(Stuck, ['stuck']))
+"""
+
+
+def test_a_node_that_does_not_stop_writes_its_stacks_and_is_killed(tmp_path: Path) -> None:
+    """stop_children: SIGINT, then (after the time-out) SIGUSR1, whose faulthandler dump lands
+    in the node's log, then SIGKILL; the exit code is None."""
+    from robosalmon_ros.mission import stop_children
+
+    script = tmp_path / 'stuck.py'
+    script.write_text(STUCK_NODE)
+    log_path = tmp_path / 'stuck.log'
+    with log_path.open('wb') as log:
+        proc = subprocess.Popen([sys.executable, str(script)], env=ros_env(tmp_path), stdout=log,
+                                stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60.0
+    while 'stuck now' not in log_path.read_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert 'stuck now' in log_path.read_text(), log_path.read_text()
+    codes = stop_children({'stuck': proc}, timeout_s=1.0)
+    assert codes == {'stuck': None}
+    text = log_path.read_text()
+    assert 'never_returns' in text, text  # the stuck callback's frame, from the dump
+    assert 'Current thread' in text or 'Thread 0x' in text, text

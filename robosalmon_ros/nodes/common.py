@@ -4,6 +4,7 @@ Kept free of physics: the nodes only translate between messages and the core.
 """
 
 import contextlib
+import faulthandler
 import gc
 import importlib
 import math
@@ -304,6 +305,7 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        flag.on_stop = None  # a later signal has no slice to end
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
@@ -320,6 +322,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     """
     flag = flag or StopFlag()
     flag.install()
+    # SIGUSR1 writes every thread's stack to stderr: the mission sends it to a node that does
+    # not stop, before it kills it
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=list(sys.argv if args is None else args),
                signal_handler_options=SignalHandlerOptions.NO)
     try:

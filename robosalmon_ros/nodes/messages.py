@@ -29,7 +29,7 @@ SERVO_JOINT = 'tail_servo'
 
 class Measurement(NamedTuple):
     """What the core's guidance and controllers need from ``odom``, in NED/FRD (a NamedTuple:
-    three nodes build one every tick, at a third of a frozen dataclass's cost)."""
+    two nodes build one every tick, and a tuple is quicker to build than a frozen dataclass)."""
 
     north_m: float
     east_m: float
