@@ -117,15 +117,22 @@ def print_summary(label: str, summary: dict[str, object], wall: float, out: Path
     sim_t = float(summary['end_time_s'])  # type: ignore[arg-type]
     print(f'{label}: {summary["end_reason"]} at t = {sim_t:.2f} s '
           f'({sim_t / max(wall, 1e-9):.0f}x real time)')
-    for key in ('mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg',
-                'settling_time_s', 'mission_completed', 'mission_time_s', 'waypoints_reached',
-                'cross_track_mean_m', 'cross_track_max_m', 'servo_energy_j'):
-        value = summary[key]
-        if value is None or (isinstance(value, float) and not math.isfinite(value)):
-            continue  # null in summary.json: not applicable or not measured
-        text = f'{value:.4g}' if isinstance(value, float) and math.isfinite(value) else str(value)
-        print(f'  {key:20s} {text}')
+    print_values(summary, (
+        'mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg', 'settling_time_s',
+        'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
+        'cross_track_max_m', 'servo_energy_j'))
     print(f'  outputs in {out}')
+
+
+def print_values(summary: dict[str, object], keys: tuple[str, ...]) -> None:
+    """One line per summary value; a missing, null or NaN value (not applicable or not
+    measured) is left out."""
+    for key in keys:
+        value = summary.get(key)
+        if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            continue
+        text = f'{value:.4g}' if isinstance(value, float) else str(value)
+        print(f'  {key:20s} {text}')
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
@@ -332,12 +339,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     for problem in report.problems:
         print(f'  {problem}', file=sys.stderr)
     print(f'{source}: {report.rows} rows, plots: {", ".join(report.plots) or "none"}')
-    for key in ('mission_completed', 'mission_time_s', 'waypoints_reached',
-                'cross_track_mean_m', 'cross_track_max_m', 'mean_surge_m_s', 'servo_energy_j'):
-        value = report.summary.get(key)
-        if value is not None:
-            text = f'{value:.4g}' if isinstance(value, float) else str(value)
-            print(f'  {key:20s} {text}')
+    print_values(report.summary, (
+        'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
+        'cross_track_max_m', 'mean_surge_m_s', 'servo_energy_j'))
     print(f'  report in {out / "report.html"}')
     return EXIT_OK
 
