@@ -286,10 +286,11 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     """Spin until SIGINT/SIGTERM, then destroy the nodes and shut down; returns the exit code.
 
     A loop of short slices, not spin(): this rclpy's EventsExecutor.spin() neither fires timers
-    nor returns on a signal.
+    nor returns on a signal. ``nodes`` holds at least one node; the first carries the slice
+    timer.
     """
     executor = executor or make_executor()
-    context = nodes[0].context if nodes else None
+    context = nodes[0].context
     flag = flag or StopFlag()
     flag.install()
     slices = SpinSlices(nodes[0], 0.1)
