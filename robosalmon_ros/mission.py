@@ -3,8 +3,9 @@
 Starts the five nodes of the simulated graph as separate processes (as ``ros2 launch`` would) or
 composed in this process (``single_process``), publishes the mission's waypoints (latched) from its
 own node, starts the plant (``sim/start``), assembles one row per tick from the graph's topics
-(reliable, keep-all: no message is lost between the graph and the file), stops every node with
-SIGINT when the mission completes or times out, and writes the same outputs as ``robosalmon sim``.
+(reliable, keep-all: no message is lost between the graph and the file; composed nodes are tapped
+at their publishers instead), stops every node with SIGINT when the mission completes or times
+out, and writes the same outputs as ``robosalmon sim``.
 """
 
 import gc
@@ -14,7 +15,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -52,6 +53,13 @@ REPO = Path(__file__).resolve().parent.parent
 # one message of each per tick makes a row; the servo setpoint comes from tail/state (the plant
 # reports the setpoint it applied), which saves the graph a delivery per tick
 PIECES = ('odom', 'state', 'command', 'reference', 'status', 'current')
+# the topic and type of each piece
+STREAMS = (
+    ('odom', 'odom', Odometry), ('state', 'tail/state', TailState),
+    ('command', 'tail/command', TailCommand),
+    ('reference', 'guidance/heading_reference', HeadingReference),
+    ('status', 'guidance/status', GuidanceStatus), ('current', 'env/current', TwistStamped),
+)
 ProgressCallback = Callable[[float, float, int, int], None]
 RECORDER = 'mcap_recorder'
 # wall time the recorder gets, after the graph stopped, for the messages still queued for it
@@ -133,18 +141,7 @@ class MissionMonitor(Node):
         self.path_pub = self.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
         self.start_client: Client[Trigger.Request, Trigger.Response] = self.create_client(
             Trigger, 'sim/start')
-        subs = (
-            (Odometry, 'odom', 'odom'), (TailState, 'tail/state', 'state'),
-            (TailCommand, 'tail/command', 'command'),
-            (HeadingReference, 'guidance/heading_reference', 'reference'),
-            (GuidanceStatus, 'guidance/status', 'status'),
-            (TwistStamped, 'env/current', 'current'),
-        )
-        for msg_type, topic, key in subs:
-            # raw: stored as bytes and decoded after the run, so collecting costs the graph
-            # almost nothing
-            callback = self.on_status if key == 'status' else self.collector(key)
-            self.create_subscription(msg_type, topic, callback, STREAM_QOS, raw=True)
+        self.tapped = False
         self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 100)
         self.watch = self.create_timer(0.2, self.check_silence, clock=steady_clock())
         self.slices = SpinSlices(self, SLICE_S)
@@ -152,6 +149,45 @@ class MissionMonitor(Node):
         self.dead_node: str | None = None
         self.ready_since: float | None = None
         self.dead_since = 0.0
+
+    def piece_sink(self, key: str) -> Callable[[bytes], None]:
+        """What takes the serialized messages of one piece."""
+        if key == 'status':
+            return self.on_status
+
+        def store_raw(data: bytes) -> None:
+            self.store(key, round(wire.stamp_of(data) / self.tick_len_ns), data)
+        return store_raw
+
+    def subscribe_streams(self) -> None:
+        """Collect over DDS (the graph in other processes)."""
+        for key, topic, msg_type in STREAMS:
+            # raw: stored as bytes and decoded after the run, so collecting costs the graph
+            # little
+            self.create_subscription(msg_type, topic, self.piece_sink(key), STREAM_QOS, raw=True)
+
+    def tap_streams(self, nodes: Sequence[Node]) -> None:
+        """Collect from the publishers of nodes composed in this process: each message as it
+        is published, the bytes DDS carries, without a delivery to this node (rclcpp would use
+        intra-process delivery here; rclpy has none). The graph's own links stay on DDS.
+
+        Raises:
+            RoboSalmonError: a stream has no publisher among ``nodes``.
+        """
+        by_topic = {self.resolve_topic_name(topic): key for key, topic, _ in STREAMS}
+        found = set()
+        for node in nodes:
+            for pub in node.publishers:
+                key = by_topic.get(pub.topic_name)
+                if key is not None:
+                    found.add(key)
+                    # an instance attribute: only this publisher is tapped
+                    pub.publish = _tapped(  # type: ignore[method-assign, assignment]
+                        pub.publish, self.piece_sink(key))
+        missing = sorted(set(PIECES) - found)
+        if missing:
+            raise RoboSalmonError(f'no composed node publishes {", ".join(missing)}')
+        self.tapped = True
 
     # (topic, publishers, subscribers) the graph must show before tick 0: every lock-step link
     # and every stream this node records
@@ -164,8 +200,11 @@ class MissionMonitor(Node):
     def unmatched_links(self) -> list[str]:
         """The links of LINKS the graph does not show yet, with what it shows."""
         extra = 1 if self.sc.record else 0  # the recorder reads every stream too
+        recorded = {topic for _, topic, _ in STREAMS}
         missing = []
         for topic, pubs, subs in self.LINKS:
+            if self.tapped and topic in recorded:
+                subs -= 1  # this node taps the publisher instead
             have_pubs, have_subs = self.count_publishers(topic), self.count_subscribers(topic)
             if have_pubs < pubs or have_subs < subs + extra:
                 missing.append(f'{topic} ({have_pubs}/{pubs} publishers, '
@@ -204,11 +243,6 @@ class MissionMonitor(Node):
             return
         self.store('status', round(status.stamp_ns / self.tick_len_ns), status)
 
-    def collector(self, key: str) -> Callable[[bytes], None]:
-        def store_raw(data: bytes) -> None:
-            self.store(key, round(wire.stamp_of(data) / self.tick_len_ns), data)
-        return store_raw
-
     def store(self, key: str, k: int, item: object) -> None:
         if k < self.next_tick:
             return
@@ -218,7 +252,7 @@ class MissionMonitor(Node):
     def assemble(self) -> None:
         while not self.out.done:
             got = self.pieces.get(self.next_tick)
-            if got is None or any(p not in got for p in PIECES):
+            if got is None or len(got) < len(PIECES):  # its keys are pieces
                 return
             k = self.next_tick
             self.pieces.pop(k)
@@ -305,6 +339,14 @@ class MissionOutcome:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
+def _tapped(publish: Callable[[bytes], None], sink: Callable[[bytes], None]
+            ) -> Callable[[bytes], None]:
+    def publish_and_collect(data: bytes) -> None:
+        publish(data)
+        sink(data)
+    return publish_and_collect
+
+
 def _spin_until(executor: rclpy.executors.Executor, slices: SpinSlices,
                 predicate: Callable[[], bool], timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
@@ -342,7 +384,9 @@ def run_mission(
             nodes = compose_nodes(context, out_dir / 'bag' if scenario.record else None)
             for node in nodes:
                 executor.add_node(node)
+            monitor.tap_streams(nodes)
         else:
+            monitor.subscribe_streams()
             for name in (*NODES, RECORDER) if scenario.record else NODES:
                 extra = recorder_args if name == RECORDER else []
                 with (out_dir / f'{name}.log').open('wb') as log_file:

@@ -292,3 +292,45 @@ def test_a_node_that_does_not_stop_writes_its_stacks_and_is_killed(tmp_path: Pat
     text = log_path.read_text()
     assert 'never_returns' in text, text  # the stuck callback's frame, from the dump
     assert 'Current thread' in text or 'Thread 0x' in text, text
+
+
+def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() -> None:
+    """--single-process collects at the composed nodes' publishers: a tapped publisher still
+    publishes over DDS and hands the monitor the same bytes; a stream that no composed node
+    publishes is a clear error."""
+    import rclpy
+    from rclpy.node import Node
+
+    from robosalmon_ros.config import config_dir, load_scenario
+    from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.mission import MissionMonitor, compose_nodes, make_executor_for
+    from robosalmon_ros.nodes import wire
+
+    square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        monitor = MissionMonitor(square, None, 20.0, context)
+        nodes = compose_nodes(context)
+        plant, current = nodes[0], nodes[1]
+        with pytest.raises(RoboSalmonError, match='no composed node publishes current'):
+            monitor.tap_streams([n for n in nodes if n is not current])
+        monitor.tap_streams(nodes)
+        heard: list[bytes] = []
+        listener = Node('listener', context=context)
+        listener.create_subscription(Odometry, 'odom', heard.append, STREAM_QOS, raw=True)
+        executor = make_executor_for(context)
+        for node in (listener, *nodes):
+            executor.add_node(node)
+        spin_until(executor, lambda: plant.odom_pub.get_subscription_count() >= 4, 10.0)
+        data = wire.encode_odometry(0, 'map', 'base_link', (1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+                                    (0.3, 0.0, 0.0, 0.0, 0.0, 0.0))
+        plant.odom_pub.publish(data)
+        spin_until(executor, lambda: bool(heard), 5.0)
+        assert heard == [data]  # over DDS, as before the tap
+        assert monitor.pieces[0]['odom'] == data  # and to the collector
+        executor.shutdown()
+        for node in (listener, *nodes, monitor):
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
