@@ -146,6 +146,25 @@ def test_byte_exact_vectors() -> None:
     assert m.servo_from_joint_state(setpoint) == (0.1, -0.5)
 
 
+def test_a_stream_whose_frame_ids_change_is_read_message_by_message() -> None:
+    """The decoders remember the last frame ids of each type (and the encoders their layouts):
+    frames of the same length that alternate, and a string that grows, still read back."""
+    frames = ('map', 'odm', 'map', 'base_link', 'map', 'map')
+    for i, frame_id in enumerate(frames):
+        child = frames[-1 - i]
+        data = wire.encode_odometry(i, frame_id, child, (1.0 * i, 2, 3, 0, 0, 0, 1),
+                                    (i, 0, 0, 0, 0, 0))
+        back = wire.decode_odometry(data)
+        assert (back.stamp_ns, back.frame_id, back.child_frame_id, back.position[0]) == (
+            i, frame_id, child, 1.0 * i)
+        cmd = wire.decode_tail_command(wire.encode_tail_command(i, 1.0, 0.1 * i, 0.0, frame_id))
+        assert cmd == wire.Stamped(i, frame_id, (1.0, 0.1 * i, 0.0))
+        status = wire.decode_guidance_status(
+            wire.encode_guidance_status(i, 1, frame_id, i, 4, 1.0, -1.0, child, frame_id))
+        assert (status.frame_id, status.law, status.active_index, status.message) == (
+            frame_id, frame_id, i, child)
+
+
 def test_state_translation_to_enu_flu() -> None:
     """The plant's NED/FRD state goes out as ENU/FLU and comes back unchanged."""
     import numpy as np

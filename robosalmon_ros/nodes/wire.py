@@ -14,6 +14,7 @@ elements; a fixed array has no count.
 Stamps are integer nanoseconds (``header.stamp``: int32 sec, uint32 nanosec).
 """
 
+import functools
 import struct
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -24,11 +25,7 @@ NS_PER_S = 1_000_000_000
 CDR_LE = b'\x00\x01\x00\x00'
 
 _U32 = struct.Struct('<I')
-_HEADER = struct.Struct('<iII')  # sec, nanosec, frame_id length
 _STAMP = struct.Struct('<iI')
-_ZERO_COV = bytes(36 * 8)
-_ODOM_POSE = struct.Struct('<7d')
-_ODOM_TWIST = struct.Struct('<6d')
 _POSE_AND_TWIST = struct.Struct('<7d288x6d')  # pose, pose covariance, twist
 _TAIL_STATE = struct.Struct('<22d')
 _TAIL_COMMAND = struct.Struct('<3d')
@@ -92,20 +89,27 @@ def _string(text: str, offset: int) -> bytes:
     return bytes((-offset) % 4) + _U32.pack(len(raw)) + raw
 
 
-def _header(stamp_ns: int, frame_id: str) -> bytes:
-    """Encapsulation and std_msgs/Header."""
+@functools.lru_cache(maxsize=256)
+def _layout(strings: tuple[str, ...], fields: str) -> tuple[struct.Struct, bytes]:
+    """The packer of a message that starts with a Header, and its constant bytes ``mid``:
+    ``packer.pack(CDR_LE, sec, nanosec, mid, *values)``.
+
+    ``mid`` holds ``strings`` (the frame id, then any strings before the fields, such as
+    ``child_frame_id``) and the padding that aligns the fields to 8; ``fields`` are struct codes
+    (float64s, and pad bytes for zero arrays). Cached: a stream's frame ids rarely change.
+    """
+    mid = b''
+    for text in strings:
+        mid += _string(text, 8 + len(mid))  # CDR offset 8: after the stamp
+    mid += bytes((-(8 + len(mid))) % 8)
+    return struct.Struct(f'<4siI{len(mid)}s{fields}'), mid
+
+
+def _stamped(stamp_ns: int, strings: tuple[str, ...], fields: str, values: Sequence[float]
+             ) -> bytes:
+    packer, mid = _layout(strings, fields)
     sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-    raw = frame_id.encode() + b'\x00'
-    return CDR_LE + _HEADER.pack(sec, nanosec, len(raw)) + raw
-
-
-def _pad(buffer: bytes, align: int) -> bytes:
-    """Zero padding that aligns the next field of a buffer that starts with the encapsulation."""
-    return bytes((-(len(buffer) - 4)) % align)
-
-
-def _with_doubles(head: bytes, packer: struct.Struct, values: Sequence[float]) -> bytes:
-    return head + _pad(head, 8) + packer.pack(*values)
+    return packer.pack(CDR_LE, sec, nanosec, mid, *values)
 
 
 def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str,
@@ -116,62 +120,98 @@ def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str,
         pose: position x, y, z (m) and orientation quaternion x, y, z, w.
         twist: linear x, y, z (m/s) and angular x, y, z (rad/s), in ``child_frame_id``.
     """
-    head = _header(stamp_ns, frame_id)
-    head += _string(child_frame_id, len(head) - 4)
-    return (head + _pad(head, 8) + _ODOM_POSE.pack(*pose) + _ZERO_COV
-            + _ODOM_TWIST.pack(*twist) + _ZERO_COV)
+    return _stamped(stamp_ns, (frame_id, child_frame_id), '7d288x6d288x', (*pose, *twist))
 
 
 def encode_tail_state(stamp_ns: int, frame_id: str, values: Sequence[float]) -> bytes:
     """robosalmon_msgs/TailState: its 22 float64 fields in message order (the 10 joint angles
     as the sixth to fifteenth)."""
-    return _with_doubles(_header(stamp_ns, frame_id), _TAIL_STATE, values)
+    return _stamped(stamp_ns, (frame_id,), '22d', values)
 
 
 def encode_tail_command(stamp_ns: int, frequency_hz: float, amplitude_rad: float,
                         offset_rad: float, frame_id: str = '') -> bytes:
     """robosalmon_msgs/TailCommand."""
-    return _with_doubles(_header(stamp_ns, frame_id), _TAIL_COMMAND,
-                         (frequency_hz, amplitude_rad, offset_rad))
+    return _stamped(stamp_ns, (frame_id,), '3d', (frequency_hz, amplitude_rad, offset_rad))
 
 
 def encode_heading_reference(stamp_ns: int, yaw_rad: float, yaw_rate_rad_s: float,
                              frame_id: str) -> bytes:
     """robosalmon_msgs/HeadingReference (ENU yaw, rad; yaw rate, rad/s)."""
-    return _with_doubles(_header(stamp_ns, frame_id), _HEADING_REFERENCE,
-                         (yaw_rad, yaw_rate_rad_s))
+    return _stamped(stamp_ns, (frame_id,), '2d', (yaw_rad, yaw_rate_rad_s))
 
 
 def encode_twist_stamped(stamp_ns: int, frame_id: str, linear: Sequence[float],
                          angular: Sequence[float] = (0.0, 0.0, 0.0)) -> bytes:
     """geometry_msgs/TwistStamped."""
-    return _with_doubles(_header(stamp_ns, frame_id), _TWIST, (*linear, *angular))
+    return _stamped(stamp_ns, (frame_id,), '6d', (*linear, *angular))
 
 
 def encode_joint_state(stamp_ns: int, name: Sequence[str], position: Sequence[float],
                        velocity: Sequence[float] = (), effort: Sequence[float] = (),
                        frame_id: str = '') -> bytes:
     """sensor_msgs/JointState."""
-    out = _header(stamp_ns, frame_id)
-    out += _pad(out, 4) + _U32.pack(len(name))
-    for item in name:
-        out += _string(item, len(out) - 4)
-    for values in (position, velocity, effort):
-        out += _pad(out, 4) + _U32.pack(len(values))
-        if values:
-            out += _pad(out, 8) + struct.pack(f'<{len(values)}d', *values)
-    return out
+    packer, (c0, c1, c2) = _joint_state_layout(
+        frame_id, tuple(name), (len(position), len(velocity), len(effort)))
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(CDR_LE, sec, nanosec, c0, *position, c1, *velocity, c2, *effort)
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_state_layout(frame_id: str, names: tuple[str, ...], counts: tuple[int, int, int]
+                        ) -> tuple[struct.Struct, tuple[bytes, ...]]:
+    """The packer of a JointState and the constant bytes before each of its three float64
+    sequences (the strings, the counts, the padding):
+    ``pack(CDR_LE, sec, nanosec, c0, *position, c1, *velocity, c2, *effort)``."""
+    chunk = _string(frame_id, 8)  # CDR offset 8: after the stamp
+    chunk += bytes((-(8 + len(chunk))) % 4) + _U32.pack(len(names))
+    offset = 8 + len(chunk)
+    for item in names:
+        piece = _string(item, offset)
+        chunk += piece
+        offset += len(piece)
+    fmt = '<4siI'
+    consts = []
+    for n in counts:
+        pad4 = (-offset) % 4
+        chunk += bytes(pad4) + _U32.pack(n)
+        offset += pad4 + 4
+        if n:
+            pad8 = (-offset) % 8
+            chunk += bytes(pad8)
+            offset += pad8 + 8 * n
+        consts.append(chunk)
+        fmt += f'{len(chunk)}s{n}d'
+        chunk = b''
+    return struct.Struct(fmt), tuple(consts)
 
 
 def encode_guidance_status(stamp_ns: int, state: int, law: str, active_index: int,
                            waypoint_count: int, distance_m: float, cross_track_m: float,
                            message: str = '', frame_id: str = '') -> bytes:
     """robosalmon_msgs/GuidanceStatus."""
-    out = _header(stamp_ns, frame_id) + bytes((state,))
-    out += _string(law, len(out) - 4)
-    out += _pad(out, 4) + _STATUS_NUMBERS.pack(active_index, waypoint_count)
-    out += _pad(out, 8) + _STATUS_DOUBLES.pack(distance_m, cross_track_m)
-    return out + _string(message, len(out) - 4)
+    packer, (c0, c1, c2, c3) = _status_layout(frame_id, law, message)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(CDR_LE, sec, nanosec, c0, state, c1, active_index, waypoint_count, c2,
+                       distance_m, cross_track_m, c3)
+
+
+@functools.lru_cache(maxsize=64)
+def _status_layout(frame_id: str, law: str, message: str
+                   ) -> tuple[struct.Struct, tuple[bytes, ...]]:
+    """The packer of a GuidanceStatus and its constant pieces: the frame id; the law and the
+    padding to the uint32s; the padding to the float64s; the message."""
+    c0 = _string(frame_id, 8)  # CDR offset 8: after the stamp
+    offset = 8 + len(c0) + 1  # the state byte
+    c1 = _string(law, offset)
+    offset += len(c1)
+    c1 += bytes((-offset) % 4)
+    offset += (-offset) % 4 + 8  # the two uint32s
+    c2 = bytes((-offset) % 8)
+    offset += len(c2) + 16  # the two float64s
+    c3 = _string(message, offset)
+    fmt = f'<4siI{len(c0)}sB{len(c1)}sII{len(c2)}s2d{len(c3)}s'
+    return struct.Struct(fmt), (c0, c1, c2, c3)
 
 
 # ---- reading ------------------------------------------------------------------------------------
@@ -194,14 +234,33 @@ def _string_at(data: bytes, pos: int) -> tuple[str, int]:
         raise WireError(f'string at byte {start} is not UTF-8: {exc}') from None
 
 
-def _header_at(data: bytes, what: str) -> tuple[int, str, int]:
-    """(stamp ns, frame_id, offset after the header) of a message that starts with a Header."""
+# per message type: (the bytes from offset 12 to the end of its leading strings, the strings,
+# that end); see _header_at
+_LEADING: dict[str, tuple[bytes, tuple[str, ...], int]] = {}
+
+
+def _header_at(data: bytes, what: str, count: int = 1) -> tuple[int, tuple[str, ...], int]:
+    """(stamp ns, the ``count`` strings after the stamp, offset after them) of a message that
+    starts with a Header (its frame id is the first string).
+
+    The strings of the last message of each type are remembered with their bytes: the next one
+    whose bytes there are the same (a stream's frame ids rarely change) is not parsed again.
+    """
     if len(data) < 17 or data[:2] != CDR_LE[:2]:
         raise WireError(f'{what}: not a little-endian CDR message '
                         f'({len(data)} bytes, starts {bytes(data[:4]).hex()})')
     sec, nanosec = _STAMP.unpack_from(data, 4)
-    frame_id, pos = _string_at(data, 12)
-    return sec * NS_PER_S + nanosec, frame_id, pos
+    last = _LEADING.get(what)
+    if last is not None and data[12:last[2]] == last[0]:
+        return sec * NS_PER_S + nanosec, last[1], last[2]
+    pos = 12
+    strings = []
+    for _ in range(count):
+        text, pos = _string_at(data, pos)
+        strings.append(text)
+    found = tuple(strings)
+    _LEADING[what] = (bytes(data[12:pos]), found, pos)
+    return sec * NS_PER_S + nanosec, found, pos
 
 
 def _unpack_at(packer: struct.Struct, data: bytes, pos: int, what: str) -> tuple[Any, ...]:
@@ -221,8 +280,7 @@ def stamp_of(data: bytes) -> int:
 def decode_odometry(data: bytes) -> Odometry:
     """nav_msgs/Odometry (covariances skipped)."""
     try:
-        stamp, frame_id, pos = _header_at(data, 'Odometry')
-        child, pos = _string_at(data, pos)
+        stamp, (frame_id, child), pos = _header_at(data, 'Odometry', 2)
     except struct.error as exc:
         raise WireError(f'Odometry: {exc}') from None
     pos = _aligned(pos, 8)
@@ -235,7 +293,7 @@ def decode_odometry(data: bytes) -> Odometry:
 
 def _decode_doubles(data: bytes, packer: struct.Struct, what: str) -> Stamped:
     try:
-        stamp, frame_id, pos = _header_at(data, what)
+        stamp, (frame_id,), pos = _header_at(data, what)
     except struct.error as exc:
         raise WireError(f'{what}: {exc}') from None
     return Stamped(stamp, frame_id, _unpack_at(packer, data, _aligned(pos, 8), what))
@@ -264,7 +322,7 @@ def decode_twist_stamped(data: bytes) -> Stamped:
 def decode_joint_state(data: bytes) -> JointStateWire:
     """sensor_msgs/JointState."""
     try:
-        stamp, frame_id, pos = _header_at(data, 'JointState')
+        stamp, (frame_id,), pos = _header_at(data, 'JointState')
         pos = _aligned(pos, 4)
         (count,) = _U32.unpack_from(data, pos)
         pos += 4
@@ -295,7 +353,7 @@ def decode_joint_state(data: bytes) -> JointStateWire:
 def decode_guidance_status(data: bytes) -> GuidanceStatusWire:
     """robosalmon_msgs/GuidanceStatus."""
     try:
-        stamp, frame_id, pos = _header_at(data, 'GuidanceStatus')
+        stamp, (frame_id,), pos = _header_at(data, 'GuidanceStatus')
         state = data[pos]
         law, pos = _string_at(data, pos + 1)
         pos = _aligned(pos, 4)
