@@ -23,7 +23,7 @@
       u_m_s: 0.0
     start: auto
     stall_timeout_s: 5.0
-    clock_every_ticks: 5
+    clock_every_ticks: 25
     use_current: true
     min_odom_subscribers: 3
     use_sim_time: false

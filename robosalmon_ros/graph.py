@@ -18,7 +18,7 @@ NODES = (
     'plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
     'tail_servo_driver',
 )
-CLOCK_EVERY_TICKS = 5
+CLOCK_EVERY_TICKS = 25
 STALL_TIMEOUT_S = 5.0
 
 

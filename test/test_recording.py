@@ -22,6 +22,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from test_graph import MISSION, ROBOSALMON, domain
 
+from robosalmon_ros.graph import CLOCK_EVERY_TICKS
 from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 from robosalmon_ros.nodes.messages import path_from_waypoints
@@ -53,7 +54,8 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
     for topic in TICK_TOPICS:
         # every tick the mission collected is in the bag (the graph may run a tick further)
         assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 2, topic
-    assert counts['/robosalmon/waypoints'] == 1 and counts['/clock'] >= ticks // 5
+    assert counts['/robosalmon/waypoints'] == 1
+    assert counts['/clock'] >= ticks // CLOCK_EVERY_TICKS
     assert '/parameter_events' not in counts
     with (bag / 'bag_0.mcap').open('rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])

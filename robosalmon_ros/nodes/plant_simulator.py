@@ -61,7 +61,7 @@ PARAMS = (
           choices=('auto', 'on_request'), read_only=True),
     Param('stall_timeout_s', 10.0, 'wall-clock wait for a tick input before a stall is reported',
           0.1, 3600.0),
-    Param('clock_every_ticks', 5, 'publish /clock every this many ticks', 1, 1000),
+    Param('clock_every_ticks', 25, 'publish /clock every this many ticks', 1, 1000),
     Param('use_current', True, 'wait for env/current each tick (a current node runs)',
           read_only=True),
     Param('min_odom_subscribers', 3, 'odom readers to wait for before tick 0 (guidance, '
@@ -93,8 +93,9 @@ class PlantSimulator(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('plant_simulator', **kwargs)
-        self.table = ParamTable(self, PARAMS)
+        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
         p = self.table.values()
+        self.clock_every_ticks = int(p['clock_every_ticks'])
         servo = ServoParams(profile=p['servo.profile'])
         try:
             vehicle = VehicleParams(
@@ -158,6 +159,11 @@ class PlantSimulator(Node):
         else:
             self.barrier = self.create_timer(self.tick_s, self.realtime_tick, clock=wall)
 
+    def on_params(self, changed: dict[str, Any]) -> str | None:
+        # read every tick: kept here, not looked up in the parameter table each time
+        self.clock_every_ticks = int(changed.get('clock_every_ticks', self.clock_every_ticks))
+        return None
+
     # ---- lock-step ------------------------------------------------------------------------------
     def silent_inputs(self) -> list[str]:
         names = []
@@ -194,7 +200,7 @@ class PlantSimulator(Node):
 
     def publish_tick(self) -> None:
         stamp = self.k * self.tick_len_ns
-        if self.k % self.table.value('clock_every_ticks') == 0:
+        if self.k % self.clock_every_ticks == 0:
             self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
         self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
         self.waiting_since = wall_seconds()
