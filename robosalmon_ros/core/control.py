@@ -148,7 +148,7 @@ def heading_control_step(
             offset), or dt_s is not > 0.
     """
     values = (yaw_rad, yaw_rate_rad_s, sway_m_s, yaw_ref_rad, yaw_rate_ref_rad_s, dt_s)
-    if not all(math.isfinite(v) for v in values):
+    if not all(map(math.isfinite, values)):
         raise ParameterError('heading controller input is not finite')
     if dt_s <= 0.0:
         raise ParameterError(f'dt_s must be > 0, got {dt_s}')

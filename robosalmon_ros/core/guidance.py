@@ -162,7 +162,7 @@ def guidance_step(
             reference).
     """
     values = (north_m, east_m, north_rate_m_s, east_rate_m_s)
-    if not all(math.isfinite(v) for v in values):
+    if not all(map(math.isfinite, values)):
         raise GuidanceError('vehicle position or velocity is not finite')
     wps = state.waypoints
     index = state.active_index

@@ -219,11 +219,10 @@ class LosGuidance(Node):
         if meas is not None:
             self.last_yaw = meas.yaw_rad
             self.update_mission(meas, t_s)
-        yaw_ref, rate_ref, status = self.reference(meas, t_s)
         stamp = odom_stamp if self.lockstep else self.get_clock().now().nanoseconds
+        yaw_ref, rate_ref, status = self.reference(meas, t_s, stamp)
         self.ref_pub.publish(wire.encode_heading_reference(
             stamp, frames.ned_yaw_to_enu_yaw(yaw_ref), -rate_ref, m.WORLD_FRAME))
-        status = status._replace(stamp_ns=stamp)
         self.publish_status(status)
         if self.goal is not None:
             self.goal_tick(status)
@@ -242,16 +241,17 @@ class LosGuidance(Node):
             self.pending_path = None
             self.diag.set(0, 'mission active', waypoints=len(self.mission.waypoints))
 
-    def reference(self, meas: m.Measurement | None, t_s: float
+    def reference(self, meas: m.Measurement | None, t_s: float, stamp_ns: int
                   ) -> tuple[float, float, wire.GuidanceStatusWire]:
-        """(NED yaw reference, rad; yaw-rate reference, rad/s; status) of this tick; without a
-        usable measurement, the last reference."""
+        """(NED yaw reference, rad; yaw-rate reference, rad/s; status stamped ``stamp_ns``) of
+        this tick; without a usable measurement, the last reference."""
         hold = self.hold_yaw if self.hold_yaw is not None else 0.0
         if self.mission is None or meas is None:
             if self.mission is not None:
-                return self.mission.last_yaw_ref_rad, 0.0, self.status(self.state_code())
+                return (self.mission.last_yaw_ref_rad, 0.0,
+                        self.status(self.state_code(), stamp_ns=stamp_ns))
             yaw = schedule_value(self.steps, t_s, hold)
-            return yaw, 0.0, self.status(int(GuidanceStatus.STATE_IDLE))
+            return yaw, 0.0, self.status(int(GuidanceStatus.STATE_IDLE), stamp_ns=stamp_ns)
         was_active = self.mission.mission_state == STATE_ACTIVE
         self.mission, out = guidance_step(
             self.params, self.mission, meas.north_m, meas.east_m, t_s, self.dt,
@@ -259,7 +259,8 @@ class LosGuidance(Node):
         if was_active and out.mission_state == STATE_COMPLETED:
             self.get_logger().info(f'mission completed at t = {t_s:.2f} s')
             self.diag.set(0, 'mission completed')
-        status = self.status(self.state_code(), out.distance_m, out.cross_track_m)
+        status = self.status(self.state_code(), out.distance_m, out.cross_track_m,
+                             stamp_ns=stamp_ns)
         return out.yaw_ref_rad, out.yaw_rate_ref_rad_s, status
 
     def state_code(self) -> int:

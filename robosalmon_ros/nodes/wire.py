@@ -323,15 +323,7 @@ def decode_joint_state(data: bytes) -> JointStateWire:
     """sensor_msgs/JointState."""
     try:
         stamp, (frame_id,), pos = _header_at(data, 'JointState')
-        pos = _aligned(pos, 4)
-        (count,) = _U32.unpack_from(data, pos)
-        pos += 4
-        if count > len(data):
-            raise WireError(f'JointState claims {count} names in {len(data)} bytes')
-        names = []
-        for _ in range(count):
-            name, pos = _string_at(data, pos)
-            names.append(name)
+        names, pos = _names_at(data, pos)
         sequences: list[tuple[float, ...]] = []
         for _ in range(3):
             pos = _aligned(pos, 4)
@@ -347,7 +339,34 @@ def decode_joint_state(data: bytes) -> JointStateWire:
             pos += 8 * n
     except struct.error as exc:
         raise WireError(f'JointState: {exc}') from None
-    return JointStateWire(stamp, frame_id, tuple(names), *sequences)
+    return JointStateWire(stamp, frame_id, names, *sequences)
+
+
+# JointState names by their offset: (their bytes, the names, the offset after them)
+_NAMES: dict[int, tuple[bytes, tuple[str, ...], int]] = {}
+
+
+def _names_at(data: bytes, pos: int) -> tuple[tuple[str, ...], int]:
+    """The string sequence (count, strings) at ``pos`` of a JointState, and the offset after
+    it; remembered like the leading strings of _header_at."""
+    last = _NAMES.get(pos)
+    if last is not None and data[pos:last[2]] == last[0]:
+        return last[1], last[2]
+    start = pos
+    pos = _aligned(pos, 4)
+    (count,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if count > len(data):
+        raise WireError(f'JointState claims {count} names in {len(data)} bytes')
+    names = []
+    for _ in range(count):
+        name, pos = _string_at(data, pos)
+        names.append(name)
+    found = tuple(names)
+    if len(_NAMES) > 8:  # a few frame-id lengths at most in practice
+        _NAMES.clear()
+    _NAMES[start] = (bytes(data[start:pos]), found, pos)
+    return found, pos
 
 
 def decode_guidance_status(data: bytes) -> GuidanceStatusWire:
