@@ -1,8 +1,9 @@
 """plant_simulator: the simulated vehicle and the time master of the simulated graph.
 
 Lock-step (default): publishes ``odom`` for tick k (and ``/clock`` every ``clock_every_ticks``),
-waits for ``tail/servo_setpoint`` (k) and, with ``use_current``, ``env/current`` (k), publishes
-``tail/state`` and ``tail/wrench`` for tick k, integrates to k + 1 and starts the next tick. Before
+waits for ``tail/servo_setpoint`` (k) and, with ``use_current``, ``env/current`` (k), integrates
+to k + 1, starts the next tick (``odom`` for k + 1 first: the other nodes work on it meanwhile)
+and publishes ``tail/state`` and ``tail/wrench`` for tick k. Before
 tick 0 it waits until its inputs have publishers and its outputs subscribers, and with
 ``start: on_request`` for the ``sim/start`` service. A tick that waits longer than
 ``stall_timeout_s`` (wall clock) is reported on /diagnostics naming the silent inputs.
@@ -27,6 +28,7 @@ from robosalmon_msgs.msg import TailState
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.plant import (
+    PlantState,
     build_plant_model,
     check_servo_step,
     initial_state,
@@ -199,12 +201,16 @@ class PlantSimulator(Node):
         return response
 
     def publish_tick(self) -> None:
+        """odom (and /clock) of tick k, then advance if its inputs are already here."""
+        self.publish_odom()
+        self.try_advance()
+
+    def publish_odom(self) -> None:
         stamp = self.k * self.tick_len_ns
         if self.k % self.clock_every_ticks == 0:
             self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
         self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
         self.waiting_since = wall_seconds()
-        self.try_advance()
 
     def on_setpoint(self, data: bytes) -> None:
         decoded = self.diag.decoded(m.setpoint_from_bytes, data, 'tail/servo_setpoint')
@@ -252,32 +258,38 @@ class PlantSimulator(Node):
                 self.try_advance()
 
     def try_advance(self) -> None:
-        if not self.started or self.silent_inputs():
-            return
-        setpoint = self.setpoints.pop(self.k)
-        current = self.currents.pop(self.k) if self.use_current else np.zeros(3)
-        self.step(setpoint, current, self.k * self.tick_len_ns)
-        if self.stalled:
-            self.stalled = False
-            self.diag.set(0, 'running again')
-        self.publish_tick()
+        """Lock-step: integrate tick k once its inputs are here, send odom(k + 1) at once (it
+        starts the next tick in the other nodes), then report tick k."""
+        while self.started and not self.silent_inputs():
+            setpoint = self.setpoints.pop(self.k)
+            current = self.currents.pop(self.k) if self.use_current else np.zeros(3)
+            before = self.state
+            self.integrate(setpoint, current)
+            self.publish_odom()
+            self.report(before, setpoint, current, (self.k - 1) * self.tick_len_ns)
+            if self.stalled:
+                self.stalled = False
+                self.diag.set(0, 'running again')
 
-    def step(self, setpoint: float, current: np.ndarray, stamp: int) -> None:
-        """Publish tail/state (and tail/wrench) of the tick stamped ``stamp`` (ns), then
-        integrate to the next tick."""
+    def integrate(self, setpoint: float, current: np.ndarray) -> None:
+        """Advance the state one tick (k to k + 1)."""
         # HIL: the arm moves at the measured rate over the tick (prescribed-servo kernel)
-        rate = self.hil_rate_rad_s
-        out = plant_outputs(self.model, self.state, setpoint, current, rate)
-        self.state_pub.publish(m.tail_state_bytes(self.state.x, out, setpoint, stamp))
-        if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
-            self.wrench_pub.publish(m.wrench_message(out, ns_stamp(stamp)))
         self.state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
-                                self.n_sub, rate)
+                                self.n_sub, self.hil_rate_rad_s)
         self.k += 1
         if not np.isfinite(self.state.x).all():
             self.diag.set(2, f'the state diverged at tick {self.k}')
             raise RoboSalmonError(f'plant state diverged at tick {self.k}')
         self.diag.update(tick=self.k, sim_time_s=self.k * self.tick_s)
+
+    def report(self, state: PlantState, setpoint: float, current: np.ndarray, stamp: int
+               ) -> None:
+        """tail/state (and tail/wrench) of the tick stamped ``stamp`` (ns): the outputs at its
+        start ``state`` with its inputs."""
+        out = plant_outputs(self.model, state, setpoint, current, self.hil_rate_rad_s)
+        self.state_pub.publish(m.tail_state_bytes(state.x, out, setpoint, stamp))
+        if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
+            self.wrench_pub.publish(m.wrench_message(out, ns_stamp(stamp)))
 
     def check_stall(self) -> None:
         if not self.started or self.stalled:
@@ -296,7 +308,8 @@ class PlantSimulator(Node):
         if self.hil:
             self.apply_measured_servo(stamp)
         self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
-        self.step(self.latest_setpoint, self.latest_current, stamp)
+        self.report(self.state, self.latest_setpoint, self.latest_current, stamp)
+        self.integrate(self.latest_setpoint, self.latest_current)
         self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
 
     def apply_measured_servo(self, now_ns: int) -> None:
