@@ -2,11 +2,12 @@
 
 Prints, measured in this run:
 * the real-time factor of the same mission on the pure core (`robosalmon sim`), on the graph
-  composed in one process, and on the graph as separate processes, with the ratios;
+  composed in one process, and on the graph as separate processes, with the ratios, for each of
+  ``--rounds`` rounds and their medians;
 * in real-time mode (wall clock, latest-value inputs), the latency from ``odom`` to the
   ``tail/command`` it causes, median and p99, seen from a probe node.
 
-Run: .venv/bin/python bench/bench_graph.py [--sim-seconds S] [--domain-id N]
+Run: .venv/bin/python bench/bench_graph.py [--sim-seconds S] [--domain-id N] [--rounds R]
 """
 
 import argparse
@@ -96,6 +97,9 @@ def main() -> None:
     parser.add_argument('--sim-seconds', type=float, default=250.0,
                         help='mission time-out; the square mission completes at about 208 s')
     parser.add_argument('--domain-id', type=int, default=90)
+    parser.add_argument('--rounds', type=int, default=3,
+                        help='rounds of the three runs (core, one process, processes), one '
+                        "after the other; the machine's speed drifts: medians are printed")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
@@ -105,20 +109,25 @@ def main() -> None:
             'waypoints: [{north_m: 10.0, east_m: 0.0}, {north_m: 10.0, east_m: 10.0},'
             ' {north_m: 0.0, east_m: 10.0}, {north_m: 0.0, east_m: 0.0}]\n')
         e = env(args.domain_id, tmp)
-        core, _ = timed_run(['sim', str(mission)], e, tmp / 'sim')
-        single = timed_run(['mission', str(mission), '--single-process', '--domain-id',
-                            str(args.domain_id)], e, tmp / 'single')
-        procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
-                          e, tmp / 'procs')
-        print('== real-time factor, the square mission (about 208 s) ==')
-        print('                              lock-step phase   whole command')
-        print(f'pure core (robosalmon sim)    {core:8.1f} x        {core:8.1f} x')
-        print(f'graph, one process            {single[1]:8.1f} x        {single[0]:8.1f} x'
-              '   (target >= 40 x)')
-        print(f'graph, separate processes     {procs[1]:8.1f} x        {procs[0]:8.1f} x'
-              '   (target >= 15 x)')
-        print(f'ratios (lock-step phase): core / one process = {core / single[1]:.1f}, '
-              f'one process / processes = {single[1] / procs[1]:.2f}')
+        rounds = []
+        print('== real-time factor, the square mission (about 208 s): lock-step phase '
+              '(whole command) ==')
+        print('round   pure core   graph, one process   graph, processes   core/one   one/procs')
+        for r in range(args.rounds):
+            core, _ = timed_run(['sim', str(mission)], e, tmp / 'sim')
+            single = timed_run(['mission', str(mission), '--single-process', '--domain-id',
+                                str(args.domain_id)], e, tmp / 'single')
+            procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
+                              e, tmp / 'procs')
+            rounds.append((core, single[1], single[0], procs[1], procs[0]))
+            print(f'{r + 1:5d} {core:9.1f} x {single[1]:9.1f} x ({single[0]:5.1f} x) '
+                  f'{procs[1]:8.1f} x ({procs[0]:5.1f} x) {core / single[1]:8.1f} '
+                  f'{single[1] / procs[1]:9.2f}', flush=True)
+        med = np.median(np.array(rounds), axis=0)
+        print(f'median {med[0]:8.1f} x {med[1]:9.1f} x ({med[2]:5.1f} x) {med[3]:8.1f} x '
+              f'({med[4]:5.1f} x) {med[0] / med[1]:8.1f} {med[1] / med[3]:9.2f}')
+        print(f'targets: one process >= 40 x (median {med[1]:.1f} x), processes >= 15 x '
+              f'(median {med[3]:.1f} x)')
         median, p99, n = latency(args.domain_id + 1, tmp, 10.0)
         print('\n== real-time mode: odom -> tail/command latency (separate processes) ==')
         print(f'median {median:.2f} ms, p99 {p99:.2f} ms over {n} ticks (target p99 < 2 ms)')
