@@ -243,12 +243,16 @@ def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -
     square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
     outcome = run_mission(square, tmp_path / 'run', domain_id=int(domain()),
                           startup_timeout_s=0.2)
+    # the node logs go into the message: a rare failure here leaves nothing else behind
+    logs = '\n'.join(f'--- {log.name}:\n{log.read_text()[-3000:]}'
+                     for log in sorted((tmp_path / 'run').glob('*.log')))
+    why = f'{outcome.failure}; exit codes {outcome.exit_codes}\n{logs}'
     assert outcome.failure is not None
-    assert 'did not come up within 0 s; waiting for: odom (0/1 publishers' in outcome.failure
-    assert 'the sim/start service' in outcome.failure
-    assert 'los_guidance reporting the mission queued' in outcome.failure
-    assert set(NODES) <= set(outcome.exit_codes), outcome.exit_codes
-    assert None not in outcome.exit_codes.values(), outcome.exit_codes  # none had to be killed
+    assert 'did not come up within 0 s; waiting for: odom (0/1 publishers' in outcome.failure, why
+    assert 'the sim/start service' in outcome.failure, why
+    assert 'los_guidance reporting the mission queued' in outcome.failure, why
+    assert set(NODES) <= set(outcome.exit_codes), why
+    assert None not in outcome.exit_codes.values(), why  # none had to be killed
 
 
 STUCK_NODE = """
