@@ -52,8 +52,11 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
             counts[connection.topic] += 1
     assert types['/robosalmon/tail/state'] == 'robosalmon_msgs/msg/TailState'
     for topic in TICK_TOPICS:
-        # every tick the mission collected is in the bag (the graph may run a tick further)
-        assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 2, topic
+        # every tick the mission collected is in the bag. The graph runs on until SIGINT: the
+        # collector's last piece of tick k is tail/state (k), which the plant sends after odom
+        # (k + 1), so a tick or two more are in the bag; guidance/status adds the queued status.
+        # A node slow to stop on SIGINT would add far more.
+        assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 5, topic
     assert counts['/robosalmon/waypoints'] == 1
     assert counts['/clock'] >= ticks // CLOCK_EVERY_TICKS
     assert '/parameter_events' not in counts
