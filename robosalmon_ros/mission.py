@@ -50,16 +50,15 @@ from robosalmon_ros.nodes.common import (
 )
 
 REPO = Path(__file__).resolve().parent.parent
-# one message of each per tick makes a row; the servo setpoint comes from tail/state (the plant
-# reports the setpoint it applied), which saves the graph a delivery per tick
-PIECES = ('odom', 'state', 'command', 'reference', 'status', 'current')
-# the topic and type of each piece
+# (piece, topic, type): one message of each piece per tick makes a row; the servo setpoint comes
+# from tail/state (the plant reports the setpoint it applied), which saves the graph a delivery
 STREAMS = (
     ('odom', 'odom', Odometry), ('state', 'tail/state', TailState),
     ('command', 'tail/command', TailCommand),
     ('reference', 'guidance/heading_reference', HeadingReference),
     ('status', 'guidance/status', GuidanceStatus), ('current', 'env/current', TwistStamped),
 )
+PIECES = tuple(key for key, _, _ in STREAMS)
 ProgressCallback = Callable[[float, float, int, int], None]
 RECORDER = 'mcap_recorder'
 # wall time the recorder gets, after the graph stopped, for the messages still queued for it

@@ -16,7 +16,7 @@ Stamps are integer nanoseconds (``header.stamp``: int32 sec, uint32 nanosec).
 
 import functools
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from robosalmon_ros.core.errors import RoboSalmonError
@@ -234,32 +234,44 @@ def _string_at(data: bytes, pos: int) -> tuple[str, int]:
         raise WireError(f'string at byte {start} is not UTF-8: {exc}') from None
 
 
-# per message type: (the bytes from offset 12 to the end of its leading strings, the strings,
-# that end); see _header_at
-_LEADING: dict[str, tuple[bytes, tuple[str, ...], int]] = {}
+# (what, offset) -> (the bytes from that offset to the end of the strings read there, the
+# strings, that end); see _remembered
+_REMEMBERED: dict[tuple[str, int], tuple[bytes, tuple[str, ...], int]] = {}
 
 
-def _header_at(data: bytes, what: str, count: int = 1) -> tuple[int, tuple[str, ...], int]:
-    """(stamp ns, the ``count`` strings after the stamp, offset after them) of a message that
-    starts with a Header (its frame id is the first string).
+def _remembered(what: str, data: bytes, start: int,
+                parse: Callable[[bytes, int], tuple[tuple[str, ...], int]]
+                ) -> tuple[tuple[str, ...], int]:
+    """``parse(data, start)``: strings and the offset after them. The last result for each
+    ``what`` and offset is remembered with its bytes, and a message with the same bytes there (a
+    stream's frame ids rarely change) is not parsed again."""
+    key = (what, start)
+    last = _REMEMBERED.get(key)
+    if last is not None and data[start:last[2]] == last[0]:
+        return last[1], last[2]
+    found, end = parse(data, start)
+    if len(_REMEMBERED) > 64:  # a few types and frame-id lengths at most in practice
+        _REMEMBERED.clear()
+    _REMEMBERED[key] = (bytes(data[start:end]), found, end)
+    return found, end
 
-    The strings of the last message of each type are remembered with their bytes: the next one
-    whose bytes there are the same (a stream's frame ids rarely change) is not parsed again.
-    """
-    if len(data) < 17 or data[:2] != CDR_LE[:2]:
-        raise WireError(f'{what}: not a little-endian CDR message '
-                        f'({len(data)} bytes, starts {bytes(data[:4]).hex()})')
-    sec, nanosec = _STAMP.unpack_from(data, 4)
-    last = _LEADING.get(what)
-    if last is not None and data[12:last[2]] == last[0]:
-        return sec * NS_PER_S + nanosec, last[1], last[2]
-    pos = 12
+
+def _strings_at(data: bytes, pos: int, count: int) -> tuple[tuple[str, ...], int]:
     strings = []
     for _ in range(count):
         text, pos = _string_at(data, pos)
         strings.append(text)
-    found = tuple(strings)
-    _LEADING[what] = (bytes(data[12:pos]), found, pos)
+    return tuple(strings), pos
+
+
+def _header_at(data: bytes, what: str, count: int = 1) -> tuple[int, tuple[str, ...], int]:
+    """(stamp ns, the ``count`` strings after the stamp, offset after them) of a message that
+    starts with a Header (its frame id is the first string); the strings are remembered."""
+    if len(data) < 17 or data[:2] != CDR_LE[:2]:
+        raise WireError(f'{what}: not a little-endian CDR message '
+                        f'({len(data)} bytes, starts {bytes(data[:4]).hex()})')
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    found, pos = _remembered(what, data, 12, lambda d, p: _strings_at(d, p, count))
     return sec * NS_PER_S + nanosec, found, pos
 
 
@@ -323,7 +335,7 @@ def decode_joint_state(data: bytes) -> JointStateWire:
     """sensor_msgs/JointState."""
     try:
         stamp, (frame_id,), pos = _header_at(data, 'JointState')
-        names, pos = _names_at(data, pos)
+        names, pos = _remembered('JointState names', data, pos, _names_at)
         sequences: list[tuple[float, ...]] = []
         for _ in range(3):
             pos = _aligned(pos, 4)
@@ -342,31 +354,14 @@ def decode_joint_state(data: bytes) -> JointStateWire:
     return JointStateWire(stamp, frame_id, names, *sequences)
 
 
-# JointState names by their offset: (their bytes, the names, the offset after them)
-_NAMES: dict[int, tuple[bytes, tuple[str, ...], int]] = {}
-
-
 def _names_at(data: bytes, pos: int) -> tuple[tuple[str, ...], int]:
     """The string sequence (count, strings) at ``pos`` of a JointState, and the offset after
-    it; remembered like the leading strings of _header_at."""
-    last = _NAMES.get(pos)
-    if last is not None and data[pos:last[2]] == last[0]:
-        return last[1], last[2]
-    start = pos
+    it."""
     pos = _aligned(pos, 4)
     (count,) = _U32.unpack_from(data, pos)
-    pos += 4
     if count > len(data):
         raise WireError(f'JointState claims {count} names in {len(data)} bytes')
-    names = []
-    for _ in range(count):
-        name, pos = _string_at(data, pos)
-        names.append(name)
-    found = tuple(names)
-    if len(_NAMES) > 8:  # a few frame-id lengths at most in practice
-        _NAMES.clear()
-    _NAMES[start] = (bytes(data[start:pos]), found, pos)
-    return found, pos
+    return _strings_at(data, pos + 4, count)
 
 
 def decode_guidance_status(data: bytes) -> GuidanceStatusWire:
