@@ -4,6 +4,9 @@ Prints, measured in this run:
 * the real-time factor of the same mission on the pure core (`robosalmon sim`), on the graph
   composed in one process, and on the graph as separate processes, with the ratios, for each of
   ``--rounds`` rounds and their medians;
+* the same for the bare tick chain (``bare_chain.py``: the graph's lock-step links relaying a
+  header, no computation), in one process and as five, and the graph's share of it: what DDS
+  and rclpy allow on this machine, in the same round, since the machine's speed drifts;
 * in real-time mode (wall clock, latest-value inputs), the latency from ``odom`` to the
   ``tail/command`` it causes, median and p99, seen from a probe node.
 
@@ -26,6 +29,7 @@ ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 BIN = REPO / 'install' / 'robosalmon_ros' / 'lib' / 'robosalmon_ros'
 NODES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
          'tail_servo_driver')
+BARE_TICKS = 5000
 
 
 def env(domain: int, tmp: Path) -> dict[str, str]:
@@ -50,6 +54,17 @@ def timed_run(args: list[str], e: dict[str, str], out: Path) -> tuple[float, flo
     sim_s = summary['end_time_s']
     run_s = provenance.get('phase_wall_time_s', {}).get('run_s', provenance['wall_time_s'])
     return sim_s / provenance['wall_time_s'], sim_s / run_s
+
+
+def bare_chain(e: dict[str, str], domain: int, one_process: bool) -> float:
+    """Real-time factor of the bare tick chain (``bare_chain.py``), 100 s of ticks."""
+    args = [sys.executable, str(REPO / 'bench' / 'bare_chain.py'), '--domain-id', str(domain),
+            '--ticks', str(BARE_TICKS)]
+    done = subprocess.run([*args, '--one-process'] if one_process else args, env=e,
+                          capture_output=True, text=True, check=False, timeout=600)
+    if done.returncode != 0:
+        raise SystemExit(f'the bare chain failed: {done.stderr[-2000:]}')
+    return float(done.stdout.split()[-1])
 
 
 def latency(domain: int, tmp: Path, seconds: float) -> tuple[float, float, int]:
@@ -92,14 +107,22 @@ print(json.dumps(lat[len(lat) // 5:]))
     return float(np.median(lat)), float(np.percentile(lat, 99)), lat.size
 
 
+def table_row(row: tuple[float, ...]) -> str:
+    core, one, one_whole, procs, procs_whole, bare_one, bare_procs = row
+    return (f'{core:7.1f} x {one:9.1f} x ({one_whole:5.1f} x) {procs:8.1f} x '
+            f'({procs_whole:5.1f} x) {bare_one:11.1f} x / {bare_procs:5.1f} x '
+            f'{one / bare_one:16.2f} {procs / bare_procs:6.2f}')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--sim-seconds', type=float, default=250.0,
                         help='mission time-out; the square mission completes at about 208 s')
     parser.add_argument('--domain-id', type=int, default=90)
     parser.add_argument('--rounds', type=int, default=3,
-                        help='rounds of the three runs (core, one process, processes), one '
-                        "after the other; the machine's speed drifts: medians are printed")
+                        help='rounds of the five runs (core, one process, processes, the bare '
+                        'chain in one process and as five), one after the other; the '
+                        "machine's speed drifts: medians are printed")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
@@ -112,22 +135,23 @@ def main() -> None:
         rounds = []
         print('== real-time factor, the square mission (about 208 s): lock-step phase '
               '(whole command) ==')
-        print('round   pure core   graph, one process   graph, processes   core/one   one/procs')
+        print('round   pure core   graph, one process   graph, processes   bare chain, one / '
+              'processes   graph/bare: one  procs')
         for r in range(args.rounds):
             core, _ = timed_run(['sim', str(mission)], e, tmp / 'sim')
             single = timed_run(['mission', str(mission), '--single-process', '--domain-id',
                                 str(args.domain_id)], e, tmp / 'single')
             procs = timed_run(['mission', str(mission), '--domain-id', str(args.domain_id)],
                               e, tmp / 'procs')
-            rounds.append((core, single[1], single[0], procs[1], procs[0]))
-            print(f'{r + 1:5d} {core:9.1f} x {single[1]:9.1f} x ({single[0]:5.1f} x) '
-                  f'{procs[1]:8.1f} x ({procs[0]:5.1f} x) {core / single[1]:8.1f} '
-                  f'{single[1] / procs[1]:9.2f}', flush=True)
+            bare_one = bare_chain(e, args.domain_id, one_process=True)
+            bare_procs = bare_chain(e, args.domain_id, one_process=False)
+            row = (core, single[1], single[0], procs[1], procs[0], bare_one, bare_procs)
+            rounds.append(row)
+            print(f'{r + 1:5d} {table_row(row)}', flush=True)
         med = np.median(np.array(rounds), axis=0)
-        print(f'median {med[0]:8.1f} x {med[1]:9.1f} x ({med[2]:5.1f} x) {med[3]:8.1f} x '
-              f'({med[4]:5.1f} x) {med[0] / med[1]:8.1f} {med[1] / med[3]:9.2f}')
-        print(f'targets: one process >= 40 x (median {med[1]:.1f} x), processes >= 15 x '
-              f'(median {med[3]:.1f} x)')
+        print(f'median {table_row(tuple(med))}')
+        print(f'core / one process: {med[0] / med[1]:.1f}; targets: one process >= 40 x '
+              f'(median {med[1]:.1f} x), processes >= 15 x (median {med[3]:.1f} x)')
         median, p99, n = latency(args.domain_id + 1, tmp, 10.0)
         print('\n== real-time mode: odom -> tail/command latency (separate processes) ==')
         print(f'median {median:.2f} ms, p99 {p99:.2f} ms over {n} ticks (target p99 < 2 ms)')
