@@ -133,11 +133,17 @@ def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path
             spin_until(executor, lambda: False, 0.02)
         last_setpoint = time.monotonic()
         spin_until(executor, lambda: False, 1.5)
+        neutral_half_us = round(2 * CAL.neutral_us)
+        # timed from the last move the board got: on a loaded machine a setpoint can reach it
+        # after the probe sent its last one
+        last_move = max(t for t, c in board.log.commands
+                        if c.command == 4 and c.half_us != neutral_half_us)
         neutral = [t for t, c in board.log.commands
-                   if t > last_setpoint and c.command == 4]
+                   if t > last_move and c.command == 4 and c.half_us == neutral_half_us]
         assert len(neutral) == 1  # neutral once, then hold
-        assert 0.25 < neutral[0] - last_setpoint < 1.0, neutral[0] - last_setpoint
-        assert board.log.commands[-1][1].half_us == round(2 * CAL.neutral_us)
+        # 300 ms after the bridge got the setpoint; the move's own way to the board may lag
+        assert 0.2 < neutral[0] - last_move < 1.0, neutral[0] - last_move
+        assert board.log.commands[-1][1].half_us == neutral_half_us
         assert probe.level_since(last_setpoint, DiagnosticStatus.WARN) is not None
         # the operator's stop: limp, and setpoints no longer go out
         assert probe.enable.wait_for_service(10.0)
