@@ -174,18 +174,15 @@ class MissionMonitor(Node):
             RoboSalmonError: a stream has no publisher among ``nodes``.
         """
         by_topic = {self.resolve_topic_name(topic): key for key, topic, _ in STREAMS}
-        found = set()
-        for node in nodes:
-            for pub in node.publishers:
-                key = by_topic.get(pub.topic_name)
-                if key is not None:
-                    found.add(key)
-                    # an instance attribute: only this publisher is tapped
-                    pub.publish = _tapped(  # type: ignore[method-assign, assignment]
-                        pub.publish, self.piece_sink(key))
-        missing = sorted(set(PIECES) - found)
-        if missing:
+        taps = [(pub, by_topic[pub.topic_name]) for node in nodes for pub in node.publishers
+                if pub.topic_name in by_topic]
+        missing = sorted(set(PIECES) - {key for _, key in taps})
+        if missing:  # checked before any publisher is wrapped
             raise RoboSalmonError(f'no composed node publishes {", ".join(missing)}')
+        for pub, key in taps:
+            # an instance attribute: only this publisher is tapped
+            pub.publish = _tapped(  # type: ignore[method-assign, assignment]
+                pub.publish, self.piece_sink(key))
         self.tapped = True
 
     # (topic, publishers, subscribers) the graph must show before tick 0: every lock-step link

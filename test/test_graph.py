@@ -319,6 +319,7 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
         plant, current = nodes[0], nodes[1]
         with pytest.raises(RoboSalmonError, match='no composed node publishes current'):
             monitor.tap_streams([n for n in nodes if n is not current])
+        assert all(pub.publish.__name__ == 'publish' for n in nodes for pub in n.publishers)
         monitor.tap_streams(nodes)
         heard: list[bytes] = []
         listener = Node('listener', context=context)
