@@ -5,6 +5,7 @@ pure core, a killed node (architecture.md §3-4, issue: the ROS 2 node graph).""
 import csv
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -296,6 +297,60 @@ def test_a_node_that_does_not_stop_writes_its_stacks_and_is_killed(tmp_path: Pat
     text = log_path.read_text()
     assert 'never_returns' in text, text  # the stuck callback's frame, from the dump
     assert 'Current thread' in text or 'Thread 0x' in text, text
+
+
+HUNG_TEARDOWN_NODE = """
+import sys
+import time
+from pathlib import Path
+from robosalmon_ros.nodes.common import TEARDOWN_TIMEOUT_S, ClosingNode, run_node, steady_clock
+
+
+class HungTeardown(ClosingNode):
+    def __init__(self) -> None:
+        super().__init__('hung_teardown')
+        self.create_timer(0.05, lambda: print('spinning', flush=True), clock=steady_clock())
+
+    def release(self) -> None:
+        # our own part, slower than the watchdog's time-out: it must not be cut short
+        time.sleep(TEARDOWN_TIMEOUT_S + 1.0)
+        Path(sys.argv[1]).write_text('released')
+
+    def destroy_node(self) -> None:
+        self.close()
+        while True:  # stands in for Fast DDS's destruction that never returns
+            time.sleep(1.0)
+
+
+raise SystemExit(run_node(HungTeardown, ['hung_teardown']))
+"""
+
+
+def test_a_hung_rclpy_teardown_is_cut_short_after_the_node_closed_its_own(
+        tmp_path: Path) -> None:
+    """SIGINT, then rclpy's node destruction never returns (the rare Fast DDS hang): the node's
+    own release runs to its end although slower than the watchdog's time-out, then the process
+    exits 0 by itself, with a line naming the hang and the stacks."""
+    from robosalmon_ros.nodes.common import TEARDOWN_TIMEOUT_S
+
+    script = tmp_path / 'hung.py'
+    script.write_text(HUNG_TEARDOWN_NODE)
+    marker = tmp_path / 'released'
+    proc = subprocess.Popen([sys.executable, str(script), str(marker)], env=ros_env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline() == 'spinning\n'
+    proc.send_signal(signal.SIGINT)
+    try:
+        # generous: the release's own sleep, the time-out, and a loaded machine's delays
+        _, stderr = proc.communicate(timeout=2 * TEARDOWN_TIMEOUT_S + 30.0)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    assert marker.read_text() == 'released'  # the untimed part ran to its end
+    assert f"rclpy's node destruction hung for {TEARDOWN_TIMEOUT_S:.0f} s" in stderr, stderr
+    assert 'exiting with code 0' in stderr, stderr
+    assert 'destroy_node' in stderr, stderr  # the stand-in's frame, from the stacks
 
 
 def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() -> None:

@@ -8,8 +8,10 @@ import faulthandler
 import gc
 import importlib
 import math
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -53,6 +55,9 @@ CLOCK_QOS = QoSProfile(
 STEADY = ClockType.STEADY_TIME
 T = TypeVar('T')
 NS_PER_S = 1_000_000_000
+# wall seconds rclpy's part of a node's teardown may take (executor shutdown, node and context
+# destruction; well under a second normally): Fast DDS's destruction, very rarely, never returns
+TEARDOWN_TIMEOUT_S = 5.0
 
 
 def message_class(type_name: str) -> Any:
@@ -281,13 +286,76 @@ class SpinSlices:
         executor.spin_until_future_complete(self.future, timeout_sec=self.period_s)
 
 
+class ClosingNode(Node):
+    """A node that holds something of its own (a bag, serial ports, a thread): ``release`` lets
+    it go, once, before rclpy's teardown; destroy_node releases it too, for callers that skip
+    ``close``."""
+
+    _closed = False
+
+    def release(self) -> None:
+        """Close what the node owns; runs once (by ``close``)."""
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.release()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+class TeardownWatchdog:
+    """Ends the process when rclpy's part of the teardown hangs for ``timeout_s``.
+
+    Fast DDS's destruction of a participant very rarely never returns (a node stuck in
+    ``destroy_when_not_in_use`` after SIGINT). By then the node has closed everything of its
+    own, so the process says so on stderr with every thread's stack and exits with the node's
+    own code. Our part (``ClosingNode.close``) is not timed: its hang would be ours, and the
+    mission's SIGUSR1 and SIGKILL catch it.
+    """
+
+    def __init__(self, name: str, exit_code: Callable[[], int],
+                 timeout_s: float | None = None) -> None:
+        self.name = name
+        self.exit_code = exit_code
+        self.timeout_s = TEARDOWN_TIMEOUT_S if timeout_s is None else timeout_s
+        self.what: str | None = None
+        self.since_s = 0.0
+        self.finished = threading.Event()
+        self.thread = threading.Thread(target=self.watch, name='teardown-watchdog', daemon=True)
+        self.thread.start()
+
+    def step(self, what: str | None) -> None:
+        """Now in rclpy's ``what`` (timed), or in our own part (None: not timed)."""
+        self.since_s = time.monotonic()
+        self.what = what
+
+    def done(self) -> None:
+        self.finished.set()
+        self.thread.join()
+
+    def watch(self) -> None:
+        while not self.finished.wait(0.1):
+            what = self.what
+            if what is not None and time.monotonic() - self.since_s > self.timeout_s:
+                code = self.exit_code()
+                print(f"[WARN] [{self.name}]: rclpy's {what} hung for {self.timeout_s:.0f} s, "
+                      f'after the node had closed all of its own; exiting with code {code} '
+                      "without it (its threads' stacks follow)", file=sys.stderr, flush=True)
+                faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+                sys.stderr.flush()
+                os._exit(code)
+
+
 def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None = None,
-               flag: StopFlag | None = None) -> int:
-    """Spin until SIGINT/SIGTERM, then destroy the nodes and shut down; returns the exit code.
+               flag: StopFlag | None = None, exit_code: Callable[[], int] = lambda: 0) -> int:
+    """Spin until SIGINT/SIGTERM, then tear down; returns ``exit_code()`` (0 by default).
 
     A loop of short slices, not spin(): this rclpy's EventsExecutor.spin() neither fires timers
     nor returns on a signal. ``nodes`` holds at least one node; the first carries the slice
-    timer.
+    timer and names the process in a teardown watchdog's line.
     """
     executor = executor or make_executor()
     context = nodes[0].context
@@ -307,16 +375,26 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
         pass
     finally:
         flag.on_stop = None  # a later signal has no slice to end
+        watchdog = TeardownWatchdog(nodes[0].get_name(), exit_code)
+        watchdog.step('executor shutdown')
         executor.shutdown()
+        watchdog.step(None)
+        for node in nodes:
+            if isinstance(node, ClosingNode):
+                node.close()
+        watchdog.step('node destruction')
         for node in nodes:
             node.destroy_node()
+        watchdog.step('context shutdown')
         rclpy.try_shutdown(context=context)
-    return 0
+        watchdog.done()
+    return exit_code()
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
-             flag: StopFlag | None = None) -> int:
-    """main() of a node executable: init, build the node, spin, exit 0 on SIGINT/SIGTERM.
+             flag: StopFlag | None = None, exit_code: Callable[[], int] = lambda: 0) -> int:
+    """main() of a node executable: init, build the node, spin, and on SIGINT/SIGTERM exit with
+    ``exit_code()`` (0 by default).
 
     A start-up error (a parameter out of range, an inconsistent configuration) is printed and
     gives exit code 2. A node that ends by itself sets ``flag.stop``.
@@ -340,8 +418,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     if flag.stop:
         node.destroy_node()
         rclpy.try_shutdown()
-        return 0
-    return spin_nodes([node], flag=flag)
+        return exit_code()
+    return spin_nodes([node], flag=flag, exit_code=exit_code)
 
 
 def wall_seconds() -> float:

@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import SetBool
 
@@ -33,6 +32,7 @@ from robosalmon_ros.hardware.serial_port import SerialPort
 from robosalmon_ros.nodes import messages as m
 from robosalmon_ros.nodes.common import (
     STREAM_QOS,
+    ClosingNode,
     Diagnostics,
     Param,
     ParamTable,
@@ -65,7 +65,7 @@ SENSOR_FRAME = 'base_link'
 UNKNOWN_VARIANCE = 1e6  # rad^2: roll and pitch are not measured
 
 
-class HardwareBridge(Node):
+class HardwareBridge(ClosingNode):
     """Setpoints to the Pololu board, PIC telemetry to measurements, presence and safety."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -246,7 +246,7 @@ class HardwareBridge(Node):
         if (self.diag.level, self.diag.message) != (bytes([level]), message):
             self.report(level, message)
 
-    def destroy_node(self) -> None:
+    def release(self) -> None:
         if self.pololu is not None:
             if self.pololu.status.connected and self.core.enabled:
                 self.pololu.send(self.core.neutral_packet())  # leave the tail centred
@@ -254,7 +254,6 @@ class HardwareBridge(Node):
             self.pololu.stop()
         if self.pic is not None:
             self.pic.stop()
-        super().destroy_node()
 
 
 def imu_message(yaw_ned_rad: float, yaw_rate_ned_rad_s: float, stamp_ns: int) -> Imu:

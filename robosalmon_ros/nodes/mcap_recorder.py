@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -28,6 +27,7 @@ from robosalmon_ros.bag.msgdef import MessageDefinitionError, starts_with_header
 from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
 from robosalmon_ros.nodes import wire
 from robosalmon_ros.nodes.common import (
+    ClosingNode,
     Diagnostics,
     Param,
     ParamTable,
@@ -84,7 +84,7 @@ def subscription_qos(infos: list[TopicEndpointInfo]) -> QoSProfile:
     )
 
 
-class McapRecorder(Node):
+class McapRecorder(ClosingNode):
     """Raw subscriptions to the graph's topics, written to one rosbag2 MCAP bag."""
 
     def __init__(self, flag: StopFlag | None = None, **kwargs: Any) -> None:
@@ -189,7 +189,7 @@ class McapRecorder(Node):
         if self.flag is not None:
             self.flag.stop = True
 
-    def destroy_node(self) -> None:
+    def release(self) -> None:
         if self.opened is not None and not self.failed:
             try:
                 self.bag.close()
@@ -198,7 +198,6 @@ class McapRecorder(Node):
             except BagError as exc:
                 self.failed = str(exc)
                 self.get_logger().error(str(exc))
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -209,6 +208,6 @@ def main(args: list[str] | None = None) -> int:
         holder.append(McapRecorder(flag=flag))
         return holder[-1]
 
-    code = run_node(build, args, flag=flag)
-    return 1 if code == 0 and holder and holder[0].failed else code
+    return run_node(build, args, flag=flag,
+                    exit_code=lambda: 1 if holder and holder[0].failed else 0)
 

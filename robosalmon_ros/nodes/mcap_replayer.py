@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -39,6 +38,7 @@ from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.nodes.common import (
     CLOCK_QOS,
     STREAM_QOS,
+    ClosingNode,
     Diagnostics,
     Param,
     ParamTable,
@@ -70,7 +70,7 @@ SETTLE_S = 0.5
 
 
 
-class McapReplayer(Node):
+class McapReplayer(ClosingNode):
     """Plays one bag onto the graph."""
 
     def __init__(self, flag: StopFlag | None = None, **kwargs: Any) -> None:
@@ -190,12 +190,11 @@ class McapReplayer(Node):
         self.played += 1
         self.diag.update(played=self.played)
 
-    def destroy_node(self) -> None:
+    def release(self) -> None:
         if self.flag is not None:
             self.flag.stop = True
         if self.thread is not None:
             self.thread.join(timeout=2.0)
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
