@@ -394,3 +394,70 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
             node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_the_plant_holds_tick_0_until_the_whole_tick_dataflow_is_matched() -> None:
+    """The start barrier names each missing piece of tick 0's dataflow, and clears once every
+    link has its ends: odom readers of another type or of a QoS that cannot match are not
+    waited for."""
+    import rclpy
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+
+    from robosalmon_ros.nodes.plant_simulator import PlantSimulator
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    plant = PlantSimulator(context=context, namespace='/barrier', parameter_overrides=[
+        Parameter('start', value='on_request'), Parameter('min_odom_subscribers', value=2)])
+    peers = Node('peers', namespace='/barrier', context=context)
+    # a participant of its own: one participant cannot hold two types on a topic name
+    stranger_context = rclpy.Context()
+    rclpy.init(context=stranger_context)
+    stranger = Node('stranger', namespace='/barrier', context=stranger_context)
+    try:
+        executor.add_node(plant)
+        spin_until(executor, lambda: False, 0.3)
+        assert plant.unmatched_peers() == [
+            'tail/servo_setpoint (no matched publisher)', 'env/current (no matched publisher)',
+            'odom (0/2 subscribers matched)',
+            'guidance/heading_reference (0 publishers, 0 subscribers)',
+            'tail/command (0 publishers, 0 subscribers)']
+        # a late-joiner's QoS (transient local) cannot match a volatile writer; a reader of
+        # another type on the name never matches: neither holds tick 0 back
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        peers.create_subscription(Odometry, 'odom', lambda _: None, latched)
+        stranger.create_subscription(Header, 'odom', lambda _: None, STREAM_QOS)
+        stranger.create_publisher(Header, 'env/current', STREAM_QOS)  # never matched either
+        peers.create_subscription(Odometry, 'odom', lambda _: None, STREAM_QOS)
+        peers.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
+        executor.add_node(peers)
+        # the stranger's participant is discovered later than the plant's own endpoints
+        assert spin_until(executor, lambda: plant.count_subscribers('odom') == 3
+                          and plant.count_publishers('env/current') == 1, 10.0)
+        assert spin_until(executor, lambda: len(plant.unmatched_peers()) == 4, 10.0)
+        assert plant.unmatched_peers()[0] == 'env/current (no matched publisher)'
+        assert 'odom (1/2 subscribers matched)' in plant.unmatched_peers()
+        peers.create_publisher(TwistStamped, 'env/current', STREAM_QOS)
+        peers.create_subscription(Odometry, 'odom', lambda _: None, STREAM_QOS)
+        for topic, kind in (('guidance/heading_reference', TailCommand),
+                            ('tail/command', TailCommand)):
+            peers.create_publisher(kind, topic, STREAM_QOS)
+            peers.create_subscription(kind, topic, lambda _: None, STREAM_QOS)
+        assert spin_until(executor, lambda: plant.unmatched_peers() == [], 10.0), \
+            plant.unmatched_peers()
+        plant.check_barrier()
+        assert plant.diag.message == 'peers matched; waiting for sim/start'
+        assert not plant.started
+    finally:
+        executor.shutdown()
+        for node in (stranger, peers, plant):
+            node.destroy_node()
+        rclpy.try_shutdown(context=stranger_context)
+        rclpy.try_shutdown(context=context)

@@ -20,6 +20,7 @@ import numpy as np
 from geometry_msgs.msg import TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.qos import QoSCompatibility, qos_check_compatible
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -66,8 +67,9 @@ PARAMS = (
     Param('clock_every_ticks', 25, 'publish /clock every this many ticks', 1, 1000),
     Param('use_current', True, 'wait for env/current each tick (a current node runs)',
           read_only=True),
-    Param('min_odom_subscribers', 3, 'odom readers to wait for before tick 0 (guidance, '
-          'controller, current)', 0, 100, read_only=True),
+    Param('min_odom_subscribers', 3, 'odom readers to wait for at least before tick 0 '
+          '(guidance, controller, current); every other reader the graph shows is waited for '
+          'too', 0, 100, read_only=True),
     Param('servo_source', 'model', 'model: the simulated servo; measured: the real one '
           '(tail/servo_measured from the hardware bridge, HIL; real time only)',
           choices=('model', 'measured'), read_only=True),
@@ -88,6 +90,8 @@ PARAMS = (
     Param('initial.yaw_deg', 0.0, 'initial NED yaw, deg', -360.0, 360.0, read_only=True),
     Param('initial.u_m_s', 0.0, 'initial surge, m/s', 0.0, 1.0, read_only=True),
 )
+
+ODOM_TYPE = 'nav_msgs/msg/Odometry'
 
 
 class PlantSimulator(Node):
@@ -142,8 +146,8 @@ class PlantSimulator(Node):
         self.wrench_pub = self.create_publisher(WrenchStamped, 'tail/wrench', STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
         # the tick's messages travel serialized (see nodes/wire.py)
-        self.create_subscription(JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS,
-                                 raw=True)
+        self.setpoint_sub = self.create_subscription(
+            JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS, raw=True)
         self.current_sub = self.create_subscription(
             TwistStamped, 'env/current', self.on_current, STREAM_QOS, raw=True)
         self.measured: tuple[int, float, float] | None = None  # (wall ns, angle, rate)
@@ -175,12 +179,59 @@ class PlantSimulator(Node):
             names.append('env/current')
         return names
 
+    def unmatched_peers(self) -> list[str]:
+        """What tick 0 still waits for: empty when its whole dataflow is matched.
+
+        The plant's own inputs need a matched publisher. odom needs every reader the graph
+        shows that can match it matched, and at least ``min_odom_subscribers``: a recorder or a
+        probe must not stand in for a lock-step reader. The tick's inner links (guidance to
+        controller to driver) cannot be matched from here; they must at least be in the graph,
+        and the hold in check_barrier gives their ends time to match.
+        """
+        missing = []
+        inputs = [('tail/servo_setpoint', self.setpoint_sub)]
+        if self.use_current:
+            inputs.append(('env/current', self.current_sub))
+        for topic, sub in inputs:
+            if sub.get_publisher_count() < 1:
+                missing.append(f'{topic} (no matched publisher)')
+        readers = self.odom_readers()
+        if readers is None:
+            missing.append("odom (the plant's own writer is not in the graph yet)")
+        else:
+            matched = self.odom_pub.get_subscription_count()
+            needed = max(1, self.table.value('min_odom_subscribers'), readers)
+            if matched < needed:
+                missing.append(f'odom ({matched}/{needed} subscribers matched)')
+        for topic in ('guidance/heading_reference', 'tail/command'):
+            pubs, subs = self.count_publishers(topic), self.count_subscribers(topic)
+            if pubs < 1 or subs < 1:
+                missing.append(f'{topic} ({pubs} publishers, {subs} subscribers)')
+        return missing
+
+    def odom_readers(self) -> int | None:
+        """odom readers in the graph that can match the plant's writer: of its type, with a
+        compatible QoS (a transient-local reader never matches a volatile writer); None while
+        the writer itself is not in the graph (its QoS as the graph reports it is compared, so
+        that both sides' defaults are spelled the same way)."""
+        mine = [info for info in self.get_publishers_info_by_topic('odom')
+                if (info.node_name, info.node_namespace)
+                == (self.get_name(), self.get_namespace())]
+        if not mine:
+            return None
+        return sum(1 for info in self.get_subscriptions_info_by_topic('odom')
+                   if info.topic_type == ODOM_TYPE and qos_check_compatible(
+                       mine[0].qos_profile, info.qos_profile)[0] != QoSCompatibility.ERROR)
+
     def check_barrier(self) -> None:
-        inputs_ok = self.count_publishers('tail/servo_setpoint') > 0 and (
-            not self.use_current or self.count_publishers('env/current') > 0)
-        readers = max(1, self.table.value('min_odom_subscribers'))
-        outputs_ok = self.odom_pub.get_subscription_count() >= readers
-        if not (inputs_ok and outputs_ok and self.start_requested):
+        missing = self.unmatched_peers()
+        if missing:
+            waiting = f'waiting for peers before tick 0: {", ".join(missing)}'
+        else:
+            waiting = 'peers matched' + ('' if self.start_requested else '; waiting for sim/start')
+        if waiting != self.diag.message:
+            self.diag.set(0, waiting, tick=0)
+        if missing or not self.start_requested:
             self.matched_since = None
             return
         # matched here is not yet matched everywhere: hold the condition a moment
