@@ -24,7 +24,7 @@ from robosalmon_msgs.msg import GuidanceStatus, TailCommand
 from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 from robosalmon_ros.nodes.messages import measurement_from_odometry, path_from_waypoints
-from robosalmon_ros.nodes.wire import decode_odometry
+from robosalmon_ros.nodes.wire import decode_odometry, stamp_of
 from robosalmon_ros.param_client import set_remote_parameter
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
@@ -91,6 +91,8 @@ def test_mission_from_installed_executables_with_bad_input_and_switching(graph) 
         meas = measurement_from_odometry(decode_odometry(serialize_message(odoms[-1])))
         assert math.hypot(meas.north_m - 8.0, meas.east_m - 6.0) < 3.0
         stamps = [o.header.stamp.sec * 1e9 + o.header.stamp.nanosec for o in odoms]
+        while len(stamps) > 1 and stamps[0] == stamps[1] == 0:
+            stamps.pop(0)  # tick 0 goes out again when a peer matched late
         assert np.all(np.diff(stamps) == 20_000_000)  # lock-step: every tick, in order
 
 
@@ -461,3 +463,36 @@ def test_the_plant_holds_tick_0_until_the_whole_tick_dataflow_is_matched() -> No
             node.destroy_node()
         rclpy.try_shutdown(context=stranger_context)
         rclpy.try_shutdown(context=context)
+
+
+def test_a_node_that_comes_after_tick_0_gets_it_again(tmp_path: Path) -> None:
+    """The driver starts after tick 0 went out (a stand-in held its place at the start
+    barrier): the plant sends odom(0) again, the controller answers with its held command, and
+    the graph runs every tick in order from there."""
+    from sensor_msgs.msg import JointState
+
+    early = [name for name in NODES if name != 'tail_servo_driver']
+    procs = {name: start_node(name, '/late', tmp_path) for name in early}
+    try:
+        with ros_node('stand_in', '/late') as (node, executor):
+            commands: list[bytes] = []
+            odoms: list[int] = []
+            node.create_subscription(TailCommand, 'tail/command', commands.append, STREAM_QOS,
+                                     raw=True)
+            node.create_subscription(Odometry, 'odom', lambda data: odoms.append(
+                decode_odometry(data).stamp_ns), STREAM_QOS, raw=True)
+            node.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)  # silent
+            # tick 0 is answered by the controller, with no driver to take it
+            assert spin_until(executor, lambda: len(commands) >= 1, 60.0), 'no tick 0'
+            procs['tail_servo_driver'] = start_node('tail_servo_driver', '/late', tmp_path)
+            assert spin_until(executor, lambda: len(odoms) > 200, 60.0), odoms[:5]
+    finally:
+        codes = stop(procs)
+    log = (tmp_path / 'plant_simulator.log').read_text()
+    assert codes == dict.fromkeys(NODES, 0), (codes, log)
+    assert 'sending odom of tick 0 again' in log, log
+    repeats = odoms.index(20_000_000)
+    assert repeats >= 2 and set(odoms[:repeats]) == {0}
+    assert np.all(np.diff(odoms[repeats - 1:]) == 20_000_000)  # then every tick, in order
+    assert commands[0] == commands[1]  # the held answer, byte for byte
+    assert stamp_of(commands[repeats]) == 20_000_000  # one answer per odom(0)

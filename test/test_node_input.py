@@ -11,12 +11,16 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
+from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.nodes import messages as m
 from robosalmon_ros.nodes import wire
+from robosalmon_ros.nodes.common import ns_stamp
 from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
 from robosalmon_ros.nodes.heading_controller import HeadingController
 from robosalmon_ros.nodes.los_guidance import LosGuidance
+from robosalmon_ros.nodes.messages import path_from_waypoints
 from robosalmon_ros.nodes.plant_simulator import PlantSimulator
 from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
 
@@ -134,3 +138,78 @@ def test_current_node_ignores_bad_odom() -> None:
         assert node.published == []
         node.on_odom(ODOM_0)
         assert wire.decode_twist_stamped(node.published[-1]).frame_id == 'map'
+
+
+def ticks_of(cls: type[Node], feed: list[tuple[str, Any]]) -> list[bytes]:
+    """What a lock-step node publishes on its tick outputs, fed (callback name, argument) in
+    turn; ``set_parameters`` takes a list of Parameter."""
+    with node_of(cls) as node:
+        for callback, data in feed:
+            getattr(node, callback)(data)
+        return list(node.published)
+
+
+# integral LOS on a mission, so that a second step of a tick would show in the next one
+ILOS_MISSION = [
+    ('set_parameters', [Parameter('law', value='ilos')]),
+    ('on_path', path_from_waypoints((Waypoint(20.0, 5.0), Waypoint(40.0, 5.0)), ns_stamp(0))),
+]
+
+
+def odom_at(k: int, yaw_rad: float = 0.0) -> bytes:
+    x = np.zeros(16)
+    # 1 m north and east a tick: off the mission's first leg from tick 1 on, where ILOS
+    # integrates the cross-track error
+    x[0] = x[1] = float(k)
+    x[5] = yaw_rad  # NED yaw (model.md state: position, Euler angles, velocities, servo)
+    return m.odometry_bytes(x, k * 20_000_000)
+
+
+def ref_at(k: int) -> bytes:
+    return wire.encode_heading_reference(k * 20_000_000, 0.3, 0.0, m.WORLD_FRAME)
+
+
+def command_at(k: int) -> bytes:
+    return wire.encode_tail_command(k * 20_000_000, 1.0, math.radians(20.0), 0.1)
+
+
+@pytest.mark.parametrize(('cls', 'setup', 'tick'), [
+    (LosGuidance, ILOS_MISSION, lambda k: [('on_odom', odom_at(k, 0.2))]),
+    (HeadingController, [], lambda k: [('on_odom', odom_at(k, 0.2)), ('on_reference', ref_at(k))]),
+    (TailServoDriver, [], lambda k: [('on_command', command_at(k))]),
+])
+def test_a_repeated_tick_gets_the_held_answer_not_a_second_step(
+        cls: type[Node], setup: list[tuple[str, Any]], tick: Any) -> None:
+    """The plant sends odom(0) again when a peer lost it: the node re-sends its answer to the
+    tick, byte for byte, without stepping its state again (the next tick is answered as if the
+    repeat never came)."""
+    once = ticks_of(cls, setup + tick(0) + tick(1) + tick(2))
+    twice = ticks_of(cls, setup + tick(0) + tick(1) + tick(1) + tick(2))
+    n = len(once) // 3  # messages per tick
+    assert n >= 1 and len(once) == 3 * n
+    assert twice[:2 * n] == once[:2 * n]
+    assert twice[2 * n:3 * n] == once[n:2 * n]  # the held answer to tick 1, again
+    assert twice[3 * n:] == once[2 * n:]  # tick 2 as without the repeat
+
+
+def test_the_plant_sends_odom_of_tick_0_again_while_its_inputs_are_missing() -> None:
+    from robosalmon_ros.nodes.plant_simulator import TICK0_RESEND_S
+
+    with node_of(PlantSimulator) as node:
+        node.started = True
+        node.publish_tick()
+        assert len(node.published) == 1
+        node.check_stall()
+        assert len(node.published) == 1  # not at once
+        node.waiting_since -= TICK0_RESEND_S + 0.1
+        node.check_stall()
+        assert node.published == [node.published[0]] * 2  # odom(0) again, the same bytes
+        node.check_stall()
+        assert len(node.published) == 2  # once a period
+        node.on_setpoint(m.joint_state_bytes(0.1, 0.0, 0))
+        node.on_current(m.current_bytes(np.zeros(3), 0))
+        assert node.k == 1 and len(node.published) == 3
+        node.waiting_since -= 10 * TICK0_RESEND_S
+        node.resent_at -= 10 * TICK0_RESEND_S
+        node.check_stall()
+        assert len(node.published) == 3  # after tick 0 every link has delivered: no resend

@@ -236,6 +236,40 @@ class Diagnostics:
         self.pub.publish(array)
 
 
+class TickAnswers:
+    """A lock-step node's answer to its last tick, kept so that a repeated tick gets the same
+    bytes again instead of a second step (which would advance the node's state twice).
+
+    The plant sends odom(0) again while tick 0's inputs are missing (a peer that matched late
+    lost the first one); ticks are told apart by their stamps. Only the last tick is a repeat:
+    an older stamp (a plant started again, a bag played again) is a new tick, as before.
+    """
+
+    def __init__(self) -> None:
+        self.stamp_ns: int | None = None
+        self.sent: list[tuple[Any, bytes]] = []
+
+    def answered(self, stamp_ns: int) -> bool:
+        """True when the tick of ``stamp_ns`` is the last one answered."""
+        return stamp_ns == self.stamp_ns
+
+    def repeat(self, stamp_ns: int) -> bool:
+        """``answered(stamp_ns)``, and then the answer goes out again."""
+        if not self.answered(stamp_ns):
+            return False
+        for pub, data in self.sent:
+            pub.publish(data)
+        return True
+
+    def send(self, stamp_ns: int, pub: Any, data: bytes) -> None:
+        """Publish ``data`` (serialized) as part of the answer to the tick of ``stamp_ns``."""
+        if stamp_ns != self.stamp_ns:
+            self.stamp_ns = stamp_ns
+            self.sent = []
+        self.sent.append((pub, data))
+        pub.publish(data)
+
+
 def make_executor() -> rclpy.executors.Executor:
     """The events executor: several times the single-threaded executor's message rate."""
     from rclpy.experimental import EventsExecutor

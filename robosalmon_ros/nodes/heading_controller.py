@@ -40,6 +40,7 @@ from robosalmon_ros.nodes.common import (
     Param,
     ParamTable,
     StartupError,
+    TickAnswers,
     ns_stamp,
     run_node,
     tick_ns,
@@ -98,6 +99,7 @@ class HeadingController(Node):
         self.latest_ref: wire.Stamped | None = None
         self.last_offset = 0.0
         self.pub = self.create_publisher(TailCommand, 'tail/command', STREAM_QOS)
+        self.answers = TickAnswers()
         self.state_pub = self.create_publisher(
             ControllerStateMsg, 'controller/state', STREAM_QOS)
         self.heading_source = self.table.value('heading_source')
@@ -169,6 +171,8 @@ class HeadingController(Node):
         if not self.lockstep:
             self.compute(odom, self.latest_ref)
             return
+        if self.answers.repeat(odom[0]):
+            return
         k = round(odom[0] / self.tick_len_ns)
         self.odoms[k] = odom
         self.try_compute(k)
@@ -196,7 +200,7 @@ class HeadingController(Node):
         if msg is None:
             return
         self.latest_ref = msg
-        if self.lockstep:
+        if self.lockstep and not self.answers.answered(msg.stamp_ns):
             k = round(msg.stamp_ns / self.tick_len_ns)
             self.refs[k] = msg
             self.try_compute(k)
@@ -245,7 +249,8 @@ class HeadingController(Node):
         self.last_offset = offset
         frequency, amplitude = self.gait
         # stamped with the odom it answers, in real time too (the latency is measurable)
-        self.pub.publish(wire.encode_tail_command(odom_stamp, frequency, amplitude, offset))
+        self.answers.send(odom_stamp, self.pub,
+                          wire.encode_tail_command(odom_stamp, frequency, amplitude, offset))
         if self.state_pub.get_subscription_count() == 0:
             return
         state = ControllerStateMsg(controller=cfg.controller, offset_rad=offset)

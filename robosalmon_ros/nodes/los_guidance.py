@@ -42,6 +42,7 @@ from robosalmon_ros.nodes.common import (
     Param,
     ParamTable,
     StartupError,
+    TickAnswers,
     run_node,
 )
 
@@ -82,6 +83,7 @@ class LosGuidance(Node):
         self.ref_pub = self.create_publisher(
             HeadingReference, 'guidance/heading_reference', STREAM_QOS)
         self.status_pub = self.create_publisher(GuidanceStatus, 'guidance/status', STREAM_QOS)
+        self.answers = TickAnswers()
         # the tick's messages travel serialized (see nodes/wire.py)
         self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
         self.create_subscription(Path, 'waypoints', self.on_path, WAYPOINTS_QOS)
@@ -210,6 +212,8 @@ class LosGuidance(Node):
         if decoded is None:
             return
         odom_stamp, measured = decoded
+        if self.lockstep and self.answers.repeat(odom_stamp):
+            return
         t_s = odom_stamp * 1e-9
         if self.pending_params is not None:
             self.params, self.pending_params = self.pending_params, None
@@ -221,9 +225,9 @@ class LosGuidance(Node):
             self.update_mission(meas, t_s)
         stamp = odom_stamp if self.lockstep else self.get_clock().now().nanoseconds
         yaw_ref, rate_ref, status = self.reference(meas, t_s, stamp)
-        self.ref_pub.publish(wire.encode_heading_reference(
+        self.answers.send(stamp, self.ref_pub, wire.encode_heading_reference(
             stamp, frames.ned_yaw_to_enu_yaw(yaw_ref), -rate_ref, m.WORLD_FRAME))
-        self.publish_status(status)
+        self.answers.send(stamp, self.status_pub, self.status_bytes(status))
         if self.goal is not None:
             self.goal_tick(status)
 
@@ -281,10 +285,14 @@ class LosGuidance(Node):
         )
 
     def publish_status(self, status: wire.GuidanceStatusWire) -> None:
-        self.status_pub.publish(wire.encode_guidance_status(
+        self.status_pub.publish(self.status_bytes(status))
+
+    @staticmethod
+    def status_bytes(status: wire.GuidanceStatusWire) -> bytes:
+        return wire.encode_guidance_status(
             status.stamp_ns, status.state, status.law, status.active_index,
             status.waypoint_count, status.distance_m, status.cross_track_m, status.message,
-            status.frame_id))
+            status.frame_id)
 
     def goal_tick(self, status: wire.GuidanceStatusWire) -> None:
         goal = self.goal

@@ -92,6 +92,8 @@ PARAMS = (
 )
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
+# wall seconds between sendings of odom(0) while tick 0's inputs are missing
+TICK0_RESEND_S = 1.0
 
 
 class PlantSimulator(Node):
@@ -139,6 +141,8 @@ class PlantSimulator(Node):
         self.latest_setpoint = 0.0
         self.latest_current = np.zeros(3)
         self.waiting_since = 0.0
+        self.resent_at = 0.0
+        self.resends = 0
         self.matched_since: float | None = None
         self.stalled = False
         self.odom_pub = self.create_publisher(Odometry, 'odom', STREAM_QOS)
@@ -343,14 +347,32 @@ class PlantSimulator(Node):
             self.wrench_pub.publish(m.wrench_message(out, ns_stamp(stamp)))
 
     def check_stall(self) -> None:
-        if not self.started or self.stalled:
+        if not self.started:
             return
         silent = self.silent_inputs()
         waited = wall_seconds() - self.waiting_since
+        since_resent = wall_seconds() - self.resent_at
+        # stalled or not: a node started late still gets tick 0
+        if silent and self.k == 0 and min(waited, since_resent) > TICK0_RESEND_S:
+            self.resend_tick0(silent, waited)
+        if self.stalled:
+            return
         if silent and waited > self.table.value('stall_timeout_s'):
             self.stalled = True
             self.diag.set(2, f'stalled at tick {self.k}: no {", ".join(silent)} for '
                              f'{waited:.1f} s', silent_inputs=','.join(silent))
+
+    def resend_tick0(self, silent: list[str], waited_s: float) -> None:
+        """odom(0) again: a peer whose link matched after the first one went out lost tick 0
+        (the nodes answer a repeated tick with their held answer). Once tick 0 has gone round,
+        every link of the loop has delivered, so no later tick can be lost this way."""
+        self.resent_at = wall_seconds()
+        self.resends += 1
+        if self.resends in (1, 10) or self.resends % 100 == 0:  # not once a second for hours
+            self.get_logger().info(
+                f'tick 0: no {", ".join(silent)} after {waited_s:.1f} s (a peer matched '
+                f'late?): sending odom of tick 0 again ({self.resends} so far)')
+        self.odom_pub.publish(m.odometry_bytes(self.state.x, 0))
 
     # ---- real time ------------------------------------------------------------------------------
     def realtime_tick(self) -> None:

@@ -22,6 +22,7 @@ from robosalmon_ros.nodes.common import (
     Diagnostics,
     Param,
     ParamTable,
+    TickAnswers,
     run_node,
     steady_clock,
 )
@@ -49,6 +50,7 @@ class TailServoDriver(Node):
         self.state = TailBeatState()
         self.command = CoreCommand(0.0, 0.0, 0.0)
         self.pub = self.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
+        self.answers = TickAnswers()
         self.create_subscription(TailCommand, 'tail/command', self.on_command, STREAM_QOS,
                                  raw=True)
         self.diag = Diagnostics(self)
@@ -77,7 +79,7 @@ class TailServoDriver(Node):
 
     def on_command(self, data: bytes) -> None:
         msg = self.diag.decoded(wire.decode_tail_command, data, 'tail/command')
-        if msg is None:
+        if msg is None or (self.lockstep and self.answers.repeat(msg.stamp_ns)):
             return
         command = CoreCommand(*msg.values)
         try:
@@ -96,7 +98,8 @@ class TailServoDriver(Node):
     def emit(self, stamp_ns: int) -> None:
         last = self.state.last_setpoint_rad
         self.state, setpoint, _ = tail_beat_step(self.limits, self.state, self.command, self.dt)
-        self.pub.publish(m.joint_state_bytes(setpoint, (setpoint - last) / self.dt, stamp_ns))
+        self.answers.send(stamp_ns, self.pub,
+                          m.joint_state_bytes(setpoint, (setpoint - last) / self.dt, stamp_ns))
         self.diag.update(setpoint_rad=setpoint)
 
     def realtime_tick(self) -> None:
