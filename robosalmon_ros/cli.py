@@ -175,10 +175,12 @@ def cmd_mission(args: argparse.Namespace) -> int:
         outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
         {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'hil' if args.hil else (
              'single_process' if args.single_process else 'processes'), 'failure': outcome.failure,
-         'node_exit_codes': outcome.exit_codes,
+         'node_exit_codes': outcome.exit_codes, 'notes': outcome.notes,
          'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
         args.command_line)
     print_summary(path.stem, summary, wall, out)
+    for note in outcome.notes:
+        print(f'robosalmon mission: note: {note}', file=sys.stderr)
     if outcome.failure:
         print(f'robosalmon mission: FAILED: {outcome.failure}', file=sys.stderr)
         return EXIT_FAILED

@@ -34,6 +34,7 @@ from robosalmon_ros.mission import (
     executable,
     make_executor_for,
     stop_children,
+    teardown_notes,
     use_ros_environment,
 )
 from robosalmon_ros.nodes import messages as m
@@ -188,7 +189,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
     bad = {k: v for k, v in codes.items() if v != 0}
     if failure is None and bad:
         failure = 'nodes did not exit cleanly: ' + ', '.join(f'{k}={v}' for k, v in bad.items())
-    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing)
+    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing,
+                          notes=teardown_notes(out_dir, children))
 
 
 def hil_result(scenario: Scenario, bag: Path) -> RunResult:

@@ -11,11 +11,12 @@ out, and writes the same outputs as ``robosalmon sim``.
 import gc
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -333,6 +334,7 @@ class MissionOutcome:
     failure: str | None
     exit_codes: dict[str, int | None]
     timing_s: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
 
 def _tapped(publish: Callable[[bytes], None], sink: Callable[[bytes], None]
@@ -459,7 +461,8 @@ def run_mission(
             f'{k}={v}' if v is not None else
             f'{k} did not stop on SIGINT and was killed (its stacks: {out_dir / (k + ".log")})'
             for k, v in bad_exit.items())
-    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s)
+    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s,
+                          notes=teardown_notes(out_dir, children))
 
 
 def make_executor_for(context: rclpy.Context) -> rclpy.executors.Executor:
@@ -486,6 +489,22 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
         nodes.append(McapRecorder(context=context, parameter_overrides=[
             Parameter('output', value=str(bag)), Parameter('use_sim_time', value=True)]))
     return nodes
+
+
+# the header faulthandler writes when a node's teardown watchdog fires (nodes/teardown.py)
+TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
+
+
+def teardown_notes(out_dir: Path, names: Iterable[str]) -> list[str]:
+    """A note for each node whose rclpy teardown hung and was cut short (its log has the
+    stacks): the node had stopped, so the run is not failed for it."""
+    notes = []
+    for name in names:
+        log = out_dir / f'{name}.log'
+        if log.is_file() and TEARDOWN_HANG.search(log.read_text(errors='replace')):
+            notes.append(f"{name}: rclpy's teardown hung after the node had stopped and was cut "
+                         f'short (its stacks: {log})')
+    return notes
 
 
 def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float = 15.0

@@ -3,6 +3,7 @@ the installed executables, bad input, run-time switching, the action, determinis
 pure core, a killed node (architecture.md §3-4, issue: the ROS 2 node graph)."""
 
 import csv
+import datetime
 import math
 import os
 import signal
@@ -302,10 +303,12 @@ def test_a_node_that_does_not_stop_writes_its_stacks_and_is_killed(tmp_path: Pat
 
 
 HUNG_TEARDOWN_NODE = """
+import ctypes
 import sys
 import time
 from pathlib import Path
-from robosalmon_ros.nodes.common import TEARDOWN_TIMEOUT_S, ClosingNode, run_node, steady_clock
+from robosalmon_ros.nodes.common import ClosingNode, run_node, steady_clock
+from robosalmon_ros.nodes.teardown import TEARDOWN_TIMEOUT_S
 
 
 class HungTeardown(ClosingNode):
@@ -320,8 +323,8 @@ class HungTeardown(ClosingNode):
 
     def destroy_node(self) -> None:
         self.close()
-        while True:  # stands in for Fast DDS's destruction that never returns
-            time.sleep(1.0)
+        # stands in for Fast DDS's destruction that never returns: a C call that keeps the GIL
+        ctypes.PyDLL(None).sleep(3600)
 
 
 raise SystemExit(run_node(HungTeardown, ['hung_teardown']))
@@ -330,10 +333,10 @@ raise SystemExit(run_node(HungTeardown, ['hung_teardown']))
 
 def test_a_hung_rclpy_teardown_is_cut_short_after_the_node_closed_its_own(
         tmp_path: Path) -> None:
-    """SIGINT, then rclpy's node destruction never returns (the rare Fast DDS hang): the node's
-    own release runs to its end although slower than the watchdog's time-out, then the process
-    exits 0 by itself, with a line naming the hang and the stacks."""
-    from robosalmon_ros.nodes.common import TEARDOWN_TIMEOUT_S
+    """SIGINT, then rclpy's node destruction never returns, holding the GIL (the rare Fast DDS
+    hang): the node's own release runs to its end although slower than the watchdog's
+    time-out, then the process writes its stacks and exits 0 by itself."""
+    from robosalmon_ros.nodes.teardown import TEARDOWN_TIMEOUT_S
 
     script = tmp_path / 'hung.py'
     script.write_text(HUNG_TEARDOWN_NODE)
@@ -350,9 +353,16 @@ def test_a_hung_rclpy_teardown_is_cut_short_after_the_node_closed_its_own(
         proc.kill()
     assert proc.returncode == 0, stderr
     assert marker.read_text() == 'released'  # the untimed part ran to its end
-    assert f"rclpy's node destruction hung for {TEARDOWN_TIMEOUT_S:.0f} s" in stderr, stderr
-    assert 'exiting with code 0' in stderr, stderr
+    # faulthandler's header: 'Timeout (0:00:05)!'
+    assert f'Timeout ({datetime.timedelta(seconds=TEARDOWN_TIMEOUT_S)})!' in stderr, stderr
     assert 'destroy_node' in stderr, stderr  # the stand-in's frame, from the stacks
+    # robosalmon mission notes it from the node's log, and does not fail the run for it
+    from robosalmon_ros.mission import teardown_notes
+
+    (tmp_path / 'hung.log').write_text(stderr)
+    (tmp_path / 'calm.log').write_text('[INFO] [calm]: Timeout (0:00:05)! in a message\n')
+    notes = teardown_notes(tmp_path, ['hung', 'calm', 'absent'])
+    assert len(notes) == 1 and notes[0].startswith("hung: rclpy's teardown hung"), notes
 
 
 def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() -> None:

@@ -8,10 +8,8 @@ import faulthandler
 import gc
 import importlib
 import math
-import os
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -37,6 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.nodes.teardown import TeardownWatchdog
 
 # waypoints: a late guidance node still gets the mission
 WAYPOINTS_QOS = QoSProfile(
@@ -55,9 +54,6 @@ CLOCK_QOS = QoSProfile(
 STEADY = ClockType.STEADY_TIME
 T = TypeVar('T')
 NS_PER_S = 1_000_000_000
-# wall seconds rclpy's part of a node's teardown may take (executor shutdown, node and context
-# destruction; well under a second normally): Fast DDS's destruction, very rarely, never returns
-TEARDOWN_TIMEOUT_S = 5.0
 
 
 def message_class(type_name: str) -> Any:
@@ -340,56 +336,13 @@ class ClosingNode(Node):
         super().destroy_node()
 
 
-class TeardownWatchdog:
-    """Ends the process when rclpy's part of the teardown hangs for ``timeout_s``.
-
-    Fast DDS's destruction of a participant very rarely never returns (a node stuck in
-    ``destroy_when_not_in_use`` after SIGINT). By then the node has closed everything of its
-    own, so the process says so on stderr with every thread's stack and exits with the node's
-    own code. Our part (``ClosingNode.close``) is not timed: its hang would be ours, and the
-    mission's SIGUSR1 and SIGKILL catch it.
-    """
-
-    def __init__(self, name: str, exit_code: Callable[[], int],
-                 timeout_s: float | None = None) -> None:
-        self.name = name
-        self.exit_code = exit_code
-        self.timeout_s = TEARDOWN_TIMEOUT_S if timeout_s is None else timeout_s
-        self.what: str | None = None
-        self.since_s = 0.0
-        self.finished = threading.Event()
-        self.thread = threading.Thread(target=self.watch, name='teardown-watchdog', daemon=True)
-        self.thread.start()
-
-    def step(self, what: str | None) -> None:
-        """Now in rclpy's ``what`` (timed), or in our own part (None: not timed)."""
-        self.since_s = time.monotonic()
-        self.what = what
-
-    def done(self) -> None:
-        self.finished.set()
-        self.thread.join()
-
-    def watch(self) -> None:
-        while not self.finished.wait(0.1):
-            what = self.what
-            if what is not None and time.monotonic() - self.since_s > self.timeout_s:
-                code = self.exit_code()
-                print(f"[WARN] [{self.name}]: rclpy's {what} hung for {self.timeout_s:.0f} s, "
-                      f'after the node had closed all of its own; exiting with code {code} '
-                      "without it (its threads' stacks follow)", file=sys.stderr, flush=True)
-                faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-                sys.stderr.flush()
-                os._exit(code)
-
-
 def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None = None,
                flag: StopFlag | None = None, exit_code: Callable[[], int] = lambda: 0) -> int:
     """Spin until SIGINT/SIGTERM, then tear down; returns ``exit_code()`` (0 by default).
 
     A loop of short slices, not spin(): this rclpy's EventsExecutor.spin() neither fires timers
     nor returns on a signal. ``nodes`` holds at least one node; the first carries the slice
-    timer and names the process in a teardown watchdog's line.
+    timer.
     """
     executor = executor or make_executor()
     context = nodes[0].context
@@ -409,19 +362,17 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
         pass
     finally:
         flag.on_stop = None  # a later signal has no slice to end
-        watchdog = TeardownWatchdog(nodes[0].get_name(), exit_code)
-        watchdog.step('executor shutdown')
         executor.shutdown()
-        watchdog.step(None)
         for node in nodes:
             if isinstance(node, ClosingNode):
                 node.close()
-        watchdog.step('node destruction')
+        # what the node owns is closed: only rclpy's teardown is left, which may hang
+        watchdog = TeardownWatchdog()
+        watchdog.arm(exit_code())
         for node in nodes:
             node.destroy_node()
-        watchdog.step('context shutdown')
         rclpy.try_shutdown(context=context)
-        watchdog.done()
+        watchdog.disarm()
     return exit_code()
 
 
