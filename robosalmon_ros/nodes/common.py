@@ -363,17 +363,25 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     finally:
         flag.on_stop = None  # a later signal has no slice to end
         executor.shutdown()
-        for node in nodes:
-            if isinstance(node, ClosingNode):
-                node.close()
-        # what the node owns is closed: only rclpy's teardown is left, which may hang
-        watchdog = TeardownWatchdog()
-        watchdog.arm(exit_code())
+        tear_down(nodes, exit_code)
+    return exit_code()
+
+
+def tear_down(nodes: Sequence[Node], exit_code: Callable[[], int]) -> None:
+    """Release what the nodes own (``ClosingNode.close``, untimed), then destroy them and shut
+    their context down under a TeardownWatchdog armed with ``exit_code()``."""
+    for node in nodes:
+        if isinstance(node, ClosingNode):
+            node.close()
+    # what the nodes own is closed: only rclpy's teardown is left, which may hang
+    watchdog = TeardownWatchdog()
+    watchdog.arm(exit_code())
+    try:
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        rclpy.try_shutdown(context=nodes[0].context)
+    finally:
         watchdog.disarm()
-    return exit_code()
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
@@ -401,8 +409,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
             rclpy.try_shutdown()
         return 2
     if flag.stop:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        tear_down([node], exit_code)
         return exit_code()
     return spin_nodes([node], flag=flag, exit_code=exit_code)
 
