@@ -62,11 +62,11 @@ def frame_latencies(frame_times: list[float], arrivals: list[float]) -> list[flo
 
 def baseline(seconds: float, tmp: Path) -> tuple[list[float], list[float]]:
     """The transport and parser alone: SerialPort.send -> decoded, frame -> parsed."""
-    from robosalmon_ros.config import load_calibration
-    from robosalmon_ros.core.bridge import setpoint_packet
-    from robosalmon_ros.core.pic_telemetry import TelemetryParser
+    from robosalmon_ros.board.bridge import setpoint_packet
+    from robosalmon_ros.board.pic_telemetry import TelemetryParser
     from robosalmon_ros.hardware.fake_board import FakeBoard
     from robosalmon_ros.hardware.serial_port import SerialPort
+    from robosalmon_ros.interface.config import load_calibration
 
     cal = load_calibration()
     board = FakeBoard(link_dir=tmp / 'base')
@@ -111,11 +111,11 @@ def through_the_bridge(seconds: float, tmp: Path, domain: int) -> tuple[list[flo
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from robosalmon_ros.config import load_calibration
-    from robosalmon_ros.core.bridge import setpoint_packet
+    from robosalmon_ros.board.bridge import setpoint_packet
     from robosalmon_ros.hardware.fake_board import FakeBoard
-    from robosalmon_ros.nodes import messages as m
-    from robosalmon_ros.nodes.common import STREAM_QOS
+    from robosalmon_ros.interface import messages as m
+    from robosalmon_ros.interface.config import load_calibration
+    from robosalmon_ros.runtime.node import STREAM_QOS
 
     cal = load_calibration()
     board = FakeBoard(link_dir=tmp / 'ports')

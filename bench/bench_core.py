@@ -26,11 +26,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from robosalmon_ros.config import load_scenario  # noqa: E402
 from robosalmon_ros.core import kernel  # noqa: E402
 from robosalmon_ros.core.plant import build_plant_model  # noqa: E402
 from robosalmon_ros.core.runner import run_scenario, scenario_plant_model  # noqa: E402
 from robosalmon_ros.core.tail import tail_geometry, tail_pose  # noqa: E402
+from robosalmon_ros.interface.config import load_scenario  # noqa: E402
 
 SQUARE = REPO / 'config' / 'scenarios' / 'square_mission.yaml'
 
@@ -241,7 +241,7 @@ def main() -> None:
     print('\n== numba: plain-Python run and compile / cache-load times ==')
     code_loop = (
         'import time; from pathlib import Path\n'
-        'from robosalmon_ros.config import load_scenario\n'
+        'from robosalmon_ros.interface.config import load_scenario\n'
         'from robosalmon_ros.core.runner import run_scenario, scenario_plant_model\n'
         f'sc = load_scenario(Path({str(SQUARE)!r}))\n'
         'import dataclasses; sc = dataclasses.replace(sc, duration_s=4.0)\n'

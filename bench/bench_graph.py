@@ -80,7 +80,7 @@ from rclpy.node import Node
 from rclpy.experimental import EventsExecutor
 from nav_msgs.msg import Odometry
 from robosalmon_msgs.msg import TailCommand
-from robosalmon_ros.nodes.common import STREAM_QOS, stamp_ns
+from robosalmon_ros.runtime.node import STREAM_QOS, stamp_ns
 rclpy.init()
 n = Node('probe', namespace='/bench')
 odom, cmd = {{}}, {{}}

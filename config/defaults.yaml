@@ -1,5 +1,8 @@
-# Defaults of every key of a scenario / mission file (architecture.md §7).
-# A scenario file overrides any subset; a key that is not listed here is an error.
+# Defaults of every key of a scenario / mission file (architecture.md §7), and of the node
+# parameters no scenario key sets (section nodes:). A scenario file overrides any subset of the
+# scenario keys; a key that is not listed here is an error. The PID gains are not here: their
+# one home is config/identified_model.yaml (pid_design), written by `robosalmon identify`.
+# Types, units and ranges: robosalmon_ros/interface/parameters.py.
 # Units: SI; angles in degrees only where the key ends in _deg. World frame NED.
 duration_s: 60.0          # end of the run; for missions the time-out
 dt_s: 0.005               # RK4 sub-step; must divide the tick
@@ -13,10 +16,6 @@ controller:
   max_offset_deg: 20.0    # saturation of the tail offset
   filter_tau_s: 0.5       # recoil filter on yaw error, yaw rate and sway speed
   transfer_tau_s: 1.0     # decay of the bump left by a run-time controller switch
-  pid:                    # designed by `robosalmon identify` on the identified Nomoto model
-    kp: 0.301165
-    ki: 0.018070
-    kd: 0.098881
   smc:                    # Healey-Lienard; k and h are designed from these poles on config/identified_model.yaml
     poles: [-1.2, -1.6]
     eta: 0.1
@@ -63,3 +62,55 @@ initial:
   u_m_s: 0.0
 namespace: /robosalmon    # graph only
 record: true              # graph only
+
+# Node parameters that no scenario key sets: the defaults of a node started by hand (ros2 run),
+# by robosalmon mission or by the launch file. Not scenario keys.
+nodes:
+  plant_simulator:
+    lockstep: true
+    start: on_request       # on_request: tick 0 waits for sim/start (robosalmon start); auto
+    stall_timeout_s: 5.0    # wall-clock wait for a tick input before a stall is reported
+    clock_every_ticks: 25   # /clock every 0.5 s of sim time at 50 Hz: each one wakes every node
+    use_current: true
+    min_odom_subscribers: 3
+    servo_source: model     # model | measured (HIL)
+    servo_stale_ms: 200.0
+  current_disturbance:
+    lockstep: true
+  los_guidance:
+    lockstep: true
+  heading_controller:
+    lockstep: true
+    heading_source: odom    # odom | imu
+  tail_servo_driver:
+    lockstep: true
+    max_angle_deg: 45.0
+    max_amplitude_deg: 30.0
+    max_frequency_hz: 2.0
+    max_rate_rad_s: 5.74    # HS-5645MG no-load speed
+  hardware_bridge:
+    mode: hardware          # hardware | hil | absent
+    pololu_port: /dev/ttyUSB0
+    pic_port: /dev/ttyUSB1
+    pololu_baud: 9600
+    pic_baud: 115200
+    servo_channel: 0
+    watchdog_ms: 500.0
+    presence_timeout_ms: 100.0
+    calibration_file: ''
+    poll_period_ms: 5.0
+  mcap_recorder:
+    output: bag
+    topics: []              # empty: every topic
+    discovery_period_s: 0.5
+    flush_period_s: 1.0
+  mcap_replayer:
+    bag: ''
+    rate: 1.0
+    start_offset_s: 0.0
+    topics: []              # empty: every topic
+    remap: []
+    clock: false
+    loop: false
+    wait_for_subscribers_s: 10.0
+    exit_when_done: true

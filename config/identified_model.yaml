@@ -1,7 +1,7 @@
 # Linear steering model identified from the simulator at the cruise gait (1 Hz, 20 deg),
-# written by `robosalmon identify --write` (robosalmon_ros/core/identify.py).
-# The default PID gains (config/defaults.yaml controller.pid) are designed on K and
-# T + tau_f (the recoil filter);
+# written by `robosalmon identify --write` (robosalmon_ros/commands/identify.py).
+# pid_design holds the default PID gains (scenario key controller.pid; this file is
+# their one home), designed on K and T + tau_f (the recoil filter);
 # the SMC gains are designed at load time on A and b from controller.smc.poles.
 nomoto_k: 0.663423        # 1/s
 nomoto_t_s: 0.055000

@@ -1,6 +1,6 @@
 # Tail servo (Hitec HS-5645MG on the Pololu Micro Serial Servo Controller) calibration:
 # pulse width (us) <-> servo angle (rad) <-> PIC pot reading (ADC counts), hardware.md §3.
-# Read by robosalmon_ros/core/servo_calibration.py (calibration_from_mapping); every key of the
+# Read by robosalmon_ros/board/servo_calibration.py (calibration_from_mapping); every key of the
 # file must be one it knows. Angle convention: TailState.servo_angle_rad, positive = starboard
 # tendon pulled.
 #

@@ -1,12 +1,21 @@
 # Parameters of the default simulated graph (architecture.md §3), for nodes started one by
-# one with `ros2 run robosalmon_ros <exe> --ros-args --params-file config/sim.yaml`.
-# Keys /**/<node> apply in any namespace. `robosalmon mission` writes the same structure
-# from a mission file (robosalmon_ros/graph.py); test_graph_config.py checks every key.
+# one with `ros2 run robosalmon_ros <exe> --ros-args --params-file config/sim.yaml` (and
+# the launch file). Keys /**/<node> apply in any namespace. GENERATED from
+# config/defaults.yaml, config/identified_model.yaml and the schema
+# (robosalmon_ros/interface/parameters.py) by tools/generate_config.py;
+# do not edit. The plant waits at tick 0 for sim/start: `robosalmon start` calls it.
 /**/plant_simulator:
   ros__parameters:
     tick_hz: 50.0
-    lockstep: true
     dt_s: 0.005
+    lockstep: true
+    start: on_request
+    stall_timeout_s: 5.0
+    clock_every_ticks: 25
+    use_current: true
+    min_odom_subscribers: 3
+    servo_source: model
+    servo_stale_ms: 200.0
     servo:
       profile: default
     model:
@@ -21,11 +30,6 @@
       east_m: 0.0
       yaw_deg: 0.0
       u_m_s: 0.0
-    start: auto
-    stall_timeout_s: 5.0
-    clock_every_ticks: 25
-    use_current: true
-    min_odom_subscribers: 3
     use_sim_time: false
 /**/current_disturbance:
   ros__parameters:
@@ -79,10 +83,15 @@
     gait:
       frequency_hz: 1.0
       amplitude_deg: 20.0
+    heading_source: odom
     use_sim_time: true
 /**/tail_servo_driver:
   ros__parameters:
     tick_hz: 50.0
     lockstep: true
+    max_angle_deg: 45.0
     max_offset_deg: 20.0
+    max_amplitude_deg: 30.0
+    max_frequency_hz: 2.0
+    max_rate_rad_s: 5.74
     use_sim_time: true

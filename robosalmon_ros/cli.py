@@ -8,9 +8,9 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from robosalmon_ros.core.runner import RunResult
@@ -52,9 +52,9 @@ class Progress:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     """robosalmon sim FILE [--out DIR]."""
-    from robosalmon_ros.config import load_scenario
     from robosalmon_ros.core.errors import RoboSalmonError
     from robosalmon_ros.core.runner import run_scenario
+    from robosalmon_ros.interface.config import load_scenario
 
     path = Path(args.file)
     try:
@@ -88,9 +88,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
                       command_line: list[str]) -> dict[str, object]:
     """trajectory.csv, summary.json (with provenance) and plot.png of a run."""
-    from robosalmon_ros.config import load_identified
+    from robosalmon_ros.bag.run_output import provenance, write_csv, write_plot, write_summary
     from robosalmon_ros.core.metrics import summarize
-    from robosalmon_ros.sim_output import provenance, write_csv, write_plot, write_summary
+    from robosalmon_ros.interface.config import load_identified
 
     scenario = result.scenario
     summary = summarize(result)
@@ -137,9 +137,9 @@ def print_values(summary: dict[str, object], keys: tuple[str, ...]) -> None:
 
 def cmd_mission(args: argparse.Namespace) -> int:
     """robosalmon mission [FILE] [--out DIR] [--single-process] [--domain-id N]."""
-    from robosalmon_ros.config import config_dir, load_scenario
+    from robosalmon_ros.commands.mission import run_mission
     from robosalmon_ros.core.errors import RoboSalmonError
-    from robosalmon_ros.mission import run_mission
+    from robosalmon_ros.interface.config import config_dir, load_scenario
 
     path = Path(args.file) if args.file else config_dir() / 'scenarios' / 'square_mission.yaml'
     try:
@@ -154,7 +154,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     progress = Progress(path.stem)
     wall = time.monotonic()
     if args.hil:
-        from robosalmon_ros.hil import HilPorts, run_hil_mission
+        from robosalmon_ros.commands.hil import HilPorts, run_hil_mission
 
         if not (args.pololu_port and args.pic_port):
             print('robosalmon mission: --hil needs --pololu-port and --pic-port',
@@ -196,7 +196,7 @@ def parse_param_value(text: str) -> object:
 
     try:
         value = yaml.safe_load(text)
-    except yaml.YAMLError:
+    except (yaml.YAMLError, RecursionError):
         return text
     if isinstance(value, list) and all(isinstance(v, int | float) for v in value):
         return [float(v) for v in value]
@@ -205,11 +205,18 @@ def parse_param_value(text: str) -> object:
 
 def cmd_param(args: argparse.Namespace) -> int:
     """robosalmon param NODE NAME VALUE: set a parameter through the parameter service."""
-    from robosalmon_ros.param_client import ParamClientError, set_remote_parameter
+    from robosalmon_ros.runtime.param_client import (
+        ParamClientError,
+        ParamValueError,
+        set_remote_parameter,
+    )
 
     try:
         reason = set_remote_parameter(args.node, args.name, parse_param_value(args.value),
-                                      timeout_s=args.timeout)
+                                      timeout_s=args.timeout, domain_id=args.domain_id)
+    except ParamValueError as exc:
+        print(f'robosalmon param: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     except ParamClientError as exc:
         print(f'robosalmon param: {exc}', file=sys.stderr)
         return EXIT_FAILED
@@ -222,8 +229,8 @@ def cmd_param(args: argparse.Namespace) -> int:
 
 def cmd_identify(args: argparse.Namespace) -> int:
     """robosalmon identify [--write]: identify the steering model and design the gains."""
-    from robosalmon_ros.config import config_dir
     from robosalmon_ros.core.identify import design_defaults, identify_cruise_model
+    from robosalmon_ros.interface.config import config_dir
 
     model = identify_cruise_model()
     design = design_defaults(model)
@@ -240,7 +247,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print(f'SMC design          k = [{smc.k[0]:.4f}, {smc.k[1]:.4f}, 0], '
           f'h = [{smc.h[0]:.4f}, {smc.h[1]:.4f}, 1], h^T b = {smc.hb:.4f}')
     if args.write:
-        from robosalmon_ros.core.identify import write_identified_yaml
+        from robosalmon_ros.commands.identify import write_identified_yaml
 
         target = Path(args.write) if args.write != '-' else config_dir() / 'identified_model.yaml'
         write_identified_yaml(target, model, design)
@@ -254,7 +261,7 @@ def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
     import signal
     import subprocess
 
-    from robosalmon_ros.mission import executable
+    from robosalmon_ros.commands.mission import executable
 
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -353,8 +360,8 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     import json
 
     from robosalmon_ros.bag.writer import BagError
-    from robosalmon_ros.config import config_dir
-    from robosalmon_ros.replay_check import run_replay_check
+    from robosalmon_ros.commands.replay_check import run_replay_check
+    from robosalmon_ros.interface.config import config_dir
 
     source = Path(args.bag)
     params = Path(args.params) if args.params else source.resolve().parent / 'node_params.yaml'
@@ -406,9 +413,9 @@ def cmd_fake_board(args: argparse.Namespace) -> int:
 
 def cmd_calibrate_servo(args: argparse.Namespace) -> int:
     """robosalmon calibrate-servo --pololu-port P --pic-port Q [--out FILE]."""
-    from robosalmon_ros.config import config_dir, load_calibration
-    from robosalmon_ros.core.servo_calibration import CalibrationError
+    from robosalmon_ros.board.servo_calibration import CalibrationError
     from robosalmon_ros.hardware.calibrate import Sweep, run_calibration, write_calibration
+    from robosalmon_ros.interface.config import config_dir, load_calibration
 
     try:
         adc_per_rad = args.adc_per_rad or load_calibration().adc_per_rad
@@ -436,6 +443,40 @@ def cmd_calibrate_servo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def domain_id(text: str) -> int:
+    """A ROS domain id from the command line (0..232, what Fast DDS's ports allow)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+    if not 0 <= value <= 232:
+        raise argparse.ArgumentTypeError(f'{value} is outside 0..232')
+    return value
+
+
+def graph_tool(prog: str, call: Callable[[Any], int]) -> int:
+    """Run one of commands/graph_tools.py's tools with its errors as one line."""
+    from robosalmon_ros.commands import graph_tools
+
+    return graph_tools.run_tool(lambda: call(graph_tools), f'robosalmon {prog}')
+
+
+def cmd_waypoints(args: argparse.Namespace) -> int:
+    """robosalmon waypoints FILE | --point X,Y ...: send a mission and follow its status."""
+    from robosalmon_ros.commands import graph_tools as g
+
+    def send() -> int:
+        if bool(args.file) == bool(args.point):
+            raise g.ToolError('give a FILE or --point X,Y ..., not both or neither',
+                              g.EXIT_BAD_INPUT)
+        records = (g.waypoints_of_file(Path(args.file)) if args.file
+                   else g.parse_points(args.point, args.frame))
+        return g.send_waypoints(g.checked_waypoints(records), args.namespace, args.domain_id,
+                                args.timeout)
+
+    return g.run_tool(send, 'robosalmon waypoints')
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='robosalmon', description='RoboSalmon biomimetic AUV: simulation and tools.'
@@ -450,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('--out', help='output directory (default: runs/mission-<time>-<pid>)')
     mission.add_argument('--single-process', action='store_true',
                          help='compose all nodes in one process and executor')
-    mission.add_argument('--domain-id', type=int, help='ROS domain of this run (0..101)')
+    mission.add_argument('--domain-id', type=domain_id, help='ROS domain of this run')
     mission.add_argument('--hil', action='store_true',
                          help='hardware in the loop: the real servo through hardware_bridge '
                          '(real time)')
@@ -463,7 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument('--topics', nargs='+', metavar='TOPIC', help='topics (default: all)')
     record.add_argument('--use-sim-time', action='store_true',
                         help='log times from /clock (recording a simulation)')
-    record.add_argument('--domain-id', type=int, help='ROS domain')
+    record.add_argument('--domain-id', type=domain_id, help='ROS domain')
     record.set_defaults(func=cmd_record)
     replay = sub.add_parser('replay', help='play a bag onto the graph (mcap_replayer)')
     replay.add_argument('bag', help='bag folder or .mcap file')
@@ -476,7 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--loop', action='store_true', help='play again and again')
     replay.add_argument('--wait', type=float, default=10.0, metavar='S',
                         help='longest wait for subscribers (default 10 s)')
-    replay.add_argument('--domain-id', type=int, help='ROS domain')
+    replay.add_argument('--domain-id', type=domain_id, help='ROS domain')
     replay.set_defaults(func=cmd_replay)
     recover_p = sub.add_parser('recover', help='a finalized, indexed copy of a killed bag')
     recover_p.add_argument('bag', help='bag folder or .mcap file')
@@ -492,7 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--params', help='node parameters (default: DIR/node_params.yaml)')
     check.add_argument('--rate', type=float, default=5.0, help='replay rate (default 5)')
     check.add_argument('--out', help='output folder (default: BAG_replay_check)')
-    check.add_argument('--domain-id', type=int, help='ROS domain')
+    check.add_argument('--domain-id', type=domain_id, help='ROS domain')
     check.set_defaults(func=cmd_replay_check)
     fake = sub.add_parser('fake-board', help='the board emulator (Pololu + PIC on two PTYs)')
     fake.add_argument('--link-dir', help='also make DIR/pololu and DIR/pic symlinks')
@@ -517,12 +558,64 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the pot's counts per radian (default: the current calibration's)")
     calib.add_argument('--out', help='file to write (default: config/servo_calibration.yaml)')
     calib.set_defaults(func=cmd_calibrate_servo)
-    param = sub.add_parser('param', help='set a node parameter (what ros2 param set does)')
-    param.add_argument('node', help='node name, e.g. /robosalmon/heading_controller')
-    param.add_argument('name', help='parameter name, e.g. controller')
-    param.add_argument('value', help='new value (YAML: smc, 0.5, true, [-1.0, -2.0])')
-    param.add_argument('--timeout', type=float, default=10.0, help='seconds to find the node')
-    param.set_defaults(func=cmd_param)
+    param = sub.add_parser('param', help='set, get or list node parameters (ros2 param)')
+    param_sub = param.add_subparsers(dest='param_command', required=True, metavar='ACTION')
+    pset = param_sub.add_parser('set', help='set a parameter (also: param NODE NAME VALUE)')
+    pset.add_argument('node', help='node name, e.g. /robosalmon/heading_controller')
+    pset.add_argument('name', help='parameter name, e.g. controller')
+    pset.add_argument('value', help='new value (YAML: smc, 0.5, 1, true, [-1.0, -2.0])')
+    pget = param_sub.add_parser('get', help="a parameter's value")
+    pget.add_argument('node', help='node name')
+    pget.add_argument('name', help='parameter name')
+    plist = param_sub.add_parser('list', help='every parameter of a node, with its value')
+    plist.add_argument('node', help='node name')
+    for action in (pset, pget, plist):
+        action.add_argument('--timeout', type=float, default=10.0,
+                            help='seconds to find the node')
+        action.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    pset.set_defaults(func=cmd_param)
+    pget.set_defaults(func=lambda a: graph_tool('param', lambda g: g.param_get(
+        a.node, a.name, a.domain_id, a.timeout)))
+    plist.set_defaults(func=lambda a: graph_tool('param', lambda g: g.param_list(
+        a.node, a.domain_id, a.timeout)))
+    start = sub.add_parser('start', help='start a waiting plant (calls sim/start)')
+    start.add_argument('--namespace', default='/robosalmon', help='the graph (default '
+                       '/robosalmon; relative names are made absolute)')
+    start.add_argument('--timeout', type=float, default=10.0, help='seconds to find the plant')
+    start.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    start.set_defaults(func=lambda a: graph_tool('start', lambda g: g.start(
+        a.namespace, a.domain_id, a.timeout)))
+    wps = sub.add_parser('waypoints', help='send a mission to los_guidance (latched)')
+    wps.add_argument('file', nargs='?', help='a mission file (its waypoints:) or a YAML list '
+                     'of {north_m, east_m}')
+    wps.add_argument('--point', nargs='+', metavar='X,Y', default=[],
+                     help='waypoints: north,east (--frame ned) or east,north (enu)')
+    wps.add_argument('--frame', choices=('ned', 'enu'), default='ned')
+    wps.add_argument('--namespace', default='/robosalmon', help='the graph (default /robosalmon)')
+    wps.add_argument('--timeout', type=float, default=10.0,
+                     help='seconds to wait for guidance (default 10)')
+    wps.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    wps.set_defaults(func=cmd_waypoints)
+    topic = sub.add_parser('topic', help='list, echo or measure the rate of topics')
+    topic_sub = topic.add_subparsers(dest='topic_command', required=True, metavar='ACTION')
+    tlist = topic_sub.add_parser('list', help='the topics on the graph, with their types')
+    techo = topic_sub.add_parser('echo', help="print a topic's messages")
+    techo.add_argument('topic', help='full topic name, e.g. /robosalmon/guidance/status')
+    techo.add_argument('--once', action='store_true', help='print one message and exit')
+    techo.add_argument('--count', type=int, default=0, help='exit after N messages')
+    thz = topic_sub.add_parser('hz', help="a topic's rate (wall clock), once a second")
+    thz.add_argument('topic', help='full topic name')
+    thz.add_argument('--window', type=float, default=5.0, help='seconds averaged (default 5)')
+    for action in (tlist, techo, thz):
+        action.add_argument('--wait', type=float, default=2.0,
+                            help='seconds of discovery before giving up (default 2)')
+        action.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    tlist.set_defaults(func=lambda a: graph_tool('topic', lambda g: g.topic_list(
+        a.domain_id, a.wait)))
+    techo.set_defaults(func=lambda a: graph_tool('topic', lambda g: g.topic_echo(
+        a.topic, a.domain_id, 1 if a.once else a.count, a.wait)))
+    thz.set_defaults(func=lambda a: graph_tool('topic', lambda g: g.topic_hz(
+        a.topic, a.domain_id, a.window, a.wait)))
     ident = sub.add_parser(
         'identify', help='identify Nomoto K, T and the sway-yaw model; design the default gains'
     )
@@ -538,6 +631,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``robosalmon`` console script."""
     parser = build_parser()
     words = list(sys.argv[1:] if argv is None else argv)
+    # `robosalmon param NODE NAME VALUE` (the first form) is `param set`
+    if len(words) >= 2 and words[0] == 'param' and words[1] not in (
+            'set', 'get', 'list', '-h', '--help'):
+        words.insert(1, 'set')
     args = parser.parse_args(words)
     args.command_line = ['robosalmon', *words]
     try:

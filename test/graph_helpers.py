@@ -38,6 +38,20 @@ def start_node(name: str, namespace: str, tmp: Path, *extra: str) -> subprocess.
          *extra], env=ros_env(tmp), stdout=log, stderr=subprocess.STDOUT)
 
 
+ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+# a plant started by hand waits at tick 0 for sim/start; tests that need no start pass this
+START_AUTO = ('-p', 'start:=auto')
+
+
+def start_graph(namespace: str, tmp: Path) -> str:
+    """`robosalmon start --namespace NS` as a user types it (relative NS); its output."""
+    done = subprocess.run([str(ROBOSALMON), 'start', '--namespace', namespace.lstrip('/'),
+                           '--timeout', '60'], env=ros_env(tmp), capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done.stdout
+
+
 def stop(procs: dict[str, subprocess.Popen[bytes]], timeout_s: float = 20.0) -> dict[str, int]:
     for proc in procs.values():
         if proc.poll() is None:

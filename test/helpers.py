@@ -6,7 +6,6 @@ from typing import Any
 
 import numpy as np
 
-from robosalmon_ros.config import load_defaults, load_identified
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, TailCommand, tail_beat_step
 from robosalmon_ros.core.plant import (
     PlantModel,
@@ -16,7 +15,8 @@ from robosalmon_ros.core.plant import (
     plant_step,
 )
 from robosalmon_ros.core.runner import RunResult, run_scenario
-from robosalmon_ros.core.scenario import Scenario, parse_scenario
+from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.interface.config import scenario_from_mapping
 
 TICK_S = 0.02
 SQUARE = [
@@ -29,7 +29,7 @@ SQUARE = [
 
 def scenario(doc: dict[str, Any]) -> Scenario:
     """A scenario from a dict over the shipped defaults."""
-    return parse_scenario(doc, load_defaults(), load_identified())
+    return scenario_from_mapping(doc)
 
 
 def run(doc: dict[str, Any]) -> RunResult:

@@ -26,7 +26,7 @@ from robosalmon_ros.bag.recover import default_destination, recover
 from robosalmon_ros.bag.report import write_report
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.runner import COLUMNS
-from robosalmon_ros.nodes import wire
+from robosalmon_ros.interface import wire
 
 
 def truncated_copy(bag: Path, folder: Path, fraction: float) -> Path:

@@ -5,10 +5,10 @@ import math
 
 import pytest
 
-from robosalmon_ros.core import pic_telemetry as pic
-from robosalmon_ros.core import pololu
-from robosalmon_ros.core.bridge import BridgeConfig, BridgeCore, BridgeError, ClockOffset
-from robosalmon_ros.core.servo_calibration import CalibrationError, ServoCalibration
+from robosalmon_ros.board import pic_telemetry as pic
+from robosalmon_ros.board import pololu
+from robosalmon_ros.board.bridge import BridgeConfig, BridgeCore, BridgeError, ClockOffset
+from robosalmon_ros.board.servo_calibration import CalibrationError, ServoCalibration
 
 CAL = ServoCalibration(neutral_us=1500.0, us_per_rad=572.958, min_us=1000.0, max_us=2000.0,
                        adc_at_neutral=512.0, adc_per_rad=217.087)

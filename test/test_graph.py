@@ -14,7 +14,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_helpers import NODES, REPO, ros_env, ros_node, spin_until, start_node, stop
+from graph_helpers import (
+    NODES,
+    REPO,
+    START_AUTO,
+    ros_env,
+    ros_node,
+    spin_until,
+    start_graph,
+    start_node,
+    stop,
+)
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.action import ActionClient
@@ -23,10 +33,10 @@ from rclpy.serialization import serialize_message
 from robosalmon_msgs.action import FollowWaypoints
 from robosalmon_msgs.msg import GuidanceStatus, TailCommand
 from robosalmon_ros.core.guidance import Waypoint
-from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
-from robosalmon_ros.nodes.messages import measurement_from_odometry, path_from_waypoints
-from robosalmon_ros.nodes.wire import decode_odometry, stamp_of
-from robosalmon_ros.param_client import set_remote_parameter
+from robosalmon_ros.interface.messages import measurement_from_odometry, path_from_waypoints
+from robosalmon_ros.interface.wire import decode_odometry, stamp_of
+from robosalmon_ros.runtime.node import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.runtime.param_client import set_remote_parameter
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 MISSION = [Waypoint(8.0, 0.0), Waypoint(8.0, 6.0)]
@@ -38,8 +48,15 @@ def domain() -> str:
 
 @pytest.fixture
 def graph(tmp_path: Path):  # type: ignore[no-untyped-def]
-    """The five nodes started one by one from install/ (start: auto), namespace /fish1."""
+    """The five nodes started one by one from install/ with config/sim.yaml, namespace /fish1:
+    the plant waits at tick 0 until `robosalmon start` calls sim/start."""
     procs = {name: start_node(name, '/fish1', tmp_path) for name in NODES}
+    with ros_node('before_start', '/fish1') as (node, executor):
+        odoms: list[object] = []
+        node.create_subscription(Odometry, 'odom', odoms.append, STREAM_QOS)
+        spin_until(executor, lambda: bool(odoms), 3.0)
+        assert odoms == [], 'the plant swam off before sim/start'
+    assert 'sim/start' in start_graph('/fish1', tmp_path)
     yield procs
     codes = stop(procs)
     assert codes == dict.fromkeys(NODES, 0), codes
@@ -185,7 +202,7 @@ def test_killed_node_stops_the_mission_with_the_silent_input(tmp_path: Path) -> 
 
 def test_real_time_mode_runs_on_the_wall_clock(tmp_path: Path) -> None:
     """lockstep: false: the plant integrates on a wall-clock timer with the latest inputs."""
-    extra = ('-p', 'lockstep:=false', '-p', 'use_sim_time:=false')
+    extra = ('-p', 'lockstep:=false', '-p', 'use_sim_time:=false', *START_AUTO)
     procs = {name: start_node(name, '/tank', tmp_path, *extra) for name in NODES}
     try:
         with ros_node('rt_tester', '/tank') as (node, executor):
@@ -241,8 +258,8 @@ def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -
     """Start-up times out (0.2 s: no node process is up that soon): the failure lists what the
     start waited for, and every node stops on SIGINT (a node still importing exits by the
     signal, -2, not 0)."""
-    from robosalmon_ros.config import config_dir, load_scenario
-    from robosalmon_ros.mission import run_mission
+    from robosalmon_ros.commands.mission import run_mission
+    from robosalmon_ros.interface.config import config_dir, load_scenario
 
     square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
     outcome = run_mission(square, tmp_path / 'run', domain_id=int(domain()),
@@ -262,7 +279,7 @@ def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -
 STUCK_NODE = """
 import time
 from rclpy.node import Node
-from robosalmon_ros.nodes.common import run_node, steady_clock
+from robosalmon_ros.runtime.node import run_node, steady_clock
 
 
 class Stuck(Node):
@@ -283,7 +300,7 @@ raise SystemExit(run_node(Stuck, ['stuck']))
 def test_a_node_that_does_not_stop_writes_its_stacks_and_is_killed(tmp_path: Path) -> None:
     """stop_children: SIGINT, then (after the time-out) SIGUSR1, whose faulthandler dump lands
     in the node's log, then SIGKILL; the exit code is None."""
-    from robosalmon_ros.mission import stop_children
+    from robosalmon_ros.commands.mission import stop_children
 
     script = tmp_path / 'stuck.py'
     script.write_text(STUCK_NODE)
@@ -307,8 +324,8 @@ import ctypes
 import sys
 import time
 from pathlib import Path
-from robosalmon_ros.nodes.common import ClosingNode, run_node, steady_clock
-from robosalmon_ros.nodes.teardown import TEARDOWN_TIMEOUT_S
+from robosalmon_ros.runtime.node import ClosingNode, run_node, steady_clock
+from robosalmon_ros.runtime.teardown import TEARDOWN_TIMEOUT_S
 
 
 class HungTeardown(ClosingNode):
@@ -336,7 +353,7 @@ def test_a_hung_rclpy_teardown_is_cut_short_after_the_node_closed_its_own(
     """SIGINT, then rclpy's node destruction never returns, holding the GIL (the rare Fast DDS
     hang): the node's own release runs to its end although slower than the watchdog's
     time-out, then the process writes its stacks and exits 0 by itself."""
-    from robosalmon_ros.nodes.teardown import TEARDOWN_TIMEOUT_S
+    from robosalmon_ros.runtime.teardown import TEARDOWN_TIMEOUT_S
 
     script = tmp_path / 'hung.py'
     script.write_text(HUNG_TEARDOWN_NODE)
@@ -357,7 +374,7 @@ def test_a_hung_rclpy_teardown_is_cut_short_after_the_node_closed_its_own(
     assert f'Timeout ({datetime.timedelta(seconds=TEARDOWN_TIMEOUT_S)})!' in stderr, stderr
     assert 'destroy_node' in stderr, stderr  # the stand-in's frame, from the stacks
     # robosalmon mission notes it from the node's log, and does not fail the run for it
-    from robosalmon_ros.mission import teardown_notes
+    from robosalmon_ros.commands.mission import teardown_notes
 
     (tmp_path / 'hung.log').write_text(stderr)
     (tmp_path / 'calm.log').write_text('[INFO] [calm]: Timeout (0:00:05)! in a message\n')
@@ -372,10 +389,10 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
     import rclpy
     from rclpy.node import Node
 
-    from robosalmon_ros.config import config_dir, load_scenario
+    from robosalmon_ros.commands.mission import MissionMonitor, compose_nodes, make_executor_for
     from robosalmon_ros.core.errors import RoboSalmonError
-    from robosalmon_ros.mission import MissionMonitor, compose_nodes, make_executor_for
-    from robosalmon_ros.nodes import wire
+    from robosalmon_ros.interface import wire
+    from robosalmon_ros.interface.config import config_dir, load_scenario
 
     square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
     context = rclpy.Context()
@@ -482,7 +499,7 @@ def test_a_node_that_comes_after_tick_0_gets_it_again(tmp_path: Path) -> None:
     from sensor_msgs.msg import JointState
 
     early = [name for name in NODES if name != 'tail_servo_driver']
-    procs = {name: start_node(name, '/late', tmp_path) for name in early}
+    procs = {name: start_node(name, '/late', tmp_path, *START_AUTO) for name in early}
     try:
         with ros_node('stand_in', '/late') as (node, executor):
             commands: list[bytes] = []

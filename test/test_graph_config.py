@@ -11,8 +11,8 @@ import yaml
 from graph_helpers import BIN, NODES, REPO, SIM_YAML, ros_env
 from rclpy.parameter import Parameter
 
-from robosalmon_ros.config import load_scenario
-from robosalmon_ros.graph import flatten, node_parameters, params_document
+from robosalmon_ros.interface.config import load_scenario
+from robosalmon_ros.interface.graph import flatten, node_parameters, params_document
 
 CLASSES = {
     'plant_simulator': ('robosalmon_ros.nodes.plant_simulator', 'PlantSimulator'),
@@ -49,8 +49,13 @@ def test_every_key_of_sim_yaml_is_a_declared_parameter() -> None:
 
 
 def test_sim_yaml_is_the_default_scenario() -> None:
-    expected = params_document(node_parameters(load_scenario(None), start='auto'))
-    assert yaml.safe_load(SIM_YAML.read_text()) == expected
+    doc = yaml.safe_load(SIM_YAML.read_text())
+    mission = params_document(node_parameters(load_scenario(None)))
+    for key, body in mission.items():
+        # everything a mission sets is in sim.yaml with the same value, and the plant waits
+        assert flatten(body['ros__parameters']).items() <= flatten(
+            doc[key]['ros__parameters']).items()
+    assert doc['/**/plant_simulator']['ros__parameters']['start'] == 'on_request'
 
 
 def test_mission_parameters_are_declared() -> None:

@@ -20,13 +20,13 @@ from std_srvs.srv import SetBool
 
 from robosalmon_msgs.msg import HeadingReference, TailCommand
 from robosalmon_ros.bag.reader import open_bag
-from robosalmon_ros.config import load_calibration, load_scenario
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.runner import run_scenario
 from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import STREAM_QOS
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.interface.config import load_calibration, load_scenario
+from robosalmon_ros.runtime.node import STREAM_QOS
 
 NS = '/hw'
 CAL = load_calibration()
@@ -355,7 +355,7 @@ def test_a_hil_mission_swims_with_the_emulated_servo(tmp_path: Path) -> None:
 def test_garbage_on_the_telemetry_line_is_counted_and_survived(tmp_path: Path) -> None:
     import random
 
-    from robosalmon_ros.core import pic_telemetry as pic
+    from robosalmon_ros.board import pic_telemetry as pic
 
     with board_and_bridge(tmp_path) as (board, bridge), \
             ros_node('probe', NS) as (node, executor):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from robosalmon_ros.config import config_dir, load_defaults, load_identified, load_yaml
+from robosalmon_ros.commands.identify import identified_yaml
 from robosalmon_ros.core.control import design_pid
 from robosalmon_ros.core.identify import (
     FILTER_TAU_S,
@@ -13,9 +13,9 @@ from robosalmon_ros.core.identify import (
     PID_ZETA,
     design_defaults,
     fit_nomoto,
-    identified_yaml,
     identify_cruise_model,
 )
+from robosalmon_ros.interface.config import config_dir, load_defaults, load_identified, load_yaml
 
 
 def test_nomoto_fit_recovers_a_known_first_order_response() -> None:

@@ -14,15 +14,15 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from robosalmon_ros.core.guidance import Waypoint
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import ns_stamp
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.interface.messages import path_from_waypoints
 from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
 from robosalmon_ros.nodes.heading_controller import HeadingController
 from robosalmon_ros.nodes.los_guidance import LosGuidance
-from robosalmon_ros.nodes.messages import path_from_waypoints
 from robosalmon_ros.nodes.plant_simulator import PlantSimulator
 from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
+from robosalmon_ros.runtime.node import ns_stamp
 
 ODOM_0 = m.odometry_bytes(np.zeros(16), 0)
 WRONG_FRAME_ODOM = wire.encode_odometry(0, 'odom', 'base_link', (0, 0, 0, 0, 0, 0, 1), (0,) * 6)

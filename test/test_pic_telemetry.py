@@ -5,8 +5,8 @@ import struct
 
 import pytest
 
-from robosalmon_ros.core import pic_telemetry as t
-from robosalmon_ros.core.pic_telemetry import (
+from robosalmon_ros.board import pic_telemetry as t
+from robosalmon_ros.board.pic_telemetry import (
     ErrorReport,
     Frame,
     Heading,

@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 import pytest
 
-from robosalmon_ros.core import pololu
-from robosalmon_ros.core.pololu import PololuCommand, PololuDecoder, PololuError
+from robosalmon_ros.board import pololu
+from robosalmon_ros.board.pololu import PololuCommand, PololuDecoder, PololuError
 
 # hardware.md §1, "Worked packets" (servo 0)
 WORKED = [

@@ -11,7 +11,16 @@ from collections import Counter
 from pathlib import Path
 
 import yaml
-from graph_helpers import BIN, NODES, ros_env, ros_node, spin_until, start_node, stop
+from graph_helpers import (
+    BIN,
+    NODES,
+    START_AUTO,
+    ros_env,
+    ros_node,
+    spin_until,
+    start_node,
+    stop,
+)
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
@@ -22,10 +31,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from test_graph import MISSION, ROBOSALMON, domain
 
-from robosalmon_ros.graph import CLOCK_EVERY_TICKS
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
-from robosalmon_ros.nodes.messages import path_from_waypoints
+from robosalmon_ros.interface import wire
+from robosalmon_ros.runtime.parameters import declared_defaults
+from robosalmon_ros.interface.messages import path_from_waypoints
+from robosalmon_ros.runtime.node import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 
 TICK_TOPICS = ('odom', 'tail/state', 'tail/command', 'tail/servo_setpoint',
                'guidance/heading_reference', 'guidance/status', 'env/current')
@@ -58,7 +67,7 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
         # A node slow to stop on SIGINT would add far more.
         assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 5, topic
     assert counts['/robosalmon/waypoints'] == 1
-    assert counts['/clock'] >= ticks // CLOCK_EVERY_TICKS
+    assert counts['/clock'] >= ticks // declared_defaults('plant_simulator')['clock_every_ticks']
     assert '/parameter_events' not in counts
     with (bag / 'bag_0.mcap').open('rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -136,7 +145,7 @@ def check_replay(tmp_path: Path, run: Path) -> None:
 
 
 def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None:
-    procs = {name: start_node(name, '/fish1', tmp_path) for name in NODES}
+    procs = {name: start_node(name, '/fish1', tmp_path, *START_AUTO) for name in NODES}
     bag = tmp_path / 'bag'
     procs['mcap_recorder'] = subprocess.Popen(
         [str(BIN / 'mcap_recorder'), '--ros-args', '-r', '__ns:=/fish1', '-p',

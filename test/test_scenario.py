@@ -8,9 +8,9 @@ import pytest
 import yaml
 from helpers import scenario
 
-from robosalmon_ros.config import config_dir, load_defaults, load_scenario
 from robosalmon_ros.core.errors import ScenarioError
-from robosalmon_ros.core.scenario import SCHEMA
+from robosalmon_ros.interface.config import config_dir, load_defaults, load_scenario
+from robosalmon_ros.interface.parameters import NODES_SECTION, SCENARIO
 
 SCENARIOS = sorted((config_dir() / 'scenarios').glob('*.yaml'))
 
@@ -18,14 +18,16 @@ SCENARIOS = sorted((config_dir() / 'scenarios').glob('*.yaml'))
 def _keys(tree: dict[str, Any], prefix: str = '') -> set[str]:
     out = set()
     for key, value in tree.items():
-        out.add(prefix + key)
         if isinstance(value, dict):
             out |= _keys(value, f'{prefix}{key}.')
+        else:
+            out.add(prefix + key)
     return out
 
 
 def test_defaults_file_and_schema_have_the_same_keys() -> None:
-    assert _keys(load_defaults()) == _keys(SCHEMA)
+    defaults = {k: v for k, v in load_defaults().items() if k != NODES_SECTION}
+    assert _keys(defaults) == set(SCENARIO)
 
 
 def test_architecture_keys_are_all_in_the_schema() -> None:
@@ -38,7 +40,7 @@ def test_architecture_keys_are_all_in_the_schema() -> None:
               'current.direction_deg', 'current.vertical_deg', 'current.mu', 'current.sigma',
               'current.seed', 'servo.profile', 'model.eta_t', 'model.k_d', 'initial.north_m',
               'initial.east_m', 'initial.yaw_deg', 'initial.u_m_s', 'namespace', 'record'}
-    assert listed <= _keys(SCHEMA)
+    assert listed <= set(SCENARIO)
 
 
 def test_shipped_scenarios_cover_the_issue() -> None:
@@ -81,12 +83,13 @@ def test_values_are_converted_to_si_radians() -> None:
     ({'gait': 3}, 'gait', 'expected a mapping'),
     ({'dt_s': 'fast'}, 'dt_s', 'expected a number'),
     ({'dt_s': 0.003}, 'dt_s', 'does not divide'),
-    ({'dt_s': -0.01}, 'dt_s', 'must be > 0'),
+    ({'dt_s': -0.01}, 'dt_s', 'out of range'),
     ({'duration_s': float('nan')}, 'duration_s', 'finite'),
     ({'output_rate_hz': 7.0}, 'output_rate_hz', 'must divide'),
-    ({'controller': {'type': 'lqr'}}, 'controller.type', 'not one of'),
-    ({'controller': {'pid': {'kp': -1.0}}}, 'controller.pid', 'must be finite and >= 0'),
-    ({'controller': {'smc': {'poles': [0.4, -0.5]}}}, 'controller.smc.poles', 'negative'),
+    ({'controller': {'type': 'lqr'}}, 'controller.type', 'expected one of pid, smc'),
+    ({'controller': {'pid': {'kp': -1.0}}}, 'controller.pid.kp', r'out of range \[0, 20\]'),
+    ({'controller': {'smc': {'poles': [0.4, -0.5]}}}, 'controller.smc.poles[0]', 'out of range'),
+    ({'controller': {'smc': {'poles': [-0.4]}}}, 'controller.smc.poles', 'a list of 2 numbers'),
     ({'gait': {'frequency_hz': 5.0}}, 'gait.frequency_hz', '[0, 2]'),
     ({'waypoints': []}, None, None),
     ({'waypoints': [{'north_m': 1.0}]}, 'waypoints[0]', 'missing east_m'),
@@ -105,9 +108,15 @@ def test_values_are_converted_to_si_radians() -> None:
      'heading_steps', 'increasing'),
     ({'servo': {'profile': 'thesis'}}, 'servo.profile', 'dt_s <= 0.001'),
     ({'current': {'seed': 1.5}}, 'current.seed', 'integer'),
-    ({'current': {'speed_m_s': -0.2}}, 'current', '>= 0'),
+    ({'current': {'speed_m_s': -0.2}}, 'current.speed_m_s', 'out of range'),
+    ({'duration_s': 1e9}, 'duration_s', 'out of range'),
+    ({'tick_hz': 1e9}, 'tick_hz', 'out of range'),
+    ({'duration_s': 86400.0, 'tick_hz': 1000.0, 'dt_s': 0.001}, 'duration_s', 'ticks'),
+    ({'initial': {'u_m_s': 1}}, None, None),
+    ({'gait': {'frequency_hz': 1}}, None, None),
     ({'model': {'inertial_recoil': 'yes'}}, 'model.inertial_recoil', 'true or false'),
-    ({'namespace': 'fish1'}, 'namespace', 'must start'),
+    ({'namespace': '/bad ns!'}, 'namespace', 'not a ROS namespace'),
+    ({'namespace': 'fish1//x'}, 'namespace', 'not a ROS namespace'),
     ([1, 2], '', 'expected a mapping'),
 ])
 def test_bad_scenarios_name_the_key(doc: Any, key: str | None, message: str | None) -> None:
@@ -133,6 +142,11 @@ def test_unreadable_files_are_scenario_errors(tmp_path: Path) -> None:
     empty = tmp_path / 'empty.yaml'
     empty.write_text('')
     assert load_scenario(empty).duration_s == load_defaults()['duration_s']
+
+
+def test_a_relative_namespace_is_made_absolute() -> None:
+    assert scenario({'namespace': 'fish1'}).namespace == '/fish1'
+    assert scenario({'namespace': '/fish1/a_2'}).namespace == '/fish1/a_2'
 
 
 def test_graph_only_keys_are_accepted() -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from robosalmon_ros.core.servo_calibration import (
+from robosalmon_ros.board.servo_calibration import (
     CalibrationError,
     ServoCalibration,
     calibration_from_mapping,
@@ -145,8 +145,9 @@ def test_shipped_file() -> None:
         1500.0, 1000.0, 2000.0, 512.0)
     assert cal.us_per_rad == pytest.approx(US_PER_RAD, rel=1e-5)
     assert cal.adc_per_rad == pytest.approx(ADC_PER_RAD, rel=1e-5)
-    driver = pytest.importorskip('robosalmon_ros.nodes.tail_servo_driver')
-    (limit,) = [p.default for p in driver.PARAMS if p.name == 'max_angle_deg']
+    from robosalmon_ros.runtime.parameters import declared_defaults
+
+    limit = declared_defaults('tail_servo_driver')['max_angle_deg']
     assert limit == 45.0
     assert cal.max_angle_rad >= math.radians(limit) and cal.min_angle_rad <= -math.radians(limit)
     assert cal.pulse_us(math.radians(limit)) < cal.max_us  # not clamped: inside the travel

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from robosalmon_ros.cli import main
-from robosalmon_ros.config import config_dir
 from robosalmon_ros.core.runner import COLUMNS
+from robosalmon_ros.interface.config import config_dir
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((config_dir() / 'scenarios').glob('*.yaml'))

@@ -13,8 +13,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
 
 # frame ids of every length modulo 8, so every alignment case is hit
 FRAMES = ('', 'm', 'map', 'base', 'abcde', 'base_lk', 'abcdefg', 'base_link', 'x' * 13)

@@ -4,6 +4,7 @@ uint8 STATE_ACTIVE=1
 uint8 STATE_COMPLETED=2
 uint8 STATE_REJECTED=3
 uint8 STATE_HOLDING=4
+uint8 STATE_QUEUED=5      # a path is queued and waits for the next tick (before tick 0: for sim/start)
 
 std_msgs/Header header
 uint8 state             # one of STATE_*

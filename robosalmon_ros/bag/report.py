@@ -27,8 +27,8 @@ from robosalmon_ros.bag.reader import Bag, BagTopic, open_bag
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
-from robosalmon_ros.nodes import columns as c
-from robosalmon_ros.nodes import wire
+from robosalmon_ros.interface import columns as c
+from robosalmon_ros.interface import wire
 
 Array = NDArray[np.float64]
 Decoder = Callable[[bytes], tuple[int, c.Columns]]
@@ -152,7 +152,7 @@ def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
     from nav_msgs.msg import Path as PathMsg
     from rclpy.serialization import deserialize_message
 
-    from robosalmon_ros.nodes.messages import waypoints_from_path
+    from robosalmon_ros.interface.messages import waypoints_from_path
 
     topics = [t for t in bag.topics.values()
               if t.type == 'nav_msgs/msg/Path' and t.name.endswith('waypoints')]
@@ -242,8 +242,7 @@ def _steps(t: Array, values: Array, min_jump: float, angle: bool) -> list[tuple[
 
 def scenario_of(run: BagRun) -> Scenario:
     """The scenario the bag's run amounts to (for the metrics), from the defaults."""
-    from robosalmon_ros.config import load_defaults, load_identified
-    from robosalmon_ros.core.scenario import parse_scenario
+    from robosalmon_ros.interface.config import scenario_from_mapping
 
     t = run.table[:, COLUMN['t_s']]
     every = max(1, round(run.tick_hz / 10.0))
@@ -276,13 +275,15 @@ def scenario_of(run: BagRun) -> Scenario:
         doc['offset_schedule'] = [{'t_s': s, 'offset_deg': math.degrees(v)}
                                   for s, v in _steps(t, offsets, math.radians(0.1), False)]
     try:
-        return parse_scenario(doc, load_defaults(), load_identified())
+        return scenario_from_mapping(doc)
     except RoboSalmonError as exc:
         run.problems.append(f"the bag's run does not make a scenario ({exc}); metrics use "
                             'the defaults')
-        keep = {k: doc[k] for k in ('duration_s', 'tick_hz', 'dt_s', 'output_rate_hz')}
-        return parse_scenario({**keep, 'controller': {'type': 'none'}}, load_defaults(),
-                              load_identified())
+    keep = {k: doc[k] for k in ('duration_s', 'tick_hz', 'dt_s', 'output_rate_hz')}
+    try:
+        return scenario_from_mapping({**keep, 'controller': {'type': 'none'}})
+    except RoboSalmonError:  # a tick or a length no scenario may have: the defaults' own
+        return scenario_from_mapping({'controller': {'type': 'none'}})
 
 
 def run_result(run: BagRun, scenario: Scenario) -> RunResult:
@@ -458,7 +459,7 @@ class Report:
 def write_report(bag_path: Path, out: Path, command_line: list[str]) -> Report:
     """Everything ``robosalmon report`` writes into ``out``; raises BagError for a bag that
     cannot be read at all."""
-    from robosalmon_ros.sim_output import provenance, write_csv, write_summary
+    from robosalmon_ros.bag.run_output import provenance, write_csv, write_summary
 
     run = load_run(bag_path)
     out.mkdir(parents=True, exist_ok=True)

@@ -18,9 +18,7 @@ runs this; test_identify.py checks that the shipped files are what it finds.
 """
 
 import math
-import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -186,47 +184,3 @@ def design_defaults(
         np.array(identified.a_matrix), np.array(identified.b_vector), poles, eta, phi
     )
     return Design(pid=pid, smc=smc, pid_omega_n=PID_OMEGA_N, pid_zeta=PID_ZETA)
-
-
-def identified_yaml(identified: IdentifiedModel, design: Design) -> str:
-    """The text of config/identified_model.yaml."""
-    a = identified.a_matrix
-    b = identified.b_vector
-    rows = '\n'.join(f'  - [{r[0]:.6f}, {r[1]:.6f}, {r[2]:.6f}]' for r in a)
-    return (
-        '# Linear steering model identified from the simulator at the cruise gait '
-        f'({GAIT_FREQUENCY_HZ:g} Hz, {GAIT_AMPLITUDE_DEG:g} deg),\n'
-        '# written by `robosalmon identify --write` (robosalmon_ros/core/identify.py).\n'
-        '# The default PID gains (config/defaults.yaml controller.pid) are designed on K and\n'
-        '# T + tau_f (the recoil filter);\n'
-        '# the SMC gains are designed at load time on A and b from controller.smc.poles.\n'
-        f'nomoto_k: {identified.nomoto_k:.6f}        # 1/s\n'
-        f'nomoto_t_s: {identified.nomoto_t:.6f}\n'
-        f'speed_m_s: {identified.speed_m_s:.6f}\n'
-        'a_matrix:                # x = [v, r, psi], NED/FRD\n'
-        f'{rows}\n'
-        f'b_vector: [{b[0]:.6f}, {b[1]:.6f}, {b[2]:.6f}]\n'
-        'pid_design:               # pole placement on the Nomoto model\n'
-        f'  omega_n: {design.pid_omega_n}\n'
-        f'  zeta: {design.pid_zeta}\n'
-        f'  kp: {design.pid.kp:.6f}\n'
-        f'  ki: {design.pid.ki:.6f}\n'
-        f'  kd: {design.pid.kd:.6f}\n'
-    )
-
-
-def write_identified_yaml(path: Path, identified: IdentifiedModel, design: Design) -> None:
-    """Write identified_model.yaml and put the designed PID gains into defaults.yaml beside it."""
-    path.write_text(identified_yaml(identified, design), encoding='utf-8')
-    defaults = path.parent / 'defaults.yaml'
-    if defaults.is_file():
-        text = defaults.read_text(encoding='utf-8')
-        for name in ('kp', 'ki', 'kd'):
-            value = getattr(design.pid, name)
-            text, count = re.subn(
-                rf'(\n  pid:[^\n]*\n(?:    [^\n]*\n)*?    {name}: )[-0-9.eE+]+',
-                rf'\g<1>{value:.6f}', text, count=1,
-            )
-            if count != 1:
-                raise IdentificationError(f'cannot find controller.pid.{name} in {defaults}')
-        defaults.write_text(text, encoding='utf-8')

@@ -1,12 +1,14 @@
-"""Scenario and mission files (architecture.md §7): schema, validation and the parsed form.
+"""Scenario and mission files (architecture.md §7): the parsed form and its cross-key checks.
 
-:func:`parse_scenario` takes the YAML document as plain data, merges it over the defaults
-(config/defaults.yaml) and returns a frozen :class:`Scenario`. Any unknown key, wrong type or
-invalid value raises :class:`ScenarioError` naming the dotted key.
+The keys, their types and ranges are checked before this module sees a document
+(``robosalmon_ros.interface.parameters.resolve_scenario``): :func:`parse_scenario` takes the
+resolved document (every key present, each value in its canonical type), checks what depends
+on several keys at once and builds the frozen :class:`Scenario`. An invalid combination raises
+:class:`ScenarioError` naming the key.
 """
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +21,6 @@ from robosalmon_ros.core.control import (
     design_smc,
 )
 from robosalmon_ros.core.current import (
-    CURRENT_MODELS,
     CurrentParams,
     current_params_from_config,
 )
@@ -29,158 +30,13 @@ from robosalmon_ros.core.errors import (
     RoboSalmonError,
     ScenarioError,
 )
-from robosalmon_ros.core.guidance import LAWS, GuidanceParams, Waypoint, validate_waypoints
+from robosalmon_ros.core.guidance import GuidanceParams, Waypoint, validate_waypoints
 from robosalmon_ros.core.params import VehicleParams
-from robosalmon_ros.core.plant import THRUST_MODELS, check_servo_step, substeps
-from robosalmon_ros.core.servo import SERVO_PROFILES, ServoParams
+from robosalmon_ros.core.plant import check_servo_step, substeps
+from robosalmon_ros.core.servo import ServoParams
 
-Validator = Callable[[str, Any], Any]
-
-
-def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(key, f'expected a number, got {value!r}')
-    result = float(value)
-    if not math.isfinite(result):
-        raise ScenarioError(key, f'must be finite, got {value!r}')
-    return result
-
-
-def _optional_number(key: str, value: Any) -> float | None:
-    return None if value is None else _number(key, value)
-
-
-def _integer(key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ScenarioError(key, f'expected an integer, got {value!r}')
-    return int(value)
-
-
-def _boolean(key: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ScenarioError(key, f'expected true or false, got {value!r}')
-    return value
-
-
-def _string(key: str, value: Any) -> str:
-    if not isinstance(value, str):
-        raise ScenarioError(key, f'expected a string, got {value!r}')
-    return value
-
-
-def _choice(*options: str) -> Validator:
-    def check(key: str, value: Any) -> str:
-        text = _string(key, value)
-        if text not in options:
-            raise ScenarioError(key, f'{text!r} is not one of {", ".join(options)}')
-        return text
-
-    return check
-
-
-def _records(*fields: str) -> Validator:
-    def check(key: str, value: Any) -> list[dict[str, float]]:
-        if not isinstance(value, list):
-            raise ScenarioError(key, f'expected a list of {{{", ".join(fields)}}}, got {value!r}')
-        out = []
-        for i, item in enumerate(value):
-            item_key = f'{key}[{i}]'
-            if not isinstance(item, Mapping):
-                raise ScenarioError(item_key, f'expected a mapping with {", ".join(fields)}')
-            for name in item:
-                if name not in fields:
-                    raise ScenarioError(f'{item_key}.{name}', 'unknown key')
-            missing = [f for f in fields if f not in item]
-            if missing:
-                raise ScenarioError(item_key, f'missing {", ".join(missing)}')
-            out.append({f: _number(f'{item_key}.{f}', item[f]) for f in fields})
-        return out
-
-    return check
-
-
-def _poles(key: str, value: Any) -> tuple[float, float]:
-    if not isinstance(value, list) or len(value) != 2:
-        raise ScenarioError(key, f'expected two negative numbers, got {value!r}')
-    a, b = (_number(f'{key}[{i}]', v) for i, v in enumerate(value))
-    if a >= 0.0 or b >= 0.0:
-        raise ScenarioError(key, f'poles must be negative, got {value!r}')
-    return a, b
-
-
-SCHEMA: dict[str, Any] = {
-    'duration_s': _number,
-    'dt_s': _number,
-    'tick_hz': _number,
-    'output_rate_hz': _number,
-    'gait': {'frequency_hz': _number, 'amplitude_deg': _number},
-    'controller': {
-        'type': _choice('pid', 'smc', 'ismc', 'none'),
-        'max_offset_deg': _number,
-        'filter_tau_s': _number,
-        'transfer_tau_s': _number,
-        'pid': {'kp': _number, 'ki': _number, 'kd': _number},
-        'smc': {'poles': _poles, 'eta': _number, 'phi': _number},
-        'ismc': {'lambda': _number, 'k_d': _number, 'k_sigma': _number, 'phi_b': _number},
-    },
-    'heading_steps': _records('t_s', 'yaw_deg'),
-    'offset_schedule': _records('t_s', 'offset_deg'),
-    'waypoints': _records('north_m', 'east_m'),
-    'guidance': {
-        'law': _choice(*LAWS),
-        'acceptance_radius_m': _number,
-        'lookahead_m': _number,
-        'ilos_kappa': _number,
-        'alos_gamma': _number,
-    },
-    'current': {
-        'model': _choice(*CURRENT_MODELS),
-        'speed_m_s': _number,
-        'direction_deg': _number,
-        'vertical_deg': _number,
-        'mu': _number,
-        'sigma': _number,
-        'direction_mu': _number,
-        'direction_sigma_deg': _number,
-        'speed_min_m_s': _number,
-        'speed_max_m_s': _optional_number,
-        'seed': _integer,
-    },
-    'servo': {'profile': _choice(*SERVO_PROFILES)},
-    'model': {
-        'eta_t': _number,
-        'k_d': _number,
-        'thrust': _choice(*THRUST_MODELS),
-        'inertial_recoil': _boolean,
-        'tendon_bias_deg': _number,
-        'buoyancy_ratio': _number,
-    },
-    'initial': {'north_m': _number, 'east_m': _number, 'yaw_deg': _number, 'u_m_s': _number},
-    'namespace': _string,
-    'record': _boolean,
-}
-
-
-def _merge(schema: Mapping[str, Any], defaults: Any, data: Any, prefix: str) -> dict[str, Any]:
-    """Validate ``data`` against ``schema`` and merge it over ``defaults`` (mappings recurse)."""
-    if not isinstance(data, Mapping):
-        raise ScenarioError(prefix.rstrip('.'), f'expected a mapping, got {data!r}')
-    if not isinstance(defaults, Mapping):
-        raise ScenarioError(prefix.rstrip('.'), 'the defaults file lacks this section')
-    for key in data:
-        if not isinstance(key, str) or key not in schema:
-            raise ScenarioError(f'{prefix}{key}', 'unknown key')
-    merged: dict[str, Any] = {}
-    for key, rule in schema.items():
-        full = f'{prefix}{key}'
-        if key not in defaults:
-            raise ScenarioError(full, 'missing from the defaults file')
-        if isinstance(rule, dict):
-            merged[key] = _merge(rule, defaults[key], data.get(key, {}), f'{full}.')
-        else:
-            value = data[key] if key in data else defaults[key]
-            merged[key] = rule(full, value)
-    return merged
+# The runner logs every tick (31 columns of 8 bytes): a run of more ticks would not fit in memory.
+MAX_TICKS = 5_000_000
 
 
 @dataclass(frozen=True)
@@ -234,31 +90,20 @@ class Scenario:
         return round(self.tick_hz / self.output_rate_hz)
 
 
-def _positive(doc: Mapping[str, Any], key: str) -> float:
-    value = float(doc[key])
-    if value <= 0.0:
-        raise ScenarioError(key, f'must be > 0, got {value}')
-    return value
-
-
-def parse_scenario(
-    data: Any, defaults: Mapping[str, Any], identified: IdentifiedModel
-) -> Scenario:
-    """Validate a scenario document and build the :class:`Scenario`.
+def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scenario:
+    """Check a resolved scenario document across keys and build the :class:`Scenario`.
 
     Args:
-        data: the YAML document (a mapping; None is treated as empty).
-        defaults: config/defaults.yaml.
+        doc: the resolved document (nested as in the file; every key present and in range).
         identified: the linear steering model the SMC and ISMC designs use.
 
     Raises:
         ScenarioError: naming the offending key.
     """
-    doc = _merge(SCHEMA, defaults, {} if data is None else data, '')
-    duration = _positive(doc, 'duration_s')
-    dt = _positive(doc, 'dt_s')
-    tick_hz = _positive(doc, 'tick_hz')
-    out_hz = _positive(doc, 'output_rate_hz')
+    duration = doc['duration_s']
+    dt = doc['dt_s']
+    tick_hz = doc['tick_hz']
+    out_hz = doc['output_rate_hz']
     try:
         substeps(1.0 / tick_hz, dt)
     except ParameterError as exc:
@@ -266,13 +111,12 @@ def parse_scenario(
     every = tick_hz / out_hz
     if out_hz > tick_hz or abs(every - round(every)) > 1e-9:
         raise ScenarioError('output_rate_hz', f'{out_hz} Hz must divide tick_hz ({tick_hz} Hz)')
+    if duration * tick_hz > MAX_TICKS:
+        raise ScenarioError('duration_s', f'{duration:g} s at {tick_hz:g} Hz is more than '
+                            f'{MAX_TICKS} ticks: shorten the run or lower tick_hz')
     gait = doc['gait']
     frequency = gait['frequency_hz']
     amplitude = math.radians(gait['amplitude_deg'])
-    if not 0.0 <= frequency <= 2.0:
-        raise ScenarioError('gait.frequency_hz', f'must lie in [0, 2] Hz, got {frequency}')
-    if not 0.0 <= gait['amplitude_deg'] <= 30.0:
-        raise ScenarioError('gait.amplitude_deg', 'must lie in [0, 30] deg')
     ctrl = doc['controller']
     try:
         pid = PidGains(**ctrl['pid'])
@@ -351,8 +195,6 @@ def parse_scenario(
         raise ScenarioError('servo.profile', str(exc)) from None
     init = doc['initial']
     namespace = doc['namespace']
-    if not namespace.startswith('/'):
-        raise ScenarioError('namespace', f'must start with "/", got {namespace!r}')
     return Scenario(
         duration_s=duration, dt_s=dt, tick_hz=tick_hz, output_rate_hz=out_hz,
         frequency_hz=frequency, amplitude_rad=amplitude, controller=controller,

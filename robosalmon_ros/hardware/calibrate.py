@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from robosalmon_ros.core import pololu
-from robosalmon_ros.core.pic_telemetry import PotSample, TelemetryParser
-from robosalmon_ros.core.servo_calibration import (
+from robosalmon_ros.board import pololu
+from robosalmon_ros.board.pic_telemetry import PotSample, TelemetryParser
+from robosalmon_ros.board.servo_calibration import (
     CalibrationError,
     ServoCalibration,
     calibration_to_mapping,

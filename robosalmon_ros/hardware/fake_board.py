@@ -24,8 +24,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from robosalmon_ros.core import pic_telemetry as pic
-from robosalmon_ros.core import pololu
+from robosalmon_ros.board import pic_telemetry as pic
+from robosalmon_ros.board import pololu
 from robosalmon_ros.core.servo import ServoParams, ServoState, servo_step
 
 STEP_S = 0.001  # emulator loop

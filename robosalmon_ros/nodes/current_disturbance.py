@@ -12,7 +12,6 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from robosalmon_ros.core.current import (
-    CURRENT_MODELS,
     CurrentState,
     current_advance,
     current_ned,
@@ -20,40 +19,16 @@ from robosalmon_ros.core.current import (
     current_start,
 )
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.runtime.node import (
     STREAM_QOS,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     run_node,
     steady_clock,
     tick_ns,
 )
-
-PARAMS = (
-    Param('tick_hz', 50.0, 'tick rate, Hz', 1.0, 1000.0, read_only=True),
-    Param('lockstep', True, "answer the plant's ticks (sim) instead of a wall-clock timer",
-          read_only=True),
-    Param('model', 'none', 'current model', choices=CURRENT_MODELS, read_only=True),
-    Param('speed_m_s', 0.0, 'mean current speed, m/s', 0.0, 5.0, read_only=True),
-    Param('direction_deg', 0.0, 'direction the water moves towards, from north, deg',
-          -360.0, 360.0, read_only=True),
-    Param('vertical_deg', 0.0, 'angle of attack of the current (3-D), deg', -90.0, 90.0,
-          read_only=True),
-    Param('mu', 0.05, 'speed process mean reversion, 1/s', 0.0, 10.0, read_only=True),
-    Param('sigma', 0.0, 'speed process noise intensity, m/s/sqrt(s)', 0.0, 5.0, read_only=True),
-    Param('direction_mu', 0.05, 'direction process mean reversion, 1/s', 0.0, 10.0,
-          read_only=True),
-    Param('direction_sigma_deg', 0.0, 'direction noise intensity, deg/sqrt(s)', 0.0, 90.0,
-          read_only=True),
-    Param('speed_min_m_s', 0.0, 'lower speed bound, m/s', 0.0, 5.0, read_only=True),
-    Param('speed_max_m_s', -1.0, 'upper speed bound, m/s (-1: none)', -1.0, 10.0,
-          read_only=True),
-    Param('seed', 1, 'noise seed', 0, 2**31 - 1, read_only=True),
-)
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 
 class CurrentDisturbance(Node):
@@ -61,7 +36,7 @@ class CurrentDisturbance(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('current_disturbance', **kwargs)
-        self.table = ParamTable(self, PARAMS)
+        self.table = ParamTable(self, 'current_disturbance')
         p = self.table.values()
         try:
             self.params = current_params_from_config(p)

@@ -23,44 +23,22 @@ from typing import Any
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import SetBool
 
-from robosalmon_ros.config import load_calibration
+from robosalmon_ros.board.bridge import BridgeConfig, BridgeCore, BridgeError
+from robosalmon_ros.board.pic_telemetry import TelemetryParser
 from robosalmon_ros.core import frames
-from robosalmon_ros.core.bridge import BridgeConfig, BridgeCore, BridgeError
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.core.pic_telemetry import TelemetryParser
 from robosalmon_ros.hardware.serial_port import SerialPort
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface.config import load_calibration
+from robosalmon_ros.runtime.node import (
     STREAM_QOS,
     ClosingNode,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     run_node,
     steady_clock,
 )
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
-PARAMS = (
-    Param('mode', 'hardware', 'hardware: drive the board; hil: the same, the plant swims with '
-          'the measured servo; absent: no board, only report',
-          choices=('hardware', 'hil', 'absent'), read_only=True),
-    Param('pololu_port', '/dev/ttyUSB0', 'serial port of the Pololu servo controller',
-          read_only=True),
-    Param('pic_port', '/dev/ttyUSB1', 'serial port of the PIC telemetry', read_only=True),
-    Param('pololu_baud', 9600, 'Pololu baud rate, bps (the board auto-detects 2000..40000)',
-          2000, 40000, read_only=True),
-    Param('pic_baud', 115200, 'PIC baud rate, bps', 1200, 4000000, read_only=True),
-    Param('servo_channel', 0, 'servo number on the Pololu board', 0, 127, read_only=True),
-    Param('watchdog_ms', 500.0, 'no setpoint this long (wall time): neutral, then hold, ms',
-          1.0, 60000.0),
-    Param('presence_timeout_ms', 100.0, 'no telemetry this long: the board is absent, ms',
-          1.0, 60000.0),
-    Param('calibration_file', '', 'servo_calibration.yaml (empty: the shipped one)',
-          read_only=True),
-    Param('poll_period_ms', 5.0, 'how often presence and the watchdog are checked, ms',
-          1.0, 100.0, read_only=True),
-)
 SENSOR_FRAME = 'base_link'
 UNKNOWN_VARIANCE = 1e6  # rad^2: roll and pitch are not measured
 
@@ -73,7 +51,7 @@ class HardwareBridge(ClosingNode):
         self.lock = threading.Lock()
         self.pololu: SerialPort | None = None  # destroy_node may come before they exist
         self.pic: SerialPort | None = None
-        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        self.table = ParamTable(self, 'hardware_bridge', on_change=self.on_params)
         p = self.table.values()
         self.mode = p['mode']
         try:

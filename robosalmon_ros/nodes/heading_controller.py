@@ -19,10 +19,8 @@ from sensor_msgs.msg import Imu
 
 from robosalmon_msgs.msg import ControllerState as ControllerStateMsg
 from robosalmon_msgs.msg import HeadingReference, TailCommand
-from robosalmon_ros.config import load_identified
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.control import (
-    CONTROLLER_TYPES,
     ControllerConfig,
     ControllerState,
     IsmcGains,
@@ -32,48 +30,18 @@ from robosalmon_ros.core.control import (
 )
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.schedule import schedule_value
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.interface.config import load_identified
+from robosalmon_ros.runtime.node import (
     STREAM_QOS,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     TickAnswers,
     ns_stamp,
     run_node,
     tick_ns,
 )
-
-PARAMS = (
-    Param('tick_hz', 50.0, 'control rate, Hz (the tick)', 1.0, 1000.0, read_only=True),
-    Param('lockstep', True, 'compute each tick once odom and the reference of it arrived',
-          read_only=True),
-    Param('controller', 'pid', 'heading controller', choices=CONTROLLER_TYPES),
-    Param('pid.kp', 0.3, 'PID proportional gain, rad offset per rad', 0.0, 20.0),
-    Param('pid.ki', 0.02, 'PID integral gain, rad offset per rad s', 0.0, 20.0),
-    Param('pid.kd', 0.1, 'PID derivative gain on yaw rate, rad offset per rad/s', 0.0, 20.0),
-    Param('smc.poles', [-1.2, -1.6], 'SMC sliding-mode poles, 1/s (negative)', -50.0, -1e-3),
-    Param('smc.eta', 0.1, 'SMC switching gain, rad/s', 0.0, 10.0),
-    Param('smc.phi', 0.4, 'SMC boundary-layer width, rad', 1e-3, 10.0),
-    Param('ismc.lambda', 0.25, 'integral SMC bandwidth, 1/s', 0.0, 10.0),
-    Param('ismc.k_d', 0.5, 'integral SMC damping gain', 0.0, 20.0),
-    Param('ismc.k_sigma', 0.05, 'integral SMC switching gain, rad', 0.0, 10.0),
-    Param('ismc.phi_b', 0.1, 'integral SMC boundary layer, rad/s', 1e-3, 10.0),
-    Param('max_offset_deg', 20.0, 'tail offset saturation, deg', 0.1, 45.0),
-    Param('filter_tau_s', 0.5, 'recoil filter time constant, s', 0.01, 10.0),
-    Param('transfer_tau_s', 1.0, 'decay of the bump left by a controller switch, s', 0.01, 30.0),
-    Param('gait.frequency_hz', 1.0, 'cruise tail-beat frequency, Hz', 0.0, 2.0),
-    Param('gait.amplitude_deg', 20.0, 'cruise tail-beat amplitude, deg', 0.0, 30.0),
-    Param('heading_source', 'odom', 'the heading measurement: odom (simulation, navigation) '
-          'or imu (imu/data from the hardware bridge; real time only)', choices=('odom', 'imu'),
-          read_only=True),
-    Param('offset_schedule.t_s', [], 'open-loop offset step times, s (controller none)',
-          0.0, 1e9),
-    Param('offset_schedule.offset_deg', [], 'open-loop offsets, deg (controller none)',
-          -45.0, 45.0),
-)
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 
 class HeadingController(Node):
@@ -82,7 +50,7 @@ class HeadingController(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('heading_controller', **kwargs)
         self.identified = load_identified()
-        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        self.table = ParamTable(self, 'heading_controller', on_change=self.on_params)
         try:
             self.config = self.make_config(self.table.values())
         except RoboSalmonError as exc:

@@ -22,7 +22,6 @@ from robosalmon_msgs.msg import GuidanceStatus, HeadingReference
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.guidance import (
-    LAWS,
     STATE_ACTIVE,
     STATE_COMPLETED,
     GuidanceParams,
@@ -33,30 +32,16 @@ from robosalmon_ros.core.guidance import (
     validate_waypoints,
 )
 from robosalmon_ros.core.schedule import schedule_value
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.runtime.node import (
     STREAM_QOS,
     WAYPOINTS_QOS,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     TickAnswers,
     run_node,
 )
-
-PARAMS = (
-    Param('tick_hz', 50.0, 'guidance rate, Hz (the tick)', 1.0, 1000.0, read_only=True),
-    Param('lockstep', True, 'stamp outputs with the odom stamp (sim)', read_only=True),
-    Param('law', 'pursuit', 'LOS law', choices=LAWS),
-    Param('acceptance_radius_m', 1.7, 'circle of acceptance / switching radius, m', 0.05, 100.0),
-    Param('lookahead_m', 2.0, 'lookahead distance Delta, m', 0.05, 100.0),
-    Param('ilos_kappa', 0.3, 'ILOS integral gain kappa', 0.0, 10.0),
-    Param('alos_gamma', 0.02, 'ALOS adaptation gain gamma', 0.0, 10.0),
-    Param('heading_steps.t_s', [], 'heading steps without a mission: times, s', 0.0, 1e9),
-    Param('heading_steps.yaw_deg', [], 'heading steps: NED yaw, deg', -360.0, 360.0),
-)
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 
 class LosGuidance(Node):
@@ -64,7 +49,7 @@ class LosGuidance(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('los_guidance', **kwargs)
-        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        self.table = ParamTable(self, 'los_guidance', on_change=self.on_params)
         try:
             self.params = self.make_params(self.table.values())
             self.steps = self.read_steps(self.table.values())
@@ -132,16 +117,19 @@ class LosGuidance(Node):
         except RoboSalmonError as exc:
             return str(exc)
         active = self.mission.waypoints if self.mission is not None else None
-        if waypoints in (active, self.pending_path):
+        if waypoints == active:
             self.get_logger().info(f'{source} identical to the active mission: ignored')
             return None
-        self.pending_path = waypoints
-        self.pending_clear = False
-        self.get_logger().info(f'{source}: new mission of {len(waypoints)} waypoints')
-        # tells a waiting mission command that the path is here before tick 0
-        self.publish_status(self.status(
-            self.state_code(), message=f'queued {len(waypoints)} waypoints',
-            stamp_ns=self.get_clock().now().nanoseconds))
+        if waypoints != self.pending_path:
+            self.pending_path = waypoints
+            self.pending_clear = False
+            self.get_logger().info(f'{source}: new mission of {len(waypoints)} waypoints')
+        # tells a waiting mission command (or robosalmon waypoints) that the path is here,
+        # before tick 0 too
+        queued = self.status(int(GuidanceStatus.STATE_QUEUED),
+                             message=f'queued {len(waypoints)} waypoints',
+                             stamp_ns=self.get_clock().now().nanoseconds)
+        self.publish_status(queued._replace(active_index=0, waypoint_count=len(waypoints)))
         return None
 
     def reject(self, reason: str, source: str) -> None:

@@ -25,28 +25,17 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from robosalmon_ros.bag.msgdef import MessageDefinitionError, starts_with_header
 from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import wire
+from robosalmon_ros.runtime.node import (
     ClosingNode,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     StopFlag,
     message_class,
     run_node,
     steady_clock,
 )
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
-PARAMS = (
-    Param('output', 'bag', 'bag folder to create (must not exist or be empty)', read_only=True),
-    Param('topics', [''], 'topics to record (relative names resolve in the namespace); '
-          'empty: all', read_only=True),
-    Param('discovery_period_s', 0.5, 'how often new topics are looked for, s', 0.05, 60.0,
-          read_only=True),
-    Param('flush_period_s', 1.0, 'a chunk is closed and flushed at least this often, s',
-          0.05, 60.0, read_only=True),
-)
 EXCLUDED = ('/parameter_events', '/rosout')
 # a stamp may lead the node's sim clock by this much (the plant publishes /clock every few ticks)
 STAMP_LEAD_NS = 1_000_000_000
@@ -95,7 +84,7 @@ class McapRecorder(ClosingNode):
         # the executable stops its own process on a write error; composed in a bigger process
         # (robosalmon mission --single-process) the recorder stops recording and says so
         self.flag = flag
-        self.table = ParamTable(self, PARAMS)
+        self.table = ParamTable(self, 'mcap_recorder')
         p = self.table.values()
         wanted = [t for t in p['topics'] if t]
         self.wanted = {self.resolve_topic_name(t) for t in wanted} if wanted else None

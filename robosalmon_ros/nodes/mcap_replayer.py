@@ -35,35 +35,18 @@ from robosalmon_ros.bag.play import (
 )
 from robosalmon_ros.bag.reader import Bag, BagMessage, open_bag
 from robosalmon_ros.bag.writer import BagError
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.runtime.node import (
     CLOCK_QOS,
     STREAM_QOS,
     ClosingNode,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     StopFlag,
     message_class,
     ns_stamp,
     run_node,
 )
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
-PARAMS = (
-    Param('bag', '', 'bag folder or .mcap file to play', read_only=True),
-    Param('rate', 1.0, 'playback rate factor (2.0: twice as fast)', 0.01, 1000.0,
-          read_only=True),
-    Param('start_offset_s', 0.0, 'skip this much of the bag from its first message, s',
-          0.0, 1e9, read_only=True),
-    Param('topics', [''], 'topics to play (as recorded); empty: all', read_only=True),
-    Param('remap', [''], 'topic renames /old:=/new (a name or a namespace prefix)',
-          read_only=True),
-    Param('clock', False, 'publish /clock from the log times', read_only=True),
-    Param('loop', False, 'start again after the last message', read_only=True),
-    Param('wait_for_subscribers_s', 10.0, 'longest wait for subscribers before playing, s',
-          0.0, 3600.0, read_only=True),
-    Param('exit_when_done', True, 'exit after the last message (unless loop)', read_only=True),
-)
 # after the subscribers matched and the latched messages went out: discovery finishes on the
 # subscriber side too before the first stream message
 SETTLE_S = 0.5
@@ -76,7 +59,7 @@ class McapReplayer(ClosingNode):
     def __init__(self, flag: StopFlag | None = None, **kwargs: Any) -> None:
         super().__init__('mcap_replayer', **kwargs)
         self.thread: threading.Thread | None = None  # destroy_node may come before it exists
-        self.table = ParamTable(self, PARAMS)
+        self.table = ParamTable(self, 'mcap_replayer')
         p = self.table.values()
         self.p = p
         self.flag = flag

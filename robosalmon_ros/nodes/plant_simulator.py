@@ -38,58 +38,20 @@ from robosalmon_ros.core.plant import (
     substeps,
     with_measured_servo,
 )
-from robosalmon_ros.core.servo import SERVO_PROFILES, ServoParams
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.core.servo import ServoParams
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.runtime.node import (
     CLOCK_QOS,
     STREAM_QOS,
     Diagnostics,
-    Param,
-    ParamTable,
-    StartupError,
     ns_stamp,
     run_node,
     steady_clock,
     tick_ns,
     wall_seconds,
 )
-
-PARAMS = (
-    Param('tick_hz', 50.0, 'tick (servo frame) rate, Hz', 1.0, 1000.0, read_only=True),
-    Param('dt_s', 0.005, 'RK4 sub-step, s; must divide the tick', 1e-5, 0.1, read_only=True),
-    Param('lockstep', True, 'wait for every input of a tick before integrating it',
-          read_only=True),
-    Param('start', 'auto', 'start tick 0 when peers match (auto) or on sim/start',
-          choices=('auto', 'on_request'), read_only=True),
-    Param('stall_timeout_s', 10.0, 'wall-clock wait for a tick input before a stall is reported',
-          0.1, 3600.0),
-    Param('clock_every_ticks', 25, 'publish /clock every this many ticks', 1, 1000),
-    Param('use_current', True, 'wait for env/current each tick (a current node runs)',
-          read_only=True),
-    Param('min_odom_subscribers', 3, 'odom readers to wait for at least before tick 0 '
-          '(guidance, controller, current); every other reader the graph shows is waited for '
-          'too', 0, 100, read_only=True),
-    Param('servo_source', 'model', 'model: the simulated servo; measured: the real one '
-          '(tail/servo_measured from the hardware bridge, HIL; real time only)',
-          choices=('model', 'measured'), read_only=True),
-    Param('servo_stale_ms', 200.0, 'HIL: a servo measurement older than this is reported, ms',
-          1.0, 10000.0),
-    Param('servo.profile', 'default', 'servo gain profile', choices=tuple(SERVO_PROFILES),
-          read_only=True),
-    Param('model.eta_t', 0.2, 'surge reactive-force calibration', 0.01, 2.0, read_only=True),
-    Param('model.k_d', 5.0, 'hull surge-drag calibration', 0.1, 20.0, read_only=True),
-    Param('model.thrust', 'large_amplitude', 'thrust model',
-          choices=('large_amplitude', 'small_amplitude'), read_only=True),
-    Param('model.inertial_recoil', False, 'inertial reaction of the tail links', read_only=True),
-    Param('model.tendon_bias_deg', 0.0, 'tendon pre-tension bias, deg', -10.0, 10.0,
-          read_only=True),
-    Param('model.buoyancy_ratio', 1.0, 'B / W', 0.9, 1.1, read_only=True),
-    Param('initial.north_m', 0.0, 'initial north, m (NED)', -1e6, 1e6, read_only=True),
-    Param('initial.east_m', 0.0, 'initial east, m (NED)', -1e6, 1e6, read_only=True),
-    Param('initial.yaw_deg', 0.0, 'initial NED yaw, deg', -360.0, 360.0, read_only=True),
-    Param('initial.u_m_s', 0.0, 'initial surge, m/s', 0.0, 1.0, read_only=True),
-)
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
 # wall seconds between sendings of odom(0) while tick 0's inputs are missing
@@ -101,7 +63,7 @@ class PlantSimulator(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('plant_simulator', **kwargs)
-        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        self.table = ParamTable(self, 'plant_simulator', on_change=self.on_params)
         p = self.table.values()
         self.clock_every_ticks = int(p['clock_every_ticks'])
         servo = ServoParams(profile=p['servo.profile'])

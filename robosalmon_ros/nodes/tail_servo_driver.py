@@ -15,28 +15,16 @@ from robosalmon_msgs.msg import TailCommand
 from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, limit_command, tail_beat_step
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.runtime.node import (
     STREAM_QOS,
     Diagnostics,
-    Param,
-    ParamTable,
     TickAnswers,
     run_node,
     steady_clock,
 )
-
-PARAMS = (
-    Param('tick_hz', 50.0, 'servo frame rate, Hz', 1.0, 1000.0, read_only=True),
-    Param('lockstep', True, 'one setpoint per command (sim) instead of a wall-clock timer',
-          read_only=True),
-    Param('max_angle_deg', 45.0, 'servo setpoint limit, deg', 1.0, 80.0),
-    Param('max_offset_deg', 20.0, 'tail offset limit, deg', 0.0, 45.0),
-    Param('max_amplitude_deg', 30.0, 'tail-beat amplitude limit, deg', 0.0, 45.0),
-    Param('max_frequency_hz', 2.0, 'tail-beat frequency limit, Hz', 0.0, 5.0),
-    Param('max_rate_rad_s', 5.74, 'setpoint rate limit, rad/s (servo no-load speed)', 0.1, 20.0),
-)
+from robosalmon_ros.runtime.parameters import ParamTable
 
 
 class TailServoDriver(Node):
@@ -44,7 +32,7 @@ class TailServoDriver(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('tail_servo_driver', **kwargs)
-        self.table = ParamTable(self, PARAMS, on_change=self.on_params)
+        self.table = ParamTable(self, 'tail_servo_driver', on_change=self.on_params)
         self.limits = self.make_limits(self.table.values())
         self.dt = 1.0 / self.table.value('tick_hz')
         self.state = TailBeatState()

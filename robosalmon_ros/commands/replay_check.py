@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.bag.reader import Bag, open_bag
 from robosalmon_ros.bag.writer import BagError
-from robosalmon_ros.nodes import wire
+from robosalmon_ros.interface import wire
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -39,7 +40,7 @@ def _command(data: bytes) -> tuple[int, tuple[float, ...]] | None:
 
 def _status(data: bytes) -> tuple[int, tuple[float, ...]] | None:
     s = wire.decode_guidance_status(data)
-    if s.message.startswith('queued'):
+    if s.state == GuidanceStatus.STATE_QUEUED:
         return None  # sent on the waypoints' arrival, stamped by the clock, not a tick
     return s.stamp_ns, (float(s.state), float(s.active_index), float(s.waypoint_count),
                         s.distance_m, s.cross_track_m)
@@ -149,13 +150,13 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     from rclpy.node import Node
 
     from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand
-    from robosalmon_ros.mission import (
+    from robosalmon_ros.commands.mission import (
         executable,
         make_executor_for,
         stop_children,
         use_ros_environment,
     )
-    from robosalmon_ros.nodes.common import STREAM_QOS
+    from robosalmon_ros.runtime.node import STREAM_QOS
 
     bag = open_bag(bag_path)
     ns = recorded_namespace(bag)

@@ -10,8 +10,8 @@ or wrong frame ids.
 """
 
 from robosalmon_ros.core import frames
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
 
 Columns = dict[str, float]
 

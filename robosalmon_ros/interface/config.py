@@ -14,9 +14,10 @@ import yaml
 
 from robosalmon_ros.core.errors import ScenarioError
 from robosalmon_ros.core.scenario import IdentifiedModel, Scenario, parse_scenario
+from robosalmon_ros.interface.parameters import resolve_scenario
 
 if TYPE_CHECKING:
-    from robosalmon_ros.core.servo_calibration import ServoCalibration
+    from robosalmon_ros.board.servo_calibration import ServoCalibration
 
 DEFAULTS_FILE = 'defaults.yaml'
 IDENTIFIED_FILE = 'identified_model.yaml'
@@ -29,7 +30,7 @@ def config_dir() -> Path:
     env = os.environ.get('ROBOSALMON_CONFIG_DIR')
     if env:
         candidates.append(Path(env))
-    candidates.append(Path(__file__).resolve().parent.parent / 'config')
+    candidates.append(Path(__file__).resolve().parents[2] / 'config')
     prefixes = [sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)]
     candidates.extend(Path(p) / 'share' / 'robosalmon_ros' / 'config' for p in prefixes if p)
     for path in candidates:
@@ -41,21 +42,33 @@ def config_dir() -> Path:
 
 
 def load_yaml(path: Path) -> Any:
-    """Parse a YAML file; a syntax error becomes a ScenarioError naming the file."""
+    """Parse a YAML file; a file that cannot be read or is not YAML (a syntax error, bytes that
+    are not UTF-8, nesting too deep to parse) becomes a ScenarioError naming the file."""
     try:
         with path.open(encoding='utf-8') as stream:
             return yaml.safe_load(stream)
     except yaml.YAMLError as exc:
         raise ScenarioError('', f'{path}: not valid YAML: {exc}') from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError('', f'{path}: not UTF-8 text (byte {exc.start})') from None
+    except RecursionError:
+        raise ScenarioError('', f'{path}: nested too deeply') from None
     except OSError as exc:
-        raise ScenarioError('', f'{path}: {exc.strerror}') from None
+        raise ScenarioError('', f'{path}: {exc.strerror or exc}') from None
 
 
 def load_defaults() -> dict[str, Any]:
-    """config/defaults.yaml as a mapping."""
+    """Every default: config/defaults.yaml, with the PID gains (``controller.pid``) from
+    config/identified_model.yaml's ``pid_design``, their one home."""
     data = load_yaml(config_dir() / DEFAULTS_FILE)
-    if not isinstance(data, dict):
-        raise ScenarioError('', f'{DEFAULTS_FILE} must hold a mapping')
+    if not isinstance(data, dict) or not isinstance(data.get('controller'), dict):
+        raise ScenarioError('', f'{DEFAULTS_FILE} must hold a mapping with a controller section')
+    design = load_yaml(config_dir() / IDENTIFIED_FILE)
+    try:
+        gains = {name: design['pid_design'][name] for name in ('kp', 'ki', 'kd')}
+    except (KeyError, TypeError):
+        raise ScenarioError(f'{IDENTIFIED_FILE}: pid_design', 'needs kp, ki and kd') from None
+    data['controller'] = {**data['controller'], 'pid': gains}
     return data
 
 
@@ -80,6 +93,12 @@ def load_identified() -> IdentifiedModel:
     return identified_from_mapping(load_yaml(config_dir() / IDENTIFIED_FILE))
 
 
+def scenario_from_mapping(data: Any) -> Scenario:
+    """A scenario document (the YAML as plain data; None: the defaults alone) checked against
+    the schema, merged over the defaults and parsed."""
+    return parse_scenario(resolve_scenario(data, load_defaults()), load_identified())
+
+
 def load_scenario(path: Path | None) -> Scenario:
     """Parse a scenario file over the defaults (None: the defaults alone)."""
     data: Any = None
@@ -89,13 +108,13 @@ def load_scenario(path: Path | None) -> Scenario:
         data = load_yaml(path)
         if data is not None and not isinstance(data, dict):
             raise ScenarioError('', f'{path}: the top level must be a mapping')
-    return parse_scenario(data, load_defaults(), load_identified())
+    return scenario_from_mapping(data)
 
 
 def load_calibration(path: Path | None = None) -> 'ServoCalibration':
     """The servo calibration (default: config/servo_calibration.yaml); CalibrationError names
     the file and the key at fault."""
-    from robosalmon_ros.core.servo_calibration import CalibrationError, calibration_from_mapping
+    from robosalmon_ros.board.servo_calibration import CalibrationError, calibration_from_mapping
 
     path = path or config_dir() / CALIBRATION_FILE
     try:

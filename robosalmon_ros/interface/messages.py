@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import GuidanceError
 from robosalmon_ros.core.guidance import Waypoint
-from robosalmon_ros.nodes import wire
+from robosalmon_ros.interface import wire
 
 if TYPE_CHECKING:
     from sensor_msgs.msg import Imu

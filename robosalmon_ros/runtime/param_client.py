@@ -1,6 +1,7 @@
 """Setting a parameter of a running node over its parameter service (``ros2 param set``)."""
 
 import time
+from typing import Any
 
 import rclpy
 from rcl_interfaces.srv import SetParameters
@@ -14,12 +15,28 @@ class ParamClientError(RuntimeError):
     """The node's parameter service could not be reached or did not answer."""
 
 
-def set_remote_parameter(node_name: str, name: str, value: object, timeout_s: float = 10.0
-                         ) -> str | None:
+class ParamValueError(ValueError):
+    """The value cannot be a ROS parameter (a mapping, a mixed or nested list)."""
+
+
+def parameter_message(name: str, value: object) -> Any:
+    """The rcl_interfaces Parameter message of ``value``; ParamValueError when no ROS
+    parameter type holds it."""
+    try:
+        return Parameter(name, value=value).to_parameter_msg()  # type: ignore[call-overload]
+    except (TypeError, ValueError, RecursionError):
+        raise ParamValueError(
+            f'{name}: a parameter is a bool, integer, double, string or a flat list of one of '
+            f'those, not {type(value).__name__} {str(value)[:60]}') from None
+
+
+def set_remote_parameter(node_name: str, name: str, value: object, timeout_s: float = 10.0,
+                         domain_id: int | None = None) -> str | None:
     """Set ``name`` on ``node_name``; returns None on success, else the node's reason."""
     target = node_name if node_name.startswith('/') else f'/{node_name}'
+    message = parameter_message(name, value)
     context = rclpy.Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, domain_id=domain_id)
     try:
         node = Node('robosalmon_param', context=context)
         client: Client[SetParameters.Request, SetParameters.Response] = node.create_client(
@@ -27,7 +44,7 @@ def set_remote_parameter(node_name: str, name: str, value: object, timeout_s: fl
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise ParamClientError(f'no parameter service {target}/set_parameters')
         request = SetParameters.Request()
-        request.parameters = [Parameter(name, value=value).to_parameter_msg()]  # type: ignore[call-overload]
+        request.parameters = [message]
         future = client.call_async(request)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)

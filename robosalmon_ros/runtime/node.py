@@ -7,35 +7,25 @@ import contextlib
 import faulthandler
 import gc
 import importlib
-import math
 import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any, ClassVar, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.nodes.teardown import TeardownWatchdog
+from robosalmon_ros.runtime.parameters import StartupError
+from robosalmon_ros.runtime.teardown import TeardownWatchdog
 
 # waypoints: a late guidance node still gets the mission
 WAYPOINTS_QOS = QoSProfile(
@@ -79,98 +69,6 @@ def stamp_ns(stamp: Time) -> int:
 
 def ns_stamp(ns: int) -> Time:
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
-
-
-@dataclass(frozen=True)
-class Param:
-    """A declared parameter: default, description with its unit, and optional range or choices."""
-
-    name: str
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] = ()
-    read_only: bool = False
-
-
-def _descriptor(spec: Param) -> ParameterDescriptor:
-    text = spec.description
-    if spec.choices:
-        text += f' (one of: {", ".join(spec.choices)})'
-    desc = ParameterDescriptor(description=text, read_only=spec.read_only)
-    if spec.default == []:
-        # an empty list needs the type spelled out (our empty lists hold numbers)
-        desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-    if spec.low is not None and spec.high is not None:
-        if isinstance(spec.default, bool):
-            pass
-        elif isinstance(spec.default, int):
-            desc.integer_range = [IntegerRange(
-                from_value=int(spec.low), to_value=int(spec.high), step=1)]
-        elif isinstance(spec.default, float):
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
-    return desc
-
-
-class StartupError(RuntimeError):
-    """A node cannot start: a parameter is out of range or the configuration is inconsistent."""
-
-
-@dataclass
-class ParamTable:
-    """Declares a node's parameters and checks choices and array ranges on every change."""
-
-    node: Node
-    specs: Sequence[Param]
-    on_change: Callable[[dict[str, Any]], str | None] | None = None
-    by_name: dict[str, Param] = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.by_name = {s.name: s for s in self.specs}
-        for spec in self.specs:
-            try:
-                self.node.declare_parameter(spec.name, spec.default, _descriptor(spec))
-            except InvalidParameterValueException as exc:
-                raise StartupError(f'parameter {spec.name}: {exc}') from None
-            problem = self.check(spec, self.node.get_parameter(spec.name).value)
-            if problem:
-                raise StartupError(problem)
-        self.node.add_on_set_parameters_callback(self._on_set)
-
-    def check(self, spec: Param, value: Any) -> str | None:
-        if spec.choices and value not in spec.choices:
-            return f'parameter {spec.name} = {value!r} is not one of {", ".join(spec.choices)}'
-        if isinstance(value, float) and not math.isfinite(value):
-            return f'parameter {spec.name} must be finite, got {value}'
-        if isinstance(value, list | tuple) and spec.low is not None and spec.high is not None:
-            for v in value:
-                if not (math.isfinite(float(v)) and spec.low <= float(v) <= spec.high):
-                    return (f'parameter {spec.name}: {v} outside [{spec.low}, {spec.high}]')
-        return None
-
-    def _on_set(self, params: list[Parameter[Any]]) -> SetParametersResult:
-        changed: dict[str, Any] = {}
-        for p in params:
-            spec = self.by_name.get(p.name)
-            if spec is None:
-                continue
-            problem = self.check(spec, p.value)
-            if problem:
-                return SetParametersResult(successful=False, reason=problem)
-            changed[p.name] = p.value
-        if changed and self.on_change is not None:
-            problem = self.on_change(changed)
-            if problem:
-                return SetParametersResult(successful=False, reason=problem)
-        return SetParametersResult(successful=True)
-
-    def value(self, name: str) -> Any:
-        return self.node.get_parameter(name).value
-
-    def values(self) -> dict[str, Any]:
-        return {s.name: self.value(s.name) for s in self.specs}
 
 
 class Diagnostics:

@@ -48,7 +48,7 @@ def write_csv(path: Path, rows: NDArray[np.float64], columns: Sequence[str] = CO
 
 def git_commit() -> str | None:
     """The commit of the source checkout this package runs from, when it is one."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     if not (root / '.git').exists():
         return None
     try:

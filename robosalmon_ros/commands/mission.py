@@ -37,11 +37,11 @@ from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.core.gait import limit_command
 from robosalmon_ros.core.runner import COLUMNS, MISSION_TAIL_S, RunResult, tail_limits
 from robosalmon_ros.core.scenario import Scenario
-from robosalmon_ros.graph import NODES, node_parameters, write_params_file
-from robosalmon_ros.nodes import columns as c
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import (
+from robosalmon_ros.interface import columns as c
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.runtime.node import (
     STREAM_QOS,
     WAYPOINTS_QOS,
     SpinSlices,
@@ -50,7 +50,7 @@ from robosalmon_ros.nodes.common import (
     tick_ns,
 )
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 # (piece, topic, type): one message of each piece per tick makes a row; the servo setpoint comes
 # from tail/state (the plant reports the setpoint it applied), which saves the graph a delivery
 STREAMS = (
@@ -231,7 +231,7 @@ class MissionMonitor(Node):
 
     def on_status(self, data: bytes) -> None:
         status = wire.decode_guidance_status(data)
-        if status.message.startswith('queued'):
+        if status.state == GuidanceStatus.STATE_QUEUED:
             self.queued = True
             return
         if status.state == GuidanceStatus.STATE_REJECTED:

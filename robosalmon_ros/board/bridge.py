@@ -10,10 +10,10 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from robosalmon_ros.core import pololu
+from robosalmon_ros.board import pololu
+from robosalmon_ros.board.pic_telemetry import ErrorReport, Frame, Heading, Hello, PotSample
+from robosalmon_ros.board.servo_calibration import ServoCalibration
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.core.pic_telemetry import ErrorReport, Frame, Heading, Hello, PotSample
-from robosalmon_ros.core.servo_calibration import ServoCalibration
 
 NS_PER_US = 1000
 NS_PER_MS = 1_000_000

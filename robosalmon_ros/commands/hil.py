@@ -25,10 +25,7 @@ from rclpy.node import Node
 from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.bag.report import load_run, run_result
 from robosalmon_ros.bag.writer import BagError
-from robosalmon_ros.core.runner import MISSION_TAIL_S, RunResult
-from robosalmon_ros.core.scenario import Scenario
-from robosalmon_ros.graph import NODES, node_parameters, write_params_file
-from robosalmon_ros.mission import (
+from robosalmon_ros.commands.mission import (
     RECORDER,
     MissionOutcome,
     executable,
@@ -37,9 +34,12 @@ from robosalmon_ros.mission import (
     teardown_notes,
     use_ros_environment,
 )
-from robosalmon_ros.nodes import messages as m
-from robosalmon_ros.nodes import wire
-from robosalmon_ros.nodes.common import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.core.runner import MISSION_TAIL_S, RunResult
+from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import wire
+from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.runtime.node import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
 
 BRIDGE = 'hardware_bridge'
 SILENCE_S = 10.0  # no guidance/status this long (wall): a node is stuck
@@ -106,7 +106,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
 
     def on_status(data: bytes) -> None:
         status = wire.decode_guidance_status(data)
-        if status.message.startswith('queued'):
+        if status.state == GuidanceStatus.STATE_QUEUED:
             return
         watch.last_status_wall = time.monotonic()
         watch.active_index = status.active_index

@@ -1,0 +1,363 @@
+"""Poking a running graph without the ros2 CLI: ``robosalmon start``, ``waypoints``, ``topic``
+and ``param get|list``.
+
+Each opens its own ROS context on ``--domain-id`` (default: ``ROS_DOMAIN_ID``), with the same
+loopback environment as the mission's nodes, and prints what it finds. Exit codes: 0 done,
+1 the graph did not answer (or refused), 2 bad input.
+"""
+
+import array
+import contextlib
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
+from robosalmon_ros.core.guidance import Waypoint
+from robosalmon_ros.interface import topics
+from robosalmon_ros.interface.config import load_yaml
+from robosalmon_ros.interface.parameters import SCENARIO
+from robosalmon_ros.interface.schema import absolute_namespace
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+WAYPOINTS_TIMEOUT_S = 10.0
+
+
+class ToolError(Exception):
+    """A graph tool cannot go on; ``code`` is its exit code."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@contextmanager
+def graph_node(name: str, domain_id: int | None) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
+    """A node of this command on the graph's domain, with its executor; shut down on exit."""
+    from robosalmon_ros.commands.mission import use_ros_environment
+
+    use_ros_environment(domain_id, Path.cwd() / 'log')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float
+               ) -> bool:
+    """Spin until ``done()`` or the time-out (wall clock); True when done."""
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return True
+
+
+def namespace_of(text: str) -> str:
+    try:
+        return absolute_namespace('--namespace', text)
+    except ScenarioError as exc:
+        raise ToolError(str(exc), EXIT_BAD_INPUT) from None
+
+
+def message_class(type_name: str) -> Any:
+    from robosalmon_ros.runtime.node import message_class as find
+
+    try:
+        return find(type_name)
+    except (ImportError, AttributeError, ValueError):
+        raise ToolError(f'message type {type_name} is not installed here') from None
+
+
+# ---- robosalmon start -------------------------------------------------------------------------
+def start(namespace: str, domain_id: int | None, timeout_s: float) -> int:
+    """Call ``<namespace>/sim/start``; 0 when the plant starts (or had started)."""
+    from std_srvs.srv import Trigger
+
+    ns = namespace_of(namespace)
+    service = topics.qualified(ns, topics.SIM_START.name)
+    with graph_node('robosalmon_start', domain_id) as (node, executor):
+        client: Any = node.create_client(Trigger, service)
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise ToolError(f'no service {service}: is the plant running in {ns} (on domain '
+                            f'{node.context.get_domain_id()})?')
+        future = client.call_async(Trigger.Request())
+        if not spin_until(executor, future.done, timeout_s):
+            raise ToolError(f'{service} did not answer within {timeout_s:g} s')
+        response = future.result()
+        assert response is not None
+        print(f'{service}: {response.message}')
+        return EXIT_OK if response.success else EXIT_FAILED
+
+
+# ---- robosalmon waypoints ---------------------------------------------------------------------
+def parse_points(points: Sequence[str], frame: str) -> list[dict[str, float]]:
+    """``--point`` values: north,east in ned, east,north in enu."""
+    out = []
+    for text in points:
+        parts = text.split(',')
+        try:
+            a, b = (float(p) for p in parts)
+        except ValueError:
+            raise ToolError(f'--point {text!r}: expected two numbers X,Y',
+                            EXIT_BAD_INPUT) from None
+        north, east = (a, b) if frame == 'ned' else (b, a)
+        out.append({'north_m': north, 'east_m': east})
+    return out
+
+
+def waypoints_of_file(path: Path) -> list[Any]:
+    """The waypoints of a mission file (its ``waypoints:`` key) or of a plain YAML list."""
+    try:
+        data = load_yaml(path) if path.is_file() else None
+    except ScenarioError as exc:
+        raise ToolError(str(exc), EXIT_BAD_INPUT) from None
+    if data is None and not path.is_file():
+        raise ToolError(f'{path}: no such file', EXIT_BAD_INPUT)
+    if isinstance(data, dict):
+        data = data.get('waypoints')
+    if not isinstance(data, list):
+        raise ToolError(f'{path}: expected a waypoints: list of {{north_m, east_m}}',
+                        EXIT_BAD_INPUT)
+    return data
+
+
+def checked_waypoints(records: list[Any]) -> tuple[Waypoint, ...]:
+    """The waypoints checked as a scenario's are (coordinates in range, finite)."""
+    try:
+        checked = SCENARIO['waypoints'].check('waypoints', records)
+    except ScenarioError as exc:
+        raise ToolError(str(exc), EXIT_BAD_INPUT) from None
+    if not checked:
+        raise ToolError('no waypoints given', EXIT_BAD_INPUT)
+    return tuple(Waypoint(r['north_m'], r['east_m']) for r in checked)
+
+
+def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: int | None,
+                   timeout_s: float) -> int:
+    """Publish the mission (latched) and follow the guidance status until it is queued,
+    active with the same waypoint count, or rejected."""
+    from nav_msgs.msg import Path as PathMsg
+
+    from robosalmon_msgs.msg import GuidanceStatus
+    from robosalmon_ros.interface.messages import path_from_waypoints
+
+    ns = namespace_of(namespace)
+    outcome: list[tuple[int, str]] = []
+    seen: list[str] = []
+
+    def on_status(msg: GuidanceStatus) -> None:
+        line = (f'guidance: state {msg.state} ({STATE_NAMES.get(msg.state, "?")}), '
+                f'{msg.active_index}/{msg.waypoint_count}'
+                + (f', {msg.message}' if msg.message else ''))
+        if not seen or seen[-1] != line:
+            print(line)
+            seen.append(line)
+        if msg.state == GuidanceStatus.STATE_REJECTED:
+            outcome.append((EXIT_FAILED, f'rejected: {msg.message}'))
+        elif msg.state == GuidanceStatus.STATE_QUEUED or (
+                msg.state == GuidanceStatus.STATE_ACTIVE
+                and msg.waypoint_count == len(waypoints)):
+            outcome.append((EXIT_OK, 'accepted'))
+
+    with graph_node('robosalmon_waypoints', domain_id) as (node, executor):
+        pub = node.create_publisher(PathMsg, topics.qualified(ns, topics.WAYPOINTS.name),
+                                    topics.WAYPOINTS.qos)
+        node.create_subscription(GuidanceStatus, topics.qualified(
+            ns, topics.GUIDANCE_STATUS.name), on_status, topics.GUIDANCE_STATUS.qos)
+        # wait for guidance to match before publishing, so its first status is about this path
+        spin_until(executor, lambda: pub.get_subscription_count() > 0, timeout_s)
+        pub.publish(path_from_waypoints(waypoints, node.get_clock().now().to_msg()))
+        print(f'published {len(waypoints)} waypoints on {topics.qualified(ns, "waypoints")}')
+        if not spin_until(executor, lambda: bool(outcome), timeout_s):
+            raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
+        code, text = outcome[0]
+        print(f'robosalmon waypoints: {text}')
+        # stay a moment so a guidance node that matches late still gets the latched path
+        spin_until(executor, lambda: False, 0.2)
+        return code
+
+
+STATE_NAMES = {0: 'IDLE', 1: 'ACTIVE', 2: 'COMPLETED', 3: 'REJECTED', 4: 'HOLDING', 5: 'QUEUED'}
+
+
+# ---- robosalmon topic -------------------------------------------------------------------------
+def topic_list(domain_id: int | None, wait_s: float) -> int:
+    with graph_node('robosalmon_topic', domain_id) as (node, executor):
+        spin_until(executor, lambda: False, wait_s)  # discovery
+        for name, types in sorted(node.get_topic_names_and_types()):
+            print(f'{name} [{", ".join(types)}]')
+    return EXIT_OK
+
+
+def _resolve_topic(node: Node, executor: SingleThreadedExecutor, name: str, wait_s: float
+                   ) -> tuple[str, Any]:
+    found: dict[str, list[str]] = {}
+
+    def present() -> bool:
+        found.update(dict(node.get_topic_names_and_types()))
+        return name in found
+
+    if not spin_until(executor, present, wait_s):
+        raise ToolError(f'no topic {name} on the graph (robosalmon topic list)')
+    return found[name][0], message_class(found[name][0])
+
+
+def _qos_for(name: str) -> Any:
+    for topic in topics.TOPICS:
+        if name == topic.name or name.endswith('/' + topic.name.lstrip('/')):
+            return topic.qos
+    return topics.STREAM_QOS
+
+
+def to_text(msg: Any, indent: str = '') -> str:
+    """A message as YAML-like text, field by field."""
+    lines = []
+    for field in msg.get_fields_and_field_types():
+        value = getattr(msg, field)
+        if hasattr(value, 'get_fields_and_field_types'):
+            lines.append(f'{indent}{field}:')
+            lines.append(to_text(value, indent + '  '))
+        elif isinstance(value, list | tuple | array.array) and value and hasattr(
+                value[0], 'get_fields_and_field_types'):
+            lines.append(f'{indent}{field}:')
+            for item in value:
+                body = to_text(item, indent + '  ').lstrip()
+                lines.append(f'{indent}- {body}')
+        else:
+            if isinstance(value, array.array | tuple) or type(value).__name__ == 'ndarray':
+                value = list(value)
+            lines.append(f'{indent}{field}: {value!r}')
+    return '\n'.join(lines)
+
+
+class StopRequested(Exception):  # noqa: N818 (a request, not an error)
+    """SIGINT or SIGTERM while a tool runs until told to stop."""
+
+
+def _until_signal() -> None:
+    def handler(_signum: int, _frame: object) -> None:
+        raise StopRequested
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def topic_echo(name: str, domain_id: int | None, count: int, wait_s: float) -> int:
+    received: list[Any] = []
+    with graph_node('robosalmon_echo', domain_id) as (node, executor):
+        _, cls = _resolve_topic(node, executor, name, wait_s)
+
+        def on_msg(msg: Any) -> None:
+            received.append(msg)
+            print(to_text(msg))
+            print('---', flush=True)
+
+        node.create_subscription(cls, name, on_msg, _qos_for(name))
+        _until_signal()
+        with contextlib.suppress(StopRequested):
+            spin_until(executor, lambda: 0 < count <= len(received), math.inf)
+    return EXIT_OK
+
+
+def topic_hz(name: str, domain_id: int | None, window_s: float, wait_s: float) -> int:
+    stamps: list[float] = []
+    with graph_node('robosalmon_hz', domain_id) as (node, executor):
+        _, cls = _resolve_topic(node, executor, name, wait_s)
+        node.create_subscription(cls, name, lambda _m: stamps.append(time.monotonic()),
+                                 _qos_for(name), raw=True)
+        _until_signal()
+        next_report = time.monotonic() + 1.0
+        try:
+            while True:
+                executor.spin_once(timeout_sec=0.05)
+                now = time.monotonic()
+                if now >= next_report:
+                    next_report = now + 1.0
+                    recent = [s for s in stamps if s > now - window_s]
+                    stamps[:] = recent
+                    rate = ((len(recent) - 1) / (recent[-1] - recent[0])
+                            if len(recent) > 1 and recent[-1] > recent[0] else 0.0)
+                    print(f'{name}: {rate:.2f} Hz (wall clock, {len(recent)} messages in the '
+                          f'last {window_s:g} s)', flush=True)
+        except StopRequested:
+            pass
+    return EXIT_OK
+
+
+# ---- robosalmon param get | list --------------------------------------------------------------
+def _parameter_value(value: Any) -> Any:
+    from rclpy.parameter import parameter_value_to_python
+
+    result = parameter_value_to_python(value)
+    return list(result) if isinstance(result, array.array | tuple) else result
+
+
+def param_list(node_name: str, domain_id: int | None, timeout_s: float) -> int:
+    from rcl_interfaces.srv import GetParameters, ListParameters
+
+    target = node_name if node_name.startswith('/') else f'/{node_name}'
+    with graph_node('robosalmon_param', domain_id) as (node, executor):
+        lister: Any = node.create_client(ListParameters, f'{target}/list_parameters')
+        getter: Any = node.create_client(GetParameters, f'{target}/get_parameters')
+        if not lister.wait_for_service(timeout_sec=timeout_s):
+            raise ToolError(f'no node {target} (no {target}/list_parameters)')
+        future = lister.call_async(ListParameters.Request())
+        if not spin_until(executor, future.done, timeout_s) or future.result() is None:
+            raise ToolError(f'{target} did not answer')
+        names = sorted(future.result().result.names)
+        request = GetParameters.Request(names=names)
+        got = getter.call_async(request)
+        if not spin_until(executor, got.done, timeout_s) or got.result() is None:
+            raise ToolError(f'{target} did not answer')
+        for name, value in zip(names, got.result().values, strict=True):
+            print(f'{name}: {_parameter_value(value)!r}')
+    return EXIT_OK
+
+
+def param_get(node_name: str, name: str, domain_id: int | None, timeout_s: float) -> int:
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import GetParameters
+
+    target = node_name if node_name.startswith('/') else f'/{node_name}'
+    with graph_node('robosalmon_param', domain_id) as (node, executor):
+        getter: Any = node.create_client(GetParameters, f'{target}/get_parameters')
+        if not getter.wait_for_service(timeout_sec=timeout_s):
+            raise ToolError(f'no node {target} (no {target}/get_parameters)')
+        got = getter.call_async(GetParameters.Request(names=[name]))
+        if not spin_until(executor, got.done, timeout_s) or got.result() is None:
+            raise ToolError(f'{target} did not answer')
+        values = got.result().values
+        if not values or values[0].type == ParameterType.PARAMETER_NOT_SET:
+            raise ToolError(f'{target} has no parameter {name}')
+        print(f'{name}: {_parameter_value(values[0])!r}')
+    return EXIT_OK
+
+
+def run_tool(call: Callable[[], int], prog: str) -> int:
+    """Run a tool; its ToolError (or a graph error) becomes one line and the exit code."""
+    try:
+        return call()
+    except ToolError as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return exc.code
+    except RoboSalmonError as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT

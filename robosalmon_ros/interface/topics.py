@@ -1,0 +1,94 @@
+"""The graph's topics and services, defined once: name, message type, QoS (architecture.md §3).
+
+Names are relative (they resolve in the node's namespace) unless they start with '/'. The
+nodes, the mission's collector, the recorder, the report, replay-check and the command-line
+tools all take names, types and QoS from here.
+"""
+
+from dataclasses import dataclass
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# waypoints: a late guidance node still gets the mission
+WAYPOINTS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+)
+# odom, tail/*, guidance/*, env/current: reliable and keep-all, so nothing on its way to a file is
+# dropped (a slow reader back-pressures the writer instead)
+STREAM_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_ALL, depth=1000,
+)
+CLOCK_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+)
+DIAGNOSTICS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the graph: its name, its ROS type (``pkg/msg/Type``) and QoS."""
+
+    name: str
+    type_name: str
+    qos: QoSProfile
+    description: str
+
+
+ODOM = Topic('odom', 'nav_msgs/msg/Odometry', STREAM_QOS,
+             "the plant's state, map (ENU) / base_link (FLU); the lock-step tick")
+SERVO_SETPOINT = Topic('tail/servo_setpoint', 'sensor_msgs/msg/JointState', STREAM_QOS,
+                       'servo setpoint (joint tail_servo, rad, rad/s)')
+SERVO_MEASURED = Topic('tail/servo_measured', 'sensor_msgs/msg/JointState', STREAM_QOS,
+                       'the servo shaft as the PIC measures it')
+TAIL_STATE = Topic('tail/state', 'robosalmon_msgs/msg/TailState', STREAM_QOS,
+                   'servo, joints, fin and forces of the simulated tail')
+TAIL_WRENCH = Topic('tail/wrench', 'geometry_msgs/msg/WrenchStamped', STREAM_QOS,
+                    "the tail's force and moment on the body (base_link)")
+TAIL_COMMAND = Topic('tail/command', 'robosalmon_msgs/msg/TailCommand', STREAM_QOS,
+                     'tail-beat frequency, amplitude and centre-line offset')
+CURRENT = Topic('env/current', 'geometry_msgs/msg/TwistStamped', STREAM_QOS,
+                'the ocean current (map)')
+HEADING_REFERENCE = Topic('guidance/heading_reference', 'robosalmon_msgs/msg/HeadingReference',
+                          STREAM_QOS, 'the heading to hold (ENU)')
+GUIDANCE_STATUS = Topic('guidance/status', 'robosalmon_msgs/msg/GuidanceStatus', STREAM_QOS,
+                        "the mission's state, active waypoint, distance and cross-track")
+CONTROLLER_STATE = Topic('controller/state', 'robosalmon_msgs/msg/ControllerState', STREAM_QOS,
+                         'error, sliding surface or integrator, mode')
+WAYPOINTS = Topic('waypoints', 'nav_msgs/msg/Path', WAYPOINTS_QOS,
+                  'the mission (map, ENU); latched')
+IMU = Topic('imu/data', 'sensor_msgs/msg/Imu', STREAM_QOS, 'heading sensor of the PIC')
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS, 'sim time, from the plant')
+DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS,
+                    'one status per node, 1 Hz and on a change of level')
+
+TOPICS = (ODOM, SERVO_SETPOINT, SERVO_MEASURED, TAIL_STATE, TAIL_WRENCH, TAIL_COMMAND, CURRENT,
+          HEADING_REFERENCE, GUIDANCE_STATUS, CONTROLLER_STATE, WAYPOINTS, IMU, CLOCK,
+          DIAGNOSTICS)
+BY_NAME = {t.name: t for t in TOPICS}
+
+
+@dataclass(frozen=True)
+class Service:
+    """A service or action of the graph."""
+
+    name: str
+    type_name: str
+    description: str
+
+
+SIM_START = Service('sim/start', 'std_srvs/srv/Trigger', 'start tick 0 (start: on_request)')
+HARDWARE_ENABLE = Service('hardware/enable', 'std_srvs/srv/SetBool', 'servo power on or off')
+FOLLOW_WAYPOINTS = Service('follow_waypoints', 'robosalmon_msgs/action/FollowWaypoints',
+                           'a mission as an action, with feedback')
+SERVICES = (SIM_START, HARDWARE_ENABLE, FOLLOW_WAYPOINTS)
+
+
+def qualified(namespace: str, name: str) -> str:
+    """``name`` resolved in ``namespace`` (an absolute name stays as it is)."""
+    if name.startswith('/'):
+        return name
+    return f'{namespace.rstrip("/")}/{name}'
