@@ -7,6 +7,7 @@
 #   make demo    setup, then the main job: the default square mission on the ROS 2 node graph
 #                (robosalmon mission) into runs/demo
 #   make test    setup, then pytest (2 xdist workers) with a loopback-only ROS environment
+#                (config/fastdds.xml: shared memory and UDP on 127.0.0.1)
 #   make lint    ruff + mypy --strict
 #   make clean   build/, install/, log/ and caches (keeps .venv); `make distclean` also removes .venv
 #
@@ -147,9 +148,9 @@ demo: setup
 
 TEST_HOME := $(if $(HOME),$(HOME),$(CURDIR)/build/home)
 TEST_ENV := $(CLEAN_ENV) -u RMW_IMPLEMENTATION \
-	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
+	ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET \
 	ROS_LOG_DIR="$(CURDIR)/log/ros" \
-	FASTDDS_DEFAULT_PROFILES_FILE="$(CURDIR)/config/fastdds_fast_discovery.xml" \
+	FASTDDS_DEFAULT_PROFILES_FILE="$(CURDIR)/config/fastdds.xml" \
 	HOME="$(TEST_HOME)" \
 	MPLBACKEND=Agg
 

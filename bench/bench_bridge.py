@@ -115,7 +115,7 @@ def through_the_bridge(seconds: float, tmp: Path, domain: int) -> tuple[list[flo
     from robosalmon_ros.hardware.fake_board import FakeBoard
     from robosalmon_ros.interface import messages as m
     from robosalmon_ros.interface.config import load_calibration
-    from robosalmon_ros.runtime.node import STREAM_QOS
+    from robosalmon_ros.interface.topics import STREAM_QOS
 
     cal = load_calibration()
     board = FakeBoard(link_dir=tmp / 'ports')

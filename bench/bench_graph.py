@@ -33,9 +33,9 @@ BARE_TICKS = 5000
 
 
 def env(domain: int, tmp: Path) -> dict[str, str]:
-    e = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+    e = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
              ROS_LOG_DIR=str(tmp / 'log'),
-             FASTDDS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds_fast_discovery.xml'),
+             FASTDDS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds.xml'),
              MPLBACKEND='Agg')
     e.pop('RMW_IMPLEMENTATION', None)
     return e
@@ -80,7 +80,8 @@ from rclpy.node import Node
 from rclpy.experimental import EventsExecutor
 from nav_msgs.msg import Odometry
 from robosalmon_msgs.msg import TailCommand
-from robosalmon_ros.runtime.node import STREAM_QOS, stamp_ns
+from robosalmon_ros.interface.topics import STREAM_QOS
+from robosalmon_ros.runtime.node import stamp_ns
 rclpy.init()
 n = Node('probe', namespace='/bench')
 odom, cmd = {{}}, {{}}

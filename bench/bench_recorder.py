@@ -47,7 +47,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
 from robosalmon_msgs.msg import TailState
-from robosalmon_ros.runtime.node import STREAM_QOS
+from robosalmon_ros.interface.topics import STREAM_QOS
 
 REPO = Path(__file__).resolve().parent.parent
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
@@ -65,7 +65,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from nav_msgs.msg import Odometry
 from robosalmon_msgs.msg import TailState
-from robosalmon_ros.runtime.node import STREAM_QOS, StopFlag, spin_nodes
+from robosalmon_ros.interface.topics import STREAM_QOS
+from robosalmon_ros.runtime.node import StopFlag, spin_nodes
 flag = StopFlag()
 flag.install()
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

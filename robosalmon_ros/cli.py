@@ -261,10 +261,10 @@ def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
     import signal
     import subprocess
 
-    from robosalmon_ros.commands.mission import executable
+    from robosalmon_ros.runtime.supervisor import executable, hold_to_loopback
 
     env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    hold_to_loopback(env)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     args = ['--ros-args']

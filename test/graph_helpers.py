@@ -21,9 +21,9 @@ NODES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_cont
 
 def ros_env(tmp: Path) -> dict[str, str]:
     env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'  # the profile holds DDS to loopback
     env['ROS_LOG_DIR'] = str(tmp / 'ros_log')
-    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(REPO / 'config' / 'fastdds_fast_discovery.xml')
+    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(REPO / 'config' / 'fastdds.xml')
     env.pop('RMW_IMPLEMENTATION', None)
     return env
 

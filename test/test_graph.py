@@ -34,8 +34,9 @@ from robosalmon_msgs.action import FollowWaypoints
 from robosalmon_msgs.msg import GuidanceStatus, TailCommand
 from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.interface.messages import measurement_from_odometry, path_from_waypoints
+from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 from robosalmon_ros.interface.wire import decode_odometry, stamp_of
-from robosalmon_ros.runtime.node import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.runtime.node import ns_stamp
 from robosalmon_ros.runtime.param_client import set_remote_parameter
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
@@ -298,22 +299,22 @@ raise SystemExit(run_node(Stuck, ['stuck']))
 
 
 def test_a_node_that_does_not_stop_writes_its_stacks_and_is_killed(tmp_path: Path) -> None:
-    """stop_children: SIGINT, then (after the time-out) SIGUSR1, whose faulthandler dump lands
-    in the node's log, then SIGKILL; the exit code is None."""
-    from robosalmon_ros.commands.mission import stop_children
+    """The supervisor's stop: SIGINT, then (after the time-out) SIGUSR1, whose faulthandler
+    dump lands in the node's log, then SIGKILL; the exit code is None."""
+    from robosalmon_ros.runtime.supervisor import Supervisor
 
     script = tmp_path / 'stuck.py'
     script.write_text(STUCK_NODE)
     log_path = tmp_path / 'stuck.log'
-    with log_path.open('wb') as log:
-        proc = subprocess.Popen([sys.executable, str(script)], env=ros_env(tmp_path), stdout=log,
-                                stderr=subprocess.STDOUT)
+    supervisor = Supervisor(tmp_path, ros_env(tmp_path))
+    supervisor.start('stuck', command=[sys.executable, str(script)])
     deadline = time.monotonic() + 60.0
     while 'stuck now' not in log_path.read_text() and time.monotonic() < deadline:
         time.sleep(0.1)
     assert 'stuck now' in log_path.read_text(), log_path.read_text()
-    codes = stop_children({'stuck': proc}, timeout_s=1.0)
+    codes = supervisor.stop(timeout_s=1.0)
     assert codes == {'stuck': None}
+    assert 'stuck did not stop on SIGINT and was killed' in str(supervisor.unclean(codes))
     text = log_path.read_text()
     assert 'never_returns' in text, text  # the stuck callback's frame, from the dump
     assert 'Current thread' in text or 'Thread 0x' in text, text
@@ -374,7 +375,7 @@ def test_a_hung_rclpy_teardown_is_cut_short_after_the_node_closed_its_own(
     assert f'Timeout ({datetime.timedelta(seconds=TEARDOWN_TIMEOUT_S)})!' in stderr, stderr
     assert 'destroy_node' in stderr, stderr  # the stand-in's frame, from the stacks
     # robosalmon mission notes it from the node's log, and does not fail the run for it
-    from robosalmon_ros.commands.mission import teardown_notes
+    from robosalmon_ros.runtime.supervisor import teardown_notes
 
     (tmp_path / 'hung.log').write_text(stderr)
     (tmp_path / 'calm.log').write_text('[INFO] [calm]: Timeout (0:00:05)! in a message\n')
@@ -389,10 +390,11 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
     import rclpy
     from rclpy.node import Node
 
-    from robosalmon_ros.commands.mission import MissionMonitor, compose_nodes, make_executor_for
+    from robosalmon_ros.commands.mission import MissionMonitor, compose_nodes
     from robosalmon_ros.core.errors import RoboSalmonError
     from robosalmon_ros.interface import wire
     from robosalmon_ros.interface.config import config_dir, load_scenario
+    from robosalmon_ros.runtime.node import make_executor
 
     square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
     context = rclpy.Context()
@@ -408,7 +410,7 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
         heard: list[bytes] = []
         listener = Node('listener', context=context)
         listener.create_subscription(Odometry, 'odom', heard.append, STREAM_QOS, raw=True)
-        executor = make_executor_for(context)
+        executor = make_executor(context)
         for node in (listener, *nodes):
             executor.add_node(node)
         spin_until(executor, lambda: plant.odom_pub.get_subscription_count() >= 4, 10.0)
@@ -456,8 +458,8 @@ def test_the_plant_holds_tick_0_until_the_whole_tick_dataflow_is_matched() -> No
         assert plant.unmatched_peers() == [
             'tail/servo_setpoint (no matched publisher)', 'env/current (no matched publisher)',
             'odom (0/2 subscribers matched)',
-            'guidance/heading_reference (0 publishers, 0 subscribers)',
-            'tail/command (0 publishers, 0 subscribers)']
+            'guidance/heading_reference (0/1 publishers, 0/1 subscribers)',
+            'tail/command (0/1 publishers, 0/1 subscribers)']
         # a late-joiner's QoS (transient local) cannot match a volatile writer; a reader of
         # another type on the name never matches: neither holds tick 0 back
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)

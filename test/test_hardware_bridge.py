@@ -26,7 +26,7 @@ from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.config import load_calibration, load_scenario
-from robosalmon_ros.runtime.node import STREAM_QOS
+from robosalmon_ros.interface.topics import STREAM_QOS
 
 NS = '/hw'
 CAL = load_calibration()

@@ -213,3 +213,26 @@ def test_the_plant_sends_odom_of_tick_0_again_while_its_inputs_are_missing() -> 
         node.resent_at -= 10 * TICK0_RESEND_S
         node.check_stall()
         assert len(node.published) == 3  # after tick 0 every link has delivered: no resend
+
+
+def test_real_time_schedules_count_from_the_first_odom_not_the_epoch() -> None:
+    """On the wall clock (lockstep false) odom is stamped with the epoch: a heading step at
+    t = 100 s is 100 s after the first odom, not long past (it was applied at once)."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = LosGuidance(context=context, parameter_overrides=[
+        Parameter('lockstep', value=False), Parameter('heading_steps.t_s', value=[100.0]),
+        Parameter('heading_steps.yaw_deg', value=[90.0])])
+    sent: list[bytes] = []
+    node.ref_pub.publish = sent.append  # type: ignore[method-assign]
+    try:
+        epoch_ns = 1_765_990_000 * 1_000_000_000
+        for k in range(3):
+            node.on_odom(m.odometry_bytes(np.zeros(16), epoch_ns + k * 20_000_000))
+        yaws = [wire.decode_heading_reference(d).values[0] for d in sent]
+        # ENU yaw of NED 0 (north) is pi/2; the 90 deg step (NED east, ENU 0) is not yet due
+        assert yaws == [pytest.approx(math.pi / 2)] * 3
+        assert node.run_time.seconds(epoch_ns + 101 * 1_000_000_000) == pytest.approx(101.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

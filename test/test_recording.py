@@ -32,9 +32,10 @@ from rosbags.typesys import Stores, get_typestore
 from test_graph import MISSION, ROBOSALMON, domain
 
 from robosalmon_ros.interface import wire
-from robosalmon_ros.runtime.parameters import declared_defaults
 from robosalmon_ros.interface.messages import path_from_waypoints
-from robosalmon_ros.runtime.node import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
+from robosalmon_ros.runtime.node import ns_stamp
+from robosalmon_ros.runtime.parameters import declared_defaults
 
 TICK_TOPICS = ('odom', 'tail/state', 'tail/command', 'tail/servo_setpoint',
                'guidance/heading_reference', 'guidance/status', 'env/current')

@@ -18,7 +18,8 @@ from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 
-from robosalmon_ros.runtime.node import STREAM_QOS, ns_stamp, stamp_ns
+from robosalmon_ros.interface.topics import STREAM_QOS
+from robosalmon_ros.runtime.node import ns_stamp, stamp_ns
 
 # the recorder may write files of at most this size: its bag fills up after a few chunks
 FILE_SIZE_LIMIT = 200_000

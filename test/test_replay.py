@@ -13,7 +13,7 @@ from nav_msgs.msg import Path as PathMsg
 from rosgraph_msgs.msg import Clock
 
 from robosalmon_ros.interface import wire
-from robosalmon_ros.runtime.node import CLOCK_QOS, STREAM_QOS, WAYPOINTS_QOS
+from robosalmon_ros.interface.topics import CLOCK_QOS, STREAM_QOS, WAYPOINTS_QOS
 
 TICKS = 150  # 3 s at 50 Hz
 

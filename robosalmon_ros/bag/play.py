@@ -14,6 +14,7 @@ import yaml
 
 from robosalmon_ros.bag.reader import Bag, BagMessage, BagTopic
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.interface.topics import CLOCK
 
 NS_PER_S = 1_000_000_000
 
@@ -80,10 +81,10 @@ def select_topics(bag: Bag, wanted: Iterable[str], skip_clock: bool) -> tuple[
         list[BagTopic], list[str]]:
     """The bag's topics to play (all when ``wanted`` is empty) and the wanted ones it lacks."""
     names = [w for w in wanted if w]
-    topics = bag.topics
-    missing = [n for n in names if n not in topics]
-    chosen = [t for name, t in topics.items()
-              if (not names or name in names) and not (skip_clock and name == '/clock')]
+    recorded = bag.topics
+    missing = [n for n in names if n not in recorded]
+    chosen = [t for name, t in recorded.items()
+              if (not names or name in names) and not (skip_clock and name == CLOCK.name)]
     return chosen, missing
 
 

@@ -28,7 +28,8 @@ from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import columns as c
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.topics import Topic
 
 Array = NDArray[np.float64]
 Decoder = Callable[[bytes], tuple[int, c.Columns]]
@@ -39,31 +40,37 @@ STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a headi
 
 @dataclass(frozen=True)
 class Role:
-    """A stream the report knows: its ROS type, the name it ends with, its decoder."""
+    """A stream the report knows: its registry topic (the type, the name it ends with), its
+    decoder."""
 
     key: str
-    type: str
-    suffix: str
+    topic: Topic
     decode: Decoder
     unique_type: bool = True  # any topic of this type will do when no name matches
+
+    @property
+    def type(self) -> str:
+        return self.topic.type_name
+
+    @property
+    def suffix(self) -> str:
+        return self.topic.name
 
 
 # in priority order: a column comes from the first role that gives it
 ROLES = (
-    Role('odom', 'nav_msgs/msg/Odometry', 'odom', c.odom_columns),
-    Role('state', 'robosalmon_msgs/msg/TailState', 'tail/state', c.tail_state_columns),
-    Role('command', 'robosalmon_msgs/msg/TailCommand', 'tail/command', c.tail_command_columns),
-    Role('reference', 'robosalmon_msgs/msg/HeadingReference', 'guidance/heading_reference',
-         c.heading_reference_columns),
-    Role('status', 'robosalmon_msgs/msg/GuidanceStatus', 'guidance/status',
-         c.guidance_status_columns),
-    Role('current', 'geometry_msgs/msg/TwistStamped', 'env/current', c.current_columns, False),
-    Role('setpoint', 'sensor_msgs/msg/JointState', 'tail/servo_setpoint',
+    Role('odom', topics.ODOM, c.odom_columns),
+    Role('state', topics.TAIL_STATE, c.tail_state_columns),
+    Role('command', topics.TAIL_COMMAND, c.tail_command_columns),
+    Role('reference', topics.HEADING_REFERENCE, c.heading_reference_columns),
+    Role('status', topics.GUIDANCE_STATUS, c.guidance_status_columns),
+    Role('current', topics.CURRENT, c.current_columns, False),
+    Role('setpoint', topics.SERVO_SETPOINT,
          lambda d: c.servo_joint_columns(d, 'servo_cmd_rad', 'servo_setpoint_rate_rad_s'),
          False),
-    Role('measured', 'sensor_msgs/msg/JointState', 'tail/servo_measured',
+    Role('measured', topics.SERVO_MEASURED,
          lambda d: c.servo_joint_columns(d, 'servo_rad', 'servo_rate_rad_s'), False),
-    Role('imu', 'sensor_msgs/msg/Imu', 'imu/data', c.imu_columns),
+    Role('imu', topics.IMU, c.imu_columns),
 )
 BASE_ORDER = ('odom', 'state', 'measured', 'imu', 'setpoint', 'command', 'status')
 EXTRA = ('frequency_hz', 'amplitude_rad', 'state', 'waypoint_count')
@@ -110,10 +117,10 @@ class BagRun:
         return all(k in self.series for k in keys)
 
 
-def pick_topic(topics: dict[str, BagTopic], role: Role) -> BagTopic | None:
+def pick_topic(recorded: dict[str, BagTopic], role: Role) -> BagTopic | None:
     """The topic of a role: the busiest one of its type whose name ends with its suffix, else
     (for a type only this role uses) the busiest of its type."""
-    of_type = [t for t in topics.values() if t.type == role.type]
+    of_type = [t for t in recorded.values() if t.type == role.type]
     named = [t for t in of_type if t.name == '/' + role.suffix
              or t.name.endswith('/' + role.suffix)]
     pool = named or (of_type if role.unique_type else [])
@@ -154,10 +161,10 @@ def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
 
     from robosalmon_ros.interface.messages import waypoints_from_path
 
-    topics = [t for t in bag.topics.values()
-              if t.type == 'nav_msgs/msg/Path' and t.name.endswith('waypoints')]
+    paths = [t for t in bag.topics.values()
+             if t.type == topics.WAYPOINTS.type_name and t.name.endswith(topics.WAYPOINTS.name)]
     found: list[tuple[float, float]] = []
-    for topic in topics:
+    for topic in paths:
         for msg in bag.messages([topic.name]):
             try:
                 waypoints = waypoints_from_path(deserialize_message(msg.data, PathMsg))
@@ -176,9 +183,9 @@ def load_run(path: Path) -> BagRun:
     """Open and decode a bag; raises BagError when it cannot be read at all."""
     bag = open_bag(path)
     run = BagRun(bag, problems=list(bag.problems))
-    topics = bag.topics
+    recorded = bag.topics
     for role in ROLES:
-        topic = pick_topic(topics, role)
+        topic = pick_topic(recorded, role)
         if topic is None:
             continue
         series = decode_series(bag, topic, role, run.problems)
@@ -329,7 +336,7 @@ def summarize_run(run: BagRun) -> tuple[dict[str, Any], RunResult]:
                     'cross_track_mean_m', 'cross_track_max_m'):
             summary[key] = None
     if not run.has('odom') and run.has('imu'):
-        summary['heading_source'] = 'imu/data'
+        summary['heading_source'] = topics.IMU.name
     summary['tick_hz'] = run.tick_hz
     summary['start_time_ns'] = run.start_ns
     summary['topics'] = {k: s.topic for k, s in run.series.items()}
@@ -422,7 +429,7 @@ def write_html(path: Path, run: BagRun, summary: dict[str, Any], plots: dict[str
 
     rows = ''.join(f'<tr><th>{html.escape(k)}</th><td>{cell(v)}</td></tr>'
                    for k, v in summary.items() if not isinstance(v, dict | list))
-    topics = ''.join(
+    topic_rows = ''.join(
         f'<tr><td>{html.escape(t.name)}</td><td>{html.escape(t.type)}</td>'
         f'<td>{t.count}</td></tr>' for t in sorted(run.bag.topics.values(), key=lambda t: t.name))
     images = ''.join(
@@ -441,7 +448,7 @@ img{{max-width:100%}}</style></head><body>
 grid {run.tick_hz:.4g} Hz, {len(run.table)} rows.</p>
 <h2>Figures</h2><table>{rows}</table>
 <h2>Plots</h2>{images or '<p>No plot: the bag has no stream to plot.</p>'}
-<h2>Topics</h2><table><tr><th>topic</th><th>type</th><th>messages</th></tr>{topics}</table>
+<h2>Topics</h2><table><tr><th>topic</th><th>type</th><th>messages</th></tr>{topic_rows}</table>
 <h2>Problems found</h2><ul>{problems}</ul>
 </body></html>
 """)

@@ -43,7 +43,7 @@ class ToolError(Exception):
 @contextmanager
 def graph_node(name: str, domain_id: int | None) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
     """A node of this command on the graph's domain, with its executor; shut down on exit."""
-    from robosalmon_ros.commands.mission import use_ros_environment
+    from robosalmon_ros.runtime.supervisor import use_ros_environment
 
     use_ros_environment(domain_id, Path.cwd() / 'log')
     context = rclpy.Context()
@@ -185,7 +185,8 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
         # wait for guidance to match before publishing, so its first status is about this path
         spin_until(executor, lambda: pub.get_subscription_count() > 0, timeout_s)
         pub.publish(path_from_waypoints(waypoints, node.get_clock().now().to_msg()))
-        print(f'published {len(waypoints)} waypoints on {topics.qualified(ns, "waypoints")}')
+        print(f'published {len(waypoints)} waypoints on '
+              f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
         if not spin_until(executor, lambda: bool(outcome), timeout_s):
             raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
         code, text = outcome[0]

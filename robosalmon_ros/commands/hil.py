@@ -10,7 +10,6 @@ waypoint, at ``duration_s`` (wall seconds), or fails when a node exits, guidance
 for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S.
 """
 
-import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,27 +18,19 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 
 from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.bag.report import load_run, run_result
 from robosalmon_ros.bag.writer import BagError
-from robosalmon_ros.commands.mission import (
-    RECORDER,
-    MissionOutcome,
-    executable,
-    make_executor_for,
-    stop_children,
-    teardown_notes,
-    use_ros_environment,
-)
+from robosalmon_ros.commands.outcome import MissionOutcome
 from robosalmon_ros.core.runner import MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
-from robosalmon_ros.runtime.node import STREAM_QOS, WAYPOINTS_QOS, ns_stamp
+from robosalmon_ros.runtime.node import advertise, make_executor, ns_stamp, subscribe, unmatched
+from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
 
 BRIDGE = 'hardware_bridge'
 SILENCE_S = 10.0  # no guidance/status this long (wall): a node is stuck
@@ -99,7 +90,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
         extra[BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
     context = rclpy.Context()
     rclpy.init(args=['robosalmon_hil'], context=context)
-    executor = make_executor_for(context)
+    executor = make_executor(context)
     node = Node('robosalmon_hil_mission', namespace=scenario.namespace, context=context)
     watch = HilWatch()
     executor.add_node(node)
@@ -126,21 +117,18 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
             elif watch.board_error is None:
                 watch.board_error = (time.monotonic(), f'{status.name}: {status.message}')
 
-    node.create_subscription(GuidanceStatus, 'guidance/status', on_status, STREAM_QOS,
+    subscribe(node, topics.GUIDANCE_STATUS, on_status,
                              raw=True)
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
-    path_pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
-    children: dict[str, subprocess.Popen[bytes]] = {}
+    subscribe(node, topics.DIAGNOSTICS, on_diagnostics)
+    path_pub = advertise(node, topics.WAYPOINTS)
+    children = Supervisor(out_dir, env, ros_args)
     marks = {'begin': time.monotonic()}
     try:
         for name in (BRIDGE, *NODES, RECORDER):
-            with (out_dir / f'{name}.log').open('wb') as log:
-                children[name] = subprocess.Popen(
-                    [*executable(name), *ros_args, *extra.get(name, [])], env=env, stdout=log,
-                    stderr=subprocess.STDOUT)
+            children.start(name, extra.get(name, []))
         deadline = time.monotonic() + startup_timeout_s
-        while (node.count_publishers('odom') < 1 or node.count_subscribers('waypoints') < 2
-               or not watch.board_present):
+        links = ((topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
+        while unmatched(node, links) or not watch.board_present:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 watch.failure = (f'the board is absent ({ports.pic_port} sends no telemetry)'
@@ -164,17 +152,16 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                 watch.failure = f'{watch.board_error[1]} (for {BOARD_LOST_S:.0f} s)'
             if now - watch.last_status_wall > SILENCE_S:
                 watch.failure = f'no guidance/status for {SILENCE_S:.0f} s (see {out_dir})'
-            dead = [n for n, p in children.items() if p.poll() is not None]
+            dead = children.problem()
             if dead:
-                watch.failure = (f'{", ".join(dead)} exited (code '
-                                 f'{children[dead[0]].returncode}; see {out_dir})')
+                watch.failure = dead
             if progress is not None and now - last_progress > 0.5:
                 last_progress = now
                 progress(now - marks['start'], scenario.duration_s, watch.active_index,
                          len(scenario.waypoints))
     finally:
         marks['end'] = time.monotonic()
-        codes = stop_children(children)
+        codes = children.stop()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -186,11 +173,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
               'shutdown_s': marks['stopped'] - marks['end'],
               'collect_s': marks['collected'] - marks['stopped']}
     failure = watch.failure
-    bad = {k: v for k, v in codes.items() if v != 0}
-    if failure is None and bad:
-        failure = 'nodes did not exit cleanly: ' + ', '.join(f'{k}={v}' for k, v in bad.items())
+    if failure is None:
+        failure = children.unclean(codes)
     return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing,
-                          notes=teardown_notes(out_dir, children))
+                          notes=children.notes())
 
 
 def hil_result(scenario: Scenario, bag: Path) -> RunResult:

@@ -10,13 +10,8 @@ out, and writes the same outputs as ``robosalmon sim``.
 
 import gc
 import math
-import os
-import re
-import signal
-import subprocess
-import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -26,12 +21,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
-from nav_msgs.msg import Path as PathMsg
 from rclpy.client import Client
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
+from robosalmon_ros.commands.outcome import MissionOutcome
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.core.gait import limit_command
@@ -39,71 +34,42 @@ from robosalmon_ros.core.runner import COLUMNS, MISSION_TAIL_S, RunResult, tail_
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import columns as c
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.runtime.node import (
-    STREAM_QOS,
-    WAYPOINTS_QOS,
     SpinSlices,
+    advertise,
+    make_executor,
     ns_stamp,
+    spin_slices_until,
     steady_clock,
+    subscribe,
     tick_ns,
+    tick_of,
+    unmatched,
+)
+from robosalmon_ros.runtime.supervisor import (
+    RECORDER,
+    RECORDER_DRAIN_S,
+    Supervisor,
+    use_ros_environment,
 )
 
 REPO = Path(__file__).resolve().parents[2]
 # (piece, topic, type): one message of each piece per tick makes a row; the servo setpoint comes
 # from tail/state (the plant reports the setpoint it applied), which saves the graph a delivery
 STREAMS = (
-    ('odom', 'odom', Odometry), ('state', 'tail/state', TailState),
-    ('command', 'tail/command', TailCommand),
-    ('reference', 'guidance/heading_reference', HeadingReference),
-    ('status', 'guidance/status', GuidanceStatus), ('current', 'env/current', TwistStamped),
+    ('odom', topics.ODOM.name, Odometry), ('state', topics.TAIL_STATE.name, TailState),
+    ('command', topics.TAIL_COMMAND.name, TailCommand),
+    ('reference', topics.HEADING_REFERENCE.name, HeadingReference),
+    ('status', topics.GUIDANCE_STATUS.name, GuidanceStatus),
+    ('current', topics.CURRENT.name, TwistStamped),
 )
 PIECES = tuple(key for key, _, _ in STREAMS)
 ProgressCallback = Callable[[float, float, int, int], None]
-RECORDER = 'mcap_recorder'
-# wall time the recorder gets, after the graph stopped, for the messages still queued for it
-RECORDER_DRAIN_S = 0.3
-# wall seconds a node that did not stop gets to write its stacks before SIGKILL
-STACK_DUMP_WAIT_S = 0.5
 # wall seconds between the checks of the spin loops' conditions
 SLICE_S = 0.05
-
-
-def executable(name: str) -> list[str]:
-    """The command that runs a node: the installed executable as ``ros2 run`` would find it."""
-    for prefix in (REPO / 'install' / 'robosalmon_ros', Path(sys.prefix)):
-        path = prefix / 'lib' / 'robosalmon_ros' / name
-        if path.is_file() and os.access(path, os.X_OK):
-            return [str(path)]
-    return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
-
-
-def ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
-    """Loopback-only DDS on one domain, logs in the run folder, the fast-discovery profile."""
-    env = dict(os.environ)
-    if domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('ROS_LOG_DIR', str(log_dir))
-    profile = REPO / 'config' / 'fastdds_fast_discovery.xml'
-    if profile.is_file():
-        env.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(profile))
-    env.pop('RMW_IMPLEMENTATION', None)
-    return env
-
-
-# what a ROS context created in this process reads from the environment
-IN_PROCESS_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
-                   'FASTDDS_DEFAULT_PROFILES_FILE')
-
-
-def use_ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
-    """:func:`ros_environment`, also applied to this process (for the command's own node);
-    returns it for the child processes."""
-    env = ros_environment(domain_id, log_dir)
-    os.environ.update({k: env[k] for k in IN_PROCESS_KEYS if k in env})
-    return env
 
 
 @dataclass
@@ -138,11 +104,11 @@ class MissionMonitor(Node):
         self.last_row_wall = time.monotonic()
         self.silence_timeout_s = silence_timeout_s
         self.started = False
-        self.path_pub = self.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
+        self.path_pub = advertise(self, topics.WAYPOINTS)
         self.start_client: Client[Trigger.Request, Trigger.Response] = self.create_client(
-            Trigger, 'sim/start')
+            Trigger, topics.SIM_START.name)
         self.tapped = False
-        self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 100)
+        subscribe(self, topics.DIAGNOSTICS, self.on_diagnostics)
         self.watch = self.create_timer(0.2, self.check_silence, clock=steady_clock())
         self.slices = SpinSlices(self, SLICE_S)
         self.child_check: Callable[[], str | None] | None = None
@@ -156,7 +122,7 @@ class MissionMonitor(Node):
             return self.on_status
 
         def store_raw(data: bytes) -> None:
-            self.store(key, round(wire.stamp_of(data) / self.tick_len_ns), data)
+            self.store(key, tick_of(wire.stamp_of(data), self.tick_len_ns), data)
         return store_raw
 
     def subscribe_streams(self) -> None:
@@ -189,24 +155,19 @@ class MissionMonitor(Node):
     # (topic, publishers, subscribers) the graph must show before tick 0: every lock-step link
     # and every stream this node records
     LINKS = (
-        ('odom', 1, 4), ('tail/state', 1, 1), ('tail/command', 1, 2),
-        ('tail/servo_setpoint', 1, 1), ('guidance/heading_reference', 1, 2),
-        ('guidance/status', 1, 1), ('env/current', 1, 2),
+        (topics.ODOM.name, 1, 4), (topics.TAIL_STATE.name, 1, 1),
+        (topics.TAIL_COMMAND.name, 1, 2),
+        (topics.SERVO_SETPOINT.name, 1, 1), (topics.HEADING_REFERENCE.name, 1, 2),
+        (topics.GUIDANCE_STATUS.name, 1, 1), (topics.CURRENT.name, 1, 2),
     )
 
     def unmatched_links(self) -> list[str]:
         """The links of LINKS the graph does not show yet, with what it shows."""
         extra = 1 if self.sc.record else 0  # the recorder reads every stream too
-        recorded = {topic for _, topic, _ in STREAMS}
-        missing = []
-        for topic, pubs, subs in self.LINKS:
-            if self.tapped and topic in recorded:
-                subs -= 1  # this node taps the publisher instead
-            have_pubs, have_subs = self.count_publishers(topic), self.count_subscribers(topic)
-            if have_pubs < pubs or have_subs < subs + extra:
-                missing.append(f'{topic} ({have_pubs}/{pubs} publishers, '
-                               f'{have_subs}/{subs + extra} subscribers)')
-        return missing
+        # a tapped stream: this node taps the publisher instead of reading it
+        tapped = {topic for _, topic, _ in STREAMS} if self.tapped else set()
+        return unmatched(self, ((topic, pubs, subs + extra - (topic in tapped))
+                                for topic, pubs, subs in self.LINKS))
 
     def not_ready(self) -> str:
         """What the start is still waiting for, for the start-up failure."""
@@ -238,7 +199,7 @@ class MissionMonitor(Node):
             self.out.failure = f'guidance rejected the mission: {status.message}'
             self.out.done = True
             return
-        self.store('status', round(status.stamp_ns / self.tick_len_ns), status)
+        self.store('status', tick_of(status.stamp_ns, self.tick_len_ns), status)
 
     def store(self, key: str, k: int, item: object) -> None:
         if k < self.next_tick:
@@ -324,35 +285,12 @@ class MissionMonitor(Node):
             self.out.done = True
 
 
-@dataclass(frozen=True)
-class MissionOutcome:
-    """The collected run, how it ended, and wall seconds per phase: ``startup_s`` (nodes up and
-    matched), ``run_s`` (tick 0 to the last tick collected), ``shutdown_s``, ``collect_s``
-    (decoding the recorded messages into rows)."""
-
-    result: RunResult
-    failure: str | None
-    exit_codes: dict[str, int | None]
-    timing_s: dict[str, float] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-
 def _tapped(publish: Callable[[bytes], None], sink: Callable[[bytes], None]
             ) -> Callable[[bytes], None]:
     def publish_and_collect(data: bytes) -> None:
         publish(data)
         sink(data)
     return publish_and_collect
-
-
-def _spin_until(executor: rclpy.executors.Executor, slices: SpinSlices,
-                predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        slices.spin(executor)
-    return True
 
 
 def run_mission(
@@ -367,11 +305,11 @@ def run_mission(
     env = use_ros_environment(domain_id, out_dir / 'log')
     ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
                 f'__ns:={scenario.namespace}']
-    children: dict[str, subprocess.Popen[bytes]] = {}
+    children = Supervisor(out_dir, env, ros_args)
     nodes: list[Node] = []
     context = rclpy.Context()
     rclpy.init(args=['robosalmon_mission', *ros_args], context=context)
-    executor = make_executor_for(context)
+    executor = make_executor(context)
     monitor = None
     marks = {'begin': time.monotonic()}
     try:
@@ -386,23 +324,11 @@ def run_mission(
         else:
             monitor.subscribe_streams()
             for name in (*NODES, RECORDER) if scenario.record else NODES:
-                extra = recorder_args if name == RECORDER else []
-                with (out_dir / f'{name}.log').open('wb') as log_file:
-                    children[name] = subprocess.Popen(
-                        [*executable(name), *ros_args, *extra], env=env, stdout=log_file,
-                        stderr=subprocess.STDOUT)
-
-            def child_problem() -> str | None:
-                for name, proc in children.items():
-                    code = proc.poll()
-                    if code is not None:
-                        return f'{name} exited with code {code} (see {out_dir / (name + ".log")})'
-                return None
-
-            monitor.child_check = child_problem
+                children.start(name, recorder_args if name == RECORDER else ())
+            monitor.child_check = children.problem
         monitor.publish_waypoints()
         gc.freeze()  # as in spin_nodes
-        ready = _spin_until(
+        ready = spin_slices_until(
             executor, monitor.slices, lambda: monitor.out.done or (
                 monitor.start_client.service_is_ready() and monitor.queued
                 and monitor.graph_ready()), startup_timeout_s)
@@ -414,15 +340,15 @@ def run_mission(
             future = monitor.start_client.call_async(Trigger.Request())
             monitor.started = True
             monitor.last_row_wall = time.monotonic()
-            _spin_until(executor, monitor.slices, lambda: future.done() or monitor.out.done,
+            spin_slices_until(executor, monitor.slices, lambda: future.done() or monitor.out.done,
                         30.0)
-            _spin_until(executor, monitor.slices, lambda: monitor.out.done, 1e9)
+            spin_slices_until(executor, monitor.slices, lambda: monitor.out.done, 1e9)
             if single_process and scenario.record:
                 # the recorder shares the executor: let it take what is queued for it
-                _spin_until(executor, monitor.slices, lambda: False, RECORDER_DRAIN_S)
+                spin_slices_until(executor, monitor.slices, lambda: False, RECORDER_DRAIN_S)
     finally:
         marks['end'] = time.monotonic()
-        codes = stop_children(children)
+        codes = children.stop()
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
@@ -451,24 +377,14 @@ def run_mission(
         waypoints_reached=reached,
         final_state=None,
     )
-    bad_exit = {k: v for k, v in codes.items() if v != 0}
     failure = collected.failure
     recording = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
     if failure is None and recording:
         failure = f'recording failed: {recording[0]}'
-    if failure is None and bad_exit:
-        failure = 'nodes did not exit cleanly: ' + ', '.join(
-            f'{k}={v}' if v is not None else
-            f'{k} did not stop on SIGINT and was killed (its stacks: {out_dir / (k + ".log")})'
-            for k, v in bad_exit.items())
+    if failure is None:
+        failure = children.unclean(codes)
     return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s,
-                          notes=teardown_notes(out_dir, children))
-
-
-def make_executor_for(context: rclpy.Context) -> rclpy.executors.Executor:
-    from rclpy.experimental import EventsExecutor
-
-    return EventsExecutor(context=context)
+                          notes=children.notes())
 
 
 def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]:
@@ -489,50 +405,3 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
         nodes.append(McapRecorder(context=context, parameter_overrides=[
             Parameter('output', value=str(bag)), Parameter('use_sim_time', value=True)]))
     return nodes
-
-
-# the header faulthandler writes when a node's teardown watchdog fires (nodes/teardown.py)
-TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
-
-
-def teardown_notes(out_dir: Path, names: Iterable[str]) -> list[str]:
-    """A note for each node whose rclpy teardown hung and was cut short (its log has the
-    stacks): the node had stopped, so the run is not failed for it."""
-    notes = []
-    for name in names:
-        log = out_dir / f'{name}.log'
-        if log.is_file() and TEARDOWN_HANG.search(log.read_text(errors='replace')):
-            notes.append(f"{name}: rclpy's teardown hung after the node had stopped and was cut "
-                         f'short (its stacks: {log})')
-    return notes
-
-
-def stop_children(children: dict[str, subprocess.Popen[bytes]], timeout_s: float = 15.0
-                  ) -> dict[str, int | None]:
-    """SIGINT every node, wait for it, kill what does not stop (after SIGUSR1, which has the
-    node write its threads' stacks to its log); returns the exit codes (None: killed).
-
-    The recorder goes last, once the graph is quiet, so it writes what is still on its way.
-    """
-    codes: dict[str, int | None] = {}
-    graph = {k: v for k, v in children.items() if k != RECORDER}
-    recorder = {k: v for k, v in children.items() if k == RECORDER}
-    for group in (graph, recorder):
-        if group is recorder and recorder:
-            time.sleep(RECORDER_DRAIN_S)
-        for proc in group.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + timeout_s
-        for name, proc in group.items():
-            try:
-                codes[name] = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                # the node's faulthandler writes every thread's stack to its log first
-                proc.send_signal(signal.SIGUSR1)
-                time.sleep(STACK_DUMP_WAIT_S)
-                proc.kill()
-                proc.wait()
-                codes[name] = None
-    return codes
-

@@ -10,7 +10,6 @@ means the code, the parameters or the recording changed.
 """
 
 import math
-import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,7 +19,8 @@ from typing import TYPE_CHECKING, Any
 from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.bag.reader import Bag, open_bag
 from robosalmon_ros.bag.writer import BagError
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.topics import qualified
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -48,9 +48,9 @@ def _status(data: bytes) -> tuple[int, tuple[float, ...]] | None:
 
 # topic under the namespace: its decoder to (stamp, the fields compared)
 COMPARED: dict[str, Callable[[bytes], tuple[int, tuple[float, ...]] | None]] = {
-    'guidance/heading_reference': _reference, 'guidance/status': _status,
-    'tail/command': _command}
-INPUTS = ('odom', 'waypoints')
+    topics.HEADING_REFERENCE.name: _reference, topics.GUIDANCE_STATUS.name: _status,
+    topics.TAIL_COMMAND.name: _command}
+INPUTS = (topics.ODOM.name, topics.WAYPOINTS.name)
 
 
 class ReplayCheckError(BagError):
@@ -85,17 +85,18 @@ class CheckResult:
 
 def recorded_namespace(bag: Bag) -> str:
     """The namespace of the bag's odom topic ('/robosalmon' for '/robosalmon/odom')."""
+    tail = '/' + topics.ODOM.name
     odom = [t for t in bag.topics.values()
-            if t.type == 'nav_msgs/msg/Odometry' and t.name.endswith('/odom')]
+            if t.type == topics.ODOM.type_name and t.name.endswith(tail)]
     if not odom:
         raise ReplayCheckError(f'{bag.path} has no odom topic to replay')
-    return max(odom, key=lambda t: t.count).name[:-len('/odom')] or '/'
+    return max(odom, key=lambda t: t.count).name[:-len(tail)] or '/'
 
 
 def recorded_outputs(bag: Bag, ns: str) -> dict[str, dict[int, tuple[float, ...]]]:
     out: dict[str, dict[int, tuple[float, ...]]] = {}
     for topic, decode in COMPARED.items():
-        name = f'{ns.rstrip("/")}/{topic}'
+        name = qualified(ns, topic)
         if name not in bag.topics:
             continue
         samples: dict[int, tuple[float, ...]] = {}
@@ -137,9 +138,12 @@ def compare(recorded: dict[str, dict[int, tuple[float, ...]]],
 def graph_ready(node: 'Node') -> bool:
     """Guidance and controller read the replayed odom (and guidance the waypoints), and this
     node reads what both publish."""
-    return (node.count_subscribers(f'{CHECK_NS}/odom') >= 2
-            and node.count_subscribers(f'{CHECK_NS}/waypoints') >= 1
-            and all(node.count_publishers(f'{CHECK_NS}/{t}') >= 1 for t in COMPARED))
+    from robosalmon_ros.runtime.node import unmatched
+
+    return not unmatched(node, [
+        (qualified(CHECK_NS, topics.ODOM.name), 0, 2),
+        (qualified(CHECK_NS, topics.WAYPOINTS.name), 0, 1),
+        *((qualified(CHECK_NS, t), 1, 0) for t in COMPARED)])
 
 
 def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: float,
@@ -149,19 +153,13 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     import rclpy
     from rclpy.node import Node
 
-    from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand
-    from robosalmon_ros.commands.mission import (
-        executable,
-        make_executor_for,
-        stop_children,
-        use_ros_environment,
-    )
-    from robosalmon_ros.runtime.node import STREAM_QOS
+    from robosalmon_ros.runtime.node import make_executor
+    from robosalmon_ros.runtime.supervisor import Supervisor, use_ros_environment
 
     bag = open_bag(bag_path)
     ns = recorded_namespace(bag)
     recorded = recorded_outputs(bag, ns)
-    odom_name = f'{ns.rstrip("/")}/odom'
+    odom_name = qualified(ns, topics.ODOM.name)
     stamps = [wire.stamp_of(m.data) for m in bag.messages([odom_name])]
     if not stamps:
         raise ReplayCheckError(f'{bag.path}: {odom_name} holds no message')
@@ -171,11 +169,9 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     env = use_ros_environment(domain_id, out_dir / 'log')
     context = rclpy.Context()
     rclpy.init(args=['replay_check'], context=context)
-    executor = make_executor_for(context)
+    executor = make_executor(context)
     node = Node('replay_check', context=context)
     replayed: dict[str, dict[int, tuple[float, ...]]] = {t: {} for t in COMPARED}
-    types = {'guidance/heading_reference': HeadingReference,
-             'guidance/status': GuidanceStatus, 'tail/command': TailCommand}
 
     def collector(topic: str) -> Callable[[bytes], None]:
         decode = COMPARED[topic]
@@ -186,18 +182,15 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
                 replayed[topic][got[0]] = got[1]
         return store
 
-    for topic, msg_type in types.items():
-        node.create_subscription(msg_type, f'{CHECK_NS}/{topic}', collector(topic), STREAM_QOS,
-                                 raw=True)
+    for topic in (topics.BY_NAME[name] for name in COMPARED):
+        node.create_subscription(topic.msg_type, qualified(CHECK_NS, topic.name),
+                                 collector(topic.name), topic.qos, raw=True)
     executor.add_node(node)
-    children: dict[str, subprocess.Popen[bytes]] = {}
+    children = Supervisor(out_dir, env, ['--ros-args', '--params-file', str(params_file),
+                                         '-r', f'__ns:={CHECK_NS}', '-p', 'use_sim_time:=true'])
     try:
         for name in ('los_guidance', 'heading_controller'):
-            with (out_dir / f'{name}.log').open('wb') as log:
-                children[name] = subprocess.Popen(
-                    [*executable(name), '--ros-args', '--params-file', str(params_file),
-                     '-r', f'__ns:={CHECK_NS}', '-p', 'use_sim_time:=true'],
-                    env=env, stdout=log, stderr=subprocess.STDOUT)
+            children.start(name)
         # the nodes first: every reader of the replayed stream must be there from its first tick
         ready = time.monotonic() + 60.0
         while not graph_ready(node) and time.monotonic() < ready:
@@ -206,20 +199,15 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
             result.failure = ('los_guidance and heading_controller did not come up within '
                               f'60 s (see {out_dir})')
             return result
-        topics = "['" + "', '".join(f'{ns.rstrip("/")}/{t}' for t in INPUTS) + "']"
-        with (out_dir / 'mcap_replayer.log').open('wb') as log:
-            player = subprocess.Popen(
-                [*executable('mcap_replayer'), '--ros-args', '-p', f'bag:={bag_path}',
-                 '-p', f'topics:={topics}', '-p', f'remap:=["{ns}:={CHECK_NS}"]',
-                 '-p', 'clock:=true', '-p', f'rate:={rate}',
-                 '-p', 'wait_for_subscribers_s:=30.0'],
-                env=env, stdout=log, stderr=subprocess.STDOUT)
-        children['mcap_replayer'] = player
+        played = "['" + "', '".join(qualified(ns, t) for t in INPUTS) + "']"
+        player = children.start('mcap_replayer', args=[
+            '--ros-args', '-p', f'bag:={bag_path}', '-p', f'topics:={played}',
+            '-p', f'remap:=["{ns}:={CHECK_NS}"]', '-p', 'clock:=true', '-p', f'rate:={rate}',
+            '-p', 'wait_for_subscribers_s:=30.0'])
         deadline = time.monotonic() + timeout_s
         while player.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            dead = [n for n, p in children.items() if n != 'mcap_replayer' and p.poll()
-                    is not None]
+            dead = [n for n in children.exited() if n != 'mcap_replayer']
             if dead:
                 result.failure = f'{", ".join(dead)} exited during the replay (see {out_dir})'
                 break
@@ -233,7 +221,7 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
         while time.monotonic() < drain:
             executor.spin_once(timeout_sec=0.05)
     finally:
-        stop_children(children)
+        children.stop()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)

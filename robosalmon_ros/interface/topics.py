@@ -5,7 +5,10 @@ nodes, the mission's collector, the recorder, the report, replay-check and the c
 tools all take names, types and QoS from here.
 """
 
+import functools
+import importlib
 from dataclasses import dataclass
+from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -23,8 +26,9 @@ STREAM_QOS = QoSProfile(
 CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
 )
+# every node reports at 1 Hz and at once on a change: a reader keeps a burst of them
 DIAGNOSTICS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100,
 )
 
 
@@ -36,6 +40,22 @@ class Topic:
     type_name: str
     qos: QoSProfile
     description: str
+
+    @property
+    def msg_type(self) -> Any:
+        """The message class (imported on first use)."""
+        return interface_class(self.type_name)
+
+
+@functools.cache
+def interface_class(type_name: str) -> Any:
+    """The Python class of an installed ROS interface ``pkg/msg/Type`` (or ``srv``, ``action``).
+
+    Raises:
+        ImportError, AttributeError, ValueError: not installed, or not such a name.
+    """
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 ODOM = Topic('odom', 'nav_msgs/msg/Odometry', STREAM_QOS,
@@ -78,6 +98,11 @@ class Service:
     name: str
     type_name: str
     description: str
+
+    @property
+    def srv_type(self) -> Any:
+        """The service or action class (imported on first use)."""
+        return interface_class(self.type_name)
 
 
 SIM_START = Service('sim/start', 'std_srvs/srv/Trigger', 'start tick 0 (start: on_request)')

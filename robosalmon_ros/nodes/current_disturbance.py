@@ -7,8 +7,6 @@ Real time: a wall-clock timer at the tick rate. TwistStamped in ``map`` (ENU), l
 
 from typing import Any
 
-from geometry_msgs.msg import TwistStamped
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from robosalmon_ros.core.current import (
@@ -20,13 +18,15 @@ from robosalmon_ros.core.current import (
 )
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
-    STREAM_QOS,
     Diagnostics,
+    advertise,
     run_node,
     steady_clock,
+    subscribe,
     tick_ns,
+    tick_of,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
@@ -45,20 +45,20 @@ class CurrentDisturbance(Node):
         self.dt = 1.0 / p['tick_hz']
         self.tick_len_ns = tick_ns(p['tick_hz'])
         self.state: CurrentState = current_start(self.params)
-        self.pub = self.create_publisher(TwistStamped, 'env/current', STREAM_QOS)
+        self.pub = advertise(self, topics.CURRENT)
         self.diag = Diagnostics(self)
         self.diag.set(0, f'{self.params.model} current')
         if p['lockstep']:
             # only the stamp is needed: a raw subscription skips decoding the whole Odometry
-            self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
+            subscribe(self, topics.ODOM, self.on_odom, raw=True)
         else:
             self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
 
     def on_odom(self, data: bytes) -> None:
-        stamp = self.diag.decoded(wire.stamp_of, data, 'odom')
+        stamp = self.diag.decoded(wire.stamp_of, data, topics.ODOM.name)
         if stamp is None:
             return
-        k = round(stamp / self.tick_len_ns)
+        k = tick_of(stamp, self.tick_len_ns)
         if k < self.state.index:
             self.diag.set(1, f'odom of tick {k} arrived after tick {self.state.index}: ignored')
             return

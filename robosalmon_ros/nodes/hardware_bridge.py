@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
 from robosalmon_ros.board.bridge import BridgeConfig, BridgeCore, BridgeError
@@ -29,13 +29,15 @@ from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.hardware.serial_port import SerialPort
 from robosalmon_ros.interface import messages as m
+from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.config import load_calibration
 from robosalmon_ros.runtime.node import (
-    STREAM_QOS,
     ClosingNode,
     Diagnostics,
+    advertise,
     run_node,
     steady_clock,
+    subscribe,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
@@ -65,11 +67,11 @@ class HardwareBridge(ClosingNode):
         self.pololu_generation = 0
         self.neutral_sent = False
         self.last_latency_ms = math.nan
-        self.measured_pub = self.create_publisher(JointState, 'tail/servo_measured', STREAM_QOS)
-        self.imu_pub = self.create_publisher(Imu, 'imu/data', STREAM_QOS)
-        self.create_subscription(JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS,
+        self.measured_pub = advertise(self, topics.SERVO_MEASURED)
+        self.imu_pub = advertise(self, topics.IMU)
+        subscribe(self, topics.SERVO_SETPOINT, self.on_setpoint,
                                  raw=True)
-        self.create_service(SetBool, 'hardware/enable', self.on_enable)
+        self.create_service(SetBool, topics.HARDWARE_ENABLE.name, self.on_enable)
         if self.mode == 'absent':
             self.diag.set(1, 'mode absent: no board is driven', board_present=False)
             return
@@ -116,7 +118,7 @@ class HardwareBridge(ClosingNode):
 
     # ---- setpoints and the operator -------------------------------------------------------------
     def on_setpoint(self, data: bytes) -> None:
-        decoded = self.diag.decoded(m.setpoint_from_bytes, data, 'tail/servo_setpoint')
+        decoded = self.diag.decoded(m.setpoint_from_bytes, data, topics.SERVO_SETPOINT.name)
         if decoded is None:
             return
         try:

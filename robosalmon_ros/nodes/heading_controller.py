@@ -13,12 +13,10 @@ import math
 from typing import Any
 
 import numpy as np
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from robosalmon_msgs.msg import ControllerState as ControllerStateMsg
-from robosalmon_msgs.msg import HeadingReference, TailCommand
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.control import (
     ControllerConfig,
@@ -31,15 +29,18 @@ from robosalmon_ros.core.control import (
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.runtime.node import (
-    STREAM_QOS,
     Diagnostics,
+    RunTime,
     TickAnswers,
+    advertise,
     ns_stamp,
     run_node,
+    subscribe,
     tick_ns,
+    tick_of,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
@@ -61,15 +62,15 @@ class HeadingController(Node):
         self.dt = 1.0 / self.table.value('tick_hz')
         self.tick_len_ns = tick_ns(self.table.value('tick_hz'))
         self.lockstep = bool(self.table.value('lockstep'))
+        self.run_time = RunTime(self.lockstep)
         self.state = ControllerState()
         self.odoms: dict[int, tuple[int, m.Measurement]] = {}
         self.refs: dict[int, wire.Stamped] = {}
         self.latest_ref: wire.Stamped | None = None
         self.last_offset = 0.0
-        self.pub = self.create_publisher(TailCommand, 'tail/command', STREAM_QOS)
+        self.pub = advertise(self, topics.TAIL_COMMAND)
         self.answers = TickAnswers()
-        self.state_pub = self.create_publisher(
-            ControllerStateMsg, 'controller/state', STREAM_QOS)
+        self.state_pub = advertise(self, topics.CONTROLLER_STATE)
         self.heading_source = self.table.value('heading_source')
         if self.heading_source == 'imu' and self.lockstep:
             raise StartupError('heading_source imu needs lockstep false (imu/data is not ticked)')
@@ -77,13 +78,12 @@ class HeadingController(Node):
         self.hold_ref: wire.Stamped | None = None
         # the tick's messages travel serialized (see nodes/wire.py)
         if self.heading_source == 'odom':
-            self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
+            subscribe(self, topics.ODOM, self.on_odom, raw=True)
         else:
-            self.create_subscription(Imu, 'imu/data', self.on_imu, STREAM_QOS)
-        self.create_subscription(HeadingReference, 'guidance/heading_reference',
-                                 self.on_reference, STREAM_QOS, raw=True)
+            subscribe(self, topics.IMU, self.on_imu)
+        subscribe(self, topics.HEADING_REFERENCE, self.on_reference, raw=True)
         self.diag = Diagnostics(self)
-        source = 'odom' if self.heading_source == 'odom' else 'imu/data'
+        source = topics.ODOM.name if self.heading_source == 'odom' else topics.IMU.name
         self.diag.set(0, f'waiting for {source}', controller=self.config.controller)
 
     # ---- parameters -----------------------------------------------------------------------------
@@ -133,7 +133,7 @@ class HeadingController(Node):
 
     # ---- inputs ---------------------------------------------------------------------------------
     def on_odom(self, data: bytes) -> None:
-        odom = self.diag.decoded(m.measurement_from_bytes, data, 'odom')
+        odom = self.diag.decoded(m.measurement_from_bytes, data, topics.ODOM.name)
         if odom is None:
             return
         if not self.lockstep:
@@ -141,7 +141,7 @@ class HeadingController(Node):
             return
         if self.answers.repeat(odom[0]):
             return
-        k = round(odom[0] / self.tick_len_ns)
+        k = tick_of(odom[0], self.tick_len_ns)
         self.odoms[k] = odom
         self.try_compute(k)
 
@@ -169,7 +169,7 @@ class HeadingController(Node):
             return
         self.latest_ref = msg
         if self.lockstep and not self.answers.answered(msg.stamp_ns):
-            k = round(msg.stamp_ns / self.tick_len_ns)
+            k = tick_of(msg.stamp_ns, self.tick_len_ns)
             self.refs[k] = msg
             self.try_compute(k)
 
@@ -195,7 +195,7 @@ class HeadingController(Node):
             self.config, self.pending = self.pending, None
             self.diag.update(controller=self.config.controller)
         odom_stamp, meas = odom
-        t_s = odom_stamp * 1e-9
+        t_s = self.run_time.seconds(odom_stamp)
         cfg = self.config
         offset = self.last_offset
         out = None

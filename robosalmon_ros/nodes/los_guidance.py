@@ -11,14 +11,14 @@ The law and its parameters switch at run time, at the next tick.
 import math
 from typing import Any
 
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Path
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.node import Node
 from rclpy.task import Future
 
 from robosalmon_msgs.action import FollowWaypoints
-from robosalmon_msgs.msg import GuidanceStatus, HeadingReference
+from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.guidance import (
@@ -33,13 +33,14 @@ from robosalmon_ros.core.guidance import (
 )
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
-    STREAM_QOS,
-    WAYPOINTS_QOS,
     Diagnostics,
+    RunTime,
     TickAnswers,
+    advertise,
     run_node,
+    subscribe,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
@@ -58,6 +59,8 @@ class LosGuidance(Node):
         self.pending_params: GuidanceParams | None = None
         self.dt = 1.0 / self.table.value('tick_hz')
         self.lockstep = bool(self.table.value('lockstep'))
+        self.run_time = RunTime(self.lockstep)
+        self.mission_start_s = 0.0
         self.mission: GuidanceState | None = None
         self.pending_path: tuple[Waypoint, ...] | None = None
         self.pending_clear = False
@@ -65,15 +68,14 @@ class LosGuidance(Node):
         self.last_yaw = 0.0
         self.goal: ServerGoalHandle[Any, Any, Any] | None = None
         self.goal_done: Future[FollowWaypoints.Result] | None = None
-        self.ref_pub = self.create_publisher(
-            HeadingReference, 'guidance/heading_reference', STREAM_QOS)
-        self.status_pub = self.create_publisher(GuidanceStatus, 'guidance/status', STREAM_QOS)
+        self.ref_pub = advertise(self, topics.HEADING_REFERENCE)
+        self.status_pub = advertise(self, topics.GUIDANCE_STATUS)
         self.answers = TickAnswers()
         # the tick's messages travel serialized (see nodes/wire.py)
-        self.create_subscription(Odometry, 'odom', self.on_odom, STREAM_QOS, raw=True)
-        self.create_subscription(Path, 'waypoints', self.on_path, WAYPOINTS_QOS)
+        subscribe(self, topics.ODOM, self.on_odom, raw=True)
+        subscribe(self, topics.WAYPOINTS, self.on_path)
         self.action = ActionServer(
-            self, FollowWaypoints, 'follow_waypoints', execute_callback=self.execute,
+            self, FollowWaypoints, topics.FOLLOW_WAYPOINTS.name, execute_callback=self.execute,
             goal_callback=self.on_goal, cancel_callback=lambda _g: CancelResponse.ACCEPT,
         )
         self.diag = Diagnostics(self)
@@ -141,11 +143,11 @@ class LosGuidance(Node):
         try:
             waypoints = m.waypoints_from_path(msg)
         except RoboSalmonError as exc:
-            self.reject(str(exc), 'waypoints')
+            self.reject(str(exc), topics.WAYPOINTS.name)
             return
-        reason = self.accept_path(waypoints, 'waypoints')
+        reason = self.accept_path(waypoints, topics.WAYPOINTS.name)
         if reason:
-            self.reject(reason, 'waypoints')
+            self.reject(reason, topics.WAYPOINTS.name)
         elif self.goal is not None and waypoints:
             self.finish_goal(aborted=True, message='preempted by a waypoints message')
 
@@ -196,13 +198,13 @@ class LosGuidance(Node):
 
     # ---- the tick -------------------------------------------------------------------------------
     def on_odom(self, data: bytes) -> None:
-        decoded = self.diag.decoded(m.measurement_from_bytes, data, 'odom')
+        decoded = self.diag.decoded(m.measurement_from_bytes, data, topics.ODOM.name)
         if decoded is None:
             return
         odom_stamp, measured = decoded
         if self.lockstep and self.answers.repeat(odom_stamp):
             return
-        t_s = odom_stamp * 1e-9
+        t_s = self.run_time.seconds(odom_stamp)
         if self.pending_params is not None:
             self.params, self.pending_params = self.pending_params, None
         meas = measured if measured.finite() else None
@@ -230,6 +232,7 @@ class LosGuidance(Node):
         if self.pending_path is not None:
             self.mission = start_mission(self.pending_path, meas.north_m, meas.east_m,
                                          meas.yaw_rad)
+            self.mission_start_s = t_s
             self.pending_path = None
             self.diag.set(0, 'mission active', waypoints=len(self.mission.waypoints))
 
@@ -249,7 +252,9 @@ class LosGuidance(Node):
             self.params, self.mission, meas.north_m, meas.east_m, t_s, self.dt,
             meas.north_rate_m_s, meas.east_rate_m_s)
         if was_active and out.mission_state == STATE_COMPLETED:
-            self.get_logger().info(f'mission completed at t = {t_s:.2f} s')
+            self.get_logger().info(
+                f'mission completed {t_s - self.mission_start_s:.2f} s after it began'
+                + (f' (sim time {t_s:.2f} s)' if self.lockstep else ''))
             self.diag.set(0, 'mission completed')
         status = self.status(self.state_code(), out.distance_m, out.cross_track_m,
                              stamp_ns=stamp_ns)

@@ -35,12 +35,13 @@ from robosalmon_ros.bag.play import (
 )
 from robosalmon_ros.bag.reader import Bag, BagMessage, open_bag
 from robosalmon_ros.bag.writer import BagError
+from robosalmon_ros.interface import topics
+from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.runtime.node import (
-    CLOCK_QOS,
-    STREAM_QOS,
     ClosingNode,
     Diagnostics,
     StopFlag,
+    advertise,
     message_class,
     ns_stamp,
     run_node,
@@ -74,12 +75,12 @@ class McapReplayer(ClosingNode):
         self.reported = set(self.bag.problems)
         for problem in self.bag.problems:
             self.diag.set(1, problem)
-        topics, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
+        chosen, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
         for name in missing:
             self.diag.set(1, f'topic {name} is not in the bag')
         self.pubs: dict[str, Publisher[Any]] = {}
         self.latched: set[str] = set()
-        for topic in topics:
+        for topic in chosen:
             try:
                 msg_type = message_class(topic.type)
             except (ImportError, AttributeError, ValueError):
@@ -96,8 +97,7 @@ class McapReplayer(ClosingNode):
                 msg_type, remapped(topic.name, remaps), qos)
         if not self.pubs:
             raise StartupError(f'nothing to play in {self.bag.path}')
-        self.clock_pub = (self.create_publisher(Clock, '/clock', CLOCK_QOS)
-                          if p['clock'] else None)
+        self.clock_pub = advertise(self, topics.CLOCK) if p['clock'] else None
         self.played = 0
         self.diag.set(self.diag.level, f'waiting for subscribers ({len(self.pubs)} topics)',
                       played=0)

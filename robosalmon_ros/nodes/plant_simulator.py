@@ -17,15 +17,11 @@ import math
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import TwistStamped, WrenchStamped
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSCompatibility, qos_check_compatible
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from robosalmon_msgs.msg import TailState
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.plant import (
@@ -40,15 +36,17 @@ from robosalmon_ros.core.plant import (
 )
 from robosalmon_ros.core.servo import ServoParams
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
-    CLOCK_QOS,
-    STREAM_QOS,
     Diagnostics,
+    advertise,
     ns_stamp,
     run_node,
     steady_clock,
+    subscribe,
     tick_ns,
+    tick_of,
+    unmatched,
     wall_seconds,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
@@ -107,21 +105,18 @@ class PlantSimulator(Node):
         self.resends = 0
         self.matched_since: float | None = None
         self.stalled = False
-        self.odom_pub = self.create_publisher(Odometry, 'odom', STREAM_QOS)
-        self.state_pub = self.create_publisher(TailState, 'tail/state', STREAM_QOS)
-        self.wrench_pub = self.create_publisher(WrenchStamped, 'tail/wrench', STREAM_QOS)
-        self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
+        self.odom_pub = advertise(self, topics.ODOM)
+        self.state_pub = advertise(self, topics.TAIL_STATE)
+        self.wrench_pub = advertise(self, topics.TAIL_WRENCH)
+        self.clock_pub = advertise(self, topics.CLOCK)
         # the tick's messages travel serialized (see nodes/wire.py)
-        self.setpoint_sub = self.create_subscription(
-            JointState, 'tail/servo_setpoint', self.on_setpoint, STREAM_QOS, raw=True)
-        self.current_sub = self.create_subscription(
-            TwistStamped, 'env/current', self.on_current, STREAM_QOS, raw=True)
+        self.setpoint_sub = subscribe(self, topics.SERVO_SETPOINT, self.on_setpoint, raw=True)
+        self.current_sub = subscribe(self, topics.CURRENT, self.on_current, raw=True)
         self.measured: tuple[int, float, float] | None = None  # (wall ns, angle, rate)
         self.hil_rate_rad_s = 0.0
         if self.hil:
-            self.create_subscription(JointState, 'tail/servo_measured', self.on_measured,
-                                     STREAM_QOS, raw=True)
-        self.create_service(Trigger, 'sim/start', self.on_start)
+            subscribe(self, topics.SERVO_MEASURED, self.on_measured, raw=True)
+        self.create_service(Trigger, topics.SIM_START.name, self.on_start)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for peers before tick 0', tick=0)
         wall = steady_clock()
@@ -140,9 +135,9 @@ class PlantSimulator(Node):
     def silent_inputs(self) -> list[str]:
         names = []
         if self.k not in self.setpoints:
-            names.append('tail/servo_setpoint')
+            names.append(topics.SERVO_SETPOINT.name)
         if self.use_current and self.k not in self.currents:
-            names.append('env/current')
+            names.append(topics.CURRENT.name)
         return names
 
     def unmatched_peers(self) -> list[str]:
@@ -155,9 +150,9 @@ class PlantSimulator(Node):
         and the hold in check_barrier gives their ends time to match.
         """
         missing = []
-        inputs = [('tail/servo_setpoint', self.setpoint_sub)]
+        inputs = [(topics.SERVO_SETPOINT.name, self.setpoint_sub)]
         if self.use_current:
-            inputs.append(('env/current', self.current_sub))
+            inputs.append((topics.CURRENT.name, self.current_sub))
         for topic, sub in inputs:
             if sub.get_publisher_count() < 1:
                 missing.append(f'{topic} (no matched publisher)')
@@ -169,10 +164,8 @@ class PlantSimulator(Node):
             needed = max(1, self.table.value('min_odom_subscribers'), readers)
             if matched < needed:
                 missing.append(f'odom ({matched}/{needed} subscribers matched)')
-        for topic in ('guidance/heading_reference', 'tail/command'):
-            pubs, subs = self.count_publishers(topic), self.count_subscribers(topic)
-            if pubs < 1 or subs < 1:
-                missing.append(f'{topic} ({pubs} publishers, {subs} subscribers)')
+        missing += unmatched(self, ((topic.name, 1, 1) for topic in (
+            topics.HEADING_REFERENCE, topics.TAIL_COMMAND)))
         return missing
 
     def odom_readers(self) -> int | None:
@@ -180,12 +173,12 @@ class PlantSimulator(Node):
         compatible QoS (a transient-local reader never matches a volatile writer); None while
         the writer itself is not in the graph (its QoS as the graph reports it is compared, so
         that both sides' defaults are spelled the same way)."""
-        mine = [info for info in self.get_publishers_info_by_topic('odom')
+        mine = [info for info in self.get_publishers_info_by_topic(topics.ODOM.name)
                 if (info.node_name, info.node_namespace)
                 == (self.get_name(), self.get_namespace())]
         if not mine:
             return None
-        return sum(1 for info in self.get_subscriptions_info_by_topic('odom')
+        return sum(1 for info in self.get_subscriptions_info_by_topic(topics.ODOM.name)
                    if info.topic_type == ODOM_TYPE and qos_check_compatible(
                        mine[0].qos_profile, info.qos_profile)[0] != QoSCompatibility.ERROR)
 
@@ -230,7 +223,7 @@ class PlantSimulator(Node):
         self.waiting_since = wall_seconds()
 
     def on_setpoint(self, data: bytes) -> None:
-        decoded = self.diag.decoded(m.setpoint_from_bytes, data, 'tail/servo_setpoint')
+        decoded = self.diag.decoded(m.setpoint_from_bytes, data, topics.SERVO_SETPOINT.name)
         if decoded is None:
             return
         stamp, angle = decoded
@@ -241,7 +234,7 @@ class PlantSimulator(Node):
         self.keep_input(self.setpoints, stamp, angle)
 
     def on_measured(self, data: bytes) -> None:
-        decoded = self.diag.decoded(wire.decode_joint_state, data, 'tail/servo_measured')
+        decoded = self.diag.decoded(wire.decode_joint_state, data, topics.SERVO_MEASURED.name)
         if decoded is None:
             return
         try:
@@ -255,7 +248,7 @@ class PlantSimulator(Node):
         self.measured = (self.get_clock().now().nanoseconds, angle, rate)
 
     def on_current(self, data: bytes) -> None:
-        decoded = self.diag.decoded(m.current_from_bytes, data, 'env/current')
+        decoded = self.diag.decoded(m.current_from_bytes, data, topics.CURRENT.name)
         if decoded is None:
             return
         stamp, current = decoded
@@ -269,7 +262,7 @@ class PlantSimulator(Node):
         """Lock-step: keep an input under its tick (a late one is dropped) and advance when the
         tick is complete."""
         if self.lockstep:
-            k = round(stamp_ns / self.tick_len_ns)
+            k = tick_of(stamp_ns, self.tick_len_ns)
             if k >= self.k:
                 inputs[k] = value
                 self.try_advance()

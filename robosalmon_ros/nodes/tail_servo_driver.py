@@ -9,20 +9,19 @@ import math
 from typing import Any
 
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
-from robosalmon_msgs.msg import TailCommand
 from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, limit_command, tail_beat_step
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.interface import messages as m
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
-    STREAM_QOS,
     Diagnostics,
     TickAnswers,
+    advertise,
     run_node,
     steady_clock,
+    subscribe,
 )
 from robosalmon_ros.runtime.parameters import ParamTable
 
@@ -37,9 +36,9 @@ class TailServoDriver(Node):
         self.dt = 1.0 / self.table.value('tick_hz')
         self.state = TailBeatState()
         self.command = CoreCommand(0.0, 0.0, 0.0)
-        self.pub = self.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
+        self.pub = advertise(self, topics.SERVO_SETPOINT)
         self.answers = TickAnswers()
-        self.create_subscription(TailCommand, 'tail/command', self.on_command, STREAM_QOS,
+        subscribe(self, topics.TAIL_COMMAND, self.on_command,
                                  raw=True)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for tail/command')
@@ -66,7 +65,7 @@ class TailServoDriver(Node):
         return None
 
     def on_command(self, data: bytes) -> None:
-        msg = self.diag.decoded(wire.decode_tail_command, data, 'tail/command')
+        msg = self.diag.decoded(wire.decode_tail_command, data, topics.TAIL_COMMAND.name)
         if msg is None or (self.lockstep and self.answers.repeat(msg.stamp_ns)):
             return
         command = CoreCommand(*msg.values)

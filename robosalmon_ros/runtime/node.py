@@ -6,11 +6,11 @@ Kept free of physics: the nodes only translate between messages and the core.
 import contextlib
 import faulthandler
 import gc
-import importlib
+import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, ClassVar, TypeVar
 
 import rclpy
@@ -19,38 +19,49 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.interface import topics
+from robosalmon_ros.interface.topics import (
+    Topic,
+    interface_class,
+)
 from robosalmon_ros.runtime.parameters import StartupError
+from robosalmon_ros.runtime.supervisor import hold_to_loopback
 from robosalmon_ros.runtime.teardown import TeardownWatchdog
 
-# waypoints: a late guidance node still gets the mission
-WAYPOINTS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-)
-# odom, tail/*, guidance/*, env/current: reliable and keep-all, so nothing on its way to a file is
-# dropped (a slow reader back-pressures the writer instead)
-STREAM_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_ALL, depth=1000,
-)
-CLOCK_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-)
 STEADY = ClockType.STEADY_TIME
 T = TypeVar('T')
 NS_PER_S = 1_000_000_000
 
 
-def message_class(type_name: str) -> Any:
-    """The Python class of a ROS type ``pkg/msg/Type``; ImportError/AttributeError/ValueError
-    when it is not installed or malformed."""
-    pkg, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+message_class = interface_class
+
+
+def unmatched(node: Node, links: Iterable[tuple[str, int, int]]) -> list[str]:
+    """The links the graph does not show yet, each ``(topic, at least N publishers, at least M
+    subscribers)``, named with the counts the graph shows: the one readiness check of the
+    commands and the plant's start barrier."""
+    missing = []
+    for topic, pubs, subs in links:
+        have_pubs, have_subs = node.count_publishers(topic), node.count_subscribers(topic)
+        if have_pubs < pubs or have_subs < subs:
+            missing.append(f'{topic} ({have_pubs}/{pubs} publishers, {have_subs}/{subs} '
+                           'subscribers)')
+    return missing
+
+
+def advertise(node: Node, topic: Topic) -> Any:
+    """A publisher on a registry topic, with its type and QoS."""
+    return node.create_publisher(topic.msg_type, topic.name, topic.qos)
+
+
+def subscribe(node: Node, topic: Topic, callback: Callable[[Any], None], raw: bool = False
+              ) -> Any:
+    """A subscription to a registry topic, with its type and QoS (``raw``: the CDR bytes)."""
+    return node.create_subscription(topic.msg_type, topic.name, callback, topic.qos, raw=raw)
 
 
 def steady_clock() -> Clock:
@@ -61,6 +72,29 @@ def steady_clock() -> Clock:
 def tick_ns(tick_hz: float) -> int:
     """Length of one tick in integer nanoseconds (tick k is stamped k * tick_ns exactly)."""
     return round(NS_PER_S / tick_hz)
+
+
+def tick_of(stamp_ns: int, tick_len_ns: int) -> int:
+    """The tick a lock-step stamp belongs to (stamps are k * tick_len_ns; rounding absorbs a
+    stamp that went through floating point)."""
+    return round(stamp_ns / tick_len_ns)
+
+
+class RunTime:
+    """Seconds since the run began, from message stamps (schedules, log lines): a lock-step
+    stamp is sim time from tick 0 already; a real-time stamp is the wall clock, counted from
+    the first one seen."""
+
+    def __init__(self, lockstep: bool) -> None:
+        self.lockstep = lockstep
+        self.first_ns: int | None = None
+
+    def seconds(self, stamp_ns: int) -> float:
+        if self.lockstep:
+            return stamp_ns * 1e-9
+        if self.first_ns is None:
+            self.first_ns = stamp_ns
+        return (stamp_ns - self.first_ns) * 1e-9
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -88,7 +122,7 @@ class Diagnostics:
         self.level = DiagnosticStatus.OK
         self.message = 'starting'
         self.values: dict[str, object] = {}
-        self.pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub = advertise(node, topics.DIAGNOSTICS)
         self.timer = node.create_timer(1.0, self.publish, clock=steady_clock())
 
     def set(self, level: bytes | int, message: str, **values: object) -> None:
@@ -164,11 +198,23 @@ class TickAnswers:
         pub.publish(data)
 
 
-def make_executor() -> rclpy.executors.Executor:
-    """The events executor: several times the single-threaded executor's message rate."""
+def make_executor(context: rclpy.Context | None = None) -> rclpy.executors.Executor:
+    """The events executor (of ``context``, default the global one): several times the
+    single-threaded executor's message rate."""
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
+
+
+def spin_slices_until(executor: rclpy.executors.Executor, slices: 'SpinSlices',
+                      predicate: Callable[[], bool], timeout_s: float) -> bool:
+    """Spin in slices until ``predicate()`` or the time-out (wall clock); True when it held."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        slices.spin(executor)
+    return True
 
 
 class StopFlag:
@@ -292,6 +338,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     """
     flag = flag or StopFlag()
     flag.install()
+    hold_to_loopback(os.environ)
     # SIGUSR1 writes every thread's stack to stderr: the mission sends it to a node that does
     # not stop, before it kills it
     faulthandler.register(signal.SIGUSR1, all_threads=True)

@@ -1,0 +1,177 @@
+"""The child node processes of a command (``mission``, ``mission --hil``, ``replay-check``).
+
+One :class:`Supervisor` starts each node as ``ros2 run`` would (the installed executable, the
+command's ROS arguments, one log per node in the run folder), tells the command when one has
+exited, and stops them in order: SIGINT to the graph, then to the recorder once the graph is
+quiet (so it writes what is still on its way); a node still running ``timeout_s`` later gets
+SIGUSR1 (it writes its threads' stacks to its log) and then SIGKILL.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, MutableMapping, Sequence
+from pathlib import Path
+
+from robosalmon_ros.interface.config import config_dir
+
+REPO = Path(__file__).resolve().parents[2]
+DDS_PROFILE = 'fastdds.xml'
+RECORDER = 'mcap_recorder'
+# wall time the recorder gets, after the graph stopped, for the messages still queued for it
+RECORDER_DRAIN_S = 0.3
+# wall seconds a node that did not stop gets to write its stacks before SIGKILL
+STACK_DUMP_WAIT_S = 0.5
+STOP_TIMEOUT_S = 15.0
+# what a node's log holds when its rclpy teardown hung and was cut short (runtime/teardown.py)
+TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
+# what a ROS context created in this process reads from the environment
+IN_PROCESS_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
+                   'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def executable(name: str) -> list[str]:
+    """The command that runs a node: the installed executable as ``ros2 run`` would find it."""
+    for prefix in (REPO / 'install' / 'robosalmon_ros', Path(sys.prefix)):
+        path = prefix / 'lib' / 'robosalmon_ros' / name
+        if path.is_file() and os.access(path, os.X_OK):
+            return [str(path)]
+    return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
+
+
+def dds_profile() -> Path | None:
+    """The shipped Fast DDS profile (config/fastdds.xml: every socket on 127.0.0.1)."""
+    try:
+        path = config_dir() / DDS_PROFILE
+    except FileNotFoundError:
+        return None
+    return path if path.is_file() else None
+
+
+def hold_to_loopback(env: MutableMapping[str, str]) -> None:
+    """Keep DDS on loopback unless the user named a Fast DDS profile of their own: the shipped
+    profile by default, and with it the SUBNET discovery range (rmw's LOCALHOST range would add
+    Fast DDS's built-in transports, bound to every interface; the profile's allowlist already
+    holds discovery to 127.0.0.1)."""
+    profile = dds_profile()
+    if profile is None:
+        return
+    if not env.get('FASTDDS_DEFAULT_PROFILES_FILE'):
+        env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(profile)
+    try:
+        ours = Path(env['FASTDDS_DEFAULT_PROFILES_FILE']).resolve() == profile.resolve()
+    except OSError:
+        ours = False
+    if ours:
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+
+
+def ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
+    """DDS held to loopback on one domain, logs in the run folder."""
+    env = dict(os.environ)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    env.setdefault('ROS_LOG_DIR', str(log_dir))
+    hold_to_loopback(env)
+    env.pop('RMW_IMPLEMENTATION', None)
+    return env
+
+
+def use_ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
+    """:func:`ros_environment`, also applied to this process (for the command's own node);
+    returns it for the child processes."""
+    env = ros_environment(domain_id, log_dir)
+    os.environ.update({k: env[k] for k in IN_PROCESS_KEYS if k in env})
+    return env
+
+
+class Supervisor:
+    """A command's child node processes: start, watch, stop in order, report."""
+
+    def __init__(self, out_dir: Path, env: dict[str, str], ros_args: Sequence[str] = (),
+                 last: Sequence[str] = (RECORDER,)) -> None:
+        self.out_dir = out_dir
+        self.env = env
+        self.ros_args = list(ros_args)
+        self.last = tuple(last)
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
+
+    def log(self, name: str) -> Path:
+        return self.out_dir / f'{name}.log'
+
+    def start(self, name: str, extra: Sequence[str] = (), args: Sequence[str] | None = None,
+              command: Sequence[str] | None = None) -> subprocess.Popen[bytes]:
+        """Start node ``name``'s executable with the command's ROS arguments (or ``args``) and
+        ``extra`` (or exactly ``command``); its output goes to its log."""
+        if command is None:
+            command = [*executable(name), *(self.ros_args if args is None else args), *extra]
+        with self.log(name).open('wb') as log_file:
+            proc = subprocess.Popen(command, env=self.env, stdout=log_file,
+                                    stderr=subprocess.STDOUT)
+        self.children[name] = proc
+        return proc
+
+    def exited(self) -> list[str]:
+        """The children that have exited, in start order."""
+        return [name for name, proc in self.children.items() if proc.poll() is not None]
+
+    def problem(self) -> str | None:
+        """'<node> exited with code N (see its log)' for the first child that exited."""
+        for name in self.exited():
+            code = self.children[name].returncode
+            return f'{name} exited with code {code} (see {self.log(name)})'
+        return None
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int | None]:
+        """SIGINT every node, wait for it, kill what does not stop (after SIGUSR1); returns
+        the exit codes (None: killed). The ``last`` nodes stop after the others."""
+        codes: dict[str, int | None] = {}
+        first = {k: v for k, v in self.children.items() if k not in self.last}
+        then = {k: v for k, v in self.children.items() if k in self.last}
+        for group in (first, then):
+            if group is then and then and first:
+                time.sleep(RECORDER_DRAIN_S)
+            for proc in group.values():
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + timeout_s
+            for name, proc in group.items():
+                try:
+                    codes[name] = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    # the node's faulthandler writes every thread's stack to its log first
+                    proc.send_signal(signal.SIGUSR1)
+                    time.sleep(STACK_DUMP_WAIT_S)
+                    proc.kill()
+                    proc.wait()
+                    codes[name] = None
+        return codes
+
+    def unclean(self, codes: dict[str, int | None]) -> str | None:
+        """The failure for nodes that did not exit 0 (None when all did)."""
+        bad = {k: v for k, v in codes.items() if v != 0}
+        if not bad:
+            return None
+        return 'nodes did not exit cleanly: ' + ', '.join(
+            f'{k}={v}' if v is not None else
+            f'{k} did not stop on SIGINT and was killed (its stacks: {self.log(k)})'
+            for k, v in bad.items())
+
+    def notes(self) -> list[str]:
+        """:func:`teardown_notes` of the children."""
+        return teardown_notes(self.out_dir, self.children)
+
+
+def teardown_notes(out_dir: Path, names: Iterable[str]) -> list[str]:
+    """A note for each node whose rclpy teardown hung and was cut short (its log has the
+    stacks): the node had stopped, so the run is not failed for it."""
+    notes = []
+    for name in names:
+        log = out_dir / f'{name}.log'
+        if log.is_file() and TEARDOWN_HANG.search(log.read_text(errors='replace')):
+            notes.append(f"{name}: rclpy's teardown hung after the node had stopped and was cut "
+                         f'short (its stacks: {log})')
+    return notes

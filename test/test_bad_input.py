@@ -1,0 +1,168 @@
+"""Bad input found in review (issue 13): each is a clear line and exit 2, never a traceback, for
+the commands and for every node executable."""
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from graph_helpers import BIN, REPO, ros_env
+
+from robosalmon_ros.interface.parameters import NODES
+
+ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+DEEP = 50_000
+
+
+def run(*args: str, tmp: Path, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(ROBOSALMON), *args], env=ros_env(tmp), capture_output=True,
+                          text=True, timeout=timeout, check=False)
+
+
+def bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
+    """name: (scenario file, what the error line says)."""
+    files = {
+        'namespace': ('namespace: "/bad ns!"\n', 'not a ROS namespace'),
+        'duration': ('duration_s: 1.0e9\n', 'duration_s'),
+        'tick_rate': ('tick_hz: 1.0e9\n', 'tick_hz'),
+        'long_at_1khz': ('duration_s: 86400.0\ntick_hz: 1000.0\ndt_s: 0.001\n', 'ticks'),
+        'eta_t': ('model: {eta_t: 3.0}\n', 'model.eta_t'),
+        'buoyancy': ('model: {buoyancy_ratio: 1.2}\n', 'model.buoyancy_ratio'),
+        'offset': ('controller: {max_offset_deg: 60}\n', 'controller.max_offset_deg'),
+        'tick_2000': ('tick_hz: 2000\ndt_s: 0.0005\noutput_rate_hz: 10\n', 'tick_hz'),
+        'deep': ('a: ' + '[' * DEEP + ']' * DEEP + '\n', 'nested too deeply'),
+    }
+    out = {}
+    for name, (text, says) in files.items():
+        path = tmp / f'{name}.yaml'
+        path.write_text(text)
+        out[name] = (path, says)
+    utf8 = tmp / 'utf8.yaml'
+    utf8.write_bytes(b'duration_s: 10.0\nnamespace: "\xff\xfe"\n')
+    out['utf8'] = (utf8, 'not UTF-8')
+    return out
+
+
+@pytest.mark.parametrize('command', ['sim', 'mission'])
+def test_bad_scenarios_are_exit_2_with_one_line_in_sim_and_mission(
+        command: str, tmp_path: Path) -> None:
+    """sim and mission refuse the same files, before anything starts (the mission used to fail
+    25 s later, before tick 0, or try to allocate 11 TiB)."""
+    for name, (path, says) in bad_files(tmp_path).items():
+        started = time.monotonic()
+        done = run(command, str(path), '--out', str(tmp_path / f'{command}_{name}'),
+                   tmp=tmp_path)
+        assert done.returncode == 2, (name, done.stderr)
+        assert says in done.stderr, (name, done.stderr)
+        assert 'Traceback' not in done.stderr, (name, done.stderr)
+        assert time.monotonic() - started < 60.0, name
+
+
+# (kind, a value of the wrong type as `-p name:=VALUE` writes it)
+WRONG = {
+    'double': ['abc', 'true', '[1.0, 2.0]'],
+    'integer': ['1.5', 'true', '[]'],
+    'bool': ['1', 'abc'],
+    'string': ['1', '[1, 2]'],
+    'double_array': ['1.0', '[a, b]'],
+    'string_array': ['1', '[1, 2]'],
+}
+
+
+def cases() -> list[tuple[str, str, str]]:
+    out = []
+    for node, params in NODES.items():
+        seen: set[str] = set()
+        for param in params:
+            kind = param.spec.kind
+            if kind in seen or kind not in WRONG:
+                continue
+            seen.add(kind)
+            out += [(node, param.name, value) for value in WRONG[kind]]
+    return out
+
+
+@pytest.mark.parametrize(('node', 'name', 'value'), cases(),
+                         ids=[f'{n}-{p}={v}' for n, p, v in cases()])
+def test_a_wrong_type_at_start_up_is_exit_2_with_one_line(node: str, name: str, value: str,
+                                                           tmp_path: Path) -> None:
+    done = subprocess.run([str(BIN / node), '--ros-args', '-p', f'{name}:={value}'],
+                          env=ros_env(tmp_path), capture_output=True, text=True, timeout=60,
+                          check=False)
+    assert done.returncode == 2, done.stdout + done.stderr
+    lines = [line for line in done.stderr.splitlines() if 'start-up failed' in line]
+    assert len(lines) == 1 and name in lines[0], done.stderr
+    assert 'Traceback' not in done.stdout + done.stderr
+
+
+def test_param_and_a_set_parameters_client_take_integers_and_name_what_is_wrong(
+        tmp_path: Path) -> None:
+    """`robosalmon param` and a plain rclpy SetParameters client against a running node."""
+    import rclpy
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    proc = subprocess.Popen([str(BIN / 'heading_controller'), '--ros-args', '-r', '__ns:=/pc'],
+                            env=ros_env(tmp_path), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        done = run('param', '/pc/heading_controller', 'pid.kp', '1', tmp=tmp_path)
+        assert done.returncode == 0, done.stderr
+        got = run('param', 'get', '/pc/heading_controller', 'pid.kp', tmp=tmp_path)
+        assert got.returncode == 0 and got.stdout.strip() == 'pid.kp: 1.0', got.stdout
+        deep = '[' * DEEP + ']' * DEEP
+        nested = run('param', 'set', '/pc/heading_controller', 'pid.kp', deep, tmp=tmp_path)
+        assert nested.returncode == 2 and 'Traceback' not in nested.stderr, nested.stderr
+        mapping = run('param', 'set', '/pc/heading_controller', 'pid.kp', '{a: 1}',
+                      tmp=tmp_path)
+        assert mapping.returncode == 2 and 'not dict' in mapping.stderr, mapping.stderr
+        poles = run('param', 'set', '/pc/heading_controller', 'smc.poles', '[-1000, -2000]',
+                    tmp=tmp_path)
+        assert poles.returncode == 2 and 'out of range [-50, -0.001]' in poles.stderr
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        try:
+            node = rclpy.create_node('client', context=context)
+            client = node.create_client(SetParameters, '/pc/heading_controller/set_parameters')
+            assert client.wait_for_service(timeout_sec=30.0)
+            request = SetParameters.Request(parameters=[
+                ParameterMsg(name='pid.ki', value=ParameterValue(
+                    type=ParameterType.PARAMETER_INTEGER, integer_value=2)),
+                ParameterMsg(name='pid.kd', value=ParameterValue(
+                    type=ParameterType.PARAMETER_STRING, string_value='fast'))])
+            future = client.call_async(request)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            executor.spin_until_future_complete(future, timeout_sec=30.0)
+            ki, kd = future.result().results
+            assert ki.successful, ki.reason
+            assert not kd.successful and 'pid.kd' in kd.reason and '[0, 20]' in kd.reason
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+        got = run('param', 'get', '/pc/heading_controller', 'pid.ki', tmp=tmp_path)
+        assert got.stdout.strip() == 'pid.ki: 2.0', got.stdout
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out
+
+
+def test_the_graph_tools_refuse_bad_input_with_exit_2(tmp_path: Path) -> None:
+    for args, says in (
+            (['waypoints', '--point', '1,a'], 'two numbers'),
+            (['waypoints', '--point', '1e9,0'], 'out of range'),
+            (['waypoints'], 'give a FILE or --point'),
+            (['waypoints', str(tmp_path / 'none.yaml')], 'no such file'),
+            (['start', '--namespace', 'bad ns'], 'not a ROS namespace'),
+            (['start', '--domain-id', '500'], 'outside 0..232')):
+        done = run(*args, tmp=tmp_path)
+        assert done.returncode == 2, (args, done.stderr)
+        assert says in done.stderr, (args, done.stderr)
+        assert 'Traceback' not in done.stderr
+    nobody = run('start', '--namespace', 'nobody_here', '--timeout', '1', tmp=tmp_path)
+    assert nobody.returncode == 1 and 'no service /nobody_here/sim/start' in nobody.stderr

@@ -1,0 +1,145 @@
+"""Every shell line the README shows runs as shown (issue 13).
+
+The README's ```bash blocks run in order, line by line, in a scratch folder that links the
+checkout's config/ and install/, with .venv/bin on PATH and this worker's ROS domain: a line
+ending in '&' runs in the background and gets SIGINT at the end of its block (exit 0 expected);
+a line marked '# until Ctrl-C' gets SIGINT after a few seconds; every other line must exit 0.
+A block preceded by '<!-- not-run: reason -->' is skipped and listed with its reason.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from graph_helpers import REPO, ros_env
+
+README = REPO / 'README.md'
+NOT_RUN = re.compile(r'<!-- not-run: (.+?) -->')
+UNTIL_CTRL_C = '# until Ctrl-C'
+BACKGROUND_SETTLE_S = 3.0  # a background program gets this long before the next line
+CTRL_C_AFTER_S = 4.0
+LINE_TIMEOUT_S = 600.0
+
+
+@dataclass
+class Block:
+    line: int
+    commands: list[str]
+    not_run: str | None = None
+    info: str = ''
+    text: list[str] = field(default_factory=list)
+
+
+def readme_blocks() -> list[Block]:
+    blocks: list[Block] = []
+    lines = README.read_text().splitlines()
+    i = 0
+    pending: str | None = None
+    while i < len(lines):
+        line = lines[i]
+        match = NOT_RUN.search(line)
+        if match:
+            pending = match.group(1)
+        elif line.startswith('```'):
+            block = Block(i + 1, [], pending, line[3:].strip())
+            i += 1
+            while i < len(lines) and not lines[i].startswith('```'):
+                block.text.append(lines[i])
+                stripped = lines[i].strip()
+                if stripped and not stripped.startswith('#'):
+                    block.commands.append(stripped)
+                i += 1
+            blocks.append(block)
+            pending = None
+        elif line.strip():
+            pending = None
+        i += 1
+    return blocks
+
+
+def test_every_command_block_is_a_shell_block_or_marked() -> None:
+    for block in readme_blocks():
+        commands = [c for c in block.commands if re.match(r'(robosalmon|ros2|make|install/)', c)]
+        if commands:
+            assert block.info == 'bash', f'README line {block.line}: a command block not bash'
+        if block.not_run is not None:
+            assert len(block.not_run) > 10, f'README line {block.line}: say why it is not run'
+
+
+def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
+    """Run one block; returns the failures (command, exit code, output)."""
+    failures = []
+    background: list[tuple[str, subprocess.Popen[str]]] = []
+    try:
+        for command in block.commands:
+            shell = command.split(UNTIL_CTRL_C)[0].strip()
+            if shell.endswith('&'):
+                proc = subprocess.Popen(f'exec {shell[:-1].strip()}', shell=True, cwd=cwd,
+                                        env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)
+                background.append((shell, proc))
+                time.sleep(BACKGROUND_SETTLE_S)
+                if proc.poll() is not None:
+                    failures.append(f'{shell}: exited {proc.returncode} at once:\n'
+                                    f'{proc.communicate()[0]}')
+                continue
+            proc = subprocess.Popen(f'exec {shell}', shell=True, cwd=cwd, env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            if UNTIL_CTRL_C in command:
+                time.sleep(CTRL_C_AFTER_S)
+                proc.send_signal(signal.SIGINT)
+            try:
+                out, _ = proc.communicate(timeout=LINE_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+                failures.append(f'{shell}: did not end within {LINE_TIMEOUT_S:.0f} s\n{out}')
+                continue
+            if proc.returncode != 0 or 'Traceback' in out:
+                failures.append(f'{shell}: exit {proc.returncode}\n{out[-3000:]}')
+    finally:
+        for _, proc in background:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for shell, proc in background:
+            try:
+                out, _ = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+                failures.append(f'{shell}: did not stop on SIGINT\n{out[-3000:]}')
+                continue
+            if proc.returncode != 0 or 'Traceback' in out:
+                failures.append(f'{shell}: exit {proc.returncode} after SIGINT\n{out[-3000:]}')
+    return failures
+
+
+@pytest.mark.timeout(1500)
+def test_every_readme_line_runs_as_shown(tmp_path: Path) -> None:
+    for name in ('config', 'install'):
+        (tmp_path / name).symlink_to(REPO / name)
+    env = ros_env(tmp_path)
+    env['PATH'] = f'{REPO / ".venv" / "bin"}{os.pathsep}{env.get("PATH", "")}'
+    skipped = []
+    ran = 0
+    for block in readme_blocks():
+        if block.info != 'bash':
+            continue
+        if block.not_run is not None:
+            skipped.append(f'README line {block.line}: {block.not_run}')
+            continue
+        failures = _run_block(block, tmp_path, env)
+        assert failures == [], f'README line {block.line}:\n' + '\n'.join(failures)
+        ran += len(block.commands)
+    print('not run:', *skipped, sep='\n  ')
+    assert ran >= 20, ran
+    # what the lines wrote is there
+    for path in ('runs/readme/square/summary.json', 'runs/readme/report/report.html',
+                 'runs/readme/recovered/metadata.yaml', 'runs/readme/recorded/metadata.yaml',
+                 'runs/readme/hil/summary.json', 'runs/readme/servo_calibration.yaml'):
+        assert (tmp_path / path).is_file(), path
