@@ -3,8 +3,9 @@
     ros2 launch robosalmon_ros sim.launch.py namespace:=/robosalmon
 
 Parameters come from config/sim.yaml (installed under share/robosalmon_ros/config). The plant
-starts as soon as its peers are matched (start: auto); publish a nav_msgs/Path on
-<namespace>/waypoints (frame map) to give the mission.
+waits at tick 0 (start: on_request): send the mission (`robosalmon waypoints --namespace NS
+--point X,Y ...`, or a nav_msgs/Path on <namespace>/waypoints, frame map), then
+`robosalmon start --namespace NS`.
 """
 
 import os

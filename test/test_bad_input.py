@@ -166,3 +166,44 @@ def test_the_graph_tools_refuse_bad_input_with_exit_2(tmp_path: Path) -> None:
         assert 'Traceback' not in done.stderr
     nobody = run('start', '--namespace', 'nobody_here', '--timeout', '1', tmp=tmp_path)
     assert nobody.returncode == 1 and 'no service /nobody_here/sim/start' in nobody.stderr
+
+
+def test_a_reader_that_goes_away_is_no_traceback(tmp_path: Path) -> None:
+    """`robosalmon sim FILE | head -1`: the pipe closes before the summary is printed."""
+    scenario = REPO / 'config' / 'scenarios' / 'heading_step_20_pid.yaml'
+    done = subprocess.run(f'{ROBOSALMON} sim {scenario} --out {tmp_path / "out"} | head -c 1',
+                          shell=True, env=ros_env(tmp_path), capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert 'Traceback' not in done.stderr, done.stderr
+    assert (tmp_path / 'out' / 'summary.json').is_file()
+
+
+def test_waypoints_follows_the_guidance_status_to_its_exit_code(tmp_path: Path) -> None:
+    proc = subprocess.Popen([str(BIN / 'los_guidance'), '--ros-args', '-r', '__ns:=/wp'],
+                            env=ros_env(tmp_path), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        rejected = run('waypoints', '--namespace', 'wp', '--point', '10,0', '10.5,0', tmp=tmp_path)
+        assert rejected.returncode == 1, rejected.stdout + rejected.stderr
+        assert 'REJECTED' in rejected.stdout and 'rejected' in rejected.stderr
+        queued = run('waypoints', '--namespace', 'wp', '--point', '10,0', '10,10', tmp=tmp_path)
+        assert queued.returncode == 0, queued.stdout + queued.stderr
+        assert 'QUEUED), 0/2' in queued.stdout
+        # the same path again (east,north in enu) is identical to the queued one: accepted
+        again = run('waypoints', '--namespace', 'wp', '--frame', 'enu', '--point', '0,10',
+                    '10,10', tmp=tmp_path)
+        assert again.returncode == 0, again.stdout + again.stderr
+        mission = tmp_path / 'mission.yaml'
+        mission.write_text('waypoints: [{north_m: 10.0, east_m: 0.0}, {north_m: 10.0, '
+                           'east_m: 10.0}, {north_m: 0.0, east_m: 10.0}]\n')
+        from_file = run('waypoints', str(mission), '--namespace', 'wp', tmp=tmp_path)
+        assert from_file.returncode == 0 and 'QUEUED), 0/3' in from_file.stdout
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and 'Traceback' not in out
+    started = time.monotonic()
+    nobody = run('waypoints', '--namespace', 'wp', '--point', '10,0', '--timeout', '2',
+                 tmp=tmp_path)
+    assert nobody.returncode == 1 and 'no guidance answered' in nobody.stderr
+    assert time.monotonic() - started < 30.0

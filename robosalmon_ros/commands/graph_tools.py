@@ -6,6 +6,7 @@ loopback environment as the mission's nodes, and prints what it finds. Exit code
 1 the graph did not answer (or refused), 2 bad input.
 """
 
+import argparse
 import array
 import contextlib
 import math
@@ -21,6 +22,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from robosalmon_ros.commands.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
 from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.interface import topics
@@ -28,7 +30,6 @@ from robosalmon_ros.interface.config import load_yaml
 from robosalmon_ros.interface.parameters import SCENARIO
 from robosalmon_ros.interface.schema import absolute_namespace
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 WAYPOINTS_TIMEOUT_S = 10.0
 
 
@@ -183,14 +184,16 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
         node.create_subscription(GuidanceStatus, topics.qualified(
             ns, topics.GUIDANCE_STATUS.name), on_status, topics.GUIDANCE_STATUS.qos)
         # wait for guidance to match before publishing, so its first status is about this path
+        # (one time-out for the whole exchange)
+        deadline = time.monotonic() + timeout_s
         spin_until(executor, lambda: pub.get_subscription_count() > 0, timeout_s)
         pub.publish(path_from_waypoints(waypoints, node.get_clock().now().to_msg()))
         print(f'published {len(waypoints)} waypoints on '
               f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
-        if not spin_until(executor, lambda: bool(outcome), timeout_s):
+        if not spin_until(executor, lambda: bool(outcome), deadline - time.monotonic()):
             raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
         code, text = outcome[0]
-        print(f'robosalmon waypoints: {text}')
+        print(f'robosalmon waypoints: {text}', file=sys.stdout if code == EXIT_OK else sys.stderr)
         # stay a moment so a guidance node that matches late still gets the latched path
         spin_until(executor, lambda: False, 0.2)
         return code
@@ -362,3 +365,83 @@ def run_tool(call: Callable[[], int], prog: str) -> int:
     except RoboSalmonError as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
+
+
+def parse_param_value(text: str) -> object:
+    """A parameter value from the shell: YAML scalars and lists (true, 3, 0.5, [-1, -2], pid)."""
+    import yaml
+
+    try:
+        value = yaml.safe_load(text)
+    except (yaml.YAMLError, RecursionError):
+        return text
+    if isinstance(value, list) and all(isinstance(v, int | float) for v in value):
+        return [float(v) for v in value]
+    return value if value is not None else text
+
+
+def cmd_param(args: argparse.Namespace) -> int:
+    """robosalmon param NODE NAME VALUE: set a parameter through the parameter service."""
+    from robosalmon_ros.runtime.param_client import (
+        ParamClientError,
+        ParamValueError,
+        set_remote_parameter,
+    )
+
+    try:
+        reason = set_remote_parameter(args.node, args.name, parse_param_value(args.value),
+                                      timeout_s=args.timeout, domain_id=args.domain_id)
+    except ParamValueError as exc:
+        print(f'robosalmon param: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ParamClientError as exc:
+        print(f'robosalmon param: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    if reason is not None:
+        print(f'robosalmon param: rejected: {reason}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f'set {args.node} {args.name} = {args.value}')
+    return EXIT_OK
+
+
+def cmd_start(args: argparse.Namespace) -> int:
+    return run_tool(lambda: start(args.namespace, args.domain_id, args.timeout),
+                    'robosalmon start')
+
+
+def cmd_param_get(args: argparse.Namespace) -> int:
+    return run_tool(lambda: param_get(args.node, args.name, args.domain_id, args.timeout),
+                    'robosalmon param')
+
+
+def cmd_param_list(args: argparse.Namespace) -> int:
+    return run_tool(lambda: param_list(args.node, args.domain_id, args.timeout),
+                    'robosalmon param')
+
+
+def cmd_topic_list(args: argparse.Namespace) -> int:
+    return run_tool(lambda: topic_list(args.domain_id, args.wait), 'robosalmon topic')
+
+
+def cmd_topic_echo(args: argparse.Namespace) -> int:
+    return run_tool(lambda: topic_echo(args.topic, args.domain_id, 1 if args.once else args.count,
+                                       args.wait), 'robosalmon topic')
+
+
+def cmd_topic_hz(args: argparse.Namespace) -> int:
+    return run_tool(lambda: topic_hz(args.topic, args.domain_id, args.window, args.wait),
+                    'robosalmon topic')
+
+
+def cmd_waypoints(args: argparse.Namespace) -> int:
+    """robosalmon waypoints FILE | --point X,Y ...: send a mission and follow its status."""
+    def send() -> int:
+        if bool(args.file) == bool(args.point):
+            raise ToolError('give a FILE or --point X,Y ..., not both or neither',
+                            EXIT_BAD_INPUT)
+        records = (waypoints_of_file(Path(args.file)) if args.file
+                   else parse_points(args.point, args.frame))
+        return send_waypoints(checked_waypoints(records), args.namespace, args.domain_id,
+                              args.timeout)
+
+    return run_tool(send, 'robosalmon waypoints')

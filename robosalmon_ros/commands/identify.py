@@ -1,8 +1,10 @@
 """``robosalmon identify [--write [FILE]]``: the identified steering model and the designed gains,
 written to config/identified_model.yaml (the home of the default PID gains)."""
 
+import argparse
 from pathlib import Path
 
+from robosalmon_ros.commands.common import EXIT_OK
 from robosalmon_ros.core.identify import (
     GAIT_AMPLITUDE_DEG,
     GAIT_FREQUENCY_HZ,
@@ -41,3 +43,31 @@ def identified_yaml(identified: IdentifiedModel, design: Design) -> str:
 def write_identified_yaml(path: Path, identified: IdentifiedModel, design: Design) -> None:
     """Write identified_model.yaml (the PID defaults are its pid_design: nothing else changes)."""
     path.write_text(identified_yaml(identified, design), encoding='utf-8')
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """robosalmon identify [--write]: identify the steering model and design the gains."""
+    from robosalmon_ros.core.identify import design_defaults, identify_cruise_model
+    from robosalmon_ros.interface.config import config_dir
+
+    model = identify_cruise_model()
+    design = design_defaults(model)
+    print(f'cruise speed        {model.speed_m_s:.4f} m/s')
+    print(f'Nomoto K            {model.nomoto_k:.4f} 1/s')
+    print(f'Nomoto T            {model.nomoto_t:.4f} s')
+    print('A (x = [v, r, psi])')
+    for row in model.a_matrix:
+        print('   ' + '  '.join(f'{v:9.4f}' for v in row))
+    print('b                   ' + '  '.join(f'{v:.4f}' for v in model.b_vector))
+    print(f'PID design          kp = {design.pid.kp:.4f}, ki = {design.pid.ki:.4f}, '
+          f'kd = {design.pid.kd:.4f}')
+    smc = design.smc
+    print(f'SMC design          k = [{smc.k[0]:.4f}, {smc.k[1]:.4f}, 0], '
+          f'h = [{smc.h[0]:.4f}, {smc.h[1]:.4f}, 1], h^T b = {smc.hb:.4f}')
+    if args.write:
+        from robosalmon_ros.commands.identify import write_identified_yaml
+
+        target = Path(args.write) if args.write != '-' else config_dir() / 'identified_model.yaml'
+        write_identified_yaml(target, model, design)
+        print(f'wrote {target}')
+    return EXIT_OK

@@ -8,8 +8,10 @@ at their publishers instead), stops every node with SIGINT when the mission comp
 out, and writes the same outputs as ``robosalmon sim``.
 """
 
+import argparse
 import gc
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -26,6 +28,15 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
+from robosalmon_ros.commands.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+    Progress,
+    default_run_dir,
+    print_summary,
+    write_run_outputs,
+)
 from robosalmon_ros.commands.outcome import MissionOutcome
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
@@ -405,3 +416,58 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
         nodes.append(McapRecorder(context=context, parameter_overrides=[
             Parameter('output', value=str(bag)), Parameter('use_sim_time', value=True)]))
     return nodes
+
+
+def cmd_mission(args: argparse.Namespace) -> int:
+    """robosalmon mission [FILE] [--out DIR] [--single-process] [--domain-id N]."""
+    from robosalmon_ros.commands.mission import run_mission
+    from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.interface.config import config_dir, load_scenario
+
+    path = Path(args.file) if args.file else config_dir() / 'scenarios' / 'square_mission.yaml'
+    try:
+        scenario = load_scenario(path)
+    except RoboSalmonError as exc:
+        print(f'robosalmon mission: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        print('robosalmon mission: --domain-id must lie in 0..101', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else default_run_dir('mission')
+    progress = Progress(path.stem)
+    wall = time.monotonic()
+    if args.hil:
+        from robosalmon_ros.commands.hil import HilPorts, run_hil_mission
+
+        if not (args.pololu_port and args.pic_port):
+            print('robosalmon mission: --hil needs --pololu-port and --pic-port',
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
+        outcome = run_hil_mission(scenario, out, HilPorts(
+            args.pololu_port, args.pic_port, calibration_file=args.calibration_file or ''),
+            domain_id=args.domain_id, progress=progress)
+    else:
+        outcome = run_mission(scenario, out, single_process=args.single_process,
+                              domain_id=args.domain_id, progress=progress)
+    progress.close()
+    wall = time.monotonic() - wall
+    if len(outcome.result.log) == 0:
+        print(f'robosalmon mission: failed before tick 0: {outcome.failure}', file=sys.stderr)
+        return EXIT_FAILED
+    summary = write_run_outputs(
+        outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
+        {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'hil' if args.hil else (
+             'single_process' if args.single_process else 'processes'), 'failure': outcome.failure,
+         'node_exit_codes': outcome.exit_codes, 'notes': outcome.notes,
+         'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
+        args.command_line)
+    print_summary(path.stem, summary, wall, out)
+    for note in outcome.notes:
+        print(f'robosalmon mission: note: {note}', file=sys.stderr)
+    if outcome.failure:
+        print(f'robosalmon mission: FAILED: {outcome.failure}', file=sys.stderr)
+        return EXIT_FAILED
+    if scenario.waypoints and not outcome.result.mission_completed:
+        print('robosalmon mission: timed out before the last waypoint', file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK

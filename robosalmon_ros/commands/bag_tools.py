@@ -1,0 +1,147 @@
+"""``robosalmon record``, ``replay``, ``recover``, ``report`` and ``replay-check``."""
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from robosalmon_ros.commands.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+    default_run_dir,
+    print_values,
+)
+
+
+def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
+    """Run a node executable in the foreground; SIGINT/SIGTERM go on to it (it finalizes and
+    exits) and its exit code is returned."""
+    import signal
+    import subprocess
+
+    from robosalmon_ros.runtime.supervisor import executable, hold_to_loopback
+
+    env = dict(os.environ)
+    hold_to_loopback(env)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    args = ['--ros-args']
+    for p in params:
+        args += ['-p', p]
+    proc = subprocess.Popen([*executable(name), *args], env=env)
+
+    def forward(signum: int, _frame: object) -> None:
+        # a signal to this process alone (kill, a supervisor) reaches the node too
+        if proc.poll() is None:
+            proc.send_signal(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, forward)
+    return proc.wait()
+
+
+def _yaml_list(items: Sequence[str]) -> str:
+    return '[' + ', '.join("'" + i.replace("'", "''") + "'" for i in items) + ']'
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """robosalmon record [--out DIR] [--topics T ...] [--use-sim-time] [--domain-id N]."""
+    out = Path(args.out) if args.out else default_run_dir('record') / 'bag'
+    params = [f'output:={out}']
+    if args.topics:
+        params.append(f'topics:={_yaml_list(args.topics)}')
+    if args.use_sim_time:
+        params.append('use_sim_time:=true')
+    print(f'recording to {out} (Ctrl-C stops and finalizes the bag)', file=sys.stderr)
+    code = _node_command('mcap_recorder', params, args.domain_id)
+    return EXIT_BAD_INPUT if code == 2 else code
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """robosalmon replay BAG [--rate R] [--start-offset S] [--topics ...] [--clock] [--loop]."""
+    if not Path(args.bag).exists():
+        print(f'robosalmon replay: no bag at {args.bag}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    params = [f'bag:={Path(args.bag).resolve()}', f'rate:={float(args.rate)}',
+              f'start_offset_s:={float(args.start_offset)}',
+              f'clock:={str(args.clock).lower()}', f'loop:={str(args.loop).lower()}',
+              f'wait_for_subscribers_s:={float(args.wait)}']
+    if args.topics:
+        params.append(f'topics:={_yaml_list(args.topics)}')
+    if args.remap:
+        params.append(f'remap:={_yaml_list(args.remap)}')
+    return _node_command('mcap_replayer', params, args.domain_id)
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    """robosalmon recover BAG [--out DIR]: a finalized, indexed copy of a killed bag."""
+    from robosalmon_ros.bag.recover import default_destination, recover
+    from robosalmon_ros.bag.writer import BagError
+
+    source = Path(args.bag)
+    out = Path(args.out) if args.out else default_destination(source)
+    try:
+        done = recover(source, out)
+    except BagError as exc:
+        print(f'robosalmon recover: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for problem in done.problems:
+        print(f'  {problem}', file=sys.stderr)
+    print(f'recovered {done.messages} messages on {done.topics} topics into {done.directory}')
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """robosalmon report BAG [--out DIR]: plots, summary.json, trajectory.csv, report.html."""
+    from robosalmon_ros.bag.report import write_report
+    from robosalmon_ros.bag.writer import BagError
+
+    source = Path(args.bag)
+    out = Path(args.out) if args.out else source.parent / f'{source.stem}_report'
+    try:
+        report = write_report(source, out, args.command_line)
+    except BagError as exc:
+        print(f'robosalmon report: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for problem in report.problems:
+        print(f'  {problem}', file=sys.stderr)
+    print(f'{source}: {report.rows} rows, plots: {", ".join(report.plots) or "none"}')
+    print_values(report.summary, (
+        'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
+        'cross_track_max_m', 'mean_surge_m_s', 'servo_energy_j'))
+    print(f'  report in {out / "report.html"}')
+    return EXIT_OK
+
+
+def cmd_replay_check(args: argparse.Namespace) -> int:
+    """robosalmon replay-check BAG: guidance and controller against the replayed bag."""
+
+    from robosalmon_ros.bag.writer import BagError
+    from robosalmon_ros.commands.replay_check import run_replay_check
+    from robosalmon_ros.interface.config import config_dir
+
+    source = Path(args.bag)
+    params = Path(args.params) if args.params else source.resolve().parent / 'node_params.yaml'
+    if not params.is_file():
+        params = config_dir() / 'sim.yaml'
+    out = Path(args.out) if args.out else source.parent / f'{source.stem}_replay_check'
+    try:
+        result = run_replay_check(source, params, out, args.rate, args.domain_id)
+    except BagError as exc:
+        print(f'robosalmon replay-check: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    document = {'bag': str(source), 'params_file': str(params), 'passed': result.passed,
+                'failure': result.failure, 'tolerance': result.tolerance,
+                'topics': {t.topic: t.as_dict() for t in result.topics}}
+    (out / 'replay_check.json').write_text(json.dumps(document, indent=2) + '\n')
+    print(f'replay check of {source} (node parameters {params}):')
+    for t in result.topics:
+        print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '
+              f'matched {t.matched:6d}  max |diff| {t.max_abs_diff:.3g}')
+    if result.failure:
+        print(f'robosalmon replay-check: FAILED: {result.failure}', file=sys.stderr)
+    print('PASS' if result.passed else 'FAIL: the replayed outputs differ from the recording')
+    return EXIT_OK if result.passed else EXIT_FAILED

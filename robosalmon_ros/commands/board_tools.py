@@ -1,0 +1,68 @@
+"""``robosalmon fake-board`` and ``calibrate-servo``: the board emulator and the servo
+calibration sweep."""
+
+import argparse
+import sys
+from pathlib import Path
+
+from robosalmon_ros.commands.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+)
+
+
+def cmd_fake_board(args: argparse.Namespace) -> int:
+    """robosalmon fake-board [--link-dir DIR]: the board emulator on two pseudo-terminals."""
+    import signal
+    import threading
+
+    from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
+
+    model = BoardModel(telemetry_hz=args.telemetry_hz, heading=args.heading,
+                       yaw_deg=args.yaw_deg, yaw_rate_deg_s=args.yaw_rate_deg_s)
+    board = FakeBoard(model, Path(args.link_dir) if args.link_dir else None)
+    board.start()
+    link = Path(args.link_dir) if args.link_dir else None
+    print(f'pololu: {link / "pololu" if link else board.pololu_path}')
+    print(f'pic: {link / "pic" if link else board.pic_path}', flush=True)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _s, _f: done.set())
+    done.wait()
+    board.stop()
+    print(f'fake-board: {len(board.log.commands)} Pololu commands, '
+          f'{board.log.frames_sent} telemetry frames', file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_calibrate_servo(args: argparse.Namespace) -> int:
+    """robosalmon calibrate-servo --pololu-port P --pic-port Q [--out FILE]."""
+    from robosalmon_ros.board.servo_calibration import CalibrationError
+    from robosalmon_ros.hardware.calibrate import Sweep, run_calibration, write_calibration
+    from robosalmon_ros.interface.config import config_dir, load_calibration
+
+    try:
+        adc_per_rad = args.adc_per_rad or load_calibration().adc_per_rad
+        sweep = Sweep(args.from_us, args.to_us, args.step_us, args.dwell_s, args.margin_us)
+    except CalibrationError as exc:
+        print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    def progress(pulse: float, adc: float) -> None:
+        print(f'  {pulse:7.1f} us -> {adc:7.1f} counts', file=sys.stderr)
+
+    try:
+        run = run_calibration(args.pololu_port, args.pic_port, adc_per_rad, args.servo_channel,
+                              args.pololu_baud, args.pic_baud, sweep, progress)
+    except CalibrationError as exc:
+        print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    out = Path(args.out) if args.out else config_dir() / 'servo_calibration.yaml'
+    write_calibration(out, run, f'{args.pololu_port}, {args.pic_port}')
+    cal = run.calibration
+    print(f'neutral {cal.neutral_us:.1f} us, {cal.us_per_rad:.1f} us/rad, limits '
+          f'{cal.min_us:.0f}..{cal.max_us:.0f} us, pot {cal.adc_at_neutral:.1f} counts at '
+          f'neutral, {cal.adc_per_rad:.1f} counts/rad')
+    print(f'wrote {out}')
+    return EXIT_OK

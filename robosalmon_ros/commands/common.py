@@ -1,0 +1,101 @@
+"""What the `robosalmon` subcommands share: exit codes, run folders, progress and the
+summary lines.
+
+Exit codes: 0 success (the run reached its end); 1 a run failed; 2 bad input (file, key or
+value).
+"""
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from robosalmon_ros.core.runner import RunResult
+
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+def default_run_dir(kind: str) -> Path:
+    """A new folder under runs/ named by time and process id."""
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    return Path('runs') / f'{kind}-{stamp}-{os.getpid()}'
+
+
+class Progress:
+    """Progress on stderr: a rewritten line on a terminal, a line per quarter otherwise."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.tty = sys.stderr.isatty()
+        self.next_fraction = 0.25
+        self.started = time.monotonic()
+
+    def __call__(self, t_s: float, duration_s: float, active: int, n_waypoints: int) -> None:
+        wp = f'  waypoint {min(active + 1, n_waypoints)} of {n_waypoints}' if n_waypoints else ''
+        line = f'{self.label}: sim t = {t_s:7.1f} / {duration_s:.1f} s{wp}'
+        if self.tty:
+            sys.stderr.write('\r' + line)
+            sys.stderr.flush()
+        elif duration_s > 0 and t_s / duration_s >= self.next_fraction:
+            self.next_fraction += 0.25
+            sys.stderr.write(line + '\n')
+
+    def close(self) -> None:
+        if self.tty:
+            sys.stderr.write('\n')
+
+
+def write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
+                      command_line: list[str]) -> dict[str, object]:
+    """trajectory.csv, summary.json (with provenance) and plot.png of a run."""
+    from robosalmon_ros.bag.run_output import provenance, write_csv, write_plot, write_summary
+    from robosalmon_ros.core.metrics import summarize
+    from robosalmon_ros.interface.config import load_identified
+
+    scenario = result.scenario
+    summary = summarize(result)
+    identified = load_identified()
+    prov = provenance(scenario.resolved, command_line, {
+        'identified_model': {
+            'nomoto_k': identified.nomoto_k, 'nomoto_t_s': identified.nomoto_t,
+            'a_matrix': [list(r) for r in identified.a_matrix],
+            'b_vector': list(identified.b_vector),
+        },
+        'smc_design': {
+            'k': list(scenario.controller.smc.k), 'h': list(scenario.controller.smc.h),
+            'hb': scenario.controller.smc.hb,
+        },
+        **extra,
+    })
+    write_csv(out / 'trajectory.csv', result.output_rows)
+    write_summary(out / 'summary.json', summary, prov)
+    write_plot(out / 'plot.png', result, title)
+    return summary
+
+
+def print_summary(label: str, summary: dict[str, object], wall: float, out: Path) -> None:
+    sim_t = float(summary['end_time_s'])  # type: ignore[arg-type]
+    print(f'{label}: {summary["end_reason"]} at t = {sim_t:.2f} s '
+          f'({sim_t / max(wall, 1e-9):.0f}x real time)')
+    print_values(summary, (
+        'mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg', 'settling_time_s',
+        'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
+        'cross_track_max_m', 'servo_energy_j'))
+    print(f'  outputs in {out}')
+
+
+def print_values(summary: dict[str, object], keys: tuple[str, ...]) -> None:
+    """One line per summary value; a missing, null or NaN value (not applicable or not
+    measured) is left out."""
+    for key in keys:
+        value = summary.get(key)
+        if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            continue
+        text = f'{value:.4g}' if isinstance(value, float) else str(value)
+        print(f'  {key:20s} {text}')

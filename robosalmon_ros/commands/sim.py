@@ -1,0 +1,51 @@
+"""``robosalmon sim FILE [--out DIR]``: a scenario on the pure core."""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from robosalmon_ros.commands.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+    Progress,
+    default_run_dir,
+    print_summary,
+    write_run_outputs,
+)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    """robosalmon sim FILE [--out DIR]."""
+    from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.core.runner import run_scenario
+    from robosalmon_ros.interface.config import load_scenario
+
+    path = Path(args.file)
+    try:
+        scenario = load_scenario(path)
+    except RoboSalmonError as exc:
+        print(f'robosalmon sim: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else default_run_dir('sim')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f'robosalmon sim: cannot create {out}: {exc.strerror}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    progress = Progress(path.stem)
+    wall = time.monotonic()
+    try:
+        result = run_scenario(scenario, progress=progress)
+    except RoboSalmonError as exc:
+        progress.close()
+        print(f'robosalmon sim: run failed: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    progress.close()
+    wall = time.monotonic() - wall
+    summary = write_run_outputs(
+        result, out, f'{path.stem} ({scenario.controller.controller})',
+        {'scenario_file': str(path), 'wall_time_s': wall}, args.command_line)
+    print_summary(path.stem, summary, wall, out)
+    return EXIT_OK
