@@ -255,3 +255,31 @@ def test_every_node_takes_every_double_as_an_integer_literal(node: str, tmp_path
                               timeout=60, check=False)
         assert done.returncode == 2 and name in done.stderr, done.stderr
         assert 'Traceback' not in done.stderr
+
+
+def test_identify_write_updates_the_gains_home_and_what_is_derived_from_it(
+        tmp_path: Path) -> None:
+    """`robosalmon identify --write FILE` writes identified_model.yaml; sim.yaml and the README
+    beside it follow (before, it regex-patched defaults.yaml and left sim.yaml stale)."""
+    config = tmp_path / 'config'
+    shutil.copytree(REPO / 'config', config)
+    shutil.copy(REPO / 'README.md', tmp_path / 'README.md')
+    identified = yaml.safe_load((config / 'identified_model.yaml').read_text())
+    identified['pid_design']['kp'] = 0.5
+    (config / 'identified_model.yaml').write_text(yaml.safe_dump(identified))
+    from robosalmon_ros.interface.reference import stale_files, write_generated
+
+    write_generated(config)
+    assert yaml.safe_load((config / 'sim.yaml').read_text())[
+        '/**/heading_controller']['ros__parameters']['pid']['kp'] == 0.5
+    defaults_before = (config / 'defaults.yaml').read_text()
+    done = subprocess.run([str(REPO / '.venv' / 'bin' / 'robosalmon'), 'identify', '--write',
+                           str(config / 'identified_model.yaml')], capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    assert (config / 'identified_model.yaml').read_text() == (
+        REPO / 'config' / 'identified_model.yaml').read_text()
+    assert (config / 'defaults.yaml').read_text() == defaults_before  # no patching
+    assert stale_files(config) == []
+    assert (config / 'sim.yaml').read_text() == (REPO / 'config' / 'sim.yaml').read_text()
+    assert (tmp_path / 'README.md').read_text() == (REPO / 'README.md').read_text()

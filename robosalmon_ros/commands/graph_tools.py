@@ -10,6 +10,7 @@ import argparse
 import array
 import contextlib
 import math
+import os
 import signal
 import sys
 import time
@@ -387,7 +388,9 @@ def cmd_param(args: argparse.Namespace) -> int:
         ParamValueError,
         set_remote_parameter,
     )
+    from robosalmon_ros.runtime.supervisor import hold_to_loopback
 
+    hold_to_loopback(os.environ)
     try:
         reason = set_remote_parameter(args.node, args.name, parse_param_value(args.value),
                                       timeout_s=args.timeout, domain_id=args.domain_id)

@@ -66,8 +66,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
           f'h = [{smc.h[0]:.4f}, {smc.h[1]:.4f}, 1], h^T b = {smc.hb:.4f}')
     if args.write:
         from robosalmon_ros.commands.identify import write_identified_yaml
+        from robosalmon_ros.interface.reference import write_generated
 
         target = Path(args.write) if args.write != '-' else config_dir() / 'identified_model.yaml'
         write_identified_yaml(target, model, design)
         print(f'wrote {target}')
+        if target.name == 'identified_model.yaml' and (target.parent / 'defaults.yaml').is_file():
+            # the files derived from the gains (sim.yaml, the README's reference) follow them
+            for path in write_generated(target.parent):
+                print(f'wrote {path}')
     return EXIT_OK

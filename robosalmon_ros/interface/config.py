@@ -60,10 +60,15 @@ def load_yaml(path: Path) -> Any:
 def load_defaults() -> dict[str, Any]:
     """Every default: config/defaults.yaml, with the PID gains (``controller.pid``) from
     config/identified_model.yaml's ``pid_design``, their one home."""
-    data = load_yaml(config_dir() / DEFAULTS_FILE)
+    return load_defaults_from(config_dir())
+
+
+def load_defaults_from(config: Path) -> dict[str, Any]:
+    """:func:`load_defaults` of the config folder ``config``."""
+    data = load_yaml(config / DEFAULTS_FILE)
     if not isinstance(data, dict) or not isinstance(data.get('controller'), dict):
         raise ScenarioError('', f'{DEFAULTS_FILE} must hold a mapping with a controller section')
-    design = load_yaml(config_dir() / IDENTIFIED_FILE)
+    design = load_yaml(config / IDENTIFIED_FILE)
     try:
         gains = {name: design['pid_design'][name] for name in ('kp', 'ki', 'kd')}
     except (KeyError, TypeError):

@@ -7,6 +7,7 @@ shipped copies are what it would write.
 
 import re
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from robosalmon_ros.interface.graph import sim_params_document
@@ -22,7 +23,8 @@ from robosalmon_ros.interface.schema import Spec
 BEGIN = '<!-- BEGIN generated parameter reference (tools/generate_config.py) -->'
 END = '<!-- END generated parameter reference -->'
 
-__all__ = ['BEGIN', 'END', 'parameter_reference', 'replace_reference', 'sim_params_document']
+__all__ = ['BEGIN', 'END', 'generated_files', 'parameter_reference', 'replace_reference',
+           'sim_params_document']
 
 
 def _value_text(value: Any) -> str:
@@ -89,3 +91,33 @@ def replace_reference(readme: str, defaults: Mapping[str, Any]) -> str:
         raise ValueError('README.md lacks the generated-reference markers')
     block = f'{BEGIN}\n{parameter_reference(defaults)}{END}'
     return pattern.sub(lambda _: block, readme)
+
+
+def generated_files(config: Path) -> dict[Path, str]:
+    """What the generated files of the config folder ``config`` should hold: its sim.yaml, and
+    the reference block of the README beside it (a source checkout), from its own defaults."""
+    from robosalmon_ros.interface.config import load_defaults_from
+
+    defaults = load_defaults_from(config)
+    files = {config / 'sim.yaml': sim_params_document(defaults)}
+    readme = config.parent / 'README.md'
+    if readme.is_file():
+        text = readme.read_text(encoding='utf-8')
+        if BEGIN in text:
+            files[readme] = replace_reference(text, defaults)
+    return files
+
+
+def stale_files(config: Path) -> list[Path]:
+    """The generated files of ``config`` that differ from what they should hold."""
+    return [path for path, text in generated_files(config).items()
+            if not path.is_file() or path.read_text(encoding='utf-8') != text]
+
+
+def write_generated(config: Path) -> list[Path]:
+    """Write the stale generated files of ``config``; returns them."""
+    files = generated_files(config)
+    stale = stale_files(config)
+    for path in stale:
+        path.write_text(files[path], encoding='utf-8')
+    return stale
