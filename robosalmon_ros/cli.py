@@ -21,6 +21,28 @@ def command(module: str, name: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+def seconds(text: str) -> float:
+    """A time-out or window from the command line: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a number of seconds') from None
+    if not (value > 0.0 and value < float('inf')):
+        raise argparse.ArgumentTypeError(f'{text} s: must be finite and > 0')
+    return value
+
+
+def count(text: str) -> int:
+    """A message count from the command line: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'{value}: must be >= 1')
+    return value
+
+
 def domain_id(text: str) -> int:
     """A ROS domain id from the command line (0..232, what Fast DDS's ports allow)."""
     try:
@@ -125,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     plist = param_sub.add_parser('list', help='every parameter of a node, with its value')
     plist.add_argument('node', help='node name')
     for action in (pset, pget, plist):
-        action.add_argument('--timeout', type=float, default=10.0,
+        action.add_argument('--timeout', type=seconds, default=10.0,
                             help='seconds to find the node')
         action.add_argument('--domain-id', type=domain_id, help='ROS domain')
     pset.set_defaults(func=command('graph_tools', 'cmd_param'))
@@ -134,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     start = sub.add_parser('start', help='start a waiting plant (calls sim/start)')
     start.add_argument('--namespace', default='/robosalmon', help='the graph (default '
                        '/robosalmon; relative names are made absolute)')
-    start.add_argument('--timeout', type=float, default=10.0, help='seconds to find the plant')
+    start.add_argument('--timeout', type=seconds, default=10.0, help='seconds to find the plant')
     start.add_argument('--domain-id', type=domain_id, help='ROS domain')
     start.set_defaults(func=command('graph_tools', 'cmd_start'))
     wps = sub.add_parser('waypoints', help='send a mission to los_guidance (latched)')
@@ -144,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help='waypoints: north,east (--frame ned) or east,north (enu)')
     wps.add_argument('--frame', choices=('ned', 'enu'), default='ned')
     wps.add_argument('--namespace', default='/robosalmon', help='the graph (default /robosalmon)')
-    wps.add_argument('--timeout', type=float, default=10.0,
+    wps.add_argument('--timeout', type=seconds, default=10.0,
                      help='seconds to wait for guidance (default 10)')
     wps.add_argument('--domain-id', type=domain_id, help='ROS domain')
     wps.set_defaults(func=command('graph_tools', 'cmd_waypoints'))
@@ -154,12 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
     techo = topic_sub.add_parser('echo', help="print a topic's messages")
     techo.add_argument('topic', help='full topic name, e.g. /robosalmon/guidance/status')
     techo.add_argument('--once', action='store_true', help='print one message and exit')
-    techo.add_argument('--count', type=int, default=0, help='exit after N messages')
+    techo.add_argument('--count', type=count, help='exit after N messages (default: Ctrl-C)')
+    techo.add_argument('--timeout', type=seconds,
+                       help='exit 1 when the messages have not come within S seconds')
     thz = topic_sub.add_parser('hz', help="a topic's rate (wall clock), once a second")
     thz.add_argument('topic', help='full topic name')
-    thz.add_argument('--window', type=float, default=5.0, help='seconds averaged (default 5)')
+    thz.add_argument('--window', type=seconds, default=5.0,
+                     help='seconds averaged (default 5)')
     for action in (tlist, techo, thz):
-        action.add_argument('--wait', type=float, default=2.0,
+        action.add_argument('--wait', type=seconds, default=2.0,
                             help='seconds of discovery before giving up (default 2)')
         action.add_argument('--domain-id', type=domain_id, help='ROS domain')
     tlist.set_defaults(func=command('graph_tools', 'cmd_topic_list'))

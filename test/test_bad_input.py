@@ -207,3 +207,110 @@ def test_waypoints_follows_the_guidance_status_to_its_exit_code(tmp_path: Path) 
                  tmp=tmp_path)
     assert nobody.returncode == 1 and 'no guidance answered' in nobody.stderr
     assert time.monotonic() - started < 30.0
+
+
+@pytest.mark.parametrize('args', [
+    ['--params-file', '/nonexistent.yaml'], ['-p', 'pid.kp'], ['-r', '__ns:=//a'],
+    ['--log-level', 'bogus']])
+def test_ros_arguments_rcl_cannot_parse_are_exit_2_with_one_line(args: list[str],
+                                                                  tmp_path: Path) -> None:
+    done = subprocess.run([str(BIN / 'heading_controller'), '--ros-args', *args],
+                          env=ros_env(tmp_path), capture_output=True, text=True, timeout=60,
+                          check=False)
+    assert done.returncode == 2, done.stderr
+    assert 'Traceback' not in done.stderr
+    assert '[ERROR] start-up failed: bad ROS arguments' in done.stderr
+
+
+def test_bad_command_lines_are_exit_2(tmp_path: Path) -> None:
+    mission = tmp_path / 'wp.yaml'
+    mission.write_text('bogus: 1\nwaypoints: [{north_m: 10.0, east_m: 0.0}]\n')
+    twice = tmp_path / 'twice.yaml'
+    twice.write_text('duration_s: 1.0\nduration_s: 2.0\n')
+    for args, says in (
+            (['mission', '--out', '/proc/x'], 'cannot create /proc/x'),
+            (['sim', str(twice)], 'given twice'),
+            (['mission', str(twice)], 'given twice'),
+            (['waypoints', str(mission)], 'bogus: unknown key'),
+            (['waypoints', str(tmp_path)], 'not a file'),
+            (['start', '--timeout', '-1'], '--timeout'),
+            (['start', '--timeout', 'nan'], '--timeout'),
+            (['topic', 'echo', '/x', '--count', '0'], '--count'),
+            (['topic', 'hz', '/x', '--window', '0'], '--window'),
+            (['param', 'list', '/'], 'not a node name'),
+            (['param', 'get', '//a', 'pid.kp'], 'not a ROS namespace'),
+            (['param', 'set', '/x/heading_controller', '', '1'], 'not a parameter name')):
+        done = run(*args, tmp=tmp_path)
+        assert done.returncode == 2, (args, done.stderr)
+        assert says in done.stderr, (args, done.stderr)
+        assert 'Traceback' not in done.stderr, (args, done.stderr)
+
+
+def test_param_names_what_a_node_lacks_and_keeps_its_clock(tmp_path: Path) -> None:
+    proc = subprocess.Popen([str(BIN / 'heading_controller'), '--ros-args', '-r', '__ns:=/pn'],
+                            env=ros_env(tmp_path), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        node = '/pn/heading_controller'
+        for args, says in (
+                (['set', node, 'pid.kp', '99999999999999999999999'], 'out of range [0, 20]'),
+                (['set', node, 'bogus', '1'], 'has no parameter bogus'),
+                (['get', node, 'bogus'], 'has no parameter bogus'),
+                (['set', node, 'use_sim_time', 'false'], 'start-up only')):
+            done = run('param', *args, tmp=tmp_path)
+            assert done.returncode == 2, (args, done.stderr)
+            assert says in done.stderr, (args, done.stderr)
+            assert 'Traceback' not in done.stderr
+        got = run('param', 'get', node, 'use_sim_time', tmp=tmp_path)
+        assert got.stdout.strip() == 'use_sim_time: False', got.stdout
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+
+
+def test_echo_reads_a_best_effort_topic_and_its_timeout_bounds_it(tmp_path: Path) -> None:
+    script = tmp_path / 'best_effort.py'
+    script.write_text(
+        'import rclpy\nfrom rclpy.qos import qos_profile_sensor_data\n'
+        'from std_msgs.msg import String\nrclpy.init()\nnode = rclpy.create_node("be")\n'
+        'pub = node.create_publisher(String, "/review_be", qos_profile_sensor_data)\n'
+        'node.create_timer(0.05, lambda: pub.publish(String(data="hello")))\n'
+        'try:\n    rclpy.spin(node)\nexcept KeyboardInterrupt:\n    pass\n')
+    import sys
+
+    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env(tmp_path),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        echo = run('topic', 'echo', '/review_be', '--once', '--wait', '10', '--timeout', '20',
+                   tmp=tmp_path)
+        assert echo.returncode == 0, echo.stderr
+        assert "data: 'hello'" in echo.stdout
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    silent = run('topic', 'echo', '/parameter_events', '--once', '--timeout', '2', tmp=tmp_path)
+    assert silent.returncode == 1 and '0 of 1 messages' in silent.stderr, silent.stderr
+
+
+EARLY_SIGNAL = """
+import os, signal, sys
+import robosalmon_ros.nodes  # what the executable imports first
+os.kill(os.getpid(), signal.{sig})  # while the node's own imports still run
+from robosalmon_ros.nodes.los_guidance import main
+raise SystemExit(main())
+"""
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_a_signal_while_a_node_loads_stops_it_cleanly(sig: str, tmp_path: Path) -> None:
+    """SIGINT or SIGTERM while the node still imports (before, a KeyboardInterrupt traceback,
+    or exit 143): exit 0, no traceback."""
+    import sys
+
+    script = tmp_path / 'los_guidance'  # the executable's name: the early handler is for it
+    script.write_text(EARLY_SIGNAL.format(sig=sig))
+    done = subprocess.run([sys.executable, str(script)], env=ros_env(tmp_path),
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 0, done.stderr
+    assert 'Traceback' not in done.stderr

@@ -21,6 +21,15 @@ EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 
+def out_dir_problem(out: Path) -> str | None:
+    """Creates the output folder; the reason when it cannot be (None when it is there)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f'cannot create {out}: {exc.strerror or exc}'
+    return None
+
+
 def default_run_dir(kind: str) -> Path:
     """A new folder under runs/ named by time and process id."""
     stamp = time.strftime('%Y%m%d-%H%M%S')

@@ -11,6 +11,7 @@ import array
 import contextlib
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -73,10 +74,27 @@ def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeo
 
 
 def namespace_of(text: str) -> str:
-    try:
-        return absolute_namespace('--namespace', text)
-    except ScenarioError as exc:
-        raise ToolError(str(exc), EXIT_BAD_INPUT) from None
+    return absolute_namespace('--namespace', text)
+
+
+_PARAMETER_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*')
+INT64 = 2**63
+
+
+def node_of(text: str) -> str:
+    """A fully qualified node name (``heading_controller`` -> ``/heading_controller``)."""
+    name = absolute_namespace('NODE', text) if text.strip('/') else ''
+    if name in ('', '/'):
+        raise ToolError(f'{text!r} is not a node name (e.g. /robosalmon/heading_controller)',
+                        EXIT_BAD_INPUT)
+    return name
+
+
+def parameter_of(text: str) -> str:
+    if not _PARAMETER_NAME.fullmatch(text):
+        raise ToolError(f'{text!r} is not a parameter name (tokens of letters, digits and '
+                        'underscores, not starting with a digit, between dots)', EXIT_BAD_INPUT)
+    return text
 
 
 def message_class(type_name: str) -> Any:
@@ -126,15 +144,21 @@ def parse_points(points: Sequence[str], frame: str) -> list[dict[str, float]]:
 
 
 def waypoints_of_file(path: Path) -> list[Any]:
-    """The waypoints of a mission file (its ``waypoints:`` key) or of a plain YAML list."""
-    try:
-        data = load_yaml(path) if path.is_file() else None
-    except ScenarioError as exc:
-        raise ToolError(str(exc), EXIT_BAD_INPUT) from None
-    if data is None and not path.is_file():
+    """The waypoints of a mission file (checked key by key as sim and mission check it: an
+    unknown key is an error) or of a plain YAML list of ``{north_m, east_m}``."""
+    from robosalmon_ros.interface.config import load_defaults
+    from robosalmon_ros.interface.parameters import resolve_scenario
+
+    if not path.exists():
         raise ToolError(f'{path}: no such file', EXIT_BAD_INPUT)
-    if isinstance(data, dict):
-        data = data.get('waypoints')
+    if not path.is_file():
+        raise ToolError(f'{path}: not a file', EXIT_BAD_INPUT)
+    try:
+        data = load_yaml(path)
+        if isinstance(data, dict):
+            data = resolve_scenario(data, load_defaults())['waypoints']
+    except ScenarioError as exc:
+        raise ToolError(f'{path}: {exc}', EXIT_BAD_INPUT) from None
     if not isinstance(data, list):
         raise ToolError(f'{path}: expected a waypoints: list of {{north_m, east_m}}',
                         EXIT_BAD_INPUT)
@@ -225,11 +249,25 @@ def _resolve_topic(node: Node, executor: SingleThreadedExecutor, name: str, wait
     return found[name][0], message_class(found[name][0])
 
 
-def _qos_for(name: str) -> Any:
+def _qos_for(node: Node, name: str) -> Any:
+    """A reader's QoS that matches the topic's writers: the registry's for a topic of the
+    graph; otherwise reliable only when every writer is, transient local only when every
+    writer is (a best-effort writer never reaches a reliable reader)."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     for topic in topics.TOPICS:
         if name == topic.name or name.endswith('/' + topic.name.lstrip('/')):
             return topic.qos
-    return topics.STREAM_QOS
+    writers = [info.qos_profile for info in node.get_publishers_info_by_topic(name)]
+    reliable = bool(writers) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in writers)
+    latched = bool(writers) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in writers)
+    return QoSProfile(
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else DurabilityPolicy.VOLATILE))
 
 
 def to_text(msg: Any, indent: str = '') -> str:
@@ -265,7 +303,10 @@ def _until_signal() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def topic_echo(name: str, domain_id: int | None, count: int, wait_s: float) -> int:
+def topic_echo(name: str, domain_id: int | None, count: int | None, wait_s: float,
+               timeout_s: float | None = None) -> int:
+    """Print ``count`` messages (None: until Ctrl-C); with ``timeout_s``, exit 1 when they
+    have not all come by then."""
     received: list[Any] = []
     with graph_node('robosalmon_echo', domain_id) as (node, executor):
         _, cls = _resolve_topic(node, executor, name, wait_s)
@@ -275,10 +316,15 @@ def topic_echo(name: str, domain_id: int | None, count: int, wait_s: float) -> i
             print(to_text(msg))
             print('---', flush=True)
 
-        node.create_subscription(cls, name, on_msg, _qos_for(name))
+        node.create_subscription(cls, name, on_msg, _qos_for(node, name))
         _until_signal()
+        done = True
         with contextlib.suppress(StopRequested):
-            spin_until(executor, lambda: 0 < count <= len(received), math.inf)
+            done = spin_until(executor, lambda: count is not None and len(received) >= count,
+                              math.inf if timeout_s is None else timeout_s)
+        if not done:
+            raise ToolError(f'{len(received)} of {count if count else "the"} messages on '
+                            f'{name} within {timeout_s:g} s')
     return EXIT_OK
 
 
@@ -287,7 +333,7 @@ def topic_hz(name: str, domain_id: int | None, window_s: float, wait_s: float) -
     with graph_node('robosalmon_hz', domain_id) as (node, executor):
         _, cls = _resolve_topic(node, executor, name, wait_s)
         node.create_subscription(cls, name, lambda _m: stamps.append(time.monotonic()),
-                                 _qos_for(name), raw=True)
+                                 _qos_for(node, name), raw=True)
         _until_signal()
         next_report = time.monotonic() + 1.0
         try:
@@ -318,7 +364,7 @@ def _parameter_value(value: Any) -> Any:
 def param_list(node_name: str, domain_id: int | None, timeout_s: float) -> int:
     from rcl_interfaces.srv import GetParameters, ListParameters
 
-    target = node_name if node_name.startswith('/') else f'/{node_name}'
+    target = node_of(node_name)
     with graph_node('robosalmon_param', domain_id) as (node, executor):
         lister: Any = node.create_client(ListParameters, f'{target}/list_parameters')
         getter: Any = node.create_client(GetParameters, f'{target}/get_parameters')
@@ -341,7 +387,8 @@ def param_get(node_name: str, name: str, domain_id: int | None, timeout_s: float
     from rcl_interfaces.msg import ParameterType
     from rcl_interfaces.srv import GetParameters
 
-    target = node_name if node_name.startswith('/') else f'/{node_name}'
+    target = node_of(node_name)
+    name = parameter_of(name)
     with graph_node('robosalmon_param', domain_id) as (node, executor):
         getter: Any = node.create_client(GetParameters, f'{target}/get_parameters')
         if not getter.wait_for_service(timeout_sec=timeout_s):
@@ -351,7 +398,8 @@ def param_get(node_name: str, name: str, domain_id: int | None, timeout_s: float
             raise ToolError(f'{target} did not answer')
         values = got.result().values
         if not values or values[0].type == ParameterType.PARAMETER_NOT_SET:
-            raise ToolError(f'{target} has no parameter {name}')
+            raise ToolError(f'{target} has no parameter {name} (robosalmon param list {target})',
+                            EXIT_BAD_INPUT)
         print(f'{name}: {_parameter_value(values[0])!r}')
     return EXIT_OK
 
@@ -369,15 +417,27 @@ def run_tool(call: Callable[[], int], prog: str) -> int:
 
 
 def parse_param_value(text: str) -> object:
-    """A parameter value from the shell: YAML scalars and lists (true, 3, 0.5, [-1, -2], pid)."""
+    """A parameter value from the shell: YAML scalars and lists (true, 3, 0.5, [-1, -2], pid).
+    An integer too large for a ROS integer (64 bits) is taken as a number, for the node to
+    judge against its range."""
     import yaml
 
     try:
         value = yaml.safe_load(text)
     except (yaml.YAMLError, RecursionError):
         return text
+
+    def number(v: Any) -> Any:
+        if isinstance(v, int) and not isinstance(v, bool) and not -INT64 <= v < INT64:
+            try:
+                return float(v)
+            except OverflowError:
+                return math.copysign(math.inf, v)
+        return v
+
     if isinstance(value, list) and all(isinstance(v, int | float) for v in value):
-        return [float(v) for v in value]
+        return [float(number(v)) for v in value]
+    value = number(value)
     return value if value is not None else text
 
 
@@ -392,7 +452,12 @@ def cmd_param(args: argparse.Namespace) -> int:
 
     hold_to_loopback(os.environ)
     try:
-        reason = set_remote_parameter(args.node, args.name, parse_param_value(args.value),
+        target, name = node_of(args.node), parameter_of(args.name)
+    except (ToolError, ScenarioError) as exc:
+        print(f'robosalmon param: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        reason = set_remote_parameter(target, name, parse_param_value(args.value),
                                       timeout_s=args.timeout, domain_id=args.domain_id)
     except ParamValueError as exc:
         print(f'robosalmon param: {exc}', file=sys.stderr)
@@ -401,6 +466,8 @@ def cmd_param(args: argparse.Namespace) -> int:
         print(f'robosalmon param: {exc}', file=sys.stderr)
         return EXIT_FAILED
     if reason is not None:
+        if 'undeclared parameter' in reason:  # rclpy's words, which do not name it
+            reason = f'{target} has no parameter {name} (robosalmon param list {target})'
         print(f'robosalmon param: rejected: {reason}', file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f'set {args.node} {args.name} = {args.value}')
@@ -428,7 +495,7 @@ def cmd_topic_list(args: argparse.Namespace) -> int:
 
 def cmd_topic_echo(args: argparse.Namespace) -> int:
     return run_tool(lambda: topic_echo(args.topic, args.domain_id, 1 if args.once else args.count,
-                                       args.wait), 'robosalmon topic')
+                                       args.wait, args.timeout), 'robosalmon topic')
 
 
 def cmd_topic_hz(args: argparse.Namespace) -> int:

@@ -34,6 +34,7 @@ from robosalmon_ros.commands.common import (
     EXIT_OK,
     Progress,
     default_run_dir,
+    out_dir_problem,
     print_summary,
     write_run_outputs,
 )
@@ -434,6 +435,10 @@ def cmd_mission(args: argparse.Namespace) -> int:
         print('robosalmon mission: --domain-id must lie in 0..101', file=sys.stderr)
         return EXIT_BAD_INPUT
     out = Path(args.out) if args.out else default_run_dir('mission')
+    problem = out_dir_problem(out)
+    if problem:
+        print(f'robosalmon mission: {problem}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     progress = Progress(path.stem)
     wall = time.monotonic()
     if args.hil:

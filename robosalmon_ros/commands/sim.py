@@ -11,6 +11,7 @@ from robosalmon_ros.commands.common import (
     EXIT_OK,
     Progress,
     default_run_dir,
+    out_dir_problem,
     print_summary,
     write_run_outputs,
 )
@@ -29,10 +30,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
     out = Path(args.out) if args.out else default_run_dir('sim')
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f'robosalmon sim: cannot create {out}: {exc.strerror}', file=sys.stderr)
+    problem = out_dir_problem(out)
+    if problem:
+        print(f'robosalmon sim: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
     progress = Progress(path.stem)
     wall = time.monotonic()

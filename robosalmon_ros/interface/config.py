@@ -41,12 +41,41 @@ def config_dir() -> Path:
     )
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A mapping gives the same key twice (PyYAML would keep the last one silently)."""
+
+    def __init__(self, key: str, where: str) -> None:
+        super().__init__(f'{key}: given twice ({where})')
+        self.key = key
+        self.where = where
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, with a key given twice in one mapping an error."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:  # an unhashable key: the base class says so
+                break
+            if duplicate:
+                mark = key_node.start_mark
+                raise DuplicateKeyError(str(key), f'line {mark.line + 1}')
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_yaml(path: Path) -> Any:
     """Parse a YAML file; a file that cannot be read or is not YAML (a syntax error, bytes that
     are not UTF-8, nesting too deep to parse) becomes a ScenarioError naming the file."""
     try:
         with path.open(encoding='utf-8') as stream:
-            return yaml.safe_load(stream)
+            return yaml.load(stream, Loader=UniqueKeyLoader)
+    except DuplicateKeyError as exc:
+        raise ScenarioError(exc.key, f'{path}: given twice ({exc.where})') from None
     except yaml.YAMLError as exc:
         raise ScenarioError('', f'{path}: not valid YAML: {exc}') from None
     except UnicodeDecodeError as exc:

@@ -16,6 +16,7 @@ from typing import Any, ClassVar, TypeVar
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -338,12 +339,19 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     """
     flag = flag or StopFlag()
     flag.install()
+    if early_stop_requested():
+        return exit_code()  # told to stop while it was still loading: it never started
     hold_to_loopback(os.environ)
     # SIGUSR1 writes every thread's stack to stderr: the mission sends it to a node that does
     # not stop, before it kills it
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=list(sys.argv if args is None else args),
-               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=list(sys.argv if args is None else args),
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:  # arguments rcl cannot parse (--ros-args, a params file)
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f'[ERROR] start-up failed: bad ROS arguments: {reason}', file=sys.stderr)
+        return 2
     try:
         node = factory()
     except (StartupError, RoboSalmonError) as exc:
@@ -357,6 +365,14 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         tear_down([node], exit_code)
         return exit_code()
     return spin_nodes([node], flag=flag, exit_code=exit_code)
+
+
+def early_stop_requested() -> bool:
+    """True when SIGINT or SIGTERM came while the node executable was still importing (the
+    handler robosalmon_ros.nodes installs first remembers it)."""
+    from robosalmon_ros import nodes
+
+    return bool(nodes.EARLY_STOP)
 
 
 def wall_seconds() -> float:

@@ -34,6 +34,10 @@ ROS_TYPES = {
 }
 
 
+# parameters rclpy declares itself that a node takes at start-up only
+START_UP_ONLY = ('use_sim_time',)
+
+
 class StartupError(RuntimeError):
     """A node cannot start: a parameter is not allowed or the configuration is inconsistent."""
 
@@ -131,6 +135,12 @@ class ParamTable:
                     self.rejected[p.name] = why
                     value = self.value(p.name)
                 p = Parameter(p.name, ROS_TYPES[param.spec.kind], value)
+            elif p.name in START_UP_ONLY and self.node.has_parameter(p.name):
+                # rclpy's own (use_sim_time): the clock a lock-step node runs on is chosen at
+                # start-up; a change mid-run would mix wall and sim time
+                self.rejected[p.name] = (f'parameter {p.name}: set at start-up only '
+                                         f'(--ros-args -p {p.name}:=...)')
+                p = self.node.get_parameter(p.name)
             out.append(p)
         return out
 
