@@ -525,3 +525,33 @@ def test_a_node_that_comes_after_tick_0_gets_it_again(tmp_path: Path) -> None:
     assert np.all(np.diff(odoms[repeats - 1:]) == 20_000_000)  # then every tick, in order
     assert commands[0] == commands[1]  # the held answer, byte for byte
     assert stamp_of(commands[repeats]) == 20_000_000  # one answer per odom(0)
+
+
+def test_a_bad_path_sent_during_a_mission_leaves_the_mission_running(tmp_path: Path) -> None:
+    """A NaN pose in a new waypoints message ended `robosalmon mission` with 'guidance
+    rejected the mission'; guidance keeps the active mission (README), and so does the
+    command: it completes (exit 0) and notes the rejection."""
+    mission = tmp_path / 'mission.yaml'
+    mission.write_text('duration_s: 120.0\nwaypoints: [{north_m: 8.0, east_m: 0.0}]\n')
+    proc = subprocess.Popen([str(ROBOSALMON), 'mission', str(mission), '--out',
+                             str(tmp_path / 'out')], env=ros_env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with ros_node('bad_sender', '/robosalmon') as (node, executor):
+            statuses: list[GuidanceStatus] = []
+            node.create_subscription(GuidanceStatus, 'guidance/status', statuses.append,
+                                     STREAM_QOS)
+            assert spin_until(executor, lambda: any(
+                s.state == GuidanceStatus.STATE_ACTIVE for s in statuses), 90.0)
+            bad = path_from_waypoints((Waypoint(3.0, 3.0),), ns_stamp(0))
+            bad.poses[0].pose.position.x = math.nan
+            pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
+            pub.publish(bad)
+            assert spin_until(executor, lambda: any(
+                s.state == GuidanceStatus.STATE_REJECTED for s in statuses), 30.0)
+        out, err = proc.communicate(timeout=180)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert 'note: guidance rejected a path sent during the run' in err, err
+    assert 'mission_completed    True' in out

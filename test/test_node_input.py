@@ -236,3 +236,21 @@ def test_real_time_schedules_count_from_the_first_odom_not_the_epoch() -> None:
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_the_plant_clamps_a_setpoint_beyond_the_servos_travel_and_says_so() -> None:
+    """A second publisher on tail/servo_setpoint with 1e9 rad drove the simulated servo to
+    1616 deg; the plant keeps every setpoint inside the servo's travel, with a WARN that clears
+    when the setpoints are good again."""
+    with node_of(PlantSimulator) as node:
+        limit = node.max_setpoint_rad
+        assert limit == pytest.approx(math.radians(45.0))
+        node.on_setpoint(m.joint_state_bytes(1e9, 0.0, 0))
+        assert node.latest_setpoint == limit and node.setpoints[0] == limit
+        assert_warned(node, 'clamped a tail/servo_setpoint of 1e+09 rad')
+        node.on_setpoint(m.joint_state_bytes(-7.0, 0.0, 20_000_000))
+        assert node.setpoints[1] == -limit
+        node.on_setpoint(m.joint_state_bytes(0.1, 0.0, 40_000_000))
+        assert node.setpoints[2] == 0.1
+        assert node.diag.level == DiagnosticStatus.OK
+        assert node.diag.values['clamped_setpoints'] == 2

@@ -92,6 +92,7 @@ class Collected:
     completed_tick: int | None = None
     failure: str | None = None
     done: bool = False
+    notes: list[str] = field(default_factory=list)
 
 
 class MissionMonitor(Node):
@@ -208,8 +209,15 @@ class MissionMonitor(Node):
             self.queued = True
             return
         if status.state == GuidanceStatus.STATE_REJECTED:
-            self.out.failure = f'guidance rejected the mission: {status.message}'
-            self.out.done = True
+            if not self.started:  # the mission's own path
+                self.out.failure = f'guidance rejected the mission: {status.message}'
+                self.out.done = True
+            else:  # a path someone else sent: guidance keeps the active mission (README)
+                self.get_logger().warning(
+                    f'guidance rejected a path sent during the run ({status.message}); the '
+                    'mission carries on')
+                self.out.notes.append(f'guidance rejected a path sent during the run: '
+                                      f'{status.message}')
             return
         self.store('status', tick_of(status.stamp_ns, self.tick_len_ns), status)
 
@@ -396,7 +404,7 @@ def run_mission(
     if failure is None:
         failure = children.unclean(codes)
     return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s,
-                          notes=children.notes())
+                          notes=[*collected.notes, *children.notes()])
 
 
 def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]:

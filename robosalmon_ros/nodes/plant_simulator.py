@@ -77,6 +77,8 @@ class PlantSimulator(Node):
             check_servo_step(servo, p['dt_s'])
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None
+        self.max_setpoint_rad = vehicle.max_servo_angle_rad
+        self.clamped_setpoints = 0
         self.hil = p['servo_source'] == 'measured'
         if self.hil and p['lockstep']:
             raise StartupError('servo_source measured (HIL) needs lockstep false: the real '
@@ -230,6 +232,15 @@ class PlantSimulator(Node):
         if not math.isfinite(angle):
             self.diag.set(1, 'ignored a non-finite setpoint; holding the last one')
             return
+        limit = self.max_setpoint_rad
+        if abs(angle) > limit:
+            # a second publisher, or a driver with other limits: the servo cannot go there
+            self.clamped_setpoints += 1
+            self.diag.set(1, f"clamped a tail/servo_setpoint of {angle:.4g} rad to the servo's "
+                          f'travel (+-{limit:.4g} rad)', clamped_setpoints=self.clamped_setpoints)
+            angle = math.copysign(limit, angle)
+        else:
+            self.diag.clear_warning('clamped a tail/servo_setpoint', 'ignored a non-finite set')
         self.latest_setpoint = angle
         self.keep_input(self.setpoints, stamp, angle)
 

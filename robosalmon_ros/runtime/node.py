@@ -137,6 +137,12 @@ class Diagnostics:
         if changed:
             self.publish()
 
+    def clear_warning(self, *prefixes: str, message: str = 'running') -> None:
+        """Back to OK once the input that caused a WARN (its message starts with one of
+        ``prefixes``) is good again: a warning clears when the bad input stops."""
+        if self.level == DiagnosticStatus.WARN and self.message.startswith(prefixes):
+            self.set(0, message)
+
     def update(self, **values: object) -> None:
         """Values for the next report (formatted when published: cheap to call every tick)."""
         self.values.update(values)
