@@ -98,7 +98,8 @@ class ParamTable:
         self.on_change = on_change
         defaults = declared_defaults(node_name)
         # rclpy reads a -p override or params-file value itself and rejects an integer for a
-        # double; this one place reads it first, checks it and hands rclpy the canonical value
+        # double; this one place reads it first (rclpy keeps the overrides only in this private
+        # dict), checks it and hands rclpy the canonical value
         overrides = node._parameter_overrides
         for param in self.params:
             given = overrides.get(param.name)
@@ -109,8 +110,8 @@ class ParamTable:
             typed = Parameter(param.name, ROS_TYPES[param.spec.kind], value)
             overrides[param.name] = typed
             if value == []:
-                # rclpy would type an empty list as a byte array: declare it typed and unset,
-                # then give it its empty value (read-only is only checked on a later set)
+                # rclpy types a declared [] as a byte array: declare the parameter typed and
+                # unset, then store its typed empty value (no public call sets a read-only one)
                 node.declare_parameter(param.name, ROS_TYPES[param.spec.kind],
                                        descriptor(param), ignore_override=True)
                 node._parameters[param.name] = typed
