@@ -95,3 +95,26 @@ def test_core_imports_nothing_of_the_package_outside_core() -> None:
             match = re.match(r'\s*(?:from|import) (robosalmon_ros\.\w+)', line)
             if match:
                 assert match.group(1) == 'robosalmon_ros.core', f'{path.name}: {line}'
+
+
+def test_a_type_name_from_a_file_imports_only_installed_interface_packages() -> None:
+    """A bag's schema named `this/msg/X` made the replayer import `this` (issue 14, item 8):
+    a name read from a file must never decide which module runs."""
+    import subprocess
+    import sys
+
+    probe = ('from robosalmon_ros.interface.topics import interface_class\n'
+             'for name in ("this/msg/X", "antigravity/msg/X", "os/msg/path", "std_msgs/../x"):\n'
+             '    try:\n'
+             '        interface_class(name)\n'
+             '    except (ImportError, AttributeError, ValueError) as exc:\n'
+             '        print("refused", name, type(exc).__name__)\n'
+             'import sys\n'
+             'print("imported:", [m for m in ("this", "antigravity") if m in sys.modules])\n'
+             'print(interface_class("nav_msgs/msg/Odometry").__name__)\n')
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                          timeout=60, check=True)
+    assert done.stdout.splitlines() == [
+        'refused this/msg/X ImportError', 'refused antigravity/msg/X ImportError',
+        'refused os/msg/path ImportError', 'refused std_msgs/../x ValueError',
+        'imported: []', 'Odometry'], done.stdout

@@ -7,7 +7,11 @@ tools all take names, types and QoS from here.
 
 import functools
 import importlib
+import os
+import re
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -47,14 +51,38 @@ class Topic:
         return interface_class(self.type_name)
 
 
+_IDENTIFIER = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
+@functools.cache
+def interface_packages() -> frozenset[str]:
+    """The ROS interface packages installed here: those the ament index lists under
+    ``rosidl_interfaces``, in this interpreter's prefix and every prefix of AMENT_PREFIX_PATH."""
+    prefixes = [sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)]
+    found: set[str] = set()
+    for prefix in filter(None, prefixes):
+        index = Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'rosidl_interfaces'
+        if index.is_dir():
+            found.update(entry.name for entry in index.iterdir())
+    return frozenset(found)
+
+
 @functools.cache
 def interface_class(type_name: str) -> Any:
     """The Python class of an installed ROS interface ``pkg/msg/Type`` (or ``srv``, ``action``).
 
+    Only a package the ament index lists as an interface package is imported: a type name
+    read from a file (a bag's schema) never decides which module runs.
+
     Raises:
-        ImportError, AttributeError, ValueError: not installed, or not such a name.
+        ImportError, AttributeError, ValueError: not an installed interface, or not a name.
     """
     pkg, kind, name = type_name.split('/')
+    if kind not in ('msg', 'srv', 'action') or not (
+            _IDENTIFIER.fullmatch(pkg) and _IDENTIFIER.fullmatch(name)):
+        raise ValueError(f'{type_name!r} is not a ROS interface name (pkg/msg/Type)')
+    if pkg not in interface_packages():
+        raise ImportError(f'{pkg} is not an installed ROS interface package')
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
