@@ -118,3 +118,16 @@ def test_a_type_name_from_a_file_imports_only_installed_interface_packages() -> 
         'refused this/msg/X ImportError', 'refused antigravity/msg/X ImportError',
         'refused os/msg/path ImportError', 'refused std_msgs/../x ValueError',
         'imported: []', 'Odometry'], done.stdout
+
+
+def test_the_early_signal_handler_knows_every_node_executable() -> None:
+    """nodes/__init__.py lists the executables itself (importing the schema there would delay
+    the handler it installs): the list must be the schema's nodes and setup.py's scripts."""
+    import re as regex
+
+    from robosalmon_ros.interface.parameters import NODES
+    from robosalmon_ros.nodes import EXECUTABLES
+
+    scripts = regex.findall(r"'(\w+) = robosalmon_ros\.nodes\.",
+                            (PACKAGE.parent / 'setup.py').read_text())
+    assert set(EXECUTABLES) == set(NODES) == set(scripts)
