@@ -37,10 +37,11 @@ def odom_at(k: int) -> bytes:
 
 
 def write_bag(folder: Path, ticks: int, topics: tuple[str, ...] = ('odom', 'command'),
-              ns: str = '/fish') -> BagWriter:
+              ns: str = '/fish', chunk_size: int = 1024 * 1024) -> BagWriter:
     """A bag of ``ticks`` ticks: odom, tail/command (20 deg at 1 Hz, offset 5 deg), tail/state,
-    latched waypoints at t = 0, /clock every 5 ticks, as ``topics`` says."""
-    bag = BagWriter(folder)
+    latched waypoints at t = 0, /clock every 5 ticks, as ``topics`` says; chunks of
+    ``chunk_size`` bytes (uncompressed)."""
+    bag = BagWriter(folder, chunk_size=chunk_size)
     infos = {}
     if 'waypoints' in topics:
         infos['waypoints'] = bag.add_topic(f'{ns}/waypoints', 'nav_msgs/msg/Path',
@@ -71,3 +72,26 @@ def write_bag(folder: Path, ticks: int, topics: tuple[str, ...] = ('odom', 'comm
                       wire.encode_tail_state(stamp, 'base_link', values))
     bag.close()
     return bag
+
+
+def chunk_messages(mcap_file: Path) -> list[tuple[int, int, list[tuple[str, int, int, bytes]]]]:
+    """Per chunk of a finalized file, read with mcap's own reader (the test's oracle): its
+    offset, its record length and its messages (topic, log time, publish time, data)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    out = []
+    with mcap_file.open('rb') as stream:
+        summary = make_reader(stream).get_summary()
+        assert summary is not None
+        for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            stream.seek(index.chunk_start_offset + 9)
+            chunk = Chunk.read(ReadDataStream(stream))
+            messages = [(summary.channels[r.channel_id].topic, r.log_time, r.publish_time,
+                         bytes(r.data))
+                        for r in breakup_chunk(chunk, validate_crc=True)
+                        if isinstance(r, Message)]
+            out.append((index.chunk_start_offset, index.chunk_length, messages))
+    return out

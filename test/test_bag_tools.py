@@ -258,3 +258,19 @@ def test_damaged_bags_give_what_can_be_read_or_a_bag_error(tmp_path: Path) -> No
         outcomes['read'] += 1
         assert count <= 1 + 3 * 3000
     assert outcomes['read'] > 0, outcomes
+
+
+def test_the_timeline_does_not_wait_for_a_jump_in_the_log_times() -> None:
+    from robosalmon_ros.bag.play import MAX_GAP_NS
+
+    timeline = Timeline(0, rate=1.0)
+    assert timeline.deadline_s(100.0, 5 * 10**9) == pytest.approx(105.0)
+    # a gap past MAX_GAP_NS: the next message goes out at once, and the jump is noted
+    jump_ns = 2**63
+    assert timeline.deadline_s(100.0, 5 * 10**9 + jump_ns) == pytest.approx(105.0)
+    assert timeline.deadline_s(100.0, 6 * 10**9 + jump_ns) == pytest.approx(106.0)
+    assert timeline.jumps == [(5 * 10**9 + jump_ns, jump_ns)]
+    # a gap up to the bound is waited for
+    timeline = Timeline(0, rate=2.0)
+    assert timeline.deadline_s(0.0, MAX_GAP_NS) == pytest.approx(MAX_GAP_NS / 1e9 / 2.0)
+    assert not timeline.jumps

@@ -123,3 +123,30 @@ def test_robosalmon_replay_loops_until_sigint(tmp_path: Path) -> None:
     assert proc.returncode == 0, out.decode()
     # each pass is the whole bag in order
     assert stamps[:100] == [k * TICK_NS for k in range(50)] * 2
+
+
+def test_a_jump_in_the_log_times_is_played_without_the_wait(tmp_path: Path) -> None:
+    """A gap of 2^63 ns between two log times (a damaged time, a clock jump): the replay goes
+    on at once with a WARN naming the jump, instead of sleeping for centuries; a log time past
+    what /clock can hold is not published as one."""
+    from robosalmon_ros.bag.writer import BagWriter
+
+    bag = BagWriter(tmp_path / 'bag')
+    odom = bag.add_topic('/fish/odom', 'nav_msgs/msg/Odometry')
+    for k in range(40):
+        log_ns = k * TICK_NS + (2**63 if k >= 20 else 0)
+        bag.write(odom, log_ns, log_ns, odom_at(k))
+    bag.close()
+    received, _, clock, log = play(tmp_path, tmp_path / 'bag', 'clock:=true', 'rate:=5.0')
+    assert [s for _, s in received] == [k * TICK_NS for k in range(40)]
+    assert 'the log time jumps by 9.22337e+09 s' in log, log
+    assert 'do not fit /clock' in log, log
+    assert clock and max(clock) == 19 * TICK_NS
+
+
+def test_a_bag_with_a_binary_metadata_yaml_plays(tmp_path: Path) -> None:
+    write_bag(tmp_path / 'bag', 20, ('odom',))
+    (tmp_path / 'bag' / 'metadata.yaml').write_bytes(bytes(range(256)))
+    received, _, _, log = play(tmp_path, tmp_path / 'bag', 'rate:=5.0')
+    assert 'metadata.yaml is unreadable' in log, log
+    assert [s for _, s in received] == [k * TICK_NS for k in range(20)]

@@ -4,11 +4,12 @@ The timeline: message i goes out at ``wall_start + (log_i - log_first) / rate`` 
 deadlines, so scheduling errors do not add up), where ``log_first`` is the first log time at or
 after the start offset. Messages of latched (transient-local) topics older than that go out at
 once before the timeline starts, so the state they carry (a mission's waypoints) is in place
-before the first stream message.
+before the first stream message. A gap in the log times longer than ``MAX_GAP_NS`` (a clock
+jump, a damaged time) is not waited for: the timeline shifts by it, and the jump is noted.
 """
 
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import yaml
 
@@ -17,6 +18,10 @@ from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.interface.topics import CLOCK
 
 NS_PER_S = 1_000_000_000
+MAX_GAP_NS = 10 * NS_PER_S  # of log time: longer gaps are played without the wait
+# a /clock past this does not fit builtin_interfaces/Time (int32 seconds)
+CLOCK_MAX_NS = (2**31 - 1) * NS_PER_S + NS_PER_S - 1
+MAX_DEPTH = 10_000  # a recorded QoS depth beyond this is damage, not a history to keep
 
 
 class PlayError(RoboSalmonError):
@@ -58,23 +63,32 @@ def remapped(topic: str, remaps: Sequence[Remap]) -> str:
     return topic
 
 
+def _profiles(topic: BagTopic) -> list[dict[str, object]]:
+    """The recorded publishers' QoS profiles; none when the text is not a YAML list of them."""
+    try:
+        profiles = yaml.safe_load(topic.offered_qos_profiles)
+    except (yaml.YAMLError, RecursionError):  # RecursionError: nested deeper than parsable
+        return []
+    return [p for p in profiles if isinstance(p, dict)] if isinstance(profiles, list) else []
+
+
 def is_latched(topic: BagTopic) -> bool:
     """True when every recorded publisher offered transient-local durability."""
-    try:
-        profiles = yaml.safe_load(topic.offered_qos_profiles) or []
-    except yaml.YAMLError:
-        return False
+    profiles = _profiles(topic)
     return bool(profiles) and all(
-        isinstance(p, dict) and str(p.get('durability', '')).lower() == 'transient_local'
-        for p in profiles)
+        str(p.get('durability', '')).lower() == 'transient_local' for p in profiles)
 
 
 def recorded_depth(topic: BagTopic) -> int:
-    try:
-        profiles = yaml.safe_load(topic.offered_qos_profiles) or []
-        return max([int(p.get('depth', 1)) for p in profiles if isinstance(p, dict)] + [1])
-    except (yaml.YAMLError, TypeError, ValueError):
-        return 1
+    depths = [1]
+    for p in _profiles(topic):
+        depth = p.get('depth', 1)
+        if isinstance(depth, int | float | str):
+            try:
+                depths.append(int(depth))
+            except (ValueError, OverflowError):  # not a number, or inf
+                continue
+    return min(max(depths), MAX_DEPTH)
 
 
 def select_topics(bag: Bag, wanted: Iterable[str], skip_clock: bool) -> tuple[
@@ -88,15 +102,30 @@ def select_topics(bag: Bag, wanted: Iterable[str], skip_clock: bool) -> tuple[
     return chosen, missing
 
 
-@dataclass(frozen=True)
+@dataclass
 class Timeline:
-    """Which messages go out before the timeline and from which log time it runs."""
+    """When each message goes out: from which log time it runs, at which rate, and the gaps
+    too long to wait for (called in log-time order)."""
 
     start_ns: int  # log time played at wall_start
     rate: float
+    jumps: list[tuple[int, int]] = field(default_factory=list)  # (log time after, gap), ns
+    _skipped_ns: int = 0
+    _last_ns: int | None = None
 
     def deadline_s(self, wall_start_s: float, log_time_ns: int) -> float:
-        return wall_start_s + (log_time_ns - self.start_ns) / NS_PER_S / self.rate
+        last = self.start_ns if self._last_ns is None else self._last_ns
+        if log_time_ns - last > MAX_GAP_NS:
+            self._skipped_ns += log_time_ns - last
+            self.jumps.append((log_time_ns, log_time_ns - last))
+        self._last_ns = log_time_ns
+        return wall_start_s + (log_time_ns - self.start_ns - self._skipped_ns) / NS_PER_S / (
+            self.rate)
+
+
+def describe_jump(log_time_ns: int, gap_ns: int) -> str:
+    return (f'the log time jumps by {gap_ns / NS_PER_S:.6g} s to {log_time_ns / NS_PER_S:.6g} s:'
+            ' played without the wait')
 
 
 def split_latched(messages: Iterable[BagMessage], latched: set[str], offset_ns: int

@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.bag.reader import Bag, BagTopic, open_bag
+from robosalmon_ros.bag.types import decode
+from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
@@ -36,6 +38,14 @@ Decoder = Callable[[bytes], tuple[int, c.Columns]]
 NS_PER_S = 1_000_000_000
 STATE_COMPLETED = 2  # robosalmon_msgs/GuidanceStatus STATE_COMPLETED
 STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a heading step
+# a gap longer than this between two stamps of the grid's stream splits it: the run is its
+# busiest part, and a stamp far off (a clock jump, a damaged message) is an outlier
+OUTLIER_GAP_NS = 600 * NS_PER_S
+MAX_ROWS = 1_000_000  # the table's bound (5.5 h at 50 Hz): memory stays below a few hundred MB
+
+
+class ReportError(BagError):
+    """A report that cannot be written (a full disk, an unwritable folder)."""
 
 
 @dataclass(frozen=True)
@@ -99,6 +109,19 @@ class Series:
             return 0
         return int(np.median(np.diff(self.stamps_ns)))
 
+    def busiest_part(self) -> tuple['Series', NDArray[np.int64]]:
+        """The series cut to its busiest stretch without a gap over OUTLIER_GAP_NS, and the
+        stamps left out."""
+        breaks = np.nonzero(np.diff(self.stamps_ns) > OUTLIER_GAP_NS)[0] + 1
+        if not breaks.size:
+            return self, self.stamps_ns[:0]
+        bounds = np.concatenate(([0], breaks, [self.stamps_ns.size]))
+        k = int(np.argmax(np.diff(bounds)))
+        keep = slice(int(bounds[k]), int(bounds[k + 1]))
+        dropped = np.concatenate((self.stamps_ns[:keep.start], self.stamps_ns[keep.stop:]))
+        return Series(self.topic, self.stamps_ns[keep],
+                      {key: v[keep] for key, v in self.values.items()}), dropped
+
 
 @dataclass
 class BagRun:
@@ -156,9 +179,6 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
 def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
     """The last valid non-empty waypoints path in the bag, NED (north, east): read as
     los_guidance reads it, so a path guidance rejected (a wrong frame, NaN) is not drawn."""
-    from nav_msgs.msg import Path as PathMsg
-    from rclpy.serialization import deserialize_message
-
     from robosalmon_ros.interface.messages import waypoints_from_path
 
     paths = [t for t in bag.topics.values()
@@ -167,12 +187,14 @@ def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
     for topic in paths:
         for msg in bag.messages([topic.name]):
             try:
-                waypoints = waypoints_from_path(deserialize_message(msg.data, PathMsg))
+                path = decode(topic, msg.data)
+            except BagError as exc:
+                problems.append(f'undecodable path ({exc})')
+                continue
+            try:
+                waypoints = waypoints_from_path(path)
             except RoboSalmonError as exc:
                 problems.append(f'{topic.name}: a path guidance rejects ({exc})')
-                continue
-            except Exception as exc:  # rclpy raises its C layer's errors unwrapped
-                problems.append(f'{topic.name}: undecodable path ({exc})')
                 continue
             if waypoints:
                 found = [(w.north_m, w.east_m) for w in waypoints]
@@ -200,6 +222,9 @@ def load_run(path: Path) -> BagRun:
     if base is None:
         run.problems.append('no stream the report knows (odom, tail/*, guidance/*, imu/data)')
         return run
+    whole = base
+    base, outliers = whole.busiest_part()
+    run.series = {k: base if s is whole else s for k, s in run.series.items()}
     period = base.period_ns
     if period <= 0:
         run.problems.append(f'{base.topic} has a single message: no time series')
@@ -209,7 +234,21 @@ def load_run(path: Path) -> BagRun:
     step_ns = round(NS_PER_S / run.tick_hz)
     run.start_ns = int(base.stamps_ns[0])
     n = int((base.stamps_ns[-1] - run.start_ns) // step_ns) + 1
+    if n > MAX_ROWS:
+        run.problems.append(
+            f'{base.topic} spans {(n - 1) * step_ns / NS_PER_S:.0f} s at {run.tick_hz:.4g} Hz: '
+            f'the table stops after {MAX_ROWS} rows')
+        n = MAX_ROWS
     grid = run.start_ns + step_ns * np.arange(n, dtype=np.int64)
+    for series in run.series.values():
+        away = outliers if series is base else series.stamps_ns[
+            (series.stamps_ns < grid[0] - OUTLIER_GAP_NS)
+            | (series.stamps_ns > grid[-1] + OUTLIER_GAP_NS)]
+        if away.size:
+            shown = ', '.join(f'{t / NS_PER_S:.3f} s' for t in away[:3])
+            run.problems.append(
+                f'{series.topic}: {away.size} messages stamped far outside the run '
+                f'({shown}{", ..." if away.size > 3 else ""}) are left out')
     table = np.full((n, len(COLUMNS)), np.nan)
     table[:, COLUMN['t_s']] = (grid - run.start_ns) / NS_PER_S
     filled: set[str] = set()
@@ -350,6 +389,7 @@ def write_plots(out: Path, run: BagRun) -> dict[str, str]:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
+    from robosalmon_ros.bag.run_output import draw_track, plot_lines, plottable
     from robosalmon_ros.core.angles import ssa
 
     log = run.table
@@ -364,23 +404,15 @@ def write_plots(out: Path, run: BagRun) -> dict[str, str]:
 
     if run.has('odom'):
         fig, ax = plt.subplots(figsize=(7, 6))
-        ax.plot(log[:, COLUMN['east_m']], log[:, COLUMN['north_m']], lw=1.0, label='track')
-        if run.waypoints_ned:
-            start = (log[0, COLUMN['north_m']], log[0, COLUMN['east_m']])
-            legs = [start, *run.waypoints_ned]
-            ax.plot([p[1] for p in legs], [p[0] for p in legs], 'k--', lw=0.8, label='legs')
-            ax.plot([p[1] for p in run.waypoints_ned], [p[0] for p in run.waypoints_ned], 'o',
-                    color='C3', label='waypoints')
+        east, north = log[:, COLUMN['east_m']], log[:, COLUMN['north_m']]
+        draw_track(ax, east, north, (float(north[0]), float(east[0])), run.waypoints_ned, None)
         cn, ce = log[:, COLUMN['current_north_m_s']], log[:, COLUMN['current_east_m_s']]
-        if np.isfinite(cn).any() and np.nanmax(np.hypot(cn, ce)) > 1e-6:
-            idx = np.linspace(0, len(t) - 1, 12).astype(int)
-            ax.quiver(log[idx, COLUMN['east_m']], log[idx, COLUMN['north_m']], ce[idx], cn[idx],
-                      color='C2', angles='xy', label='current')
-        ax.set_xlabel('east (m)')
-        ax.set_ylabel('north (m)')
-        ax.set_aspect('equal', adjustable='datalim')
-        ax.legend(loc='best', fontsize=8)
-        ax.set_title('trajectory (NED, seen from above)')
+        idx = np.linspace(0, len(t) - 1, 12).astype(int)
+        at = [plottable(v[idx]) for v in (east, north, ce, cn)]
+        arrows = np.logical_and.reduce([np.isfinite(v) for v in at])
+        if arrows.any() and np.max(np.hypot(at[2][arrows], at[3][arrows])) > 1e-6:
+            ax.quiver(*(v[arrows] for v in at), color='C2', angles='xy', label='current')
+            ax.legend(loc='best', fontsize=8)
         save(fig, 'trajectory.png', 'Trajectory with waypoints and current arrows')
     yaw = log[:, COLUMN['yaw_rad']]
     if np.isfinite(yaw).any():
@@ -388,12 +420,14 @@ def write_plots(out: Path, run: BagRun) -> dict[str, str]:
         ok = np.isfinite(yaw)
         unwrapped = np.full_like(yaw, np.nan)
         unwrapped[ok] = np.unwrap(yaw[ok])
-        ax.plot(t, np.degrees(unwrapped), lw=0.8, label='yaw')
+        lines: list[tuple[Any, str, dict[str, Any]]] = [
+            (np.degrees(unwrapped), 'yaw', {'lw': 0.8})]
         ref = log[:, COLUMN['yaw_ref_rad']]
         if np.isfinite(ref).any():
-            near = np.array([u + ssa(float(r) - float(u)) if math.isfinite(r + u) else math.nan
+            near = np.array([u + ssa(float(r) - float(u)) if math.isfinite(r - u) else math.nan
                              for r, u in zip(ref, unwrapped, strict=True)])
-            ax.plot(t, np.degrees(near), 'k--', lw=1.0, label='reference')
+            lines.append((np.degrees(near), 'reference', {'color': 'k', 'ls': '--', 'lw': 1.0}))
+        plot_lines(ax, t, lines)
         ax.set_xlabel('t (s)')
         ax.set_ylabel('heading (deg, NED, unwrapped)')
         ax.legend(loc='best', fontsize=8)
@@ -402,9 +436,9 @@ def write_plots(out: Path, run: BagRun) -> dict[str, str]:
                  ('tail_offset_rad', 'tail offset', 1.2)]
     if any(np.isfinite(log[:, COLUMN[k]]).any() for k, _, _ in tail_cols):
         fig, ax = plt.subplots(figsize=(8, 4))
-        for key, label, width in tail_cols:
-            if np.isfinite(log[:, COLUMN[key]]).any():
-                ax.plot(t, np.degrees(log[:, COLUMN[key]]), lw=width, label=label)
+        plot_lines(ax, t, [(np.degrees(log[:, COLUMN[key]]), label, {'lw': width})
+                           for key, label, width in tail_cols
+                           if np.isfinite(log[:, COLUMN[key]]).any()])
         ax.set_xlabel('t (s)')
         ax.set_ylabel('angle (deg)')
         ax.legend(loc='best', fontsize=8)
@@ -412,7 +446,7 @@ def write_plots(out: Path, run: BagRun) -> dict[str, str]:
     cross = log[:, COLUMN['cross_track_m']]
     if run.has('status') and np.isfinite(cross).any():
         fig, ax = plt.subplots(figsize=(8, 3.5))
-        ax.plot(t, cross, lw=0.8)
+        plot_lines(ax, t, [(cross, 'cross-track', {'lw': 0.8})])
         ax.axhline(0.0, color='k', lw=0.5)
         ax.set_xlabel('t (s)')
         ax.set_ylabel('cross-track error (m, + starboard)')
@@ -465,10 +499,18 @@ class Report:
 
 def write_report(bag_path: Path, out: Path, command_line: list[str]) -> Report:
     """Everything ``robosalmon report`` writes into ``out``; raises BagError for a bag that
-    cannot be read at all."""
+    cannot be read at all, ReportError when the report cannot be written."""
+    run = load_run(bag_path)
+    try:
+        return _write_report(run, bag_path, out, command_line)
+    except OSError as exc:  # a full disk, an unwritable folder
+        where = exc.filename or out
+        raise ReportError(f'cannot write the report ({where}): {exc.strerror or exc}') from None
+
+
+def _write_report(run: BagRun, bag_path: Path, out: Path, command_line: list[str]) -> Report:
     from robosalmon_ros.bag.run_output import provenance, write_csv, write_summary
 
-    run = load_run(bag_path)
     out.mkdir(parents=True, exist_ok=True)
     if len(run.table) == 0:
         summary: dict[str, Any] = {'topics': {}}

@@ -16,6 +16,9 @@ from robosalmon_ros.core.angles import ssa
 from robosalmon_ros.core.runner import COLUMN, COLUMNS, RunResult
 
 INTEGER_COLUMNS = frozenset({'waypoint_index'})
+# a plotted value beyond this (m, deg, s) is off any run's scale: matplotlib overflows or stalls
+# on such limits, so it is left out of the plot (and the count said on it)
+PLOT_LIMIT = 1e9
 ANGLE_WRAPPED_COLUMNS = frozenset({'yaw_rad', 'yaw_ref_rad'})
 
 
@@ -98,52 +101,104 @@ def write_summary(path: Path, summary: Mapping[str, Any], prov: Mapping[str, Any
     path.write_text(json.dumps(_json_safe(document), indent=2, sort_keys=False) + '\n')
 
 
+def plottable(values: Any) -> NDArray[np.float64]:
+    """The values as floats, NaN where beyond PLOT_LIMIT (or not finite)."""
+    v = np.asarray(values, dtype=np.float64)
+    with np.errstate(invalid='ignore'):
+        return np.where(np.abs(v) <= PLOT_LIMIT, v, np.nan)
+
+
+def off_scale(*arrays: Any) -> int:
+    """How many finite values of ``arrays`` plottable() leaves out."""
+    count = 0
+    for values in arrays:
+        v = np.asarray(values, dtype=np.float64)
+        count += int(np.count_nonzero(np.isfinite(v) & ~(np.abs(v) <= PLOT_LIMIT)))
+    return count
+
+
+def note_off_scale(ax: Any, count: int) -> None:
+    if count:
+        ax.text(0.01, 0.01, f'{count} values beyond {PLOT_LIMIT:.0e} not drawn', fontsize=7,
+                transform=ax.transAxes, color='C3')
+
+
+def draw_track(ax: Any, east_m: Any, north_m: Any, start_ne: tuple[float, float],
+               waypoints_ne: Sequence[tuple[float, float]], radius_m: float | None) -> None:
+    """The track, the legs from ``start_ne`` through the waypoints (north, east), the
+    waypoints and, with ``radius_m``, their acceptance circles: one artist each, so many
+    waypoints draw as fast as a few (one patch per circle takes minutes for 10^5)."""
+    from matplotlib.collections import EllipseCollection
+
+    ax.plot(plottable(east_m), plottable(north_m), lw=1.0, label='track')
+    hidden = off_scale(east_m, north_m)
+    if waypoints_ne:
+        north = np.array([start_ne[0]] + [w[0] for w in waypoints_ne], dtype=np.float64)
+        east = np.array([start_ne[1]] + [w[1] for w in waypoints_ne], dtype=np.float64)
+        hidden += off_scale(north, east)
+        north, east = plottable(north), plottable(east)
+        ax.plot(east, north, 'k--', lw=0.8, label='legs')
+        ax.plot(east[1:], north[1:], 'o', color='C3', label='waypoints')
+        shown = np.isfinite(east[1:]) & np.isfinite(north[1:])
+        if radius_m is not None and math.isfinite(radius_m) and 0 < radius_m <= PLOT_LIMIT:
+            ax.add_collection(EllipseCollection(
+                2 * radius_m, 2 * radius_m, 0.0, units='xy',
+                offsets=np.column_stack((east[1:][shown], north[1:][shown])),
+                offset_transform=ax.transData, facecolors='none', edgecolors='C3',
+                linestyles=':'))
+    note_off_scale(ax, hidden)
+    ax.set_xlabel('east (m)')
+    ax.set_ylabel('north (m)')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.legend(loc='best', fontsize=8)
+    ax.set_title('trajectory (NED, seen from above)')
+
+
+def plot_lines(ax: Any, t: Any, series: Sequence[tuple[Any, str, dict[str, Any]]]) -> None:
+    """Lines of (values, label, style) against ``t``, off-scale values left out and counted."""
+    tt = plottable(t)
+    for values, label, style in series:
+        ax.plot(tt, plottable(values), label=label, **style)
+    note_off_scale(ax, off_scale(t, *(values for values, _, _ in series)))
+
+
 def write_plot(path: Path, result: RunResult, title: str) -> None:
     """plot.png: trajectory with waypoints, heading against reference, tail angles."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
 
     log = result.log
     t = log[:, COLUMN['t_s']]
     fig, axes = plt.subplots(1, 3, figsize=(16, 5))
-    ax = axes[0]
-    ax.plot(log[:, COLUMN['east_m']], log[:, COLUMN['north_m']], lw=1.0, label='track')
-    wps = result.scenario.waypoints
-    if wps:
-        east = [result.scenario.initial_east_m] + [w.east_m for w in wps]
-        north = [result.scenario.initial_north_m] + [w.north_m for w in wps]
-        ax.plot(east, north, 'k--', lw=0.8, label='legs')
-        radius = result.scenario.guidance.acceptance_radius_m
-        for w in wps:
-            ax.add_patch(Circle((w.east_m, w.north_m), radius, fill=False, ls=':', color='C3'))
-        ax.plot([w.east_m for w in wps], [w.north_m for w in wps], 'o', color='C3',
-                label='waypoints')
-    ax.set_xlabel('east (m)')
-    ax.set_ylabel('north (m)')
-    ax.set_aspect('equal', adjustable='datalim')
-    ax.legend(loc='best', fontsize=8)
-    ax.set_title('trajectory (NED, seen from above)')
+    scenario = result.scenario
+    draw_track(axes[0], log[:, COLUMN['east_m']], log[:, COLUMN['north_m']],
+               (scenario.initial_north_m, scenario.initial_east_m),
+               [(w.north_m, w.east_m) for w in scenario.waypoints],
+               scenario.guidance.acceptance_radius_m)
     ax = axes[1]
-    ax.plot(t, np.degrees(np.unwrap(log[:, COLUMN['yaw_rad']])), lw=0.8, label='yaw')
+    with np.errstate(invalid='ignore', over='ignore'):
+        yaw_unwrapped = np.unwrap(log[:, COLUMN['yaw_rad']])
+    lines: list[tuple[Any, str, dict[str, Any]]] = [
+        (np.degrees(yaw_unwrapped), 'yaw', {'lw': 0.8})]
     ref = log[:, COLUMN['yaw_ref_rad']]
     if np.isfinite(ref).any():
-        yaw_unwrapped = np.unwrap(log[:, COLUMN['yaw_rad']])
         ref_near = yaw_unwrapped + np.array(
-            [ssa(float(r) - float(y)) if math.isfinite(r) else math.nan
+            [ssa(float(r) - float(y)) if math.isfinite(r - y) else math.nan
              for r, y in zip(ref, yaw_unwrapped, strict=True)]
         )
-        ax.plot(t, np.degrees(ref_near), 'k--', lw=1.0, label='reference')
+        lines.append((np.degrees(ref_near), 'reference', {'color': 'k', 'ls': '--', 'lw': 1.0}))
+    plot_lines(ax, t, lines)
     ax.set_xlabel('t (s)')
     ax.set_ylabel('heading (deg, NED, unwrapped)')
     ax.legend(loc='best', fontsize=8)
     ax.set_title('heading')
     ax = axes[2]
-    ax.plot(t, np.degrees(log[:, COLUMN['servo_cmd_rad']]), lw=0.6, label='servo setpoint')
-    ax.plot(t, np.degrees(log[:, COLUMN['servo_rad']]), lw=0.6, label='servo angle')
-    ax.plot(t, np.degrees(log[:, COLUMN['tail_offset_rad']]), lw=1.2, label='tail offset')
+    plot_lines(ax, t, [
+        (np.degrees(log[:, COLUMN['servo_cmd_rad']]), 'servo setpoint', {'lw': 0.6}),
+        (np.degrees(log[:, COLUMN['servo_rad']]), 'servo angle', {'lw': 0.6}),
+        (np.degrees(log[:, COLUMN['tail_offset_rad']]), 'tail offset', {'lw': 1.2})])
     ax.set_xlabel('t (s)')
     ax.set_ylabel('angle (deg)')
     ax.legend(loc='best', fontsize=8)

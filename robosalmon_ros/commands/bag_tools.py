@@ -136,7 +136,12 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     document = {'bag': str(source), 'params_file': str(params), 'passed': result.passed,
                 'failure': result.failure, 'tolerance': result.tolerance,
                 'topics': {t.topic: t.as_dict() for t in result.topics}}
-    (out / 'replay_check.json').write_text(json.dumps(document, indent=2) + '\n')
+    try:
+        (out / 'replay_check.json').write_text(json.dumps(document, indent=2) + '\n')
+    except OSError as exc:  # a full disk
+        print(f'robosalmon replay-check: cannot write {out / "replay_check.json"}: '
+              f'{exc.strerror or exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     print(f'replay check of {source} (node parameters {params}):')
     for t in result.topics:
         print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '

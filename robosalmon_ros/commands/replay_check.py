@@ -101,7 +101,10 @@ def recorded_outputs(bag: Bag, ns: str) -> dict[str, dict[int, tuple[float, ...]
             continue
         samples: dict[int, tuple[float, ...]] = {}
         for msg in bag.messages([name]):
-            got = decode(msg.data)
+            try:
+                got = decode(msg.data)
+            except wire.WireError:  # not a message of its type: nothing to compare with
+                continue
             if got is not None:
                 samples[got[0]] = got[1]
         out[topic] = samples
@@ -160,7 +163,12 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     ns = recorded_namespace(bag)
     recorded = recorded_outputs(bag, ns)
     odom_name = qualified(ns, topics.ODOM.name)
-    stamps = [wire.stamp_of(m.data) for m in bag.messages([odom_name])]
+    stamps = []
+    for msg in bag.messages([odom_name]):
+        try:
+            stamps.append(wire.stamp_of(msg.data))
+        except wire.WireError:  # the replayed node rejects it as well
+            continue
     if not stamps:
         raise ReplayCheckError(f'{bag.path}: {odom_name} holds no message')
     last_input_ns = max(stamps)

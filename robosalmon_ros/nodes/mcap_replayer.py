@@ -19,13 +19,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from robosalmon_ros.bag.play import (
+    CLOCK_MAX_NS,
     PlayError,
     Timeline,
+    describe_jump,
     is_latched,
     parse_remaps,
     recorded_depth,
@@ -34,6 +38,7 @@ from robosalmon_ros.bag.play import (
     split_latched,
 )
 from robosalmon_ros.bag.reader import Bag, BagMessage, open_bag
+from robosalmon_ros.bag.types import UnknownTypeError, topic_class
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.topics import STREAM_QOS
@@ -42,7 +47,6 @@ from robosalmon_ros.runtime.node import (
     Diagnostics,
     StopFlag,
     advertise,
-    message_class,
     ns_stamp,
     run_node,
 )
@@ -51,7 +55,6 @@ from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 # after the subscribers matched and the latched messages went out: discovery finishes on the
 # subscriber side too before the first stream message
 SETTLE_S = 0.5
-
 
 
 class McapReplayer(ClosingNode):
@@ -72,19 +75,20 @@ class McapReplayer(ClosingNode):
             remaps = parse_remaps(p['remap'])
         except (BagError, PlayError) as exc:
             raise StartupError(str(exc)) from None
-        self.reported = set(self.bag.problems)
+        self.reported: set[str] = set()
         for problem in self.bag.problems:
-            self.diag.set(1, problem)
+            self.note(problem)
         chosen, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
         for name in missing:
-            self.diag.set(1, f'topic {name} is not in the bag')
+            self.note(f'topic {name} is not in the bag')
         self.pubs: dict[str, Publisher[Any]] = {}
         self.latched: set[str] = set()
         for topic in chosen:
             try:
-                msg_type = message_class(topic.type)
-            except (ImportError, AttributeError, ValueError):
-                self.diag.set(1, f'skipping {topic.name}: unknown type {topic.type!r}')
+                msg_type = topic_class(topic)
+            except UnknownTypeError:
+                self.note(f'skipping {topic.name}: unknown type {topic.type[:80]!r} (not an '
+                          'installed ROS interface: a publisher needs its type support)')
                 continue
             latched = is_latched(topic)
             qos = QoSProfile(
@@ -93,8 +97,11 @@ class McapReplayer(ClosingNode):
                 depth=recorded_depth(topic)) if latched else STREAM_QOS
             if latched:
                 self.latched.add(topic.name)
-            self.pubs[topic.name] = self.create_publisher(
-                msg_type, remapped(topic.name, remaps), qos)
+            try:
+                self.pubs[topic.name] = self.create_publisher(
+                    msg_type, remapped(topic.name, remaps), qos)
+            except InvalidTopicNameException:  # a name from the file: damage, or not ROS
+                self.note(f'skipping {topic.name[:80]!r}: not a valid ROS topic name')
         if not self.pubs:
             raise StartupError(f'nothing to play in {self.bag.path}')
         self.clock_pub = advertise(self, topics.CLOCK) if p['clock'] else None
@@ -129,9 +136,7 @@ class McapReplayer(ClosingNode):
             while not self.stopping():
                 played = self.play_once(offset_ns)
                 for problem in self.bag.problems:
-                    if problem not in self.reported:
-                        self.reported.add(problem)
-                        self.diag.set(1, problem)
+                    self.note(problem)
                 if not (self.p['loop'] and played):
                     break
             self.get_logger().info(f'played {self.played} messages')
@@ -160,13 +165,27 @@ class McapReplayer(ClosingNode):
             if self.stopping():
                 return True
             delay = timeline.deadline_s(wall_start, msg.log_time_ns) - time.monotonic()
+            while timeline.jumps:
+                self.note(describe_jump(*timeline.jumps.pop(0)))
             if delay > 0.0:
                 time.sleep(delay)
             if self.clock_pub is not None and msg.log_time_ns != last_clock:
-                self.clock_pub.publish(Clock(clock=ns_stamp(msg.log_time_ns)))
+                if msg.log_time_ns <= CLOCK_MAX_NS:
+                    self.clock_pub.publish(Clock(clock=ns_stamp(msg.log_time_ns)))
+                else:
+                    self.note('log times past 2^31 s do not fit /clock: not published')
                 last_clock = msg.log_time_ns
             self.send(msg)
         return True
+
+    def note(self, problem: str) -> None:
+        """A WARN, once per text, logged every time (Diagnostics logs a change of level only)."""
+        if problem in self.reported:
+            return
+        self.reported.add(problem)
+        if self.diag.level == DiagnosticStatus.WARN:
+            self.get_logger().warning(problem)
+        self.diag.set(DiagnosticStatus.WARN, problem)
 
     def send(self, msg: BagMessage) -> None:
         self.pubs[msg.topic].publish(msg.data)
