@@ -2,6 +2,7 @@
 packets within the calibrated limits, telemetry to tail/servo_measured, the watchdog, the
 operator's enable, the board lost and back, and the calibration sweep (hardware issue §5)."""
 
+import itertools
 import json
 import math
 import os
@@ -124,8 +125,10 @@ def test_setpoints_drive_the_servo_within_the_calibrated_limits(tmp_path: Path) 
 
 
 def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path) -> None:
-    with board_and_bridge(tmp_path, 'watchdog_ms:=300.0') as (board, _), \
-            ros_node('probe', NS) as (node, executor):
+    # presence is not under test: a long time-out keeps a loaded machine's telemetry gap (the
+    # emulator shares this process) from flapping it
+    with board_and_bridge(tmp_path, 'watchdog_ms:=300.0', 'presence_timeout_ms:=1000.0') as (
+            board, _), ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: bool(probe.measured), 30.0)
         for _ in range(10):
@@ -138,9 +141,19 @@ def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path
         # after the probe sent its last one
         last_move = max(t for t, c in board.log.commands
                         if c.command == 4 and c.half_us != neutral_half_us)
+        after = [c for t, c in board.log.commands if t > last_move]
         neutral = [t for t, c in board.log.commands
                    if t > last_move and c.command == 4 and c.half_us == neutral_half_us]
-        assert len(neutral) == 1  # neutral once, then hold
+        # nothing but neutral after the last move; neutral once, then hold. A presence flap
+        # may legitimately add exactly its own packets: a neutral when the board is lost, and
+        # servo on + neutral when it is back
+        assert all(c.half_us == neutral_half_us for c in after if c.command == 4)
+        statuses = probe.statuses
+        losses = sum(1 for (_, a), (t, b) in itertools.pairwise(statuses)
+                     if t > last_move and b.level == DiagnosticStatus.ERROR != a.level
+                     and b.message.startswith('board lost'))
+        restarts = sum(1 for c in after if c.command == 0 and c.on)
+        assert len(neutral) == 1 + losses + restarts, (losses, restarts)
         # 300 ms after the bridge got the setpoint; the move's own way to the board may lag
         assert 0.2 < neutral[0] - last_move < 1.0, neutral[0] - last_move
         assert board.log.commands[-1][1].half_us == neutral_half_us
@@ -416,3 +429,100 @@ def test_a_hil_mission_fails_when_the_board_goes_away(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mission_completed'] is False
     assert 'hardware_bridge' in summary['provenance']['failure']
+
+
+def test_a_pot_glitch_is_never_published_and_its_warning_clears(tmp_path: Path) -> None:
+    """The HIL glitch of issue 14 (ADC 0, then 1023 1 us later), on the real line: no
+    impossible angle or rate reaches tail/servo_measured; a WARN at once, OK again after."""
+    from robosalmon_ros.board import pic_telemetry as pic
+    from robosalmon_ros.board.bridge import BridgeConfig
+
+    low, high = CAL.travel_angles_rad()
+    bound = BridgeConfig().glitch_rate_rad_s
+    with board_and_bridge(tmp_path) as (board, bridge), \
+            ros_node('probe', NS) as (node, executor):
+        probe = Probe(node)
+        assert spin_until(executor, lambda: len(probe.measured) > 20, 30.0)
+        assert spin_until(executor, lambda: bool(probe.statuses) and probe.statuses[-1][
+            1].level == DiagnosticStatus.OK, 10.0)
+        t_us = board.pic_time_us()
+        board.inject(pic.encode_pot_sample(7, t_us, 0) + pic.encode_pot_sample(8, t_us + 1, 1023))
+        glitch = time.monotonic()
+        assert spin_until(executor, lambda: probe.level_since(glitch, DiagnosticStatus.WARN)
+                          is not None, 1.0)
+        warned = [s.message for t, s in probe.statuses if t >= glitch]
+        assert any('pot' in w for w in warned), warned
+        assert spin_until(executor, lambda: probe.level_since(glitch + 0.5, DiagnosticStatus.OK)
+                          is not None, 5.0)
+        assert bridge.poll() is None
+        assert all(low <= a <= high and abs(r) <= bound for _, a, r in probe.measured)
+
+
+def test_a_bad_calibration_file_is_one_clear_line_not_a_traceback(tmp_path: Path) -> None:
+    """Bytes that are not UTF-8 in the calibration file: the bridge exits 2 with one line; a
+    HIL mission says so at once (it used to wait 60 s for the board and call it absent)."""
+    bad = tmp_path / 'servo_calibration.yaml'
+    bad.write_bytes(b'neutral_us: 1500.0\nfitted_from: "\xff\xfe"\n')
+    done = subprocess.run([str(BIN / 'hardware_bridge'), '--ros-args', '-r', f'__ns:={NS}',
+                           '-p', f'calibration_file:={bad}', '-p', 'mode:=absent'],
+                          env=ros_env(tmp_path), capture_output=True, text=True, timeout=60,
+                          check=False)
+    assert done.returncode == 2 and 'not UTF-8' in done.stderr, done.stderr
+    assert 'Traceback' not in done.stderr
+    mission = tmp_path / 'hil.yaml'
+    mission.write_text('duration_s: 5.0\nwaypoints: [{north_m: 3.0, east_m: 0.5}]\n')
+    done = subprocess.run(
+        [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'mission', str(mission), '--hil',
+         '--out', str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'none'),
+         '--pic-port', str(tmp_path / 'none'), '--calibration-file', str(bad)],
+        env=ros_env(tmp_path),
+        capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode in (1, 2) and 'Traceback' not in done.stderr, done.stderr
+    assert f'{bad}: not UTF-8' in done.stderr, done.stderr
+    # calibrate-servo: an --out it could not write is said before the sweep, not after it
+    done = subprocess.run(
+        [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'calibrate-servo', '--pololu-port',
+         str(tmp_path / 'none'), '--pic-port', str(tmp_path / 'none'),
+         '--out', str(tmp_path / 'no' / 'cal.yaml')], capture_output=True, text=True,
+        timeout=60, check=False)
+    assert done.returncode == 2 and 'no folder' in done.stderr, done.stderr
+
+
+def test_a_hil_bridge_that_cannot_start_ends_the_start_up_at_once(tmp_path: Path) -> None:
+    from robosalmon_ros.commands.hil import HilPorts, run_hil_mission
+
+    mission = tmp_path / 'hil.yaml'
+    mission.write_text('duration_s: 5.0\nwaypoints: [{north_m: 3.0, east_m: 0.5}]\n')
+    began = time.monotonic()
+    outcome = run_hil_mission(load_scenario(mission), tmp_path / 'run', HilPorts(
+        str(tmp_path / 'none'), str(tmp_path / 'none'), pololu_baud=57600),
+        domain_id=int(os.environ['ROS_DOMAIN_ID']), startup_timeout_s=60.0)
+    assert outcome.failure is not None and 'hardware_bridge exited with code 2' in \
+        outcome.failure and 'pololu_baud' in outcome.failure, outcome.failure
+    assert time.monotonic() - began < 45.0  # not the 60 s wait for an absent board
+
+
+def test_the_drivers_warning_clears_when_bad_commands_stop() -> None:
+    """tail_servo_driver: one bad tail/command and then silence must not leave a WARN."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from robosalmon_ros.nodes.tail_servo_driver import WARN_HOLD_S, TailServoDriver
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = TailServoDriver(context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        start = time.monotonic()
+        node.on_command(wire.encode_tail_command(0, math.nan, 1.0, 0.0))
+        assert node.diag.level == DiagnosticStatus.WARN
+        assert spin_until(executor, lambda: node.diag.level == DiagnosticStatus.OK,
+                          WARN_HOLD_S + 5.0)
+        assert time.monotonic() - start >= WARN_HOLD_S  # held, not dropped at once
+        assert node.diag.message == 'waiting for tail/command'
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

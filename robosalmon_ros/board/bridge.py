@@ -4,6 +4,21 @@ servo measurements, board presence, the setpoint watchdog and the operator's ena
 Time is passed in (integer nanoseconds on the host's steady clock); angles are the servo angle of
 ``robosalmon_msgs/TailState`` (rad, positive = starboard tendon pulled). Nothing leaves the
 calibrated pulse limits: every packet goes through :meth:`ServoCalibration.pulse_us`.
+
+What the pot says is checked before it is published (the HIL plant swims with it):
+
+* a reading beyond the servo's travel (:meth:`ServoCalibration.travel_angles_rad`) or at an ADC
+  rail (0 or 1023: an open or shorted pot) is published clamped to the travel, with a warning;
+* a sample implying more than ``glitch_rate_rad_s`` (a generous multiple of the servo's own
+  no-load speed) since the last good one is a glitch: dropped, with a warning, and kept out of
+  the rate; ``REANCHOR_SAMPLES`` consecutive samples that agree with each other are believed
+  (the servo did move; the old reference was the bad one). Published rates never exceed
+  ``glitch_rate_rad_s``;
+* stamps never go backwards: a PIC clock that jumps restarts the clock offset (with a warning),
+  and each topic's stamps are kept non-decreasing.
+
+Passing warnings (:meth:`BridgeCore.warn`) hold for ``WARN_HOLD_NS`` after their last cause and
+then clear by themselves (:meth:`BridgeCore.warnings`).
 """
 
 import math
@@ -11,12 +26,34 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from robosalmon_ros.board import pololu
-from robosalmon_ros.board.pic_telemetry import ErrorReport, Frame, Heading, Hello, PotSample
+from robosalmon_ros.board.pic_telemetry import (
+    ADC_MAX,
+    HELLO_FLAG_BOOT,
+    POT_FLAG_ADC_SATURATED,
+    POT_FLAG_BROWN_OUT,
+    POT_FLAG_UART_OVERRUN,
+    ErrorReport,
+    Frame,
+    Heading,
+    Hello,
+    PotSample,
+)
 from robosalmon_ros.board.servo_calibration import ServoCalibration
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.servo import ServoParams
 
 NS_PER_US = 1000
 NS_PER_MS = 1_000_000
+NS_PER_S = 1_000_000_000
+
+# the HS-5645MG's no-load speed at 6 V (0.18 s/60 deg, hardware.md §3), as the servo model has it
+SERVO_MAX_RATE_RAD_S = ServoParams().no_load_speed_rad_s
+GLITCH_RATE_FACTOR = 3.0  # "generous": a loaded servo is slower, never faster
+QUANTIZATION_COUNTS = 2.0  # ADC noise and rounding, allowed whatever the interval
+REANCHOR_SAMPLES = 3
+# a delay this far from the smallest one seen is no serial delay: the PIC clock jumped
+CLOCK_JUMP_NS = 500 * NS_PER_MS
+WARN_HOLD_NS = NS_PER_S  # a passing warning clears this long after its last cause
 
 
 class BridgeError(RoboSalmonError):
@@ -32,11 +69,12 @@ class BridgeConfig:
     watchdog_ms: float = 500.0
     presence_timeout_ms: float = 100.0
     offset_window: int = 200
+    glitch_rate_rad_s: float = GLITCH_RATE_FACTOR * SERVO_MAX_RATE_RAD_S
 
     def __post_init__(self) -> None:
         if not 0 <= self.servo_channel <= 127:
             raise BridgeError(f'servo_channel {self.servo_channel} outside 0..127')
-        for name in ('watchdog_ms', 'presence_timeout_ms'):
+        for name in ('watchdog_ms', 'presence_timeout_ms', 'glitch_rate_rad_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise BridgeError(f'{name} must be > 0, got {value}')
@@ -44,8 +82,9 @@ class BridgeConfig:
 
 @dataclass(frozen=True)
 class ServoMeasurement:
-    """One pot sample as a servo angle (rad) and rate (rad/s, from the previous sample; 0 for
-    the first), stamped on the host clock (ns) from the PIC's sample time."""
+    """One pot sample as a servo angle (rad, inside the servo's travel) and rate (rad/s, from
+    the previous good sample, within ``glitch_rate_rad_s``; 0 for the first), stamped on the
+    host clock (ns) from the PIC's sample time; ``adc`` and ``flags`` as the PIC sent them."""
 
     stamp_ns: int
     angle_rad: float
@@ -67,23 +106,60 @@ class HeadingMeasurement:
 @dataclass
 class ClockOffset:
     """Host time of the PIC clock: offset = min(host_rx - pic_t) over a window of frames, which
-    rejects the serial and scheduling delays (always positive) that a mean would keep."""
+    rejects the serial and scheduling delays (always positive) that a mean would keep.
+
+    A sample more than ``jump_ns`` from the current minimum is a PIC clock that jumped (a delay
+    is never that long): the window restarts from it, or the old minimum would stamp the next
+    ``window`` frames by the jump (71.6 min for a u32 clock that steps back across its wrap).
+    ``epoch`` counts those restarts and :meth:`reset`, so PIC times of different epochs are
+    never compared.
+    """
 
     window: int = 200
+    jump_ns: int = CLOCK_JUMP_NS
+    epoch: int = 0
     _samples: deque[int] = field(default_factory=deque)
 
-    def update(self, host_ns: int, pic_us: int) -> None:
-        self._samples.append(host_ns - pic_us * NS_PER_US)
+    def update(self, host_ns: int, pic_us: int) -> int | None:
+        """Take one sample; returns the jump (ns, the change of offset) when it restarted."""
+        sample = host_ns - pic_us * NS_PER_US
+        jump = None
+        if self._samples and abs(sample - min(self._samples)) > self.jump_ns:
+            jump = sample - min(self._samples)
+            self.reset()
+        self._samples.append(sample)
         while len(self._samples) > self.window:
             self._samples.popleft()
+        return jump
 
     def reset(self) -> None:
         self._samples.clear()
+        self.epoch += 1
 
     def host_ns(self, pic_us: int) -> int | None:
         if not self._samples:
             return None
         return pic_us * NS_PER_US + min(self._samples)
+
+
+@dataclass(frozen=True)
+class PotReference:
+    """A pot sample the next one is judged against: clock epoch, PIC time (us), host arrival
+    (ns) and angle (rad, inside the travel)."""
+
+    epoch: int
+    pic_us: int
+    host_ns: int
+    angle_rad: float
+
+
+POT_FLAG_NAMES = ((POT_FLAG_ADC_SATURATED, 'ADC saturated / open pot'),
+                  (POT_FLAG_UART_OVERRUN, 'UART overrun'), (POT_FLAG_BROWN_OUT, 'brown-out'))
+HELLO_FLAG_NAMES = (*POT_FLAG_NAMES, (HELLO_FLAG_BOOT, 'boot'))
+
+
+def pic_flag_names(flags: int, names: tuple[tuple[int, str], ...]) -> str:
+    return ', '.join(name for bit, name in names if flags & bit) or f'flags 0x{flags:02x}'
 
 
 def setpoint_packet(cal: ServoCalibration, channel: int, angle_rad: float) -> tuple[bytes, float]:
@@ -119,10 +195,30 @@ class BridgeCore:
     hello: Hello | None = None
     pic_errors: list[ErrorReport] = field(default_factory=list)  # the node reports, then clears
     _offset: ClockOffset = field(init=False)
-    _last_pot: tuple[int, float] | None = field(default=None, init=False)  # (pic us, angle)
+    _anchor: PotReference | None = field(default=None, init=False)  # the last good sample
+    _run: tuple[PotReference, int] | None = field(default=None, init=False)  # rejected, count
+    _last_stamp_ns: dict[str, int] = field(default_factory=dict, init=False)  # per topic
+    _warnings: dict[str, tuple[int, str]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         self._offset = ClockOffset(self.config.offset_window)
+
+    # ---- passing warnings -----------------------------------------------------------------------
+    def warn(self, key: str, message: str, now_ns: int) -> None:
+        """Raise (or renew) the passing warning ``key``: it holds for WARN_HOLD_NS."""
+        self._warnings.pop(key, None)  # the newest last: the status names it last
+        self._warnings[key] = (now_ns, message)
+
+    def warnings(self, now_ns: int) -> list[str]:
+        """The passing warnings whose cause was seen within WARN_HOLD_NS (older ones clear)."""
+        for key in [k for k, (t, _) in self._warnings.items() if now_ns - t > WARN_HOLD_NS]:
+            del self._warnings[key]
+        return [message for _, message in self._warnings.values()]
+
+    @property
+    def warning_kinds(self) -> frozenset[str]:
+        """The keys of the passing warnings held (as of the last :meth:`warnings`)."""
+        return frozenset(self._warnings)
 
     @property
     def neutral_angle_rad(self) -> float:
@@ -142,11 +238,19 @@ class BridgeCore:
 
     def on_setpoint(self, angle_rad: float, now_ns: int) -> bytes | None:
         """The packet for a setpoint (CalibrationError when it is not finite)."""
-        packet, pulse = setpoint_packet(self.cal, self.config.servo_channel, angle_rad)
+        try:
+            packet, pulse = setpoint_packet(self.cal, self.config.servo_channel, angle_rad)
+        except RoboSalmonError as exc:
+            self.warn('setpoint', f'ignored tail/servo_setpoint: {exc}; holding the last one',
+                      now_ns)
+            raise
         self.last_setpoint_ns = now_ns
         self.watchdog_fired = False
         if self.cal.clamp_angle_rad(angle_rad) != angle_rad:
             self.clamped += 1
+            self.warn('clamped', f'tail/servo_setpoint {math.degrees(angle_rad):.1f} deg beyond '
+                      f'the calibrated {math.degrees(self.cal.min_angle_rad):.1f}..'
+                      f'{math.degrees(self.cal.max_angle_rad):.1f} deg: clamped', now_ns)
         if not self.enabled:
             return None
         self.last_pulse_us = pulse
@@ -163,44 +267,121 @@ class BridgeCore:
         servo: list[ServoMeasurement] = []
         heading: list[HeadingMeasurement] = []
         for frame in frames:
+            seen_before = self.last_frame_ns is not None
             self.last_frame_ns = now_ns
             self.present = True
             payload = frame.payload
             if isinstance(payload, Hello):
                 self.hello = payload
+                # a boot is news only once the board was seen (the first HELLO says boot)
+                if payload.flags & ~HELLO_FLAG_BOOT or (payload.is_reset and seen_before):
+                    self.warn('pic_hello', 'the PIC reports '
+                              + pic_flag_names(payload.flags, HELLO_FLAG_NAMES), now_ns)
                 if payload.is_reset:  # a PIC that restarted: its clock starts again
                     self._offset.reset()
-                    self._last_pot = None
+                    self._anchor = self._run = None
                 continue
             if isinstance(payload, ErrorReport):
                 self.pic_errors.append(payload)
+                self.warn('pic_error', f'the PIC reports error {payload.code}: '
+                          f'{payload.text!r}', now_ns)
                 continue
             if frame.t_us_unwrapped is None:
                 continue
-            self._offset.update(now_ns, frame.t_us_unwrapped)
+            jump = self._offset.update(now_ns, frame.t_us_unwrapped)
+            if jump is not None:
+                self.warn('clock', f'the PIC clock jumped by {-jump / NS_PER_S:+.3f} s: '
+                          'clock offset restarted', now_ns)
             mapped = self._offset.host_ns(frame.t_us_unwrapped)
             stamp = now_ns if mapped is None else mapped
             if isinstance(payload, PotSample):
-                angle = self.cal.angle_of_adc_rad(payload.adc)
-                rate = 0.0
-                if self._last_pot is not None and frame.t_us_unwrapped > self._last_pot[0]:
-                    rate = (angle - self._last_pot[1]) / (
-                        (frame.t_us_unwrapped - self._last_pot[0]) * 1e-6)
-                self._last_pot = (frame.t_us_unwrapped, angle)
-                servo.append(ServoMeasurement(stamp, angle, rate, payload.adc, payload.flags))
+                measurement = self._pot(payload, frame.t_us_unwrapped, stamp, now_ns)
+                if measurement is not None:
+                    servo.append(measurement)
             elif isinstance(payload, Heading):
                 heading.append(HeadingMeasurement(
-                    stamp, math.radians(payload.yaw_cdeg / 100.0),
+                    self._monotonic('heading', stamp), math.radians(payload.yaw_cdeg / 100.0),
                     math.radians(payload.yaw_rate_cdeg_s / 100.0), not payload.flags & 1))
         return servo, heading
 
-    def lost(self, now_ns: int) -> bool:
-        """True once when the board, present so far, has been silent for the time-out."""
+    def _monotonic(self, topic: str, stamp_ns: int) -> int:
+        """``stamp_ns``, or the topic's last stamp if that is later: stamps never go back."""
+        stamp_ns = max(stamp_ns, self._last_stamp_ns.get(topic, stamp_ns))
+        self._last_stamp_ns[topic] = stamp_ns
+        return stamp_ns
+
+    def _pot(self, sample: PotSample, pic_us: int, stamp_ns: int, now_ns: int
+             ) -> ServoMeasurement | None:
+        """The measurement of a pot sample (None: a glitch, dropped); see the module doc."""
+        cal = self.cal
+        raw = cal.angle_of_adc_rad(sample.adc)
+        low, high = cal.travel_angles_rad()
+        tolerance = QUANTIZATION_COUNTS / abs(cal.adc_per_rad)
+        angle = min(high, max(low, raw))
+        if not low - tolerance <= raw <= high + tolerance or sample.adc in (0, ADC_MAX):
+            self.warn('span', f'pot reading {sample.adc} counts ({math.degrees(raw):.1f} deg) '
+                      f'outside the servo travel {math.degrees(low):.1f}..'
+                      f'{math.degrees(high):.1f} deg: published clamped', now_ns)
+        if sample.flags:
+            self.warn('pot_flags', 'the PIC flags the pot sample ('
+                      + pic_flag_names(sample.flags, POT_FLAG_NAMES) + ')', now_ns)
+        here = PotReference(self._offset.epoch, pic_us, now_ns, angle)
+        reference = self._anchor
+        if reference is not None and not self._plausible(reference, here):
+            run = self._run
+            if run is not None and self._plausible(run[0], here):
+                count = run[1] + 1
+            else:
+                count, run = 1, None
+            if count < REANCHOR_SAMPLES:
+                self._run = (here, count)
+                implied = abs(angle - reference.angle_rad) / max(
+                    1e-6, self._dt_s(reference, here))
+                self.warn('glitch', f'pot glitch: {sample.adc} counts imply '
+                          f'{min(implied, 1e9):.3g} rad/s (the servo does at most '
+                          f'{self.config.glitch_rate_rad_s:.3g}): sample dropped', now_ns)
+                return None
+            assert run is not None
+            reference = run[0]  # the samples agree with each other: the servo is there
+        self._run = None
+        rate = 0.0
+        if reference is not None:
+            dt_s = self._dt_s(reference, here)
+            if dt_s > 0.0:
+                bound = self.config.glitch_rate_rad_s
+                rate = min(bound, max(-bound, (angle - reference.angle_rad) / dt_s))
+        self._anchor = here
+        return ServoMeasurement(self._monotonic('servo', stamp_ns), angle, rate, sample.adc,
+                                sample.flags)
+
+    @staticmethod
+    def _dt_s(reference: 'PotReference', here: 'PotReference') -> float:
+        """Seconds between two samples: PIC time within one clock epoch, else host arrival."""
+        if reference.epoch == here.epoch:
+            return max(0.0, (here.pic_us - reference.pic_us) * 1e-6)
+        return max(0.0, (here.host_ns - reference.host_ns) * 1e-9)
+
+    def _plausible(self, reference: 'PotReference', here: 'PotReference') -> bool:
+        """Could the servo have moved from ``reference`` to ``here`` in the time between?"""
+        allowed = (self.config.glitch_rate_rad_s * self._dt_s(reference, here)
+                   + QUANTIZATION_COUNTS / abs(self.cal.adc_per_rad))
+        return abs(here.angle_rad - reference.angle_rad) <= allowed
+
+    def lost(self, now_ns: int, input_pending: bool = False) -> bool:
+        """True once when the board, present so far, has been silent for the time-out.
+
+        ``input_pending``: bytes wait unread on the line, so the host, not the board, was late
+        (a loaded machine); that holds the verdict off for one more time-out, no longer (a line
+        of garbage is no board either).
+        """
         if not self.present or self.last_frame_ns is None:
             return False
-        if now_ns - self.last_frame_ns > self.config.presence_timeout_ms * NS_PER_MS:
+        timeout_ns = self.config.presence_timeout_ms * NS_PER_MS
+        if input_pending and now_ns - self.last_frame_ns <= 2.0 * timeout_ns:
+            return False
+        if now_ns - self.last_frame_ns > timeout_ns:
             self.present = False
-            self._last_pot = None
+            self._anchor = self._run = None
             self._offset.reset()  # the board that comes back may have restarted
             return True
         return False

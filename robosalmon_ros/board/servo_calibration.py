@@ -132,6 +132,20 @@ class ServoCalibration:
         """The highest angle the pulse limits allow (rad)."""
         return max(self.angle_of_pulse_rad(self.min_us), self.angle_of_pulse_rad(self.max_us))
 
+    def travel_angles_rad(self, margin_us: float = 50.0) -> tuple[float, float]:
+        """(lowest, highest) angle the servo can physically take (rad): the mechanical end
+        stops where a fit found them, else the pulse limits widened by ``margin_us`` (a
+        calibration keeps its limits that far inside the stops, hardware.md §3). A pot
+        reading beyond them is not a position but a fault (open pot, a glitch)."""
+        low_us = self.end_stop_low_us if self.end_stop_low_us is not None else (
+            self.min_us - margin_us)
+        high_us = self.end_stop_high_us if self.end_stop_high_us is not None else (
+            self.max_us + margin_us)
+        # never narrower than the limits (a stop recorded inside them would be a bad fit)
+        low_us, high_us = min(low_us, self.min_us), max(high_us, self.max_us)
+        ends = (self.angle_of_pulse_rad(low_us), self.angle_of_pulse_rad(high_us))
+        return min(ends), max(ends)
+
     def clamp_angle_rad(self, angle_rad: float) -> float:
         """``angle_rad`` limited to [min_angle_rad, max_angle_rad]; CalibrationError if NaN."""
         angle = _finite('angle_rad', float(angle_rad))

@@ -45,8 +45,13 @@ def cmd_calibrate_servo(args: argparse.Namespace) -> int:
     try:
         adc_per_rad = args.adc_per_rad or load_calibration().adc_per_rad
         sweep = Sweep(args.from_us, args.to_us, args.step_us, args.dwell_s, args.margin_us)
-    except CalibrationError as exc:
+        out = Path(args.out) if args.out else config_dir() / 'servo_calibration.yaml'
+    except (CalibrationError, FileNotFoundError) as exc:  # (no config folder found)
         print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not out.parent.is_dir():  # said before the sweep, not after it
+        print(f'robosalmon calibrate-servo: --out {out}: no folder {out.parent}',
+              file=sys.stderr)
         return EXIT_BAD_INPUT
 
     def progress(pulse: float, adc: float) -> None:
@@ -58,11 +63,15 @@ def cmd_calibrate_servo(args: argparse.Namespace) -> int:
     except CalibrationError as exc:
         print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
         return EXIT_FAILED
-    out = Path(args.out) if args.out else config_dir() / 'servo_calibration.yaml'
-    write_calibration(out, run, f'{args.pololu_port}, {args.pic_port}')
+    try:
+        write_calibration(out, run, f'{args.pololu_port}, {args.pic_port}')
+    except (OSError, UnicodeError) as exc:  # (a path or port name that is not text)
+        print(f'robosalmon calibrate-servo: cannot write {out!r}: {exc}', file=sys.stderr)
+        return EXIT_FAILED
     cal = run.calibration
     print(f'neutral {cal.neutral_us:.1f} us, {cal.us_per_rad:.1f} us/rad, limits '
           f'{cal.min_us:.0f}..{cal.max_us:.0f} us, pot {cal.adc_at_neutral:.1f} counts at '
           f'neutral, {cal.adc_per_rad:.1f} counts/rad')
-    print(f'wrote {out}')
+    # (a path given in bytes that are not UTF-8 is printed escaped, not a traceback)
+    print(f'wrote {out}'.encode(errors='backslashreplace').decode())
     return EXIT_OK

@@ -7,7 +7,10 @@ measured``) swims the simulated body with that servo. The waypoints go out once 
 present. Everything is recorded; the run's table and figures come from the bag
 (bag/report.py), on the mission's own scenario. The mission ends one second after the last
 waypoint, at ``duration_s`` (wall seconds), or fails when a node exits, guidance falls silent
-for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S.
+for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S. A calibration
+file the bridge cannot read is bad input, said before anything starts
+(:func:`hil_input_problem`); a node that exits while the graph comes up ends the start-up at
+once, with its last error line.
 """
 
 import time
@@ -63,6 +66,31 @@ class HilWatch:
     started: bool = False
 
 
+def hil_input_problem(ports: HilPorts) -> str | None:
+    """What would stop the bridge at start-up (exit 2): the servo calibration it would load
+    (``calibration_file``, or the shipped one) missing, not UTF-8, not YAML or invalid. None
+    when it loads."""
+    from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.interface.config import load_calibration
+
+    try:
+        load_calibration(Path(ports.calibration_file) if ports.calibration_file else None)
+    except (RoboSalmonError, FileNotFoundError) as exc:  # FileNotFoundError: no config dir
+        return f'servo calibration: {exc}'
+    return None
+
+
+def last_error_line(log: Path) -> str:
+    """The node's own error line from its log (run_node prints '[ERROR] start-up failed: ...'),
+    or '' when there is none."""
+    try:
+        lines = log.read_text(errors='replace').splitlines()
+    except OSError:
+        return ''
+    errors = [line.strip() for line in lines if '[ERROR]' in line or 'Error' in line]
+    return errors[-1] if errors else ''
+
+
 def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
     params = {name: dict(values) for name, values in node_parameters(
         scenario, start='auto', lockstep=False).items()}
@@ -74,6 +102,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                     domain_id: int | None = None, progress: ProgressCallback | None = None,
                     startup_timeout_s: float = 60.0) -> MissionOutcome:
     """Run the mission against the real (or emulated) board; outputs from the recorded bag."""
+    problem = hil_input_problem(ports)
+    if problem is not None:  # nothing started: the bridge would only exit 2 on it
+        return MissionOutcome(result=hil_result(scenario, out_dir / 'bag'), failure=problem,
+                              exit_codes={})
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
     write_params_file(params_file, hil_parameters(scenario), use_sim_time=False)
@@ -130,6 +162,12 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
         links = ((topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
         while unmatched(node, links) or not watch.board_present:
             executor.spin_once(timeout_sec=0.05)
+            dead = children.problem()
+            if dead:  # (a bridge that cannot start is no absent board)
+                name = next(iter(children.exited()))
+                line = last_error_line(children.log(name))
+                watch.failure = f'{dead}: {line}' if line else dead
+                break
             if time.monotonic() > deadline:
                 watch.failure = (f'the board is absent ({ports.pic_port} sends no telemetry)'
                                  if not watch.board_present else

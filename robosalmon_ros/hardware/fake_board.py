@@ -113,6 +113,7 @@ class FakeBoard:
     _on: bool = field(default=False, init=False)
     _garbage: bytearray = field(default_factory=bytearray, init=False)
     _silent: bool = field(default=False, init=False)
+    _start_s: float = field(default=0.0, init=False)  # monotonic time of the PIC clock's 0
 
     @property
     def running(self) -> bool:
@@ -160,6 +161,12 @@ class FakeBoard:
         with self._lock:
             self._silent = silent
 
+    def pic_time_us(self) -> int:
+        """The emulated PIC's clock now (us, u32), for frames a test injects."""
+        with self._lock:
+            start = self._start_s
+        return int((time.monotonic() - start) * 1e6) & 0xFFFFFFFF
+
     def inject(self, data: bytes) -> None:
         """Bytes to put on the PIC line before the next frame (garbage, a broken frame)."""
         with self._lock:
@@ -171,6 +178,8 @@ class FakeBoard:
         rng = random.Random(self.model.seed)
         period = 1.0 / self.model.telemetry_hz
         start = time.monotonic()
+        with self._lock:
+            self._start_s = start
         next_frame = start
         next_hello = start
         seq = 0

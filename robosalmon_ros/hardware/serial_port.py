@@ -72,6 +72,18 @@ class SerialPort:
         self._outgoing.put(data)
         return True
 
+    def waiting(self) -> int:
+        """Bytes the OS holds that the reader has not taken yet (0 when closed): after a stall
+        of this process they tell a slow host from a silent device."""
+        with self._lock:
+            port = self._port
+        if port is None:
+            return 0
+        try:
+            return int(port.in_waiting)
+        except (serial.SerialException, OSError, TypeError, AttributeError):
+            return 0
+
     def drain(self) -> list[Chunk]:
         chunks = []
         while True:

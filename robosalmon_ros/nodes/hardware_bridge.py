@@ -8,7 +8,11 @@ is telemetry within ``presence_timeout_ms``: absent at start, the node says so a
 (the ports reopen with a back-off); lost mid-run, an ERROR at once and a neutral command if the
 Pololu port still takes writes; back, the start-up packets again. No setpoint for ``watchdog_ms``
 (wall time): neutral once, then hold. ``hardware/enable`` (std_srvs/SetBool) switches the servo
-on or limp, the operator's stop. ``mode``: ``hardware`` and ``hil`` drive the board (in ``hil``
+on or limp, the operator's stop. Bad input (a setpoint that is not finite or beyond the limits,
+garbage on the telemetry line, a pot glitch or a reading beyond the servo's travel, a PIC clock
+jump, reset or error report) is a WARN naming it, which clears WARN_HOLD_NS after the last one
+(board/bridge.py); published angles stay inside the servo's travel, rates within the glitch
+bound, stamps never go backwards. ``mode``: ``hardware`` and ``hil`` drive the board (in ``hil``
 the plant simulator swims with ``tail/servo_measured``); ``absent`` opens no port and only
 reports. Serial I/O runs in its own threads (hardware/serial_port.py); telemetry is parsed and
 published in the reader thread as it arrives; callbacks never block on a port.
@@ -67,6 +71,9 @@ class HardwareBridge(ClosingNode):
         self.pololu_generation = 0
         self.neutral_sent = False
         self.last_latency_ms = math.nan
+        self.line_errors = 0  # the parser's error counters when last checked
+        self.reported_kinds: frozenset[str] = frozenset()  # the passing warnings last reported
+        self.last_stamp_ns = {'servo': 0, 'imu': 0}  # per topic: stamps never go back
         self.measured_pub = advertise(self, topics.SERVO_MEASURED)
         self.imu_pub = advertise(self, topics.IMU)
         subscribe(self, topics.SERVO_SETPOINT, self.on_setpoint,
@@ -74,6 +81,8 @@ class HardwareBridge(ClosingNode):
         self.create_service(SetBool, topics.HARDWARE_ENABLE.name, self.on_enable)
         if self.mode == 'absent':
             self.diag.set(1, 'mode absent: no board is driven', board_present=False)
+            # no port to poll; only the passing warnings (a bad setpoint) have to clear
+            self.create_timer(0.1, self.refresh, clock=steady_clock())
             return
         self.pololu = SerialPort(p['pololu_port'], p['pololu_baud'])
         # telemetry is handled in the reader thread as it arrives (this rclpy's events executor
@@ -118,15 +127,19 @@ class HardwareBridge(ClosingNode):
 
     # ---- setpoints and the operator -------------------------------------------------------------
     def on_setpoint(self, data: bytes) -> None:
-        decoded = self.diag.decoded(m.setpoint_from_bytes, data, topics.SERVO_SETPOINT.name)
-        if decoded is None:
-            return
-        try:
-            with self.lock:
-                packet = self.core.on_setpoint(decoded[1], time.monotonic_ns())
-        except RoboSalmonError as exc:
-            self.diag.set(1, f'ignored tail/servo_setpoint: {exc}; holding the last one')
-            return
+        now = time.monotonic_ns()
+        with self.lock:
+            try:
+                decoded = m.setpoint_from_bytes(data)
+            except RoboSalmonError as exc:
+                self.core.warn('setpoint', f'ignored {topics.SERVO_SETPOINT.name}: {exc}', now)
+                self.update_status()
+                return
+            try:
+                packet = self.core.on_setpoint(decoded[1], now)
+            except RoboSalmonError:  # the core raised its warning
+                packet = None
+            self.update_status()
         if packet is not None and self.pololu is not None:
             self.pololu.send(packet)
 
@@ -140,8 +153,7 @@ class HardwareBridge(ClosingNode):
         response.message = f'servo {state}' + ('' if sent else ': the Pololu port is not open')
         self.get_logger().warning(f'hardware/enable: {response.message}')
         with self.lock:
-            if self.pololu is not None:
-                self.update_status()
+            self.update_status()
         return response
 
     # ---- telemetry, presence, watchdog ----------------------------------------------------------
@@ -154,33 +166,55 @@ class HardwareBridge(ClosingNode):
         was_present = self.core.present
         seen_before = self.core.last_frame_ns is not None
         for received_ns, chunk in self.pic.drain():
+            synced = self.parser.frames > 0
             frames = self.parser.feed(chunk)
+            self.check_line(synced, received_ns)
             if not frames:
                 continue
             servo, heading = self.core.on_frames(frames, received_ns)
             ros_now = self.get_clock().now().nanoseconds
             steady_now = time.monotonic_ns()
             for s in servo:
-                stamp = ros_now - (steady_now - s.stamp_ns)
+                stamp = self.ros_stamp('servo', ros_now - (steady_now - s.stamp_ns))
                 self.measured_pub.publish(m.joint_state_bytes(s.angle_rad, s.rate_rad_s, stamp))
             for h in heading:
-                self.imu_pub.publish(imu_message(h.yaw_rad, h.yaw_rate_rad_s,
-                                                 ros_now - (steady_now - h.stamp_ns)))
+                stamp = self.ros_stamp('imu', ros_now - (steady_now - h.stamp_ns))
+                self.imu_pub.publish(imu_message(h.yaw_rad, h.yaw_rate_rad_s, stamp))
             self.last_latency_ms = (time.monotonic_ns() - received_ns) / 1e6
-        for error in self.core.pic_errors:
-            self.diag.set(1, f'the PIC reports error {error.code}: {error.text}')
-        self.core.pic_errors.clear()
-        if self.core.present and not was_present:
-            if seen_before:
-                # back after a loss (a power cycle forgets the servo's state): start again
-                self.pololu.send(self.core.start_packets())
-            self.update_status()
+        self.core.pic_errors.clear()  # the core raised their warnings
+        if self.core.present and not was_present and seen_before:
+            # back after a loss (a power cycle forgets the servo's state): start again
+            self.pololu.send(self.core.start_packets())
+        self.update_status()
+
+    def ros_stamp(self, topic: str, stamp_ns: int) -> int:
+        """A steady-clock stamp moved to the ROS clock, never before the topic's last one (the
+        two clocks are read a moment apart, and the ROS clock may be stepped)."""
+        stamp_ns = max(stamp_ns, self.last_stamp_ns[topic])
+        self.last_stamp_ns[topic] = stamp_ns
+        return stamp_ns
+
+    def check_line(self, synced: bool, now_ns: int) -> None:
+        """A WARN when, once in sync (a mid-stream connect skips a partial frame first), the
+        line carries anything but good frames: CRC or header errors, rejected frames, skipped
+        bytes."""
+        parser = self.parser
+        errors = parser.bad_crc + parser.bad_header + parser.rejected + parser.skipped_bytes
+        if synced and errors > self.line_errors:
+            self.core.warn('line', f'garbage on the telemetry line ({parser.bad_crc} bad CRC, '
+                           f'{parser.bad_header} bad headers, {parser.rejected} rejected, '
+                           f'{parser.skipped_bytes} bytes skipped so far)', now_ns)
+        self.line_errors = errors
 
     def poll(self) -> None:
         """The time-driven part: a reconnected Pololu port, a silent board, the watchdog (and
         telemetry a wake-up missed)."""
         with self.lock:
             self.check_timeouts()
+
+    def refresh(self) -> None:
+        with self.lock:
+            self.update_status()
 
     def check_timeouts(self) -> None:
         assert self.pic is not None and self.pololu is not None
@@ -191,7 +225,7 @@ class HardwareBridge(ClosingNode):
             self.pololu.send(self.core.start_packets())
         self.handle_telemetry()
         self.pololu.drain()  # the controller sends nothing back; an echoing line must not pile up
-        if self.core.lost(now):
+        if self.core.lost(now, input_pending=self.pic.waiting() > 0):
             # centre the tail if the port still takes writes (not while the operator has it limp)
             self.neutral_sent = self.core.enabled and self.pololu.send(self.core.neutral_packet())
         packet = self.core.watchdog(now)
@@ -202,9 +236,12 @@ class HardwareBridge(ClosingNode):
 
     def status_now(self) -> tuple[int, str]:
         """The level and message the bridge's state calls for (checked every poll, so a
-        passing warning, such as an ignored setpoint, clears once its cause is gone)."""
+        passing warning, such as an ignored setpoint, clears WARN_HOLD_NS after its cause is
+        gone). An ERROR wins over every WARN; the WARNs are all named."""
         core = self.core
-        assert self.pololu is not None
+        warnings = core.warnings(time.monotonic_ns())
+        if self.pololu is None:  # mode absent
+            return 1, '; '.join(['mode absent: no board is driven', *warnings])
         if not core.present and core.last_frame_ns is not None:  # seen, then silent
             tail = '; neutral sent' if self.neutral_sent else (
                 '; the servo is limp' if not core.enabled else '; the Pololu port is gone too')
@@ -212,19 +249,28 @@ class HardwareBridge(ClosingNode):
                        + tail)
         if not core.present:
             return 1, f'board absent: no telemetry yet on {self.table.value("pic_port")}'
-        if not core.enabled:
-            return 1, 'servo limp (hardware/enable false)'
-        if core.watchdog_fired:
-            return 1, (f'no tail/servo_setpoint for {core.config.watchdog_ms:.0f} ms: '
-                       'neutral, holding')
         if not self.pololu.status.connected:
             return 2, f'the Pololu port is gone: {self.pololu.status.last_error}'
-        return 0, 'board present'
+        parts = []
+        if not core.enabled:
+            parts.append('servo limp (hardware/enable false)')
+        elif core.watchdog_fired:
+            parts.append(f'no tail/servo_setpoint for {core.config.watchdog_ms:.0f} ms: '
+                         'neutral, holding')
+        parts += warnings
+        return (1, '; '.join(parts)) if parts else (0, 'board present')
 
     def update_status(self) -> None:
         level, message = self.status_now()
+        kinds = self.core.warning_kinds
         if (self.diag.level, self.diag.message) != (bytes([level]), message):
+            was = self.diag.level
             self.report(level, message)
+            if kinds - self.reported_kinds and was == self.diag.level:
+                # a new kind of bad input while already warning: said at once, not at the
+                # next 1 Hz report (a new glitch of a known kind waits for it)
+                self.diag.publish()
+        self.reported_kinds = kinds
 
     def release(self) -> None:
         if self.pololu is not None:

@@ -2,10 +2,12 @@
 
 Lock-step: one setpoint per command, stamped like it. Real time: a wall-clock timer at the servo
 frame rate with the latest command. A command with NaN or infinite fields is ignored (the last
-good one is kept) and reported on /diagnostics. Setpoints never leave +-max_angle_deg.
+good one is kept) and reported on /diagnostics: a WARN that clears at the next good command, or
+WARN_HOLD_S after the last bad one when none follows. Setpoints never leave +-max_angle_deg.
 """
 
 import math
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -25,6 +27,9 @@ from robosalmon_ros.runtime.node import (
 )
 from robosalmon_ros.runtime.parameters import ParamTable
 
+WARN_HOLD_S = 1.0  # a bad command's WARN outlives it by this much if no command follows
+BAD_COMMAND = 'ignored tail/command'  # both of its WARNs start so
+
 
 class TailServoDriver(Node):
     """Tail-beat generator with angle, offset and rate limits."""
@@ -42,6 +47,10 @@ class TailServoDriver(Node):
                                  raw=True)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for tail/command')
+        self.last_bad_s = -math.inf  # wall time of the last bad command
+        self.got_command = False
+        # a publisher that sends one bad command and falls silent must not leave a WARN behind
+        self.create_timer(0.25, self.expire_warning, clock=steady_clock())
         self.lockstep = bool(self.table.value('lockstep'))
         if not self.lockstep:
             self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
@@ -66,21 +75,31 @@ class TailServoDriver(Node):
 
     def on_command(self, data: bytes) -> None:
         msg = self.diag.decoded(wire.decode_tail_command, data, topics.TAIL_COMMAND.name)
-        if msg is None or (self.lockstep and self.answers.repeat(msg.stamp_ns)):
+        if msg is None:
+            self.last_bad_s = time.monotonic()
+            return
+        if self.lockstep and self.answers.repeat(msg.stamp_ns):
             return
         command = CoreCommand(*msg.values)
         try:
             limit_command(self.limits, command)
         except ParameterError as exc:
-            self.diag.set(1, f'ignored tail/command: {exc}; keeping the last one')
+            self.last_bad_s = time.monotonic()
+            self.diag.set(1, f'{BAD_COMMAND}: {exc}; keeping the last one')
             if self.lockstep:  # the tick still needs its setpoint
                 self.emit(msg.stamp_ns)
             return
         self.command = command
+        self.got_command = True
         if self.diag.message != 'running':
             self.diag.set(0, 'running')
         if self.lockstep:
             self.emit(msg.stamp_ns)
+
+    def expire_warning(self) -> None:
+        if time.monotonic() - self.last_bad_s > WARN_HOLD_S:
+            self.diag.clear_warning(BAD_COMMAND, message=(
+                'running' if self.got_command else 'waiting for tail/command'))
 
     def emit(self, stamp_ns: int) -> None:
         last = self.state.last_setpoint_rad
