@@ -144,7 +144,7 @@ $(STAMPS)/warmup: $(COLCON_STAMP) $(PKG_SRCS)
 
 # ---------------------------------------------------------------------------------------------------
 demo: setup
-	$(CLEAN_ENV) MPLBACKEND=Agg "$(VENV_ABS)/bin/robosalmon" mission --out runs/demo
+	$(CLEAN_ENV) MPLBACKEND=Agg "$(VENV_ABS)/bin/robosalmon" mission --out runs/demo --overwrite
 
 TEST_HOME := $(if $(HOME),$(HOME),$(CURDIR)/build/home)
 TEST_ENV := $(CLEAN_ENV) -u RMW_IMPLEMENTATION \

@@ -1,14 +1,21 @@
 """The ``robosalmon`` command's parser (architecture.md §6); each subcommand lives in
 ``robosalmon_ros/commands/``.
 
-Exit codes: 0 success (run reached its end); 1 a run failed; 2 bad input (file, key or value).
+Exit codes (README "Exit codes"): 0 success (the run reached its end; record and replay also on
+SIGINT/SIGTERM, which is how they end); 1 a run failed; 2 bad input (file, key or value, a
+non-empty --out); 130 on SIGINT and 143 on SIGTERM for the commands that produce a run, after
+writing what they have.
 """
 
 import argparse
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
+
+OVERWRITE_HELP = ("replace an earlier run's outputs in --out (without it, a non-empty --out is "
+                  'refused)')
 
 
 def command(module: str, name: str) -> Callable[[argparse.Namespace], int]:
@@ -62,10 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser('sim', help='run a scenario on the pure core (no ROS)')
     sim.add_argument('file', help='scenario YAML (architecture.md §7 schema)')
     sim.add_argument('--out', help='output directory (default: runs/sim-<time>-<pid>)')
+    sim.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     sim.set_defaults(func=command('sim', 'cmd_sim'))
     mission = sub.add_parser('mission', help='run a mission on the ROS 2 node graph')
     mission.add_argument('file', nargs='?', help='mission YAML (default: the square mission)')
     mission.add_argument('--out', help='output directory (default: runs/mission-<time>-<pid>)')
+    mission.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     mission.add_argument('--single-process', action='store_true',
                          help='compose all nodes in one process and executor')
     mission.add_argument('--domain-id', type=domain_id, help='ROS domain of this run')
@@ -211,6 +220,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         words.insert(1, 'set')
     args = parser.parse_args(words)
     args.command_line = ['robosalmon', *words]
+    # a command installs its own stop handlers (runtime/signals.py); a caller in this process
+    # (a test, a notebook) gets its own back
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         return int(args.func(args))
     except KeyboardInterrupt:
@@ -220,6 +232,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # so that the interpreter's own flush at exit does not fail again
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == '__main__':

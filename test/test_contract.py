@@ -131,3 +131,12 @@ def test_the_early_signal_handler_knows_every_node_executable() -> None:
     scripts = regex.findall(r"'(\w+) = robosalmon_ros\.nodes\.",
                             (PACKAGE.parent / 'setup.py').read_text())
     assert set(EXECUTABLES) == set(NODES) == set(scripts)
+
+
+def test_the_parent_watch_reads_the_variable_the_supervisor_sets() -> None:
+    """nodes/__init__.py keeps its own copy of the variable's name (it runs before any heavy
+    import): the two must be one name, or no node would watch its command."""
+    from robosalmon_ros import nodes
+    from robosalmon_ros.runtime import supervisor
+
+    assert nodes.PARENT_PID_ENV == supervisor.PARENT_PID_ENV

@@ -29,6 +29,7 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.action import ActionClient
 from rclpy.serialization import serialize_message
+from test_signals import start_mission, wait_for_progress
 
 from robosalmon_msgs.action import FollowWaypoints
 from robosalmon_msgs.msg import GuidanceStatus, TailCommand
@@ -182,18 +183,14 @@ def test_graph_matches_the_core_and_is_deterministic(tmp_path: Path) -> None:
 
 def test_killed_node_stops_the_mission_with_the_silent_input(tmp_path: Path) -> None:
     out = tmp_path / 'run'
-    proc = subprocess.Popen(
-        [str(ROBOSALMON), 'mission', '--out', str(out), '--domain-id', domain()],
-        env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120.0
     log = out / 'tail_servo_driver.log'
-    while time.monotonic() < deadline and not (out / 'plant_simulator.log').exists():
-        time.sleep(0.2)
-    time.sleep(8.0)  # let the mission run
-    assert proc.poll() is None
+    proc, stderr_file = start_mission(tmp_path, out)
+    # past tick 0 (a node killed before it stops the start instead): the first progress line
+    wait_for_progress(proc, stderr_file, 120.0)
     killed = subprocess.run(['pkill', '-KILL', '-f', f'tail_servo_driver.*{out}'], check=False)
     assert killed.returncode == 0, 'no tail_servo_driver process found'
-    stdout, stderr = proc.communicate(timeout=120.0)
+    stdout, _ = proc.communicate(timeout=120.0)
+    stderr = stderr_file.read_text()
     assert proc.returncode == 1, stdout + stderr
     assert 'tail/servo_setpoint' in stderr
     assert 'stalled' in stderr

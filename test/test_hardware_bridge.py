@@ -477,7 +477,7 @@ def test_a_bad_calibration_file_is_one_clear_line_not_a_traceback(tmp_path: Path
          '--pic-port', str(tmp_path / 'none'), '--calibration-file', str(bad)],
         env=ros_env(tmp_path),
         capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode in (1, 2) and 'Traceback' not in done.stderr, done.stderr
+    assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
     assert f'{bad}: not UTF-8' in done.stderr, done.stderr
     # calibrate-servo: an --out it could not write is said before the sweep, not after it
     done = subprocess.run(

@@ -254,3 +254,86 @@ def test_the_plant_clamps_a_setpoint_beyond_the_servos_travel_and_says_so() -> N
         assert node.setpoints[2] == 0.1
         assert node.diag.level == DiagnosticStatus.OK
         assert node.diag.values['clamped_setpoints'] == 2
+
+
+def test_the_plant_holds_the_last_current_for_an_absurd_one() -> None:
+    """env/current at 1e6 m/s made the state diverge and the plant raise out of its callback:
+    the plant holds the last current for that tick (the lock-step goes on), with a WARN that
+    clears when the currents are good again."""
+    with node_of(PlantSimulator) as node:
+        node.started = True
+        node.on_current(m.current_bytes(np.array([0.1, 0.0, 0.0]), 0))
+        node.on_setpoint(m.joint_state_bytes(0.1, 0.0, 0))
+        assert node.k == 1
+        node.on_current(m.current_bytes(np.array([1e6, 0.0, 0.0]), 20_000_000))
+        assert_warned(node, 'ignored an env/current of 1e+06 m/s')
+        node.on_setpoint(m.joint_state_bytes(0.1, 0.0, 20_000_000))
+        assert node.k == 2 and np.isfinite(node.state.x).all()
+        assert node.latest_current.tolist() == [0.1, 0.0, 0.0]
+        node.on_current(m.current_bytes(np.array([0.2, 0.0, 0.0]), 40_000_000))
+        assert node.diag.level == DiagnosticStatus.OK
+
+
+def test_a_step_that_diverges_holds_the_last_state_with_an_error() -> None:
+    """The node never exits on its input: a step that leaves the finite numbers keeps the last
+    state and tick, and says so (an ERROR: the run cannot go on)."""
+    with node_of(PlantSimulator) as node:
+        before = node.state
+        # what the inputs' checks keep out (1e6 m/s diverged before they existed)
+        assert node.integrate(0.0, np.array([1e6, 0.0, 0.0])) is False
+        assert node.state is before and node.k == 0
+        assert node.diag.level == DiagnosticStatus.ERROR
+        assert 'the state diverged at tick 1' in node.diag.message
+
+
+def test_hil_ignores_a_measured_rate_no_servo_reaches() -> None:
+    """A pot glitch (ADC 0 then 1023, 1 us apart) came through as 4.7e6 rad/s and the plant
+    died at tick 133: it keeps the last measurement, with a WARN."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = PlantSimulator(context=context, parameter_overrides=[
+        Parameter('servo_source', value='measured'), Parameter('lockstep', value=False)])
+    try:
+        node.on_measured(m.joint_state_bytes(0.2, 1.0, 0))
+        good = node.measured
+        assert good is not None
+        node.on_measured(m.joint_state_bytes(-2.3, 4.7e6, 1000))
+        assert node.measured is good
+        assert_warned(node, 'ignored a servo measurement at 4.7e+06 rad/s')
+        node.on_measured(m.joint_state_bytes(0.21, 1.0, 2000))
+        assert node.diag.level == DiagnosticStatus.OK
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_publish_that_fails_is_tried_again_and_named_after_the_stall_time() -> None:
+    """A reader that does not take its messages made publish raise (RCLError) and the plant
+    exit 1: the outbox keeps the message and those after it, tries again, reports an ERROR
+    naming the topic after stall_timeout_s (not a stall of the plant's inputs), and clears
+    when the messages go out."""
+    from rclpy._rclpy_pybind11 import RCLError
+
+    with node_of(PlantSimulator) as node:
+        sent: list[bytes] = []
+        full = [True]
+
+        def publish(data: bytes) -> None:
+            if full[0]:
+                raise RCLError('Failed to publish: cannot publish data')
+            sent.append(data)
+
+        node.odom_pub.publish = publish
+        node.started = True
+        node.publish_tick()
+        assert sent == [] and node.outbox.blocked
+        node.outbox.failing_since -= node.table.value('stall_timeout_s') + 1.0
+        node.waiting_since -= 100.0  # the plant's own stall check must not blame its inputs
+        node.check_stall()
+        node.outbox.flush()
+        assert node.diag.level == DiagnosticStatus.ERROR
+        assert node.diag.message.startswith('cannot publish /odom for ')
+        full[0] = False
+        node.outbox.flush()
+        assert [wire.decode_odometry(d).stamp_ns for d in sent] == [0]
+        assert not node.outbox.blocked and node.diag.level == DiagnosticStatus.OK

@@ -98,3 +98,49 @@ def test_installed_command_runs_with_nothing_sourced(tmp_path: Path) -> None:
     assert bad.returncode == 2
     assert 'no such file' in bad.stderr
     assert sys.executable  # the test itself runs in the venv too
+
+
+def test_a_non_empty_out_is_refused_unless_overwrite(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """A reused --out would mix or overwrite an earlier run's outputs: exit 2 naming --overwrite;
+    with it, the run's own outputs are replaced and nothing else in the folder is touched."""
+    scenario = config_dir() / 'scenarios' / 'heading_step_20_pid.yaml'
+    out = tmp_path / 'run'
+    assert main(['sim', str(scenario), '--out', str(out)]) == 0
+    first = (out / 'summary.json').stat().st_mtime_ns
+    (out / 'my_notes.txt').write_text('keep me')
+    capsys.readouterr()
+    for command in (['sim', str(scenario)], ['mission', str(scenario)]):
+        assert main([*command, '--out', str(out)]) == 2
+        err = capsys.readouterr().err
+        assert 'is not empty' in err and '--overwrite' in err
+    assert (out / 'summary.json').stat().st_mtime_ns == first
+    (out / 'plot.png').unlink()  # what the new run does not write must not survive from the old
+    (out / 'stale.log').write_text('an earlier run')
+    assert main(['sim', str(scenario), '--out', str(out), '--overwrite']) == 0
+    assert (out / 'summary.json').stat().st_mtime_ns != first
+    assert (out / 'my_notes.txt').read_text() == 'keep me'
+    assert not (out / 'stale.log').exists()
+    assert (out / 'plot.png').is_file()
+
+
+def test_a_full_disk_is_one_line_and_exit_1(tmp_path: Path) -> None:
+    """Outputs that do not fit: a clear line naming the file, no traceback (a real 64 KiB
+    tmpfs; skipped where mounting is not allowed)."""
+    full = tmp_path / 'full'
+    full.mkdir()
+    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=64k', 'tmpfs', str(full)],
+                             capture_output=True, check=False)
+    if mounted.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {mounted.stderr.decode().strip()}')
+    try:
+        done = subprocess.run(
+            [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'sim',
+             str(config_dir() / 'scenarios' / 'square_mission.yaml'), '--out', str(full / 'r')],
+            capture_output=True, text=True, timeout=300, check=False,
+            env={**os.environ, 'MPLBACKEND': 'Agg'})
+    finally:
+        subprocess.run(['umount', '-l', str(full)], check=False)
+    assert done.returncode == 1, done.stderr
+    assert 'Traceback' not in done.stderr
+    assert 'cannot write the outputs' in done.stderr and 'No space left' in done.stderr

@@ -2,13 +2,16 @@
 summary lines.
 
 Exit codes: 0 success (the run reached its end); 1 a run failed; 2 bad input (file, key or
-value).
+value, a non-empty --out); 128 + N ended by signal N after writing what it had: 130 SIGINT,
+143 SIGTERM (runtime/signals.py).
 """
 
 import math
 import os
+import shutil
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -21,8 +24,33 @@ EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 
-def out_dir_problem(out: Path) -> str | None:
-    """Creates the output folder; the reason when it cannot be (None when it is there)."""
+# what a run writes into its --out folder (sim, mission, mission --hil); --overwrite removes
+# these and nothing else
+RUN_OUTPUTS = ('trajectory.csv', 'summary.json', 'plot.png', 'node_params.yaml', '*.log', 'log',
+               'bag')
+
+
+def out_dir_problem(out: Path, overwrite: bool = False,
+                    outputs: Sequence[str] = RUN_OUTPUTS) -> str | None:
+    """Creates the output folder; the reason when it cannot be (None when it is ready).
+
+    A folder that holds anything already is refused (an earlier run's outputs and logs would be
+    overwritten, or mixed with this run's) unless ``overwrite``: then what matches ``outputs``
+    (glob patterns) is removed first, and nothing else is touched.
+    """
+    try:
+        if out.is_dir() and any(out.iterdir()):
+            if not overwrite:
+                return (f'{out} is not empty (an earlier run?): give --overwrite to replace its '
+                        'outputs, or another --out')
+            for pattern in outputs:
+                for path in out.glob(pattern):
+                    if path.is_dir() and not path.is_symlink():
+                        shutil.rmtree(path)
+                    else:
+                        path.unlink()
+    except OSError as exc:
+        return f'cannot use {out}: {exc.strerror or exc}'
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -60,9 +88,26 @@ class Progress:
             sys.stderr.write('\n')
 
 
+class OutputError(Exception):
+    """The run's outputs could not be written (a full disk, a folder that went away)."""
+
+
 def write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
                       command_line: list[str]) -> dict[str, object]:
-    """trajectory.csv, summary.json (with provenance) and plot.png of a run."""
+    """trajectory.csv, summary.json (with provenance) and plot.png of a run.
+
+    Raises:
+        OutputError: a file could not be written (its reason names the file).
+    """
+    try:
+        return _write_run_outputs(result, out, title, extra, command_line)
+    except OSError as exc:
+        where = exc.filename or out
+        raise OutputError(f'cannot write the outputs ({where}): {exc.strerror or exc}') from None
+
+
+def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
+                       command_line: list[str]) -> dict[str, object]:
     from robosalmon_ros.bag.run_output import provenance, write_csv, write_plot, write_summary
     from robosalmon_ros.core.metrics import summarize
     from robosalmon_ros.interface.config import load_identified

@@ -32,6 +32,7 @@ from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     EXIT_OK,
+    OutputError,
     Progress,
     default_run_dir,
     out_dir_problem,
@@ -61,6 +62,7 @@ from robosalmon_ros.runtime.node import (
     tick_of,
     unmatched,
 )
+from robosalmon_ros.runtime.signals import StopFlag
 from robosalmon_ros.runtime.supervisor import (
     RECORDER,
     RECORDER_DRAIN_S,
@@ -102,6 +104,7 @@ class MissionMonitor(Node):
                  silence_timeout_s: float, context: rclpy.Context) -> None:
         super().__init__('robosalmon_mission', context=context)
         self.sc = scenario
+        self.graph_ns = scenario.namespace.rstrip('/')
         self.progress = progress
         self.tick_len_ns = tick_ns(scenario.tick_hz)
         self.end_tick = math.floor(scenario.duration_s * scenario.tick_hz + 1e-9)
@@ -280,8 +283,11 @@ class MissionMonitor(Node):
         return np.array([values[c] for c in COLUMNS], dtype=np.float64)
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """An ERROR of a node of this graph (``<namespace>/<node>``) ends the run: the plant
+        stalled or diverged, a message that cannot go out, a second publisher."""
         for status in msg.status:
-            if status.level == DiagnosticStatus.ERROR and status.name.endswith('plant_simulator'):
+            if status.level == DiagnosticStatus.ERROR and status.name.rpartition('/')[0] == (
+                    self.graph_ns):
                 failure = f'{status.name}: {status.message}'
                 if self.dead_node:
                     failure += f' ({self.dead_node})'
@@ -317,8 +323,11 @@ def run_mission(
     scenario: Scenario, out_dir: Path, single_process: bool = False,
     domain_id: int | None = None, progress: ProgressCallback | None = None,
     startup_timeout_s: float = 60.0, silence_timeout_s: float = 20.0,
+    stop: StopFlag | None = None,
 ) -> MissionOutcome:
-    """Run a mission on the node graph; returns the collected run and how it ended."""
+    """Run a mission on the node graph; returns the collected run and how it ended. ``stop``
+    (set by a signal) ends the run after the ticks collected so far: end reason 'interrupted'."""
+    stop = stop or StopFlag()
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
     write_params_file(params_file, node_parameters(scenario, start='on_request'))
@@ -334,6 +343,7 @@ def run_mission(
     marks = {'begin': time.monotonic()}
     try:
         monitor = MissionMonitor(scenario, progress, silence_timeout_s, context)
+        stop.on_stop = monitor.slices.end_slice
         executor.add_node(monitor)
         recorder_args = ['-p', f'output:={out_dir / "bag"}', '-p', 'use_sim_time:=true']
         if single_process:
@@ -349,10 +359,12 @@ def run_mission(
         monitor.publish_waypoints()
         gc.freeze()  # as in spin_nodes
         ready = spin_slices_until(
-            executor, monitor.slices, lambda: monitor.out.done or (
+            executor, monitor.slices, lambda: stop.stop or monitor.out.done or (
                 monitor.start_client.service_is_ready() and monitor.queued
                 and monitor.graph_ready()), startup_timeout_s)
-        if not ready:
+        if stop.stop:
+            pass  # stopped before tick 0: no start
+        elif not ready:
             monitor.out.failure = (f'the graph did not come up within {startup_timeout_s:.0f} s;'
                                    f' waiting for: {monitor.not_ready()}')
         elif not monitor.out.done:
@@ -360,13 +372,15 @@ def run_mission(
             future = monitor.start_client.call_async(Trigger.Request())
             monitor.started = True
             monitor.last_row_wall = time.monotonic()
-            spin_slices_until(executor, monitor.slices, lambda: future.done() or monitor.out.done,
-                        30.0)
-            spin_slices_until(executor, monitor.slices, lambda: monitor.out.done, 1e9)
+            spin_slices_until(executor, monitor.slices,
+                              lambda: stop.stop or future.done() or monitor.out.done, 30.0)
+            spin_slices_until(executor, monitor.slices, lambda: stop.stop or monitor.out.done,
+                              1e9)
             if single_process and scenario.record:
                 # the recorder shares the executor: let it take what is queued for it
                 spin_slices_until(executor, monitor.slices, lambda: False, RECORDER_DRAIN_S)
     finally:
+        stop.on_stop = None  # a later signal has no slice to end; the stop below goes on
         marks['end'] = time.monotonic()
         codes = children.stop()
         executor.shutdown()
@@ -388,16 +402,20 @@ def run_mission(
     reached = 0
     if scenario.waypoints and len(table):
         reached = int(table[-1, COLUMNS.index('waypoint_index')])
+    interrupted = stop.stop and not collected.done
     result = RunResult(
         scenario=scenario, log=table,
         end_reason='mission_completed' if done_tick is not None else (
-            'failed' if collected.failure else 'duration'),
+            'interrupted' if interrupted else 'failed' if collected.failure else 'duration'),
         mission_completed=done_tick is not None,
         mission_time_s=None if done_tick is None else done_tick / scenario.tick_hz,
         waypoints_reached=reached,
         final_state=None,
     )
     failure = collected.failure
+    if interrupted:
+        collected.notes.append(f'interrupted by {stop.signal_name or "a stop request"} after '
+                               f'{len(rows)} ticks')
     recording = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
     if failure is None and recording:
         failure = f'recording failed: {recording[0]}'
@@ -428,7 +446,11 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
-    """robosalmon mission [FILE] [--out DIR] [--single-process] [--domain-id N]."""
+    """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--domain-id N]:
+    exit 0, or 1 (failed), 2 (bad input), 130/143 (SIGINT/SIGTERM, after writing the ticks
+    run)."""
+    stop = StopFlag()
+    stop.install()
     from robosalmon_ros.commands.mission import run_mission
     from robosalmon_ros.core.errors import RoboSalmonError
     from robosalmon_ros.interface.config import config_dir, load_scenario
@@ -443,40 +465,62 @@ def cmd_mission(args: argparse.Namespace) -> int:
         print('robosalmon mission: --domain-id must lie in 0..101', file=sys.stderr)
         return EXIT_BAD_INPUT
     out = Path(args.out) if args.out else default_run_dir('mission')
-    problem = out_dir_problem(out)
+    problem = out_dir_problem(out, overwrite=args.overwrite)
     if problem:
         print(f'robosalmon mission: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
     progress = Progress(path.stem)
     wall = time.monotonic()
     if args.hil:
-        from robosalmon_ros.commands.hil import HilPorts, run_hil_mission
+        from robosalmon_ros.commands.hil import HilPorts, hil_input_problem, run_hil_mission
 
         if not (args.pololu_port and args.pic_port):
             print('robosalmon mission: --hil needs --pololu-port and --pic-port',
                   file=sys.stderr)
             return EXIT_BAD_INPUT
-        outcome = run_hil_mission(scenario, out, HilPorts(
-            args.pololu_port, args.pic_port, calibration_file=args.calibration_file or ''),
-            domain_id=args.domain_id, progress=progress)
+        ports = HilPorts(args.pololu_port, args.pic_port,
+                         calibration_file=args.calibration_file or '')
+        problem = hil_input_problem(ports)
+        if problem:
+            print(f'robosalmon mission: {problem}', file=sys.stderr)
+            return EXIT_BAD_INPUT
+        outcome = run_hil_mission(scenario, out, ports, domain_id=args.domain_id,
+                                  progress=progress)
     else:
-        outcome = run_mission(scenario, out, single_process=args.single_process,
-                              domain_id=args.domain_id, progress=progress)
+        try:
+            outcome = run_mission(scenario, out, single_process=args.single_process,
+                                  domain_id=args.domain_id, progress=progress, stop=stop)
+        except OSError as exc:  # the run folder: a full disk, a folder that went away
+            progress.close()
+            print(f'robosalmon mission: cannot write to {exc.filename or out}: '
+                  f'{exc.strerror or exc}', file=sys.stderr)
+            return stop.exit_code or EXIT_FAILED
     progress.close()
     wall = time.monotonic() - wall
     if len(outcome.result.log) == 0:
+        if stop.exit_code is not None:
+            print(f'robosalmon mission: interrupted by {stop.signal_name} before tick 0',
+                  file=sys.stderr)
+            return stop.exit_code
         print(f'robosalmon mission: failed before tick 0: {outcome.failure}', file=sys.stderr)
         return EXIT_FAILED
-    summary = write_run_outputs(
-        outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
-        {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'hil' if args.hil else (
-             'single_process' if args.single_process else 'processes'), 'failure': outcome.failure,
-         'node_exit_codes': outcome.exit_codes, 'notes': outcome.notes,
-         'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
-        args.command_line)
+    try:
+        summary = write_run_outputs(
+            outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
+            {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'hil' if args.hil else (
+                'single_process' if args.single_process else 'processes'),
+             'failure': outcome.failure, 'node_exit_codes': outcome.exit_codes,
+             'notes': outcome.notes, 'interrupted_by': stop.signal_name or None,
+             'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
+            args.command_line)
+    except OutputError as exc:
+        print(f'robosalmon mission: {exc}', file=sys.stderr)
+        return stop.exit_code or EXIT_FAILED
     print_summary(path.stem, summary, wall, out)
     for note in outcome.notes:
         print(f'robosalmon mission: note: {note}', file=sys.stderr)
+    if stop.exit_code is not None:
+        return stop.exit_code
     if outcome.failure:
         print(f'robosalmon mission: FAILED: {outcome.failure}', file=sys.stderr)
         return EXIT_FAILED

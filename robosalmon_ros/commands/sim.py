@@ -9,16 +9,21 @@ from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     EXIT_OK,
+    OutputError,
     Progress,
     default_run_dir,
     out_dir_problem,
     print_summary,
     write_run_outputs,
 )
+from robosalmon_ros.runtime.signals import StopFlag
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    """robosalmon sim FILE [--out DIR]."""
+    """robosalmon sim FILE [--out DIR] [--overwrite]: exit 0, or 1 (run failed), 2 (bad input),
+    130/143 (SIGINT/SIGTERM: the ticks run so far are written)."""
+    stop = StopFlag()
+    stop.install()
     from robosalmon_ros.core.errors import RoboSalmonError
     from robosalmon_ros.core.runner import run_scenario
     from robosalmon_ros.interface.config import load_scenario
@@ -30,22 +35,31 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
     out = Path(args.out) if args.out else default_run_dir('sim')
-    problem = out_dir_problem(out)
+    problem = out_dir_problem(out, overwrite=args.overwrite)
     if problem:
         print(f'robosalmon sim: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
     progress = Progress(path.stem)
     wall = time.monotonic()
     try:
-        result = run_scenario(scenario, progress=progress)
+        result = run_scenario(scenario, progress=progress, should_stop=lambda: stop.stop)
     except RoboSalmonError as exc:
         progress.close()
         print(f'robosalmon sim: run failed: {exc}', file=sys.stderr)
         return EXIT_FAILED
     progress.close()
     wall = time.monotonic() - wall
-    summary = write_run_outputs(
-        result, out, f'{path.stem} ({scenario.controller.controller})',
-        {'scenario_file': str(path), 'wall_time_s': wall}, args.command_line)
+    try:
+        summary = write_run_outputs(
+            result, out, f'{path.stem} ({scenario.controller.controller})',
+            {'scenario_file': str(path), 'wall_time_s': wall,
+             'interrupted_by': stop.signal_name or None}, args.command_line)
+    except OutputError as exc:
+        print(f'robosalmon sim: {exc}', file=sys.stderr)
+        return stop.exit_code or EXIT_FAILED
     print_summary(path.stem, summary, wall, out)
+    if stop.exit_code is not None:
+        print(f'robosalmon sim: interrupted by {stop.signal_name} at t = '
+              f'{result.log[-1, 0]:.2f} s; the outputs hold the ticks run', file=sys.stderr)
+        return stop.exit_code
     return EXIT_OK

@@ -22,6 +22,10 @@ from numpy.typing import NDArray
 from robosalmon_ros.core.errors import ParameterError, require_finite, require_non_negative
 
 CURRENT_MODELS = ('none', 'constant', 'gauss_markov')
+# the largest current the plant takes from env/current (m/s, magnitude): twice the mean speed a
+# scenario may set and beyond the fastest tidal races (about 5 m/s); the model was never meant
+# for more, and 1e6 m/s made the integration diverge
+MAX_CURRENT_SPEED_M_S = 10.0
 _MASK64 = (1 << 64) - 1
 
 

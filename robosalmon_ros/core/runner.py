@@ -62,7 +62,7 @@ class RunResult:
 
     scenario: Scenario
     log: NDArray[np.float64] = field(repr=False)
-    end_reason: str  # 'duration' or 'mission_completed'
+    end_reason: str  # 'duration', 'mission_completed' or 'interrupted' (a signal)
     mission_completed: bool
     mission_time_s: float | None
     waypoints_reached: int
@@ -98,8 +98,10 @@ def run_scenario(
     progress: ProgressCallback | None = None,
     progress_every_s: float = 10.0,
     model: PlantModel | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
-    """Run the closed loop of a scenario on the pure core."""
+    """Run the closed loop of a scenario on the pure core. ``should_stop`` (checked after
+    each tick is logged) ends the run early, with end reason 'interrupted' and the ticks run."""
     model = model or scenario_plant_model(scenario)
     tick = scenario.tick_s
     n_sub = scenario.substeps
@@ -192,6 +194,10 @@ def run_scenario(
             last_row = tick_index
             break
         if tick_index == n_ticks:
+            break
+        if should_stop is not None and should_stop():
+            end_reason = 'interrupted'
+            last_row = tick_index
             break
         # 6. integrate to t_{k+1}
         plant = plant_step(model, plant, setpoint, vcn, tick, n_sub)

@@ -30,6 +30,16 @@ STREAM_QOS = QoSProfile(
 CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
 )
+# requests to a service or an action's goal, cancel and result services: a burst of up to this
+# many is answered (rclpy's default, 10, lost 39 of a burst of 50 goals unanswered); guidance
+# rejects goals beyond GOALS_QUEUED_MAX
+REQUEST_QUEUE_DEPTH = 100
+REQUEST_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+    depth=REQUEST_QUEUE_DEPTH,
+)
+# follow_waypoints goals accepted and not yet finished (each new one preempts the last)
+GOALS_QUEUED_MAX = 10
 # every node reports at 1 Hz and at once on a change: a reader keeps a burst of them
 DIAGNOSTICS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100,
@@ -117,6 +127,20 @@ TOPICS = (ODOM, SERVO_SETPOINT, SERVO_MEASURED, TAIL_STATE, TAIL_WRENCH, TAIL_CO
           HEADING_REFERENCE, GUIDANCE_STATUS, CONTROLLER_STATE, WAYPOINTS, IMU, CLOCK,
           DIAGNOSTICS)
 BY_NAME = {t.name: t for t in TOPICS}
+
+
+def registry_topic(resolved: str) -> Topic | None:
+    """The registry topic a resolved name is (``/fish1/tail/state`` is ``tail/state`` in
+    namespace ``/fish1``), or None."""
+    for topic in TOPICS:
+        if resolved == topic.name if topic.name.startswith('/') else (
+                resolved == '/' + topic.name or resolved.endswith('/' + topic.name)):
+            return topic
+    return None
+
+
+# one publisher each in a graph (architecture.md §3): the lock-step streams and /clock
+SINGLE_WRITER = tuple(t for t in TOPICS if t.qos is STREAM_QOS or t is CLOCK)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,12 @@ SIGINT or SIGTERM that comes while the node is still importing (up to a second o
 machine): before, Ctrl-C then printed a KeyboardInterrupt traceback, SIGTERM killed the node
 with 143, and a SIGINT that a shell had set to be ignored was lost. ``run_node`` then exits 0
 at once (runtime/node.py ``early_stop_requested``).
+
+A node started by a command (runtime/supervisor.py) also asks the kernel for SIGTERM when that
+command dies (PR_SET_PDEATHSIG), so that a command killed with SIGKILL leaves no node running.
 """
 
+import os
 import signal
 import sys
 from pathlib import Path
@@ -16,10 +20,30 @@ EXECUTABLES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'headin
                'tail_servo_driver', 'hardware_bridge', 'mcap_recorder', 'mcap_replayer')
 
 
+# runtime/supervisor.py PARENT_PID_ENV (not imported from there: this runs before any heavy
+# import)
+PARENT_PID_ENV = 'ROBOSALMON_PARENT_PID'
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
 def _remember(signum: int, _frame: object) -> None:
     EARLY_STOP.append(signum)
+
+
+def _watch_parent() -> None:
+    """SIGTERM to this process when the supervising command dies (Linux)."""
+    parent = os.environ.pop(PARENT_PID_ENV, '')
+    if not parent.isdigit() or not sys.platform.startswith('linux'):
+        return
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != int(parent):  # it died before the prctl: nothing will tell us
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 if sys.argv and Path(sys.argv[0]).stem in EXECUTABLES:  # not in a command that composes nodes
     for _sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(_sig, _remember)
+    _watch_parent()

@@ -21,6 +21,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
     Diagnostics,
+    Outbox,
     advertise,
     run_node,
     steady_clock,
@@ -47,6 +48,7 @@ class CurrentDisturbance(Node):
         self.state: CurrentState = current_start(self.params)
         self.pub = advertise(self, topics.CURRENT)
         self.diag = Diagnostics(self)
+        self.outbox = Outbox(self, self.diag)
         self.diag.set(0, f'{self.params.model} current')
         if p['lockstep']:
             # only the stamp is needed: a raw subscription skips decoding the whole Odometry
@@ -71,7 +73,8 @@ class CurrentDisturbance(Node):
         self.state = current_advance(self.params, self.state, self.dt)
 
     def publish(self, stamp_ns: int) -> None:
-        self.pub.publish(m.current_bytes(current_ned(self.params, self.state), stamp_ns))
+        self.outbox.publish(self.pub, m.current_bytes(current_ned(self.params, self.state),
+                                                      stamp_ns))
         self.diag.update(speed_m_s=self.state.speed_m_s, tick=self.state.index)
 
 

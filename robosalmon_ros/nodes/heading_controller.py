@@ -33,6 +33,7 @@ from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.runtime.node import (
     Diagnostics,
+    Outbox,
     RunTime,
     TickAnswers,
     advertise,
@@ -69,7 +70,7 @@ class HeadingController(Node):
         self.latest_ref: wire.Stamped | None = None
         self.last_offset = 0.0
         self.pub = advertise(self, topics.TAIL_COMMAND)
-        self.answers = TickAnswers()
+        self.answers = TickAnswers()  # its outbox comes with the diagnostics
         self.state_pub = advertise(self, topics.CONTROLLER_STATE)
         self.heading_source = self.table.value('heading_source')
         if self.heading_source == 'imu' and self.lockstep:
@@ -83,6 +84,7 @@ class HeadingController(Node):
             subscribe(self, topics.IMU, self.on_imu)
         subscribe(self, topics.HEADING_REFERENCE, self.on_reference, raw=True)
         self.diag = Diagnostics(self)
+        self.answers.outbox = Outbox(self, self.diag)
         source = topics.ODOM.name if self.heading_source == 'odom' else topics.IMU.name
         self.diag.set(0, f'waiting for {source}', controller=self.config.controller)
 

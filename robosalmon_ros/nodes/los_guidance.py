@@ -36,6 +36,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
     Diagnostics,
+    Outbox,
     RunTime,
     TickAnswers,
     advertise,
@@ -70,15 +71,20 @@ class LosGuidance(Node):
         self.goal_done: Future[FollowWaypoints.Result] | None = None
         self.ref_pub = advertise(self, topics.HEADING_REFERENCE)
         self.status_pub = advertise(self, topics.GUIDANCE_STATUS)
-        self.answers = TickAnswers()
+        self.answers = TickAnswers()  # its outbox comes with the diagnostics
         # the tick's messages travel serialized (see nodes/wire.py)
         subscribe(self, topics.ODOM, self.on_odom, raw=True)
         subscribe(self, topics.WAYPOINTS, self.on_path)
+        self.goals_queued = 0  # accepted, execute not yet returned
         self.action = ActionServer(
             self, FollowWaypoints, topics.FOLLOW_WAYPOINTS.name, execute_callback=self.execute,
             goal_callback=self.on_goal, cancel_callback=lambda _g: CancelResponse.ACCEPT,
+            goal_service_qos_profile=topics.REQUEST_QOS,
+            result_service_qos_profile=topics.REQUEST_QOS,
+            cancel_service_qos_profile=topics.REQUEST_QOS,
         )
         self.diag = Diagnostics(self)
+        self.answers.outbox = Outbox(self, self.diag)
         self.diag.set(0, 'idle: no mission')
 
     # ---- parameters -----------------------------------------------------------------------------
@@ -160,6 +166,13 @@ class LosGuidance(Node):
         except RoboSalmonError as exc:
             self.reject(str(exc), 'follow_waypoints goal')
             return GoalResponse.REJECT
+        if self.goals_queued >= topics.GOALS_QUEUED_MAX:
+            # each goal preempts the one before: a burst is answered, its excess rejected
+            self.get_logger().warning(
+                f'rejected a follow_waypoints goal: {self.goals_queued} are queued already '
+                f'(at most {topics.GOALS_QUEUED_MAX})')
+            return GoalResponse.REJECT
+        self.goals_queued += 1
         return GoalResponse.ACCEPT
 
     async def execute(self, goal_handle: ServerGoalHandle[Any, Any, Any]
@@ -172,7 +185,10 @@ class LosGuidance(Node):
         self.goal = goal_handle
         done: Future[FollowWaypoints.Result] = Future()
         self.goal_done = done
-        result: FollowWaypoints.Result = await done
+        try:
+            result: FollowWaypoints.Result = await done
+        finally:
+            self.goals_queued -= 1
         return result
 
     def finish_goal(self, aborted: bool = False, canceled: bool = False,

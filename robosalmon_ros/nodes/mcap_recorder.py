@@ -11,6 +11,7 @@ full disk) is an ERROR, and the executable exits 1 with what was written intact 
 bigger process, the recorder only stops recording: ``failed`` says why).
 """
 
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from robosalmon_ros.bag.msgdef import MessageDefinitionError, starts_with_header
 from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
-from robosalmon_ros.interface import wire
+from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
     ClosingNode,
     Diagnostics,
@@ -37,10 +38,22 @@ from robosalmon_ros.runtime.node import (
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 EXCLUDED = ('/parameter_events', '/rosout')
+MIXED_TYPES = 'publishers of another type: '
 # a stamp may lead the node's sim clock by this much (the plant publishes /clock every few ticks)
 STAMP_LEAD_NS = 1_000_000_000
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 
+
+
+def recorded_type(topic: str, infos: list[TopicEndpointInfo]) -> str | None:
+    """The type a topic is recorded as: the registry's for one of the graph's topics (a
+    publisher of another type never decides it; before the right one is up, the topic waits),
+    else the type most of its publishers have (None: no publisher yet)."""
+    known = topics.registry_topic(topic)
+    if known is not None:
+        return known.type_name if any(i.topic_type == known.type_name for i in infos) else None
+    counts = Counter(i.topic_type for i in infos)
+    return min(counts, key=lambda t: (-counts[t], t)) if counts else None
 
 
 def qos_yaml(infos: list[TopicEndpointInfo]) -> str:
@@ -118,9 +131,31 @@ class McapRecorder(ClosingNode):
             if self.wanted is None and (topic in EXCLUDED or '/_' in topic):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
-            if not infos:
+            type_name = recorded_type(topic, infos)
+            if type_name is None:
                 continue
-            self.start_topic(topic, types[0], infos)
+            # only that type's publishers: their QoS and type hash go into the bag (another
+            # type's publisher matches no subscription of this one; Diagnostics names it)
+            self.start_topic(topic, type_name, [i for i in infos if i.topic_type == type_name])
+        self.check_types()
+
+    def check_types(self) -> None:
+        """A WARN while a recorded topic outside the registry has publishers of another type
+        (the registry's streams are watched by Diagnostics.check_graph)."""
+        mixed = []
+        for topic, info in sorted(self.recording.items()):
+            if topics.registry_topic(topic) is not None or info.channel_id < 0:
+                continue
+            others = sorted({i.topic_type for i in self.get_publishers_info_by_topic(topic)}
+                            - {info.type})
+            if others:
+                mixed.append(f'{topic} ({", ".join(others)}; recorded: {info.type})')
+        if mixed:
+            message = f'{MIXED_TYPES}{"; ".join(mixed)}'
+            if message != self.diag.message:
+                self.diag.set(1, message)
+        else:
+            self.diag.clear_warning(MIXED_TYPES, message=f'recording to {self.bag.directory}')
 
     def start_topic(self, topic: str, type_name: str, infos: list[TopicEndpointInfo]) -> None:
         try:

@@ -22,6 +22,7 @@ from rclpy.qos import QoSCompatibility, qos_check_compatible
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from robosalmon_ros.core.current import MAX_CURRENT_SPEED_M_S
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.plant import (
@@ -39,6 +40,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
     Diagnostics,
+    Outbox,
     advertise,
     ns_stamp,
     run_node,
@@ -52,6 +54,9 @@ from robosalmon_ros.runtime.node import (
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
+# HIL: a measured servo rate beyond this many times the servo's no-load speed is a glitch (the
+# bridge's finite difference of two pot readings may overshoot the true rate a little)
+MEASURED_RATE_MARGIN = 3.0
 # wall seconds between sendings of odom(0) while tick 0's inputs are missing
 TICK0_RESEND_S = 1.0
 
@@ -78,6 +83,7 @@ class PlantSimulator(Node):
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None
         self.max_setpoint_rad = vehicle.max_servo_angle_rad
+        self.max_measured_rate_rad_s = MEASURED_RATE_MARGIN * servo.no_load_speed_rad_s
         self.clamped_setpoints = 0
         self.hil = p['servo_source'] == 'measured'
         if self.hil and p['lockstep']:
@@ -121,6 +127,10 @@ class PlantSimulator(Node):
         self.create_service(Trigger, topics.SIM_START.name, self.on_start)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for peers before tick 0', tick=0)
+        # every output goes through it: a reader that does not take its messages holds the
+        # tick (and is named) instead of killing the plant
+        self.outbox = Outbox(self, self.diag, stall_s=lambda: self.table.value('stall_timeout_s'),
+                             on_sent=self.on_sent)
         wall = steady_clock()
         if self.lockstep:
             self.barrier = self.create_timer(0.02, self.check_barrier, clock=wall)
@@ -220,8 +230,13 @@ class PlantSimulator(Node):
     def publish_odom(self) -> None:
         stamp = self.k * self.tick_len_ns
         if self.k % self.clock_every_ticks == 0:
-            self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
-        self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
+            self.outbox.publish(self.clock_pub, Clock(clock=ns_stamp(stamp)))
+        self.outbox.publish(self.odom_pub, m.odometry_bytes(self.state.x, stamp))
+        self.waiting_since = wall_seconds()
+
+    def on_sent(self) -> None:
+        """The messages held by a reader that did not take them went out: the tick's wait for
+        its inputs starts now."""
         self.waiting_since = wall_seconds()
 
     def on_setpoint(self, data: bytes) -> None:
@@ -230,7 +245,9 @@ class PlantSimulator(Node):
             return
         stamp, angle = decoded
         if not math.isfinite(angle):
+            # held for its tick, so that the lock-step goes on
             self.diag.set(1, 'ignored a non-finite setpoint; holding the last one')
+            self.keep_input(self.setpoints, stamp, self.latest_setpoint)
             return
         limit = self.max_setpoint_rad
         if abs(angle) > limit:
@@ -256,6 +273,14 @@ class PlantSimulator(Node):
         if not (math.isfinite(angle) and math.isfinite(rate)):
             self.diag.set(1, 'ignored a non-finite servo measurement; holding the last one')
             return
+        if abs(rate) > self.max_measured_rate_rad_s:
+            # a pot glitch the bridge let through: no servo moves like that
+            self.diag.set(1, f'ignored a servo measurement at {rate:.4g} rad/s (the servo '
+                          f'turns at most {self.max_measured_rate_rad_s:.4g} rad/s); holding '
+                          'the last one')
+            return
+        self.diag.clear_warning('ignored a non-finite servo', 'ignored a servo measurement',
+                                message='HIL: swimming with the measured servo')
         self.measured = (self.get_clock().now().nanoseconds, angle, rate)
 
     def on_current(self, data: bytes) -> None:
@@ -265,7 +290,14 @@ class PlantSimulator(Node):
         stamp, current = decoded
         if not np.isfinite(current).all():
             self.diag.set(1, 'ignored a non-finite current; holding the last one')
-            return
+            current = self.latest_current  # held for its tick, so that the lock-step goes on
+        elif float(np.linalg.norm(current)) > MAX_CURRENT_SPEED_M_S:
+            self.diag.set(1, f'ignored an env/current of {float(np.linalg.norm(current)):.4g} '
+                          f'm/s (the model takes at most {MAX_CURRENT_SPEED_M_S:g} m/s); holding '
+                          'the last one')
+            current = self.latest_current
+        else:
+            self.diag.clear_warning('ignored a non-finite current', 'ignored an env/current')
         self.latest_current = current
         self.keep_input(self.currents, stamp, current)
 
@@ -285,35 +317,46 @@ class PlantSimulator(Node):
             setpoint = self.setpoints.pop(self.k)
             current = self.currents.pop(self.k) if self.use_current else np.zeros(3)
             before = self.state
-            self.integrate(setpoint, current)
+            if not self.integrate(setpoint, current):
+                return
             self.publish_odom()
             self.report(before, setpoint, current, (self.k - 1) * self.tick_len_ns)
             if self.stalled:
                 self.stalled = False
                 self.diag.set(0, 'running again')
 
-    def integrate(self, setpoint: float, current: np.ndarray) -> None:
-        """Advance the state one tick (k to k + 1)."""
+    def integrate(self, setpoint: float, current: np.ndarray) -> bool:
+        """Advance the state one tick (k to k + 1); False (and an ERROR) when the step would
+        leave the finite numbers."""
         # HIL: the arm moves at the measured rate over the tick (prescribed-servo kernel)
-        self.state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
-                                self.n_sub, self.hil_rate_rad_s)
+        state = plant_step(self.model, self.state, setpoint, current, self.tick_s,
+                           self.n_sub, self.hil_rate_rad_s)
+        if not np.isfinite(state.x).all():
+            # inputs are bounded, so this is the model's limit: hold the last finite state
+            # (the tick does not advance) and say so; the node never exits on its input
+            if not self.diag.message.startswith('the state diverged'):
+                self.diag.set(2, f'the state diverged at tick {self.k + 1} (setpoint '
+                              f'{setpoint:.4g} rad, current {np.round(current, 3).tolist()} '
+                              'm/s); holding the last state')
+            return False
+        self.state = state
         self.k += 1
-        if not np.isfinite(self.state.x).all():
-            self.diag.set(2, f'the state diverged at tick {self.k}')
-            raise RoboSalmonError(f'plant state diverged at tick {self.k}')
         self.diag.update(tick=self.k, sim_time_s=self.k * self.tick_s)
+        if self.diag.message.startswith('the state diverged'):  # real time: new inputs helped
+            self.diag.set(0, 'running')
+        return True
 
     def report(self, state: PlantState, setpoint: float, current: np.ndarray, stamp: int
                ) -> None:
         """tail/state (and tail/wrench) of the tick stamped ``stamp`` (ns): the outputs at its
         start ``state`` with its inputs."""
         out = plant_outputs(self.model, state, setpoint, current, self.hil_rate_rad_s)
-        self.state_pub.publish(m.tail_state_bytes(state.x, out, setpoint, stamp))
+        self.outbox.publish(self.state_pub, m.tail_state_bytes(state.x, out, setpoint, stamp))
         if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
-            self.wrench_pub.publish(m.wrench_message(out, ns_stamp(stamp)))
+            self.outbox.publish(self.wrench_pub, m.wrench_message(out, ns_stamp(stamp)))
 
     def check_stall(self) -> None:
-        if not self.started:
+        if not self.started or self.outbox.blocked:  # the outbox names what holds the tick
             return
         silent = self.silent_inputs()
         waited = wall_seconds() - self.waiting_since
@@ -338,7 +381,7 @@ class PlantSimulator(Node):
             self.get_logger().info(
                 f'tick 0: no {", ".join(silent)} after {waited_s:.1f} s (a peer matched '
                 f'late?): sending odom of tick 0 again ({self.resends} so far)')
-        self.odom_pub.publish(m.odometry_bytes(self.state.x, 0))
+        self.outbox.publish(self.odom_pub, m.odometry_bytes(self.state.x, 0))
 
     # ---- real time ------------------------------------------------------------------------------
     def realtime_tick(self) -> None:
@@ -346,10 +389,10 @@ class PlantSimulator(Node):
         stamp = self.get_clock().now().nanoseconds
         if self.hil:
             self.apply_measured_servo(stamp)
-        self.odom_pub.publish(m.odometry_bytes(self.state.x, stamp))
+        self.outbox.publish(self.odom_pub, m.odometry_bytes(self.state.x, stamp))
         self.report(self.state, self.latest_setpoint, self.latest_current, stamp)
         self.integrate(self.latest_setpoint, self.latest_current)
-        self.clock_pub.publish(Clock(clock=ns_stamp(stamp)))
+        self.outbox.publish(self.clock_pub, Clock(clock=ns_stamp(stamp)))
 
     def apply_measured_servo(self, now_ns: int) -> None:
         """HIL: the arm where the real servo is; without a fresh measurement the arm holds

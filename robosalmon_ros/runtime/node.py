@@ -25,11 +25,13 @@ from rclpy.task import Future
 
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.interface import topics
+from robosalmon_ros.interface.parameters import NODES
 from robosalmon_ros.interface.topics import (
     Topic,
     interface_class,
 )
 from robosalmon_ros.runtime.parameters import StartupError
+from robosalmon_ros.runtime.signals import StopFlag as StopFlag  # nodes import it from here
 from robosalmon_ros.runtime.supervisor import hold_to_loopback
 from robosalmon_ros.runtime.teardown import TeardownWatchdog
 
@@ -106,6 +108,17 @@ def ns_stamp(ns: int) -> Time:
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
 
+# wall seconds between the checks of a node's streams in the graph (a second publisher is
+# reported within this of its discovery)
+GRAPH_CHECK_S = 0.25
+GRAPH_PROBLEM = 'graph: '
+
+
+def _nodes(infos: Iterable[Any]) -> str:
+    """The nodes of endpoint infos, as /namespace/name."""
+    return ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
+
+
 class Diagnostics:
     """One DiagnosticStatus ``<namespace>/<node>`` on /diagnostics, at 1 Hz (wall clock) and at
     once whenever the level changes."""
@@ -125,6 +138,10 @@ class Diagnostics:
         self.values: dict[str, object] = {}
         self.pub = advertise(node, topics.DIAGNOSTICS)
         self.timer = node.create_timer(1.0, self.publish, clock=steady_clock())
+        # the node's single-writer topics, by resolved name
+        self.single_writer = {node.resolve_topic_name(t.name): t for t in topics.SINGLE_WRITER}
+        self.graph_timer = node.create_timer(GRAPH_CHECK_S, self.check_graph,
+                                             clock=steady_clock())
 
     def set(self, level: bytes | int, message: str, **values: object) -> None:
         level_byte = level if isinstance(level, bytes) else bytes([level])
@@ -156,6 +173,33 @@ class Diagnostics:
             self.set(1, f'ignored {what}: {exc}')
             return None
 
+    def check_graph(self) -> None:
+        """What the graph shows on the node's streams (those it publishes or reads): a second
+        publisher of a lock-step stream is an ERROR (two plants, two drivers: the ticks would
+        mix), a publisher of another type a WARN (it matches no reader of the stream, but it
+        is somebody's mistake); both name the publishers' nodes, and clear when they go."""
+        mine = ({pub.topic_name for pub in self.node.publishers}
+                | {sub.topic_name for sub in self.node.subscriptions})
+        problems: list[tuple[int, str]] = []
+        for name in sorted(mine & self.single_writer.keys()):
+            expected = self.single_writer[name].type_name
+            infos = self.node.get_publishers_info_by_topic(name)
+            right = [i for i in infos if i.topic_type == expected]
+            wrong = [i for i in infos if i.topic_type != expected]
+            if len(right) > 1:
+                problems.append((2, f'{name} has {len(right)} publishers ({_nodes(right)}); a '
+                                    'lock-step stream takes one'))
+            if wrong:
+                types = ', '.join(sorted({i.topic_type for i in wrong}))
+                problems.append((1, f'{name} has a publisher of {types} ({_nodes(wrong)}); '
+                                    f'the topic carries {expected}'))
+        if problems:
+            message = GRAPH_PROBLEM + '; '.join(text for _, text in problems)
+            if message != self.message:
+                self.set(max(level for level, _ in problems), message)
+        elif self.message.startswith(GRAPH_PROBLEM):
+            self.set(0, 'running: the graph is as it should be again')
+
     @staticmethod
     def text(value: object) -> str:
         return f'{value:.6g}' if isinstance(value, float) else str(value)
@@ -171,6 +215,95 @@ class Diagnostics:
         self.pub.publish(array)
 
 
+# wall seconds a message may wait to go out before the node reports an ERROR (the plant uses its
+# stall_timeout_s parameter instead)
+PUBLISH_STALL_S = 5.0
+# wall seconds between the tries of a message that could not be published
+PUBLISH_RETRY_S = 0.05
+# messages an outbox holds at most (a real-time node keeps publishing): the oldest go first
+PUBLISH_QUEUE_MAX = 1000
+# node names of the commands' own nodes (robosalmon mission); with the schema's nodes, the graph
+NOT_A_STRANGER = ('robosalmon_mission',)
+
+
+class Outbox:
+    """A node's lock-step messages, published in order; a publish that fails is tried again.
+
+    A reliable keep-all writer whose reader does not take its messages (a suspended ``topic
+    echo``) fills its history: publish blocks for the writer's max_blocking_time, then fails.
+    The message and every one after it are kept and tried again every ``PUBLISH_RETRY_S``;
+    the node keeps its state and the tick waits. Past ``stall_s()`` the status is an ERROR
+    naming the topic and its readers (those not of the graph first); it clears when the
+    messages go out again, and ``on_sent`` then runs (the plant's next tick).
+    """
+
+    def __init__(self, node: Node, diag: 'Diagnostics',
+                 stall_s: Callable[[], float] = lambda: PUBLISH_STALL_S,
+                 on_sent: Callable[[], object] | None = None) -> None:
+        self.node = node
+        self.diag = diag
+        self.stall_s = stall_s
+        self.on_sent = on_sent
+        self.pending: list[tuple[Any, Any]] = []
+        self.failing_since: float | None = None
+        self.failed_publishes = 0
+        self.dropped = 0
+        self.timer = node.create_timer(PUBLISH_RETRY_S, self.flush, clock=steady_clock())
+
+    @property
+    def blocked(self) -> bool:
+        return bool(self.pending)
+
+    def publish(self, pub: Any, msg: Any) -> None:
+        """``pub.publish(msg)`` now, or after the messages still waiting."""
+        if len(self.pending) >= PUBLISH_QUEUE_MAX:
+            self.pending.pop(0)
+            self.dropped += 1
+            self.diag.update(dropped_messages=self.dropped)
+        self.pending.append((pub, msg))
+        if len(self.pending) == 1:
+            self.flush()
+
+    def flush(self) -> None:
+        while self.pending:
+            pub, msg = self.pending[0]
+            try:
+                pub.publish(msg)
+            except RCLError:
+                self.failed_publishes += 1
+                self.report(pub.topic_name)
+                return
+            self.pending.pop(0)
+        if self.failing_since is not None:
+            self.failing_since = None
+            if self.diag.message.startswith('cannot publish'):
+                self.diag.set(0, 'running: the messages go out again')
+            if self.on_sent is not None:
+                self.on_sent()
+
+    def report(self, topic: str) -> None:
+        now = time.monotonic()
+        if self.failing_since is None:
+            self.failing_since = now
+            self.node.get_logger().warning(
+                f'cannot publish {topic}: a reader is not taking its messages? trying again')
+        waited = now - self.failing_since
+        if waited > self.stall_s() and self.diag.level != DiagnosticStatus.ERROR:
+            self.diag.set(2, f'cannot publish {topic} for {waited:.1f} s: a reader is not '
+                          f'taking its messages; its readers: {self.readers(topic)}',
+                          failed_publishes=self.failed_publishes)
+
+    def readers(self, topic: str) -> str:
+        """The topic's reader nodes, those that are not of the graph first."""
+        names = []
+        for info in self.node.get_subscriptions_info_by_topic(topic):
+            ns = info.node_namespace.rstrip('/')
+            known = info.node_name in NODES or info.node_name in NOT_A_STRANGER
+            names.append((known, f'{ns}/{info.node_name}' + ('' if known else
+                                                              ' (not of the graph)')))
+        return ', '.join(name for _, name in sorted(names)) or 'none'
+
+
 class TickAnswers:
     """A lock-step node's answer to its last tick, kept so that a repeated tick gets the same
     bytes again instead of a second step (which would advance the node's state twice).
@@ -180,9 +313,16 @@ class TickAnswers:
     an older stamp (a plant started again, a bag played again) is a new tick, as before.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, outbox: Outbox | None = None) -> None:
         self.stamp_ns: int | None = None
         self.sent: list[tuple[Any, bytes]] = []
+        self.outbox = outbox
+
+    def _publish(self, pub: Any, data: bytes) -> None:
+        if self.outbox is None:
+            pub.publish(data)
+        else:
+            self.outbox.publish(pub, data)
 
     def answered(self, stamp_ns: int) -> bool:
         """True when the tick of ``stamp_ns`` is the last one answered."""
@@ -193,7 +333,7 @@ class TickAnswers:
         if not self.answered(stamp_ns):
             return False
         for pub, data in self.sent:
-            pub.publish(data)
+            self._publish(pub, data)
         return True
 
     def send(self, stamp_ns: int, pub: Any, data: bytes) -> None:
@@ -202,7 +342,7 @@ class TickAnswers:
             self.stamp_ns = stamp_ns
             self.sent = []
         self.sent.append((pub, data))
-        pub.publish(data)
+        self._publish(pub, data)
 
 
 def make_executor(context: rclpy.Context | None = None) -> rclpy.executors.Executor:
@@ -222,25 +362,6 @@ def spin_slices_until(executor: rclpy.executors.Executor, slices: 'SpinSlices',
             return False
         slices.spin(executor)
     return True
-
-
-class StopFlag:
-    """Set by SIGINT/SIGTERM; the spin loop checks it between slices (our own handlers, so a
-    signal never lands inside the C++ executor). ``on_stop`` runs in the handler: spin_nodes
-    ends the slice there, so a lock-step node stops within one callback of the signal."""
-
-    def __init__(self) -> None:
-        self.stop = False
-        self.on_stop: Callable[[], object] | None = None
-
-    def install(self) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self.handle)
-
-    def handle(self, _signum: int, _frame: object) -> None:
-        self.stop = True
-        if self.on_stop is not None:
-            self.on_stop()
 
 
 class SpinSlices:

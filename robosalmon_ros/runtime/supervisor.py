@@ -5,6 +5,11 @@ command's ROS arguments, one log per node in the run folder), tells the command 
 exited, and stops them in order: SIGINT to the graph, then to the recorder once the graph is
 quiet (so it writes what is still on its way); a node still running ``timeout_s`` later gets
 SIGUSR1 (it writes its threads' stacks to its log) and then SIGKILL.
+
+Each node runs in a process group of its own, so a terminal's Ctrl-C (SIGINT to the foreground
+group) reaches the command only, and the command stops the nodes in order. A node watches its
+parent (``PARENT_PID_ENV``: robosalmon_ros/nodes/__init__.py sets PR_SET_PDEATHSIG), so that a
+command killed with SIGKILL leaves no node running: each gets SIGTERM and ends as on Ctrl-C.
 """
 
 import os
@@ -29,6 +34,8 @@ STOP_TIMEOUT_S = 15.0
 # what a node's log holds when its rclpy teardown hung and was cut short (runtime/teardown.py)
 TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
 # what a ROS context created in this process reads from the environment
+# the supervising process's PID, for the node to watch (nodes/__init__.py reads the same name)
+PARENT_PID_ENV = 'ROBOSALMON_PARENT_PID'
 IN_PROCESS_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
                    'FASTDDS_DEFAULT_PROFILES_FILE')
 
@@ -108,9 +115,10 @@ class Supervisor:
         ``extra`` (or exactly ``command``); its output goes to its log."""
         if command is None:
             command = [*executable(name), *(self.ros_args if args is None else args), *extra]
+        env = {**self.env, PARENT_PID_ENV: str(os.getpid())}
         with self.log(name).open('wb') as log_file:
-            proc = subprocess.Popen(command, env=self.env, stdout=log_file,
-                                    stderr=subprocess.STDOUT)
+            proc = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log_file,
+                                    stderr=subprocess.STDOUT, process_group=0)
         self.children[name] = proc
         return proc
 

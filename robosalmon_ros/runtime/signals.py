@@ -1,0 +1,45 @@
+"""How a process ends on SIGINT and SIGTERM: nodes and commands alike (no rclpy here, so that
+``robosalmon sim`` can use it without loading ROS).
+
+The exit-code rule (README "Exit codes"): a node, ``record`` and ``replay`` exit 0 on either
+signal (that is how they end); a command that produces a run (``sim``, ``mission``) writes what
+it has and exits 128 + the signal's number: 130 on SIGINT, 143 on SIGTERM.
+"""
+
+import signal
+from collections.abc import Callable
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the spin loop checks it between slices (our own handlers, so a
+    signal never lands inside the C++ executor). ``on_stop`` runs in the handler: spin_nodes
+    ends the slice there, so a lock-step node stops within one callback of the signal.
+    ``signum`` is the first stop signal that came (None: none came, or the stop was asked for
+    by the program itself)."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.signum: int | None = None
+        self.on_stop: Callable[[], object] | None = None
+
+    def install(self) -> None:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self.handle)
+
+    def handle(self, signum: int, _frame: object) -> None:
+        self.stop = True
+        if self.signum is None:
+            self.signum = signum
+        if self.on_stop is not None:
+            self.on_stop()
+
+    @property
+    def exit_code(self) -> int | None:
+        """128 + the signal's number for a command ended by a signal (None: no signal)."""
+        return None if self.signum is None else 128 + self.signum
+
+    @property
+    def signal_name(self) -> str:
+        return '' if self.signum is None else signal.Signals(self.signum).name

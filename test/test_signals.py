@@ -1,0 +1,141 @@
+"""Signals to the commands (README "Exit codes"): `mission` and `sim` write the ticks run and exit
+130 on SIGINT (to the command or to its whole process group, as a terminal's Ctrl-C sends it) and
+143 on SIGTERM; a `mission` killed with SIGKILL leaves no node running, and `recover` finishes
+its bag."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from graph_helpers import ROBOSALMON, ros_env
+
+# far waypoints: the mission runs its whole duration (about 10x real time on the graph)
+MISSION = ('duration_s: 150.0\n'
+           'waypoints: [{north_m: 60.0, east_m: 0.0}, {north_m: 60.0, east_m: 60.0}]\n')
+
+
+def children_of(pid: int) -> list[int]:
+    try:
+        text = Path(f'/proc/{pid}/task/{pid}/children').read_text()
+    except OSError:
+        return []
+    return [int(p) for p in text.split()]
+
+
+def running(pid: int) -> bool:
+    """Alive and not a zombie (an orphan's zombie waits for init, which may never reap it)."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    state = next(line for line in status.splitlines() if line.startswith('State:'))
+    return 'Z' not in state.split()[1]
+
+
+def wait_for_progress(proc: subprocess.Popen[str], stderr: Path, timeout_s: float) -> None:
+    """Until the command reports its first quarter of sim time (rows are being collected)."""
+    deadline = time.monotonic() + timeout_s
+    while 'sim t =' not in stderr.read_text():
+        assert proc.poll() is None, stderr.read_text()
+        assert time.monotonic() < deadline, f'no progress in {timeout_s} s: {stderr.read_text()}'
+        time.sleep(0.2)
+
+
+def start_mission(tmp: Path, out: Path, text: str = MISSION
+                  ) -> tuple[subprocess.Popen[str], Path]:
+    scenario = tmp / 'far.yaml'
+    scenario.write_text(text)
+    stderr = tmp / 'stderr.txt'
+    proc = subprocess.Popen(
+        [str(ROBOSALMON), 'mission', str(scenario), '--out', str(out), '--domain-id',
+         os.environ['ROS_DOMAIN_ID']], env=ros_env(tmp), stdout=subprocess.PIPE,
+        stderr=stderr.open('w'), text=True, start_new_session=True)
+    return proc, stderr
+
+
+def assert_finalized(out: Path, signal_name: str) -> None:
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['end_reason'] == 'interrupted'
+    assert summary['provenance']['interrupted_by'] == signal_name
+    rows = (out / 'trajectory.csv').read_text().splitlines()
+    assert len(rows) > 100  # the header and the ticks run (10 Hz rows), not an empty file
+    assert float(rows[-1].split(',')[0]) == pytest.approx(summary['end_time_s'], abs=0.11)
+    assert (out / 'plot.png').stat().st_size > 0
+
+
+@pytest.mark.parametrize(('how', 'code'), [('command', 130), ('group', 130), ('term', 143)])
+def test_a_signalled_mission_writes_its_ticks_and_exits_128_plus_the_signal(
+        tmp_path: Path, how: str, code: int) -> None:
+    out = tmp_path / 'run'
+    proc, stderr = start_mission(tmp_path, out)
+    try:
+        wait_for_progress(proc, stderr, 120.0)
+        nodes = children_of(proc.pid)
+        assert len(nodes) == 6  # five nodes and the recorder
+        # each node in a group of its own: a terminal's Ctrl-C reaches the command only
+        assert all(os.getpgid(n) != os.getpgid(proc.pid) for n in nodes)
+        if how == 'group':
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGTERM if how == 'term' else signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, stderr.read_text()
+    assert 'interrupted at t =' in stdout
+    assert 'Traceback' not in stderr.read_text()
+    assert_finalized(out, 'SIGTERM' if how == 'term' else 'SIGINT')
+    assert not [n for n in nodes if running(n)]
+
+
+def test_a_killed_mission_leaves_no_node_and_recover_finishes_its_bag(tmp_path: Path) -> None:
+    from rosbags.highlevel import AnyReader
+
+    out = tmp_path / 'run'
+    proc, stderr = start_mission(tmp_path, out)
+    try:
+        wait_for_progress(proc, stderr, 120.0)
+        nodes = children_of(proc.pid)
+        assert len(nodes) == 6
+        proc.kill()
+        proc.wait(timeout=10.0)
+        deadline = time.monotonic() + 5.0
+        while [n for n in nodes if running(n)] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [n for n in nodes if running(n)]
+    finally:
+        for n in children_of(proc.pid):
+            os.kill(n, signal.SIGKILL)
+    assert not left, f'nodes still running 5 s after the command was killed: {left}'
+    done = subprocess.run([str(ROBOSALMON), 'recover', str(out / 'bag'), '--out',
+                           str(tmp_path / 'recovered')], capture_output=True, text=True,
+                          timeout=120.0, check=False)
+    assert done.returncode == 0, done.stderr
+    with AnyReader([tmp_path / 'recovered']) as reader:
+        odom = [c for c in reader.connections if c.topic.endswith('/odom')]
+        assert odom and sum(1 for _ in reader.messages(connections=odom)) > 100
+
+
+def test_a_signalled_sim_writes_its_ticks_and_exits_130(tmp_path: Path) -> None:
+    scenario = tmp_path / 'long.yaml'
+    scenario.write_text('duration_s: 8000.0\n'
+                        'waypoints: [{north_m: 5000.0, east_m: 0.0}]\n')
+    out = tmp_path / 'run'
+    stderr = tmp_path / 'stderr.txt'
+    proc = subprocess.Popen([str(ROBOSALMON), 'sim', str(scenario), '--out', str(out)],
+                            stdout=subprocess.PIPE, stderr=stderr.open('w'), text=True)
+    try:
+        wait_for_progress(proc, stderr, 300.0)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr.read_text()
+    assert 'interrupted by SIGINT' in stderr.read_text()
+    assert_finalized(out, 'SIGINT')
