@@ -112,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser('report', help='plots, summary, CSV and an HTML page from a bag')
     report.add_argument('bag', help='bag folder or .mcap file')
     report.add_argument('--out', help='output folder (default: BAG_report)')
+    report.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     report.set_defaults(func=command('bag_tools', 'cmd_report'))
     check = sub.add_parser('replay-check',
                            help='replay regression: guidance and controller against a bag')
@@ -119,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--params', help='node parameters (default: DIR/node_params.yaml)')
     check.add_argument('--rate', type=float, default=5.0, help='replay rate (default 5)')
     check.add_argument('--out', help='output folder (default: BAG_replay_check)')
+    check.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     check.add_argument('--domain-id', type=domain_id, help='ROS domain')
     check.set_defaults(func=command('bag_tools', 'cmd_replay_check'))
     fake = sub.add_parser('fake-board', help='the board emulator (Pololu + PIC on two PTYs)')

@@ -193,12 +193,12 @@ def full_disk(tmp_path: Path) -> object:
         subprocess.run(['umount', str(mount)], check=False)
 
 
-def test_a_report_on_a_full_disk_is_one_line_and_exit_2(tmp_path: Path,
+def test_a_report_on_a_full_disk_is_one_line_and_exit_1(tmp_path: Path,
                                                         full_disk: Path) -> None:
     write_bag(tmp_path / 'bag', 1500, ('odom', 'command'))
     done = run_command('report', str(tmp_path / 'bag'), '--out', str(full_disk / 'report'))
     assert 'Traceback' not in done.stderr, done.stderr
-    assert done.returncode == 2, done.stderr
+    assert done.returncode == 1, done.stderr  # the command failed; its input was good
     assert 'robosalmon report: cannot write the report' in done.stderr
     assert 'No space left on device' in done.stderr
 

@@ -158,6 +158,16 @@ def test_the_report_of_a_bag_without_guidance_or_tail_state(tmp_path: Path) -> N
     assert summary['tick_hz'] == 50.0
     assert sorted(p.name for p in out.glob('*.png')) == ['heading.png', 'tail.png',
                                                          'trajectory.png']
+    # a second report into the same folder is refused, unless it may replace the first
+    (out / 'notes.txt').write_text('mine')
+    again = subprocess.run([str(ROBOSALMON), 'report', str(tmp_path / 'bag'), '--out', str(out)],
+                           capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 2 and 'give --overwrite' in again.stderr, again.stderr
+    again = subprocess.run([str(ROBOSALMON), 'report', str(tmp_path / 'bag'), '--out', str(out),
+                            '--overwrite'], capture_output=True, text=True, timeout=300,
+                           check=False)
+    assert again.returncode == 0, again.stderr
+    assert (out / 'notes.txt').read_text() == 'mine' and (out / 'report.html').is_file()
     lines = (out / 'trajectory.csv').read_text().splitlines()
     assert lines[0].split(',') == list(COLUMNS)
     assert len(lines) == 1 + 300  # 30 s at 10 Hz

@@ -76,8 +76,13 @@ def test_a_reader_that_never_takes_its_messages_is_named_and_the_plant_lives(
 
 
 def test_a_second_plant_in_the_namespace_is_an_error_naming_both(tmp_path: Path) -> None:
+    """A second plant went unnoticed: it is a WARN at once and, once it has lasted
+    SECOND_PUBLISHER_ERROR_S (longer than a killed node's endpoints linger), an ERROR naming
+    both, which ends the mission with exit 1."""
     out = tmp_path / 'run'
-    proc, stderr = start_mission(tmp_path, out)
+    # long enough for the ERROR (25 s of wall time after the second plant is up)
+    proc, stderr = start_mission(tmp_path, out, 'duration_s: 1200.0\n'
+                                 'waypoints: [{north_m: 900.0, east_m: 0.0}]\n')
     log = (tmp_path / 'plant2.log').open('wb')
     second = None
     try:
@@ -85,7 +90,7 @@ def test_a_second_plant_in_the_namespace_is_an_error_naming_both(tmp_path: Path)
         second = subprocess.Popen(
             [str(BIN / 'plant_simulator'), '--ros-args', '-r', '__ns:=/robosalmon', '-r',
              '__node:=plant2'], env=ros_env(tmp_path), stdout=log, stderr=subprocess.STDOUT)
-        code, _, err = mission_result(proc, stderr, 120.0)
+        code, _, err = mission_result(proc, stderr, 180.0)
         assert second.poll() is None  # nodes never exit on input
     finally:
         if second is not None:
@@ -150,7 +155,7 @@ def test_a_burst_of_goals_is_answered_every_one_and_its_excess_rejected(tmp_path
     from robosalmon_msgs.action import FollowWaypoints
     from robosalmon_ros.core.guidance import Waypoint
     from robosalmon_ros.interface import messages as m
-    from robosalmon_ros.interface.topics import GOALS_QUEUED_MAX
+    from robosalmon_ros.interface.topics import GOALS_QUEUED_MAX, REQUEST_QOS
 
     log = (tmp_path / 'guidance.log').open('wb')
     guidance = subprocess.Popen([str(BIN / 'los_guidance'), '--ros-args', '-r',
@@ -158,7 +163,12 @@ def test_a_burst_of_goals_is_answered_every_one_and_its_excess_rejected(tmp_path
                                 stderr=subprocess.STDOUT)
     try:
         with ros_node('burst', '/robosalmon') as (node, executor):
-            client = ActionClient(node, FollowWaypoints, 'follow_waypoints')
+            # the client's own request writers keep 10 by default and would drop the rest of
+            # a burst before it left this process: a burst needs the deeper queue on both ends
+            client = ActionClient(node, FollowWaypoints, 'follow_waypoints',
+                                  goal_service_qos_profile=REQUEST_QOS,
+                                  result_service_qos_profile=REQUEST_QOS,
+                                  cancel_service_qos_profile=REQUEST_QOS)
             assert client.wait_for_server(timeout_sec=60.0)
             goals = []
             for i in range(50):

@@ -331,9 +331,49 @@ def test_a_publish_that_fails_is_tried_again_and_named_after_the_stall_time() ->
         node.waiting_since -= 100.0  # the plant's own stall check must not blame its inputs
         node.check_stall()
         node.outbox.flush()
-        assert node.diag.level == DiagnosticStatus.ERROR
-        assert node.diag.message.startswith('cannot publish /odom for ')
+        level, message = node.diag.effective()  # the outbox's, over the plant's own status
+        assert level == DiagnosticStatus.ERROR
+        assert message.startswith('cannot publish /odom for ')
+        assert node.diag.level == DiagnosticStatus.OK  # the plant itself did not stall
         full[0] = False
         node.outbox.flush()
         assert [wire.decode_odometry(d).stamp_ns for d in sent] == [0]
-        assert not node.outbox.blocked and node.diag.level == DiagnosticStatus.OK
+        assert not node.outbox.blocked and node.diag.effective()[0] == DiagnosticStatus.OK
+
+
+def test_an_odom_stamped_far_ahead_is_ignored_not_stepped_to() -> None:
+    """A garbage stamp of tick 1e10 kept current_disturbance stepping its process for hours
+    (found by the graph fuzz): it is ignored with a WARN, and the next tick is answered."""
+    from robosalmon_ros.runtime.node import MAX_TICKS_AHEAD
+
+    with node_of(CurrentDisturbance) as node:
+        node.on_odom(m.odometry_bytes(np.zeros(16), 10**10 * 20_000_000))
+        assert_warned(node, 'ignored odom of tick 10000000000')
+        assert node.state.index == 0 and node.published == []
+        # a node that joins a running graph catches up once
+        node.on_odom(m.odometry_bytes(np.zeros(16), 50_000 * 20_000_000))
+        assert node.state.index == 50_000 and len(node.published) == 1
+        node.on_odom(m.odometry_bytes(np.zeros(16), (50_001 + MAX_TICKS_AHEAD) * 20_000_000))
+        assert_warned(node, 'ticks ahead of tick 50000')
+        assert node.state.index == 50_000 and len(node.published) == 1
+
+
+def test_odom_that_is_no_vehicles_state_is_refused_by_its_readers() -> None:
+    """Finite but absurd odom (a position of 1e9 m, 2**31 m/s) was steered by; guidance and the
+    controller refuse it with a WARN; the columns of a recorded run take it as it was."""
+    x = np.zeros(16)
+    x[6] = 2.0 ** 31  # surge, m/s
+    absurd = m.odometry_bytes(x, 0)
+    with pytest.raises(wire.WireError, match='beyond 100 m/s'):
+        m.measurement_from_bytes(absurd)
+    assert m.measurement_from_bytes(absurd, checked=False)[1].u_m_s == 2.0 ** 31
+    with node_of(LosGuidance) as node:
+        node.on_odom(absurd)
+        assert_warned(node, 'ignored odom: odom velocity')
+        # the tick is answered all the same, with the last reference (the lock-step goes on)
+        assert len(node.published) == 1
+    with node_of(HeadingController) as node:
+        node.on_reference(ref_at(0))
+        node.on_odom(absurd)
+        assert_warned(node, 'holding the last offset')
+        assert wire.decode_tail_command(node.published[-1]).values[2] == 0.0

@@ -11,7 +11,10 @@ from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     EXIT_OK,
+    REPLAY_CHECK_OUTPUTS,
+    REPORT_OUTPUTS,
     default_run_dir,
+    out_dir_problem,
     print_values,
 )
 
@@ -96,13 +99,20 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """robosalmon report BAG [--out DIR]: plots, summary.json, trajectory.csv, report.html."""
-    from robosalmon_ros.bag.report import write_report
+    from robosalmon_ros.bag.report import ReportError, write_report
     from robosalmon_ros.bag.writer import BagError
 
     source = Path(args.bag)
     out = Path(args.out) if args.out else source.parent / f'{source.stem}_report'
+    problem = out_dir_problem(out, args.overwrite, REPORT_OUTPUTS)
+    if problem:
+        print(f'robosalmon report: {problem}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         report = write_report(source, out, args.command_line)
+    except ReportError as exc:  # the bag was fine; its report did not fit (README Exit codes)
+        print(f'robosalmon report: {exc}', file=sys.stderr)
+        return EXIT_FAILED
     except BagError as exc:
         print(f'robosalmon report: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -128,6 +138,10 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     if not params.is_file():
         params = config_dir() / 'sim.yaml'
     out = Path(args.out) if args.out else source.parent / f'{source.stem}_replay_check'
+    problem = out_dir_problem(out, args.overwrite, REPLAY_CHECK_OUTPUTS)
+    if problem:
+        print(f'robosalmon replay-check: {problem}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         result = run_replay_check(source, params, out, args.rate, args.domain_id)
     except BagError as exc:
@@ -141,7 +155,7 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     except OSError as exc:  # a full disk
         print(f'robosalmon replay-check: cannot write {out / "replay_check.json"}: '
               f'{exc.strerror or exc}', file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return EXIT_FAILED
     print(f'replay check of {source} (node parameters {params}):')
     for t in result.topics:
         print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '

@@ -28,6 +28,8 @@ EXIT_BAD_INPUT = 2
 # these and nothing else
 RUN_OUTPUTS = ('trajectory.csv', 'summary.json', 'plot.png', 'node_params.yaml', '*.log', 'log',
                'bag')
+REPORT_OUTPUTS = ('*.png', 'summary.json', 'trajectory.csv', 'report.html')
+REPLAY_CHECK_OUTPUTS = ('replay_check.json', '*.log', 'log')
 
 
 def out_dir_problem(out: Path, overwrite: bool = False,

@@ -15,7 +15,7 @@ once, with its last error line.
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
 from robosalmon_ros.runtime.node import advertise, make_executor, ns_stamp, subscribe, unmatched
+from robosalmon_ros.runtime.signals import StopFlag
 from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
 
 BRIDGE = 'hardware_bridge'
@@ -100,8 +101,12 @@ def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
 
 def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                     domain_id: int | None = None, progress: ProgressCallback | None = None,
-                    startup_timeout_s: float = 60.0) -> MissionOutcome:
-    """Run the mission against the real (or emulated) board; outputs from the recorded bag."""
+                    startup_timeout_s: float = 60.0, stop: StopFlag | None = None
+                    ) -> MissionOutcome:
+    """Run the mission against the real (or emulated) board; outputs from the recorded bag.
+    ``stop`` (set by a signal) ends it early: the servo goes back to neutral as the bridge
+    stops, and the run so far is collected (end reason 'interrupted')."""
+    stop = stop or StopFlag()
     problem = hil_input_problem(ports)
     if problem is not None:  # nothing started: the bridge would only exit 2 on it
         return MissionOutcome(result=hil_result(scenario, out_dir / 'bag'), failure=problem,
@@ -160,7 +165,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
             children.start(name, extra.get(name, []))
         deadline = time.monotonic() + startup_timeout_s
         links = ((topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
-        while unmatched(node, links) or not watch.board_present:
+        while (unmatched(node, links) or not watch.board_present) and not stop.stop:
             executor.spin_once(timeout_sec=0.05)
             dead = children.problem()
             if dead:  # (a bridge that cannot start is no absent board)
@@ -174,14 +179,14 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                                  f'the graph did not come up within {startup_timeout_s:.0f} s')
                 break
         # the mission starts with the servo in the loop
-        if scenario.waypoints and watch.failure is None:
+        if scenario.waypoints and watch.failure is None and not stop.stop:
             path_pub.publish(m.path_from_waypoints(scenario.waypoints, ns_stamp(0)))
         watch.started = True
         watch.last_status_wall = time.monotonic() + STATUS_GRACE_S
         marks['start'] = time.monotonic()
         end = marks['start'] + scenario.duration_s
         last_progress = 0.0
-        while watch.failure is None and time.monotonic() < end:
+        while watch.failure is None and time.monotonic() < end and not stop.stop:
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if watch.completed_at_s is not None and now > watch.completed_at_s + MISSION_TAIL_S:
@@ -211,10 +216,14 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
               'shutdown_s': marks['stopped'] - marks['end'],
               'collect_s': marks['collected'] - marks['stopped']}
     failure = watch.failure
+    notes = children.notes()
+    if stop.stop and failure is None and not result.mission_completed and len(result.log):
+        result = replace(result, end_reason='interrupted')
+        notes.append(f'interrupted by {stop.signal_name or "a stop request"}')
     if failure is None:
         failure = children.unclean(codes)
     return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing,
-                          notes=children.notes())
+                          notes=notes)
 
 
 def hil_result(scenario: Scenario, bag: Path) -> RunResult:

@@ -343,7 +343,8 @@ def run_mission(
     marks = {'begin': time.monotonic()}
     try:
         monitor = MissionMonitor(scenario, progress, silence_timeout_s, context)
-        stop.on_stop = monitor.slices.end_slice
+        # not end_slice itself: a Future's lock is no place for a signal handler
+        stop.on_stop = lambda: executor.create_task(monitor.slices.end_slice)
         executor.add_node(monitor)
         recorder_args = ['-p', f'output:={out_dir / "bag"}', '-p', 'use_sim_time:=true']
         if single_process:
@@ -485,7 +486,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
             print(f'robosalmon mission: {problem}', file=sys.stderr)
             return EXIT_BAD_INPUT
         outcome = run_hil_mission(scenario, out, ports, domain_id=args.domain_id,
-                                  progress=progress)
+                                  progress=progress, stop=stop)
     else:
         try:
             outcome = run_mission(scenario, out, single_process=args.single_process,
@@ -519,8 +520,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
     print_summary(path.stem, summary, wall, out)
     for note in outcome.notes:
         print(f'robosalmon mission: note: {note}', file=sys.stderr)
-    if stop.exit_code is not None:
-        return stop.exit_code
+    if stop.exit_code is not None and outcome.result.end_reason == 'interrupted':
+        return stop.exit_code  # (a signal after the run had ended changes nothing)
     if outcome.failure:
         print(f'robosalmon mission: FAILED: {outcome.failure}', file=sys.stderr)
         return EXIT_FAILED

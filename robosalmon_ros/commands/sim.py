@@ -58,7 +58,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return stop.exit_code or EXIT_FAILED
     print_summary(path.stem, summary, wall, out)
-    if stop.exit_code is not None:
+    if stop.exit_code is not None and result.end_reason == 'interrupted':
         print(f'robosalmon sim: interrupted by {stop.signal_name} at t = '
               f'{result.log[-1, 0]:.2f} s; the outputs hold the ticks run', file=sys.stderr)
         return stop.exit_code

@@ -22,9 +22,9 @@ from numpy.typing import NDArray
 from robosalmon_ros.core.errors import ParameterError, require_finite, require_non_negative
 
 CURRENT_MODELS = ('none', 'constant', 'gauss_markov')
-# the largest current the plant takes from env/current (m/s, magnitude): twice the mean speed a
-# scenario may set and beyond the fastest tidal races (about 5 m/s); the model was never meant
-# for more, and 1e6 m/s made the integration diverge
+# the largest current (m/s, magnitude) the model applies and the plant takes from env/current:
+# twice the mean speed a scenario may set and beyond the fastest tidal races (about 5 m/s); the
+# model was never meant for more, and 1e6 m/s made the integration diverge
 MAX_CURRENT_SPEED_M_S = 10.0
 _MASK64 = (1 << 64) - 1
 
@@ -134,8 +134,11 @@ def current_advance(params: CurrentParams, state: CurrentState, dt_s: float) -> 
 
 
 def current_ned(params: CurrentParams, state: CurrentState) -> NDArray[np.float64]:
-    """Current velocity in NED: V [cos a cos b, sin b, sin a cos b] (model.md §7.2)."""
-    speed, beta, alpha = state.speed_m_s, state.direction_rad, params.vertical_rad
+    """Current velocity in NED: V [cos a cos b, sin b, sin a cos b] (model.md §7.2), with |V|
+    at most MAX_CURRENT_SPEED_M_S (a process without an upper bound can wander past what the
+    plant takes; the simulator and the node graph apply the same current)."""
+    speed = min(max(state.speed_m_s, -MAX_CURRENT_SPEED_M_S), MAX_CURRENT_SPEED_M_S)
+    beta, alpha = state.direction_rad, params.vertical_rad
     return np.array([
         speed * math.cos(alpha) * math.cos(beta),
         speed * math.sin(beta),

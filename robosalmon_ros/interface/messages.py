@@ -60,15 +60,45 @@ def odometry_bytes(x: NDArray[np.float64], stamp_ns: int) -> bytes:
                                 (*linear, *angular))
 
 
-def measurement_from_odometry(odom: wire.Odometry) -> Measurement:
+# odom beyond these is no vehicle's (a bug, a fuzzer): its readers keep their last safe state
+ODOM_MAX_POSITION_M = 1e7  # beyond the Earth's radius
+ODOM_MAX_SPEED_M_S = 100.0
+ODOM_MAX_RATE_RAD_S = 100.0
+ODOM_QUATERNION_TOLERANCE = 1e-3
+
+
+def odometry_problem(odom: wire.Odometry) -> str | None:
+    """Why an odom is not a vehicle's state (None: it can be): a value that is not finite, a
+    position, speed or rate beyond the ODOM_MAX_* bounds, an orientation that is no unit
+    quaternion."""
+    numbers = (*odom.position, *odom.orientation, *odom.linear, *odom.angular)
+    if not all(math.isfinite(x) for x in numbers):
+        return 'odom has a value that is not finite'
+    if max(abs(x) for x in odom.position) > ODOM_MAX_POSITION_M:
+        return f'odom position {odom.position} is beyond {ODOM_MAX_POSITION_M:g} m'
+    if max(abs(x) for x in odom.linear) > ODOM_MAX_SPEED_M_S:
+        return f'odom velocity {odom.linear} is beyond {ODOM_MAX_SPEED_M_S:g} m/s'
+    if max(abs(x) for x in odom.angular) > ODOM_MAX_RATE_RAD_S:
+        return f'odom rates {odom.angular} are beyond {ODOM_MAX_RATE_RAD_S:g} rad/s'
+    if abs(math.sqrt(sum(q * q for q in odom.orientation)) - 1.0) > ODOM_QUATERNION_TOLERANCE:
+        return f'odom orientation {odom.orientation} is not a unit quaternion'
+    return None
+
+
+def measurement_from_odometry(odom: wire.Odometry, checked: bool = True) -> Measurement:
     """NED/FRD measurement from Odometry; the ground velocity from body velocity and attitude.
+    ``checked`` (a node steering by it): refuse what :func:`odometry_problem` finds; a record of
+    a run (columns of a file) takes the values as they are.
 
     Raises:
-        WireError: the frames are not ``map`` and ``base_link``.
+        WireError: the frames are not ``map`` and ``base_link``, or :func:`odometry_problem`.
     """
     if odom.frame_id != WORLD_FRAME or odom.child_frame_id != BODY_FRAME:
         raise wire.WireError(f'odom frames are {odom.frame_id!r} -> {odom.child_frame_id!r}, '
                              f'expected {WORLD_FRAME!r} -> {BODY_FRAME!r}')
+    problem = odometry_problem(odom) if checked else None
+    if problem is not None:
+        raise wire.WireError(problem)
     north, east, down = frames.enu_to_ned_position(*odom.position)
     roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(*odom.orientation)
     u, v, w = frames.flu_to_frd_vector(*odom.linear)
@@ -77,11 +107,19 @@ def measurement_from_odometry(odom: wire.Odometry) -> Measurement:
     return Measurement(north, east, down, roll, pitch, yaw, u, v, w, pr, qr, rr, n_dot, e_dot)
 
 
-def measurement_from_bytes(data: bytes) -> tuple[int, Measurement]:
-    """(stamp ns, measurement) of a serialized ``odom``; WireError when malformed or in the
-    wrong frames."""
+def odom_from_bytes(data: bytes) -> tuple[int, Measurement, str | None]:
+    """(stamp ns, measurement, :func:`odometry_problem`) of a serialized ``odom``: a node that
+    steers by it holds its last output for a tick whose odom has a problem, so that the tick is
+    still answered. WireError when malformed or in the wrong frames."""
     odom = wire.decode_odometry(data)
-    return odom.stamp_ns, measurement_from_odometry(odom)
+    return odom.stamp_ns, measurement_from_odometry(odom, False), odometry_problem(odom)
+
+
+def measurement_from_bytes(data: bytes, checked: bool = True) -> tuple[int, Measurement]:
+    """(stamp ns, measurement) of a serialized ``odom``; WireError when malformed, in the
+    wrong frames or (``checked``) no vehicle's state."""
+    odom = wire.decode_odometry(data)
+    return odom.stamp_ns, measurement_from_odometry(odom, checked)
 
 
 def waypoints_from_path(msg: Path) -> tuple[Waypoint, ...]:

@@ -43,7 +43,19 @@ def _watch_parent() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-if sys.argv and Path(sys.argv[0]).stem in EXECUTABLES:  # not in a command that composes nodes
+def _started_as_node() -> bool:
+    """Whether this process is a node executable (not a command that composes nodes): its
+    script, or ``python -m robosalmon_ros.nodes.<name>`` (argv[0] is '-m' while it imports)."""
+    if sys.argv and Path(sys.argv[0]).stem in EXECUTABLES:
+        return True
+    argv = getattr(sys, 'orig_argv', [])
+    if '-m' in argv[:-1]:
+        module = argv[argv.index('-m') + 1]
+        return module.rpartition('.')[0] == __name__ and module.rpartition('.')[2] in EXECUTABLES
+    return False
+
+
+if _started_as_node():
     for _sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(_sig, _remember)
     _watch_parent()

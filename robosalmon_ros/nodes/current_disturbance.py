@@ -17,9 +17,11 @@ from robosalmon_ros.core.current import (
     current_start,
 )
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.scenario import MAX_TICKS
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
+    MAX_TICKS_AHEAD,
     Diagnostics,
     Outbox,
     advertise,
@@ -62,7 +64,15 @@ class CurrentDisturbance(Node):
             return
         k = tick_of(stamp, self.tick_len_ns)
         if k < self.state.index:
-            self.diag.set(1, f'odom of tick {k} arrived after tick {self.state.index}: ignored')
+            self.diag.ignored(f'ignored odom of tick {k}: it came after tick {self.state.index}')
+            return
+        # the process is stepped tick by tick: a stamp from far ahead (a garbage stamp) would
+        # keep the node stepping for hours. The first odom may be far on (a node that joins a
+        # running graph catches up), within the longest run there is
+        ahead = MAX_TICKS if self.state.index == 0 else MAX_TICKS_AHEAD
+        if k - self.state.index > ahead:
+            self.diag.ignored(f'ignored odom of tick {k}: {k - self.state.index} ticks ahead of '
+                              f'tick {self.state.index} (at most {ahead})')
             return
         while self.state.index < k:
             self.state = current_advance(self.params, self.state, self.dt)

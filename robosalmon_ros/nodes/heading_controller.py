@@ -32,6 +32,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.runtime.node import (
+    MAX_TICKS_AHEAD,
     Diagnostics,
     Outbox,
     RunTime,
@@ -65,7 +66,7 @@ class HeadingController(Node):
         self.lockstep = bool(self.table.value('lockstep'))
         self.run_time = RunTime(self.lockstep)
         self.state = ControllerState()
-        self.odoms: dict[int, tuple[int, m.Measurement]] = {}
+        self.odoms: dict[int, tuple[int, m.Measurement | None]] = {}  # None: refused
         self.refs: dict[int, wire.Stamped] = {}
         self.latest_ref: wire.Stamped | None = None
         self.last_offset = 0.0
@@ -135,15 +136,21 @@ class HeadingController(Node):
 
     # ---- inputs ---------------------------------------------------------------------------------
     def on_odom(self, data: bytes) -> None:
-        odom = self.diag.decoded(m.measurement_from_bytes, data, topics.ODOM.name)
-        if odom is None:
+        decoded = self.diag.decoded(m.odom_from_bytes, data, topics.ODOM.name)
+        if decoded is None:
             return
+        stamp, meas, problem = decoded
+        if problem is not None:  # the tick is still answered, with the last offset
+            self.diag.ignored(f'ignored odom: {problem}; holding the last offset')
+        odom = (stamp, None if problem else meas)
         if not self.lockstep:
             self.compute(odom, self.latest_ref)
             return
         if self.answers.repeat(odom[0]):
             return
         k = tick_of(odom[0], self.tick_len_ns)
+        if self.too_far_ahead(k):
+            return
         self.odoms[k] = odom
         self.try_compute(k)
 
@@ -153,7 +160,7 @@ class HeadingController(Node):
         try:
             stamp, meas = measurement_from_imu(msg)
         except RoboSalmonError as exc:
-            self.diag.set(1, f'ignored imu/data: {exc}')
+            self.diag.ignored(f'ignored imu/data: {exc}')
             return
         if self.last_imu_ns is not None and stamp - self.last_imu_ns < 0.9 * self.tick_len_ns:
             return
@@ -169,11 +176,29 @@ class HeadingController(Node):
         msg = self.diag.decoded(wire.decode_heading_reference, data, 'the heading reference')
         if msg is None:
             return
+        if not all(math.isfinite(v) for v in msg.values):  # said now; its tick holds the offset
+            self.diag.ignored('ignored a heading reference that is not finite; holding the last '
+                              'offset')
         self.latest_ref = msg
         if self.lockstep and not self.answers.answered(msg.stamp_ns):
             k = tick_of(msg.stamp_ns, self.tick_len_ns)
+            if self.too_far_ahead(k):
+                return
             self.refs[k] = msg
             self.try_compute(k)
+
+    def too_far_ahead(self, k: int) -> bool:
+        """An input for a tick far beyond the last one answered (a garbage stamp) is ignored:
+        it would be held for ever. Before the first answer any tick is taken (a node that joins
+        a running graph)."""
+        if self.answers.stamp_ns is None:
+            return False
+        last = tick_of(self.answers.stamp_ns, self.tick_len_ns)
+        if k - last <= MAX_TICKS_AHEAD:
+            return False
+        self.diag.ignored(f'ignored an input of tick {k}: {k - last} ticks ahead of tick {last} '
+                          f'(at most {MAX_TICKS_AHEAD})')
+        return True
 
     def try_compute(self, k: int) -> None:
         if k not in self.odoms:
@@ -191,8 +216,10 @@ class HeadingController(Node):
         self.compute(odom, ref)
 
     # ---- the step -------------------------------------------------------------------------------
-    def compute(self, odom: tuple[int, m.Measurement], ref: wire.Stamped | None) -> None:
-        """The tail command answering ``odom`` (stamp ns, measurement)."""
+    def compute(self, odom: tuple[int, m.Measurement | None], ref: wire.Stamped | None
+                ) -> None:
+        """The tail command answering ``odom`` (stamp ns, measurement; None: refused, the last
+        offset is held)."""
         if self.pending is not None:
             self.config, self.pending = self.pending, None
             self.diag.update(controller=self.config.controller)
@@ -203,6 +230,8 @@ class HeadingController(Node):
         out = None
         if cfg.controller == 'none':
             offset = schedule_value(self.schedule, t_s, 0.0)
+        elif meas is None:
+            pass  # refused odom (said in on_odom): the last offset
         elif ref is None:
             self.diag.set(1, 'no heading reference yet; holding the last offset')
         else:
@@ -215,7 +244,7 @@ class HeadingController(Node):
                 if self.diag.message != 'running':
                     self.diag.set(0, 'running')
             except RoboSalmonError as exc:
-                self.diag.set(1, f'bad input, holding the last offset: {exc}')
+                self.diag.ignored(f'ignored an input ({exc}); holding the last offset')
         self.last_offset = offset
         frequency, amplitude = self.gait
         # stamped with the odom it answers, in real time too (the latency is measurable)

@@ -12,9 +12,11 @@ import math
 from typing import Any
 
 from nav_msgs.msg import Path
+from rclpy._rclpy_pybind11 import RMWError
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
 from robosalmon_msgs.action import FollowWaypoints
@@ -74,7 +76,8 @@ class LosGuidance(Node):
         self.answers = TickAnswers()  # its outbox comes with the diagnostics
         # the tick's messages travel serialized (see nodes/wire.py)
         subscribe(self, topics.ODOM, self.on_odom, raw=True)
-        subscribe(self, topics.WAYPOINTS, self.on_path)
+        # raw, so that bytes that are no Path are a WARN (rmw drops them without a word)
+        subscribe(self, topics.WAYPOINTS, self.on_path_bytes, raw=True)
         self.goals_queued = 0  # accepted, execute not yet returned
         self.action = ActionServer(
             self, FollowWaypoints, topics.FOLLOW_WAYPOINTS.name, execute_callback=self.execute,
@@ -142,8 +145,17 @@ class LosGuidance(Node):
 
     def reject(self, reason: str, source: str) -> None:
         self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')
-        self.diag.set(1, f'rejected {source}: {reason}')
+        self.diag.ignored(f'rejected {source}: {reason}')
         self.publish_status(self.status(int(GuidanceStatus.STATE_REJECTED), message=reason))
+
+    def on_path_bytes(self, data: bytes) -> None:
+        try:
+            msg = deserialize_message(data, Path)
+        except (RMWError, ValueError, MemoryError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            self.diag.ignored(f'ignored {topics.WAYPOINTS.name}: not a nav_msgs/Path ({reason})')
+            return
+        self.on_path(msg)
 
     def on_path(self, msg: Path) -> None:
         try:
@@ -214,18 +226,18 @@ class LosGuidance(Node):
 
     # ---- the tick -------------------------------------------------------------------------------
     def on_odom(self, data: bytes) -> None:
-        decoded = self.diag.decoded(m.measurement_from_bytes, data, topics.ODOM.name)
+        decoded = self.diag.decoded(m.odom_from_bytes, data, topics.ODOM.name)
         if decoded is None:
             return
-        odom_stamp, measured = decoded
+        odom_stamp, measured, problem = decoded
         if self.lockstep and self.answers.repeat(odom_stamp):
             return
         t_s = self.run_time.seconds(odom_stamp)
         if self.pending_params is not None:
             self.params, self.pending_params = self.pending_params, None
-        meas = measured if measured.finite() else None
-        if meas is None:
-            self.diag.set(1, 'odom is not finite: holding the last reference')
+        meas = measured if problem is None else None
+        if problem is not None:  # the tick is still answered, with the last reference
+            self.diag.ignored(f'ignored odom: {problem}; holding the last reference')
         if meas is not None:
             self.last_yaw = meas.yaw_rad
             self.update_mission(meas, t_s)

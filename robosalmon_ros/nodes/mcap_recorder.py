@@ -11,6 +11,7 @@ full disk) is an ERROR, and the executable exits 1 with what was written intact 
 bigger process, the recorder only stops recording: ``failed`` says why).
 """
 
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,8 @@ from robosalmon_ros.runtime.node import (
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 EXCLUDED = ('/parameter_events', '/rosout')
+# wall seconds a topic with a name of the graph's waits for a publisher of the registry's type
+REGISTRY_TYPE_WAIT_S = 30.0
 MIXED_TYPES = 'publishers of another type: '
 # a stamp may lead the node's sim clock by this much (the plant publishes /clock every few ticks)
 STAMP_LEAD_NS = 1_000_000_000
@@ -45,13 +48,16 @@ _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 
 
 
-def recorded_type(topic: str, infos: list[TopicEndpointInfo]) -> str | None:
-    """The type a topic is recorded as: the registry's for one of the graph's topics (a
-    publisher of another type never decides it; before the right one is up, the topic waits),
-    else the type most of its publishers have (None: no publisher yet)."""
+def recorded_type(topic: str, infos: list[TopicEndpointInfo], waited_s: float) -> str | None:
+    """The type a topic is recorded as: for a name of the graph's topics, the registry's (a
+    publisher of another type does not decide it: the topic waits up to REGISTRY_TYPE_WAIT_S
+    for the right one, then a topic of that name in another graph is taken as it is); else the
+    type most of its publishers have. None: not yet."""
     known = topics.registry_topic(topic)
-    if known is not None:
-        return known.type_name if any(i.topic_type == known.type_name for i in infos) else None
+    if known is not None and any(i.topic_type == known.type_name for i in infos):
+        return known.type_name
+    if known is not None and waited_s < REGISTRY_TYPE_WAIT_S:
+        return None
     counts = Counter(i.topic_type for i in infos)
     return min(counts, key=lambda t: (-counts[t], t)) if counts else None
 
@@ -109,6 +115,7 @@ class McapRecorder(ClosingNode):
             raise StartupError(str(exc)) from None
         self.opened = self.bag
         self.recording: dict[str, TopicInfo] = {}
+        self.first_seen: dict[str, float] = {}  # topic -> when discovery first saw it
         self.get_logger().info(f'recording to {self.bag.directory}')
         self.diag.set(0, f'recording to {self.bag.directory}', messages=0)
         wall = steady_clock()
@@ -131,7 +138,8 @@ class McapRecorder(ClosingNode):
             if self.wanted is None and (topic in EXCLUDED or '/_' in topic):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
-            type_name = recorded_type(topic, infos)
+            seen = self.first_seen.setdefault(topic, time.monotonic())
+            type_name = recorded_type(topic, infos, time.monotonic() - seen)
             if type_name is None:
                 continue
             # only that type's publishers: their QoS and type hash go into the bag (another
@@ -144,8 +152,9 @@ class McapRecorder(ClosingNode):
         (the registry's streams are watched by Diagnostics.check_graph)."""
         mixed = []
         for topic, info in sorted(self.recording.items()):
-            if topics.registry_topic(topic) is not None or info.channel_id < 0:
-                continue
+            known = topics.registry_topic(topic)
+            if info.channel_id < 0 or (known is not None and known.type_name == info.type):
+                continue  # (the graph's own streams: Diagnostics.check_graph watches them)
             others = sorted({i.topic_type for i in self.get_publishers_info_by_topic(topic)}
                             - {info.type})
             if others:

@@ -22,6 +22,7 @@ from rclpy.qos import QoSCompatibility, qos_check_compatible
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from robosalmon_ros.board.bridge import GLITCH_RATE_FACTOR
 from robosalmon_ros.core.current import MAX_CURRENT_SPEED_M_S
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.params import VehicleParams
@@ -39,6 +40,7 @@ from robosalmon_ros.core.servo import ServoParams
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
+    MAX_TICKS_AHEAD,
     Diagnostics,
     Outbox,
     advertise,
@@ -54,9 +56,6 @@ from robosalmon_ros.runtime.node import (
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
-# HIL: a measured servo rate beyond this many times the servo's no-load speed is a glitch (the
-# bridge's finite difference of two pot readings may overshoot the true rate a little)
-MEASURED_RATE_MARGIN = 3.0
 # wall seconds between sendings of odom(0) while tick 0's inputs are missing
 TICK0_RESEND_S = 1.0
 
@@ -83,7 +82,8 @@ class PlantSimulator(Node):
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None
         self.max_setpoint_rad = vehicle.max_servo_angle_rad
-        self.max_measured_rate_rad_s = MEASURED_RATE_MARGIN * servo.no_load_speed_rad_s
+        # HIL: the bridge's bound on a measured rate (a faster one is a pot glitch)
+        self.max_measured_rate_rad_s = GLITCH_RATE_FACTOR * servo.no_load_speed_rad_s
         self.clamped_setpoints = 0
         self.hil = p['servo_source'] == 'measured'
         if self.hil and p['lockstep']:
@@ -246,15 +246,16 @@ class PlantSimulator(Node):
         stamp, angle = decoded
         if not math.isfinite(angle):
             # held for its tick, so that the lock-step goes on
-            self.diag.set(1, 'ignored a non-finite setpoint; holding the last one')
+            self.diag.ignored('ignored a non-finite setpoint; holding the last one')
             self.keep_input(self.setpoints, stamp, self.latest_setpoint)
             return
         limit = self.max_setpoint_rad
         if abs(angle) > limit:
             # a second publisher, or a driver with other limits: the servo cannot go there
             self.clamped_setpoints += 1
-            self.diag.set(1, f"clamped a tail/servo_setpoint of {angle:.4g} rad to the servo's "
-                          f'travel (+-{limit:.4g} rad)', clamped_setpoints=self.clamped_setpoints)
+            self.diag.ignored(f"clamped a tail/servo_setpoint of {angle:.4g} rad to the servo's "
+                              f'travel (+-{limit:.4g} rad)',
+                              clamped_setpoints=self.clamped_setpoints)
             angle = math.copysign(limit, angle)
         else:
             self.diag.clear_warning('clamped a tail/servo_setpoint', 'ignored a non-finite set')
@@ -268,16 +269,16 @@ class PlantSimulator(Node):
         try:
             angle, rate = m.servo_from_joint_state(decoded)
         except RoboSalmonError as exc:
-            self.diag.set(1, f'ignored tail/servo_measured: {exc}')
+            self.diag.ignored(f'ignored tail/servo_measured: {exc}')
             return
         if not (math.isfinite(angle) and math.isfinite(rate)):
-            self.diag.set(1, 'ignored a non-finite servo measurement; holding the last one')
+            self.diag.ignored('ignored a non-finite servo measurement; holding the last one')
             return
         if abs(rate) > self.max_measured_rate_rad_s:
             # a pot glitch the bridge let through: no servo moves like that
-            self.diag.set(1, f'ignored a servo measurement at {rate:.4g} rad/s (the servo '
-                          f'turns at most {self.max_measured_rate_rad_s:.4g} rad/s); holding '
-                          'the last one')
+            self.diag.ignored(f'ignored a servo measurement at {rate:.4g} rad/s (the servo '
+                              f'turns at most {self.max_measured_rate_rad_s:.4g} rad/s); holding '
+                              'the last one')
             return
         self.diag.clear_warning('ignored a non-finite servo', 'ignored a servo measurement',
                                 message='HIL: swimming with the measured servo')
@@ -289,12 +290,12 @@ class PlantSimulator(Node):
             return
         stamp, current = decoded
         if not np.isfinite(current).all():
-            self.diag.set(1, 'ignored a non-finite current; holding the last one')
+            self.diag.ignored('ignored a non-finite current; holding the last one')
             current = self.latest_current  # held for its tick, so that the lock-step goes on
         elif float(np.linalg.norm(current)) > MAX_CURRENT_SPEED_M_S:
-            self.diag.set(1, f'ignored an env/current of {float(np.linalg.norm(current)):.4g} '
-                          f'm/s (the model takes at most {MAX_CURRENT_SPEED_M_S:g} m/s); holding '
-                          'the last one')
+            self.diag.ignored(f'ignored an env/current of {float(np.linalg.norm(current)):.4g} '
+                              f'm/s (the model takes at most {MAX_CURRENT_SPEED_M_S:g} m/s); '
+                              'holding the last one')
             current = self.latest_current
         else:
             self.diag.clear_warning('ignored a non-finite current', 'ignored an env/current')
@@ -306,7 +307,10 @@ class PlantSimulator(Node):
         tick is complete."""
         if self.lockstep:
             k = tick_of(stamp_ns, self.tick_len_ns)
-            if k >= self.k:
+            if k > self.k + MAX_TICKS_AHEAD:
+                self.diag.ignored(f'ignored an input of tick {k}: {k - self.k} ticks ahead of '
+                                  f'tick {self.k} (at most {MAX_TICKS_AHEAD})')
+            elif k >= self.k:
                 inputs[k] = value
                 self.try_advance()
 

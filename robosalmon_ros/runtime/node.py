@@ -77,6 +77,11 @@ def tick_ns(tick_hz: float) -> int:
     return round(NS_PER_S / tick_hz)
 
 
+# a lock-step input stamped further ahead of its node's tick than this is ignored (a garbage
+# stamp): the plant advances one tick at a time, and a node would keep it, or step to it, for ever
+MAX_TICKS_AHEAD = 1000
+
+
 def tick_of(stamp_ns: int, tick_len_ns: int) -> int:
     """The tick a lock-step stamp belongs to (stamps are k * tick_len_ns; rounding absorbs a
     stamp that went through floating point)."""
@@ -111,7 +116,13 @@ def ns_stamp(ns: int) -> Time:
 # wall seconds between the checks of a node's streams in the graph (a second publisher is
 # reported within this of its discovery)
 GRAPH_CHECK_S = 0.25
-GRAPH_PROBLEM = 'graph: '
+# a second publisher of a lock-step stream is a WARN at once and an ERROR once it has lasted this
+# long: the endpoints of a node that was killed linger until its participant's lease ends (Fast
+# DDS: 20 s), and a node started again in that time must not look like a second plant
+SECOND_PUBLISHER_ERROR_S = 25.0
+# a WARN about one bad input (``set(..., passing=True)``) clears this long after its last
+# cause, when no good input has cleared it sooner; the status then says what it said before
+PASSING_HOLD_S = 1.0
 
 
 def _nodes(infos: Iterable[Any]) -> str:
@@ -121,7 +132,12 @@ def _nodes(infos: Iterable[Any]) -> str:
 
 class Diagnostics:
     """One DiagnosticStatus ``<namespace>/<node>`` on /diagnostics, at 1 Hz (wall clock) and at
-    once whenever the level changes."""
+    once whenever the level changes.
+
+    The node's own status (:meth:`set`) and the problems the runtime finds for it (a second
+    publisher, a message that cannot go out: :meth:`overlay`) are kept apart; the report gives
+    the worst of them, so that neither hides nor clears the other.
+    """
 
     LEVELS: ClassVar[dict[bytes, str]] = {
         DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
@@ -133,26 +149,72 @@ class Diagnostics:
         ns = node.get_namespace().rstrip('/')
         self.name = f'{ns}/{node.get_name()}'
         self.hardware_id = hardware_id
-        self.level = DiagnosticStatus.OK
+        self.level = DiagnosticStatus.OK  # the node's own status
         self.message = 'starting'
         self.values: dict[str, object] = {}
+        self.overlays: dict[str, tuple[bytes, str]] = {}
+        self.ok_message = 'running'  # what the status says again when a passing WARN ends
+        self.passing_at: float | None = None
+        self.unsent = False
+        self.multi_since: dict[str, float] = {}  # topic -> first seen with two publishers
         self.pub = advertise(node, topics.DIAGNOSTICS)
         self.timer = node.create_timer(1.0, self.publish, clock=steady_clock())
-        # the node's single-writer topics, by resolved name
-        self.single_writer = {node.resolve_topic_name(t.name): t for t in topics.SINGLE_WRITER}
-        self.graph_timer = node.create_timer(GRAPH_CHECK_S, self.check_graph,
-                                             clock=steady_clock())
+        # the graph's topics by resolved name, and those with one publisher each
+        self.registry = {node.resolve_topic_name(t.name): t for t in topics.TOPICS}
+        self.single_writer = {node.resolve_topic_name(t.name) for t in topics.SINGLE_WRITER}
+        self.watch_timer = node.create_timer(GRAPH_CHECK_S, self.watch, clock=steady_clock())
+
+    def effective(self) -> tuple[bytes, str]:
+        """The level and message reported: the worst of the node's status and the overlays."""
+        worst = max((self.level, *(level for level, _ in self.overlays.values())))
+        if worst == self.level and (worst == DiagnosticStatus.OK or not any(
+                level == worst for level, _ in self.overlays.values())):
+            return self.level, self.message
+        texts = [text for level, text in self.overlays.values() if level == worst]
+        if self.level == worst:
+            texts.insert(0, self.message)
+        return worst, '; '.join(texts)
+
+    def _changed(self, before: tuple[bytes, str]) -> None:
+        after = self.effective()
+        if after[0] != before[0]:
+            if after[0] != DiagnosticStatus.OK:
+                self.node.get_logger().warning(f'{self.LEVELS.get(after[0], "?")}: {after[1]}')
+            self.publish()
+        elif after[1] != before[1]:
+            self.unsent = True  # out within GRAPH_CHECK_S: a burst of messages is no burst
 
     def set(self, level: bytes | int, message: str, **values: object) -> None:
+        """The node's own status."""
+        self._set(level, message, False, values)
+
+    def ignored(self, message: str, **values: object) -> None:
+        """A WARN about one bad input (ignored, clamped, rejected): it clears PASSING_HOLD_S
+        after the last one (a good input may clear it sooner)."""
+        self._set(1, message, True, values)
+
+    def _set(self, level: bytes | int, message: str, passing: bool,
+             values: dict[str, object]) -> None:
+        before = self.effective()
         level_byte = level if isinstance(level, bytes) else bytes([level])
-        changed = level_byte != self.level
-        if changed and level_byte != DiagnosticStatus.OK:
-            self.node.get_logger().warning(f'{self.LEVELS.get(level_byte, "?")}: {message}')
+        if level_byte == DiagnosticStatus.OK:
+            self.ok_message = message
+        self.passing_at = time.monotonic() if passing else None
         self.level = level_byte
         self.message = message
         self.values.update(values)
-        if changed:
-            self.publish()
+        self._changed(before)
+
+    def overlay(self, key: str, level: bytes | int | None, message: str = '') -> None:
+        """A problem the runtime finds for the node (``key``: its source), or None when it is
+        over."""
+        before = self.effective()
+        if level is None:
+            self.overlays.pop(key, None)
+        else:
+            self.overlays[key] = (level if isinstance(level, bytes) else bytes([level]),
+                                  message)
+        self._changed(before)
 
     def clear_warning(self, *prefixes: str, message: str = 'running') -> None:
         """Back to OK once the input that caused a WARN (its message starts with one of
@@ -165,48 +227,67 @@ class Diagnostics:
         self.values.update(values)
 
     def decoded(self, decode: Callable[[bytes], T], data: bytes, what: str) -> T | None:
-        """``decode(data)``, or None with a WARN naming ``what`` when the bytes are malformed
-        or the frames wrong (the caller keeps its last safe state)."""
+        """``decode(data)``, or None with a passing WARN naming ``what`` when the bytes are
+        malformed or the frames wrong (the caller keeps its last safe state)."""
         try:
             return decode(data)
         except RoboSalmonError as exc:
-            self.set(1, f'ignored {what}: {exc}')
+            self.ignored(f'ignored {what}: {exc}')
             return None
 
+    def watch(self) -> None:
+        """Four times a second: a passing WARN that is over clears, the graph is checked, a
+        new message goes out."""
+        if (self.passing_at is not None and self.level == DiagnosticStatus.WARN
+                and time.monotonic() - self.passing_at > PASSING_HOLD_S):
+            self.set(0, self.ok_message)
+        self.check_graph()
+        if self.unsent:
+            self.publish()
+
     def check_graph(self) -> None:
-        """What the graph shows on the node's streams (those it publishes or reads): a second
-        publisher of a lock-step stream is an ERROR (two plants, two drivers: the ticks would
-        mix), a publisher of another type a WARN (it matches no reader of the stream, but it
-        is somebody's mistake); both name the publishers' nodes, and clear when they go."""
+        """What the graph shows on the node's topics (those it publishes or reads): a second
+        publisher of a lock-step stream (two plants, two drivers: the ticks would mix) is a WARN
+        and, past SECOND_PUBLISHER_ERROR_S, an ERROR; a publisher of another type a WARN (it
+        matches no reader, but it is somebody's mistake). Both name the publishers' nodes and
+        clear when they go."""
         mine = ({pub.topic_name for pub in self.node.publishers}
                 | {sub.topic_name for sub in self.node.subscriptions})
         problems: list[tuple[int, str]] = []
-        for name in sorted(mine & self.single_writer.keys()):
-            expected = self.single_writer[name].type_name
+        now = time.monotonic()
+        for name in sorted(mine & self.registry.keys()):
+            expected = self.registry[name].type_name
             infos = self.node.get_publishers_info_by_topic(name)
             right = [i for i in infos if i.topic_type == expected]
             wrong = [i for i in infos if i.topic_type != expected]
-            if len(right) > 1:
-                problems.append((2, f'{name} has {len(right)} publishers ({_nodes(right)}); a '
-                                    'lock-step stream takes one'))
+            if len(right) > 1 and name in self.single_writer:
+                since = self.multi_since.setdefault(name, now)
+                level = 2 if now - since > SECOND_PUBLISHER_ERROR_S else 1
+                problems.append((level, f'{name} has {len(right)} publishers ({_nodes(right)}); '
+                                        'a lock-step stream takes one'))
+            else:
+                self.multi_since.pop(name, None)
             if wrong:
                 types = ', '.join(sorted({i.topic_type for i in wrong}))
                 problems.append((1, f'{name} has a publisher of {types} ({_nodes(wrong)}); '
                                     f'the topic carries {expected}'))
         if problems:
-            message = GRAPH_PROBLEM + '; '.join(text for _, text in problems)
-            if message != self.message:
-                self.set(max(level for level, _ in problems), message)
-        elif self.message.startswith(GRAPH_PROBLEM):
-            self.set(0, 'running: the graph is as it should be again')
+            found = (bytes([max(level for level, _ in problems)]),
+                     'graph: ' + '; '.join(text for _, text in problems))
+            if self.overlays.get('graph') != found:
+                self.overlay('graph', *found)
+        elif 'graph' in self.overlays:
+            self.overlay('graph', None)
 
     @staticmethod
     def text(value: object) -> str:
         return f'{value:.6g}' if isinstance(value, float) else str(value)
 
     def publish(self) -> None:
+        self.unsent = False
+        level, message = self.effective()
         status = DiagnosticStatus(
-            level=self.level, name=self.name, message=self.message,
+            level=level, name=self.name, message=message,
             hardware_id=self.hardware_id,
             values=[KeyValue(key=k, value=self.text(v)) for k, v in self.values.items()],
         )
@@ -220,31 +301,33 @@ class Diagnostics:
 PUBLISH_STALL_S = 5.0
 # wall seconds between the tries of a message that could not be published
 PUBLISH_RETRY_S = 0.05
-# messages an outbox holds at most (a real-time node keeps publishing): the oldest go first
+# messages an outbox holds at most for one publisher (a real-time node keeps publishing): the
+# oldest go first
 PUBLISH_QUEUE_MAX = 1000
 # node names of the commands' own nodes (robosalmon mission); with the schema's nodes, the graph
 NOT_A_STRANGER = ('robosalmon_mission',)
 
 
 class Outbox:
-    """A node's lock-step messages, published in order; a publish that fails is tried again.
+    """A node's messages, each publisher's in order; a publish that fails is tried again.
 
     A reliable keep-all writer whose reader does not take its messages (a suspended ``topic
     echo``) fills its history: publish blocks for the writer's max_blocking_time, then fails.
-    The message and every one after it are kept and tried again every ``PUBLISH_RETRY_S``;
-    the node keeps its state and the tick waits. Past ``stall_s()`` the status is an ERROR
-    naming the topic and its readers (those not of the graph first); it clears when the
-    messages go out again, and ``on_sent`` then runs (the plant's next tick).
+    The message and every later one of that publisher are kept and tried again every
+    ``PUBLISH_RETRY_S`` (the other publishers go on); the node keeps its state and a lock-step
+    tick waits. Past ``stall_s()`` it is an ERROR naming the topic and its readers (those not of
+    the graph first); it clears when the messages go out again, and ``on_sent`` then runs (the
+    plant's next tick).
     """
 
-    def __init__(self, node: Node, diag: 'Diagnostics',
+    def __init__(self, node: Node, diag: Diagnostics,
                  stall_s: Callable[[], float] = lambda: PUBLISH_STALL_S,
                  on_sent: Callable[[], object] | None = None) -> None:
         self.node = node
         self.diag = diag
         self.stall_s = stall_s
         self.on_sent = on_sent
-        self.pending: list[tuple[Any, Any]] = []
+        self.pending: dict[Any, list[Any]] = {}  # publisher -> messages waiting
         self.failing_since: float | None = None
         self.failed_publishes = 0
         self.dropped = 0
@@ -255,43 +338,53 @@ class Outbox:
         return bool(self.pending)
 
     def publish(self, pub: Any, msg: Any) -> None:
-        """``pub.publish(msg)`` now, or after the messages still waiting."""
-        if len(self.pending) >= PUBLISH_QUEUE_MAX:
-            self.pending.pop(0)
-            self.dropped += 1
-            self.diag.update(dropped_messages=self.dropped)
-        self.pending.append((pub, msg))
-        if len(self.pending) == 1:
-            self.flush()
-
-    def flush(self) -> None:
-        while self.pending:
-            pub, msg = self.pending[0]
+        """``pub.publish(msg)`` now, or after that publisher's messages still waiting."""
+        queue = self.pending.get(pub)
+        if queue is None:
             try:
                 pub.publish(msg)
-            except RCLError:
-                self.failed_publishes += 1
-                self.report(pub.topic_name)
                 return
-            self.pending.pop(0)
-        if self.failing_since is not None:
+            except RCLError:
+                self.pending[pub] = queue = []
+                self.failed(pub.topic_name)
+        if len(queue) >= PUBLISH_QUEUE_MAX:
+            queue.pop(0)
+            self.dropped += 1
+            self.diag.update(dropped_messages=self.dropped)
+        queue.append(msg)
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        for pub, queue in list(self.pending.items()):
+            while queue:
+                try:
+                    pub.publish(queue[0])
+                except RCLError:
+                    self.failed(pub.topic_name)
+                    break
+                queue.pop(0)
+            else:
+                del self.pending[pub]
+        if not self.pending:
             self.failing_since = None
-            if self.diag.message.startswith('cannot publish'):
-                self.diag.set(0, 'running: the messages go out again')
+            self.diag.overlay('outbox', None)
             if self.on_sent is not None:
                 self.on_sent()
 
-    def report(self, topic: str) -> None:
+    def failed(self, topic: str) -> None:
+        self.failed_publishes += 1
         now = time.monotonic()
         if self.failing_since is None:
             self.failing_since = now
             self.node.get_logger().warning(
                 f'cannot publish {topic}: a reader is not taking its messages? trying again')
         waited = now - self.failing_since
-        if waited > self.stall_s() and self.diag.level != DiagnosticStatus.ERROR:
-            self.diag.set(2, f'cannot publish {topic} for {waited:.1f} s: a reader is not '
-                          f'taking its messages; its readers: {self.readers(topic)}',
-                          failed_publishes=self.failed_publishes)
+        if waited > self.stall_s() and 'outbox' not in self.diag.overlays:
+            self.diag.update(failed_publishes=self.failed_publishes)
+            self.diag.overlay('outbox', 2, f'cannot publish {topic} for {waited:.1f} s: a '
+                              'reader is not taking its messages; its readers: '
+                              f'{self.readers(topic)}')
 
     def readers(self, topic: str) -> str:
         """The topic's reader nodes, those that are not of the graph first."""
