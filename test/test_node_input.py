@@ -377,3 +377,13 @@ def test_odom_that_is_no_vehicles_state_is_refused_by_its_readers() -> None:
         node.on_odom(absurd)
         assert_warned(node, 'holding the last offset')
         assert wire.decode_tail_command(node.published[-1]).values[2] == 0.0
+
+
+def test_a_diverged_plant_is_not_reported_as_stalled() -> None:
+    """After a step that diverged the tick waits for ever; the status keeps the cause."""
+    with node_of(PlantSimulator) as node:
+        node.started = True
+        node.integrate(0.0, np.array([1e6, 0.0, 0.0]))
+        node.waiting_since -= 100.0
+        node.check_stall()
+        assert node.diag.message.startswith('the state diverged')

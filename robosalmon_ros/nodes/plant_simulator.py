@@ -362,6 +362,8 @@ class PlantSimulator(Node):
     def check_stall(self) -> None:
         if not self.started or self.outbox.blocked:  # the outbox names what holds the tick
             return
+        if self.diag.message.startswith('the state diverged'):  # the cause, not a stall
+            return
         silent = self.silent_inputs()
         waited = wall_seconds() - self.waiting_since
         since_resent = wall_seconds() - self.resent_at
