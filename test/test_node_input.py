@@ -387,3 +387,21 @@ def test_a_diverged_plant_is_not_reported_as_stalled() -> None:
         node.waiting_since -= 100.0
         node.check_stall()
         assert node.diag.message.startswith('the state diverged')
+
+
+def test_the_controller_ignores_a_stamp_beyond_any_run_and_answers_its_ticks() -> None:
+    """A reference stamped at tick 1e10 would wait for its odom for ever; a replay's odom may
+    lead its references by thousands of ticks, which is no reason to drop them."""
+    with node_of(HeadingController) as node:
+        node.on_reference(wire.encode_heading_reference(10**10 * 20_000_000, 0.3, 0.0,
+                                                        m.WORLD_FRAME))
+        assert_warned(node, 'ignored an input of tick 10000000000')
+        assert node.refs == {}
+        node.on_odom(odom_at(0))
+        node.on_reference(ref_at(0))
+        assert len(node.published) == 1  # tick 0 answered
+        for k in range(1, 3001):  # odom far ahead of its references: all kept
+            node.on_odom(odom_at(k))
+        assert len(node.odoms) == 3000
+        node.on_reference(ref_at(1))
+        assert len(node.published) == 2 and 1 not in node.odoms

@@ -139,3 +139,41 @@ def test_a_signalled_sim_writes_its_ticks_and_exits_130(tmp_path: Path) -> None:
     assert proc.returncode == 130, stderr.read_text()
     assert 'interrupted by SIGINT' in stderr.read_text()
     assert_finalized(out, 'SIGINT')
+
+
+def test_a_signalled_hil_mission_stops_the_servo_and_writes_its_run(tmp_path: Path) -> None:
+    """`mission --hil` against the emulated board: Ctrl-C only set a flag that nothing read
+    (the servo beat on to the end of duration_s); it ends the run now, with exit 130."""
+    robosalmon = str(ROBOSALMON)
+    board = subprocess.Popen([robosalmon, 'fake-board', '--link-dir', str(tmp_path / 'p')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    scenario = tmp_path / 'hil.yaml'
+    scenario.write_text('duration_s: 40.0\nwaypoints: [{north_m: 30.0, east_m: 0.5}]\n')
+    stderr = tmp_path / 'stderr.txt'
+    proc = None
+    try:
+        assert board.stdout is not None
+        board.stdout.readline()
+        board.stdout.readline()  # both links are up
+        proc = subprocess.Popen(
+            [robosalmon, 'mission', str(scenario), '--hil', '--out', str(tmp_path / 'run'),
+             '--pololu-port', str(tmp_path / 'p' / 'pololu'), '--pic-port',
+             str(tmp_path / 'p' / 'pic'), '--domain-id', os.environ['ROS_DOMAIN_ID']],
+            env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=stderr.open('w'), text=True)
+        wait_for_progress(proc, stderr, 120.0)  # a quarter of duration_s: 10 s in
+        nodes = children_of(proc.pid)
+        began = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60.0)
+        stopped_s = time.monotonic() - began
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        board.send_signal(signal.SIGINT)
+        board.wait(timeout=30)
+    assert proc.returncode == 130, stderr.read_text()
+    assert stopped_s < 25.0  # not the 30 s of duration_s still to run
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['end_reason'] == 'interrupted'
+    assert summary['provenance']['interrupted_by'] == 'SIGINT'
+    assert not [n for n in nodes if running(n)]

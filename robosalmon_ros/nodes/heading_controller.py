@@ -27,12 +27,12 @@ from robosalmon_ros.core.control import (
     heading_control_step,
 )
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.scenario import MAX_TICKS
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.runtime.node import (
-    MAX_TICKS_AHEAD,
     Diagnostics,
     Outbox,
     RunTime,
@@ -45,6 +45,9 @@ from robosalmon_ros.runtime.node import (
     tick_of,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+
+# inputs waiting for their tick's other half, at most (a replay's odom may lead its references)
+HELD_MAX = 100_000
 
 
 class HeadingController(Node):
@@ -149,7 +152,7 @@ class HeadingController(Node):
         if self.answers.repeat(odom[0]):
             return
         k = tick_of(odom[0], self.tick_len_ns)
-        if self.too_far_ahead(k):
+        if self.too_far_ahead(k, self.odoms):
             return
         self.odoms[k] = odom
         self.try_compute(k)
@@ -182,23 +185,27 @@ class HeadingController(Node):
         self.latest_ref = msg
         if self.lockstep and not self.answers.answered(msg.stamp_ns):
             k = tick_of(msg.stamp_ns, self.tick_len_ns)
-            if self.too_far_ahead(k):
+            if self.too_far_ahead(k, self.refs):
                 return
             self.refs[k] = msg
             self.try_compute(k)
 
-    def too_far_ahead(self, k: int) -> bool:
-        """An input for a tick far beyond the last one answered (a garbage stamp) is ignored:
-        it would be held for ever. Before the first answer any tick is taken (a node that joins
-        a running graph)."""
-        if self.answers.stamp_ns is None:
-            return False
-        last = tick_of(self.answers.stamp_ns, self.tick_len_ns)
-        if k - last <= MAX_TICKS_AHEAD:
-            return False
-        self.diag.ignored(f'ignored an input of tick {k}: {k - last} ticks ahead of tick {last} '
-                          f'(at most {MAX_TICKS_AHEAD})')
-        return True
+    def too_far_ahead(self, k: int, held: dict[int, Any]) -> bool:
+        """An input no run reaches (a garbage stamp: more than MAX_TICKS beyond the last tick
+        answered) is ignored, since it would be held for ever. In a replay the odom stream may
+        run far ahead of the references (a slow guidance), so the distance alone is no test;
+        beyond HELD_MAX inputs waiting, the furthest ahead goes."""
+        last = 0 if self.answers.stamp_ns is None else tick_of(self.answers.stamp_ns,
+                                                               self.tick_len_ns)
+        if k - last > MAX_TICKS:
+            self.diag.ignored(f'ignored an input of tick {k}: {k - last} ticks ahead of tick '
+                              f'{last}, beyond any run')
+            return True
+        if len(held) >= HELD_MAX:
+            dropped = max(held)
+            del held[dropped]
+            self.diag.ignored(f'ignored an input of tick {dropped}: {HELD_MAX} are waiting')
+        return False
 
     def try_compute(self, k: int) -> None:
         if k not in self.odoms:
