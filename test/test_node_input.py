@@ -405,3 +405,28 @@ def test_the_controller_ignores_a_stamp_beyond_any_run_and_answers_its_ticks() -
         assert len(node.odoms) == 3000
         node.on_reference(ref_at(1))
         assert len(node.published) == 2 and 1 not in node.odoms
+
+
+def test_a_lock_step_outbox_drops_nothing_however_long_its_reader_lags() -> None:
+    """A replay's open-loop stream queued more than 1000 answers behind a slow reader and the
+    oldest were dropped (ticks skipped, replay-check failed): lock-step messages all wait."""
+    from rclpy._rclpy_pybind11 import RCLError
+
+    from robosalmon_ros.runtime.node import PUBLISH_QUEUE_MAX
+
+    with node_of(TailServoDriver) as node:
+        sent: list[bytes] = []
+        full = [True]
+
+        def publish(data: bytes) -> None:
+            if full[0]:
+                raise RCLError('Failed to publish: cannot publish data')
+            sent.append(data)
+
+        node.pub.publish = publish
+        for k in range(PUBLISH_QUEUE_MAX + 500):
+            node.on_command(wire.encode_tail_command(k * 20_000_000, 1.0, 0.2, 0.0))
+        full[0] = False
+        node.answers.outbox.flush()
+        stamps = [wire.decode_joint_state(d).stamp_ns for d in sent]
+        assert stamps == [k * 20_000_000 for k in range(PUBLISH_QUEUE_MAX + 500)]

@@ -50,7 +50,7 @@ class CurrentDisturbance(Node):
         self.state: CurrentState = current_start(self.params)
         self.pub = advertise(self, topics.CURRENT)
         self.diag = Diagnostics(self)
-        self.outbox = Outbox(self, self.diag)
+        self.outbox = Outbox(self, self.diag, bool(p['lockstep']))
         self.diag.set(0, f'{self.params.model} current')
         if p['lockstep']:
             # only the stamp is needed: a raw subscription skips decoding the whole Odometry

@@ -88,7 +88,7 @@ class HeadingController(Node):
             subscribe(self, topics.IMU, self.on_imu)
         subscribe(self, topics.HEADING_REFERENCE, self.on_reference, raw=True)
         self.diag = Diagnostics(self)
-        self.answers.outbox = Outbox(self, self.diag)
+        self.answers.outbox = Outbox(self, self.diag, self.lockstep)
         source = topics.ODOM.name if self.heading_source == 'odom' else topics.IMU.name
         self.diag.set(0, f'waiting for {source}', controller=self.config.controller)
 

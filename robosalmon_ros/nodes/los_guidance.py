@@ -87,7 +87,7 @@ class LosGuidance(Node):
             cancel_service_qos_profile=topics.REQUEST_QOS,
         )
         self.diag = Diagnostics(self)
-        self.answers.outbox = Outbox(self, self.diag)
+        self.answers.outbox = Outbox(self, self.diag, self.lockstep)
         self.diag.set(0, 'idle: no mission')
 
     # ---- parameters -----------------------------------------------------------------------------

@@ -129,7 +129,8 @@ class PlantSimulator(Node):
         self.diag.set(0, 'waiting for peers before tick 0', tick=0)
         # every output goes through it: a reader that does not take its messages holds the
         # tick (and is named) instead of killing the plant
-        self.outbox = Outbox(self, self.diag, stall_s=lambda: self.table.value('stall_timeout_s'),
+        self.outbox = Outbox(self, self.diag, self.lockstep,
+                             stall_s=lambda: self.table.value('stall_timeout_s'),
                              on_sent=self.on_sent)
         wall = steady_clock()
         if self.lockstep:

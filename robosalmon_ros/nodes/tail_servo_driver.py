@@ -19,6 +19,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import (
     Diagnostics,
+    Outbox,
     TickAnswers,
     advertise,
     run_node,
@@ -52,6 +53,7 @@ class TailServoDriver(Node):
         # a publisher that sends one bad command and falls silent must not leave a WARN behind
         self.create_timer(0.25, self.expire_warning, clock=steady_clock())
         self.lockstep = bool(self.table.value('lockstep'))
+        self.answers.outbox = Outbox(self, self.diag, self.lockstep)
         if not self.lockstep:
             self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
 

@@ -120,8 +120,8 @@ GRAPH_CHECK_S = 0.25
 # long: the endpoints of a node that was killed linger until its participant's lease ends (Fast
 # DDS: 20 s), and a node started again in that time must not look like a second plant
 SECOND_PUBLISHER_ERROR_S = 25.0
-# a WARN about one bad input (``set(..., passing=True)``) clears this long after its last
-# cause, when no good input has cleared it sooner; the status then says what it said before
+# a WARN about one bad input (Diagnostics.ignored) clears this long after its last cause, when
+# no good input has cleared it sooner; the status then says what it said before
 PASSING_HOLD_S = 1.0
 
 
@@ -301,7 +301,7 @@ class Diagnostics:
 PUBLISH_STALL_S = 5.0
 # wall seconds between the tries of a message that could not be published
 PUBLISH_RETRY_S = 0.05
-# messages an outbox holds at most for one publisher (a real-time node keeps publishing): the
+# messages a real-time node's outbox holds at most for one publisher (it keeps publishing): the
 # oldest go first
 PUBLISH_QUEUE_MAX = 1000
 # node names of the commands' own nodes (robosalmon mission); with the schema's nodes, the graph
@@ -320,9 +320,12 @@ class Outbox:
     plant's next tick).
     """
 
-    def __init__(self, node: Node, diag: Diagnostics,
+    def __init__(self, node: Node, diag: Diagnostics, lockstep: bool,
                  stall_s: Callable[[], float] = lambda: PUBLISH_STALL_S,
                  on_sent: Callable[[], object] | None = None) -> None:
+        # lock-step messages are never dropped (a replay's open-loop stream may queue many; a
+        # lost one would skip a tick); a real-time node keeps the newest PUBLISH_QUEUE_MAX
+        self.max_queue = None if lockstep else PUBLISH_QUEUE_MAX
         self.node = node
         self.diag = diag
         self.stall_s = stall_s
@@ -347,7 +350,7 @@ class Outbox:
             except RCLError:
                 self.pending[pub] = queue = []
                 self.failed(pub.topic_name)
-        if len(queue) >= PUBLISH_QUEUE_MAX:
+        if self.max_queue is not None and len(queue) >= self.max_queue:
             queue.pop(0)
             self.dropped += 1
             self.diag.update(dropped_messages=self.dropped)
