@@ -48,6 +48,15 @@ def namespace(node: str) -> str:
     return f'/fuzz_{node}'
 
 
+def _steered_odom(data: bytes) -> object:
+    """What guidance and the controller refuse: malformed odom, or odom that is no vehicle's
+    state (they WARN and hold their last output)."""
+    problem = m.odom_from_bytes(data)[2]
+    if problem is not None:
+        raise wire.WireError(problem)
+    return problem
+
+
 def _path(data: bytes) -> object:
     return m.waypoints_from_path(deserialize_message(data, Path))
 
@@ -57,9 +66,9 @@ INPUTS: dict[str, dict[str, Callable[[bytes], object]]] = {
     'plant_simulator': {topics.SERVO_SETPOINT.name: m.setpoint_from_bytes,
                         topics.CURRENT.name: m.current_from_bytes},
     'current_disturbance': {topics.ODOM.name: wire.stamp_of},
-    'los_guidance': {topics.ODOM.name: m.measurement_from_bytes,
+    'los_guidance': {topics.ODOM.name: _steered_odom,
                      topics.WAYPOINTS.name: _path},
-    'heading_controller': {topics.ODOM.name: m.measurement_from_bytes,
+    'heading_controller': {topics.ODOM.name: _steered_odom,
                            topics.HEADING_REFERENCE.name: wire.decode_heading_reference},
     'tail_servo_driver': {topics.TAIL_COMMAND.name: wire.decode_tail_command},
 }

@@ -17,7 +17,7 @@ Columns = dict[str, float]
 
 
 def odom_columns(data: bytes) -> tuple[int, Columns]:
-    stamp, meas = m.measurement_from_bytes(data, checked=False)  # the run as it was
+    stamp, meas = m.measurement_from_bytes(data)
     return stamp, {
         'north_m': meas.north_m, 'east_m': meas.east_m, 'down_m': meas.down_m,
         'roll_rad': meas.roll_rad, 'pitch_rad': meas.pitch_rad, 'yaw_rad': meas.yaw_rad,

@@ -85,20 +85,17 @@ def odometry_problem(odom: wire.Odometry) -> str | None:
     return None
 
 
-def measurement_from_odometry(odom: wire.Odometry, checked: bool = True) -> Measurement:
+def measurement_from_odometry(odom: wire.Odometry) -> Measurement:
     """NED/FRD measurement from Odometry; the ground velocity from body velocity and attitude.
-    ``checked`` (a node steering by it): refuse what :func:`odometry_problem` finds; a record of
-    a run (columns of a file) takes the values as they are.
+    The values are taken as they are (a node that steers by them checks
+    :func:`odometry_problem`: :func:`odom_from_bytes`).
 
     Raises:
-        WireError: the frames are not ``map`` and ``base_link``, or :func:`odometry_problem`.
+        WireError: the frames are not ``map`` and ``base_link``.
     """
     if odom.frame_id != WORLD_FRAME or odom.child_frame_id != BODY_FRAME:
         raise wire.WireError(f'odom frames are {odom.frame_id!r} -> {odom.child_frame_id!r}, '
                              f'expected {WORLD_FRAME!r} -> {BODY_FRAME!r}')
-    problem = odometry_problem(odom) if checked else None
-    if problem is not None:
-        raise wire.WireError(problem)
     north, east, down = frames.enu_to_ned_position(*odom.position)
     roll, pitch, yaw = frames.enu_quaternion_to_ned_euler(*odom.orientation)
     u, v, w = frames.flu_to_frd_vector(*odom.linear)
@@ -112,14 +109,14 @@ def odom_from_bytes(data: bytes) -> tuple[int, Measurement, str | None]:
     steers by it holds its last output for a tick whose odom has a problem, so that the tick is
     still answered. WireError when malformed or in the wrong frames."""
     odom = wire.decode_odometry(data)
-    return odom.stamp_ns, measurement_from_odometry(odom, False), odometry_problem(odom)
+    return odom.stamp_ns, measurement_from_odometry(odom), odometry_problem(odom)
 
 
-def measurement_from_bytes(data: bytes, checked: bool = True) -> tuple[int, Measurement]:
-    """(stamp ns, measurement) of a serialized ``odom``; WireError when malformed, in the
-    wrong frames or (``checked``) no vehicle's state."""
+def measurement_from_bytes(data: bytes) -> tuple[int, Measurement]:
+    """(stamp ns, measurement) of a serialized ``odom``, its values as they are (the columns of
+    a recorded run); WireError when malformed or in the wrong frames."""
     odom = wire.decode_odometry(data)
-    return odom.stamp_ns, measurement_from_odometry(odom, checked)
+    return odom.stamp_ns, measurement_from_odometry(odom)
 
 
 def waypoints_from_path(msg: Path) -> tuple[Waypoint, ...]:
