@@ -307,26 +307,33 @@ def test_hil_ignores_a_measured_rate_no_servo_reaches() -> None:
         rclpy.try_shutdown(context=context)
 
 
+class FullWriter:
+    """A publisher's publish whose writer history is full (a reader that does not take its
+    messages): it raises as rclpy does until ``full`` is cleared, then keeps what it sends."""
+
+    def __init__(self) -> None:
+        self.full = True
+        self.sent: list[bytes] = []
+
+    def __call__(self, data: bytes) -> None:
+        from rclpy._rclpy_pybind11 import RCLError
+
+        if self.full:
+            raise RCLError('Failed to publish: cannot publish data')
+        self.sent.append(data)
+
+
 def test_a_publish_that_fails_is_tried_again_and_named_after_the_stall_time() -> None:
     """A reader that does not take its messages made publish raise (RCLError) and the plant
     exit 1: the outbox keeps the message and those after it, tries again, reports an ERROR
     naming the topic after stall_timeout_s (not a stall of the plant's inputs), and clears
     when the messages go out."""
-    from rclpy._rclpy_pybind11 import RCLError
-
     with node_of(PlantSimulator) as node:
-        sent: list[bytes] = []
-        full = [True]
-
-        def publish(data: bytes) -> None:
-            if full[0]:
-                raise RCLError('Failed to publish: cannot publish data')
-            sent.append(data)
-
-        node.odom_pub.publish = publish
+        writer = FullWriter()
+        node.odom_pub.publish = writer
         node.started = True
         node.publish_tick()
-        assert sent == [] and node.outbox.blocked
+        assert writer.sent == [] and node.outbox.blocked
         node.outbox.failing_since -= node.table.value('stall_timeout_s') + 1.0
         node.waiting_since -= 100.0  # the plant's own stall check must not blame its inputs
         node.check_stall()
@@ -335,9 +342,9 @@ def test_a_publish_that_fails_is_tried_again_and_named_after_the_stall_time() ->
         assert level == DiagnosticStatus.ERROR
         assert message.startswith('cannot publish /odom for ')
         assert node.diag.level == DiagnosticStatus.OK  # the plant itself did not stall
-        full[0] = False
+        writer.full = False
         node.outbox.flush()
-        assert [wire.decode_odometry(d).stamp_ns for d in sent] == [0]
+        assert [wire.decode_odometry(d).stamp_ns for d in writer.sent] == [0]
         assert not node.outbox.blocked and node.diag.effective()[0] == DiagnosticStatus.OK
 
 
@@ -364,9 +371,9 @@ def test_odom_that_is_no_vehicles_state_is_refused_by_its_readers() -> None:
     x = np.zeros(16)
     x[6] = 2.0 ** 31  # surge, m/s
     absurd = m.odometry_bytes(x, 0)
-    with pytest.raises(wire.WireError, match='beyond 100 m/s'):
-        m.measurement_from_bytes(absurd)
-    assert m.measurement_from_bytes(absurd, checked=False)[1].u_m_s == 2.0 ** 31
+    problem = m.odom_from_bytes(absurd)[2]
+    assert problem is not None and 'beyond 100 m/s' in problem
+    assert m.measurement_from_bytes(absurd)[1].u_m_s == 2.0 ** 31
     with node_of(LosGuidance) as node:
         node.on_odom(absurd)
         assert_warned(node, 'ignored odom: odom velocity')
@@ -410,23 +417,14 @@ def test_the_controller_ignores_a_stamp_beyond_any_run_and_answers_its_ticks() -
 def test_a_lock_step_outbox_drops_nothing_however_long_its_reader_lags() -> None:
     """A replay's open-loop stream queued more than 1000 answers behind a slow reader and the
     oldest were dropped (ticks skipped, replay-check failed): lock-step messages all wait."""
-    from rclpy._rclpy_pybind11 import RCLError
-
     from robosalmon_ros.runtime.node import PUBLISH_QUEUE_MAX
 
     with node_of(TailServoDriver) as node:
-        sent: list[bytes] = []
-        full = [True]
-
-        def publish(data: bytes) -> None:
-            if full[0]:
-                raise RCLError('Failed to publish: cannot publish data')
-            sent.append(data)
-
-        node.pub.publish = publish
+        writer = FullWriter()
+        node.pub.publish = writer
         for k in range(PUBLISH_QUEUE_MAX + 500):
             node.on_command(wire.encode_tail_command(k * 20_000_000, 1.0, 0.2, 0.0))
-        full[0] = False
+        writer.full = False
         node.answers.outbox.flush()
-        stamps = [wire.decode_joint_state(d).stamp_ns for d in sent]
+        stamps = [wire.decode_joint_state(d).stamp_ns for d in writer.sent]
         assert stamps == [k * 20_000_000 for k in range(PUBLISH_QUEUE_MAX + 500)]
