@@ -507,7 +507,8 @@ def test_the_drivers_warning_clears_when_bad_commands_stop() -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from robosalmon_ros.nodes.tail_servo_driver import WARN_HOLD_S, TailServoDriver
+    from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
+    from robosalmon_ros.runtime.node import PASSING_HOLD_S as WARN_HOLD_S
 
     context = rclpy.Context()
     rclpy.init(context=context)

@@ -2,12 +2,12 @@
 
 Lock-step: one setpoint per command, stamped like it. Real time: a wall-clock timer at the servo
 frame rate with the latest command. A command with NaN or infinite fields is ignored (the last
-good one is kept) and reported on /diagnostics: a WARN that clears at the next good command, or
-WARN_HOLD_S after the last bad one when none follows. Setpoints never leave +-max_angle_deg.
+good one is kept) and reported on /diagnostics: a passing WARN (Diagnostics.ignored) that clears
+at the next good command, or PASSING_HOLD_S after the last bad one when none follows. Setpoints
+never leave +-max_angle_deg.
 """
 
 import math
-import time
 from typing import Any
 
 from rclpy.node import Node
@@ -28,9 +28,6 @@ from robosalmon_ros.runtime.node import (
 )
 from robosalmon_ros.runtime.parameters import ParamTable
 
-WARN_HOLD_S = 1.0  # a bad command's WARN outlives it by this much if no command follows
-BAD_COMMAND = 'ignored tail/command'  # both of its WARNs start so
-
 
 class TailServoDriver(Node):
     """Tail-beat generator with angle, offset and rate limits."""
@@ -48,10 +45,6 @@ class TailServoDriver(Node):
                                  raw=True)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for tail/command')
-        self.last_bad_s = -math.inf  # wall time of the last bad command
-        self.got_command = False
-        # a publisher that sends one bad command and falls silent must not leave a WARN behind
-        self.create_timer(0.25, self.expire_warning, clock=steady_clock())
         self.lockstep = bool(self.table.value('lockstep'))
         self.answers.outbox = Outbox(self, self.diag, self.lockstep)
         if not self.lockstep:
@@ -78,7 +71,6 @@ class TailServoDriver(Node):
     def on_command(self, data: bytes) -> None:
         msg = self.diag.decoded(wire.decode_tail_command, data, topics.TAIL_COMMAND.name)
         if msg is None:
-            self.last_bad_s = time.monotonic()
             return
         if self.lockstep and self.answers.repeat(msg.stamp_ns):
             return
@@ -86,22 +78,15 @@ class TailServoDriver(Node):
         try:
             limit_command(self.limits, command)
         except ParameterError as exc:
-            self.last_bad_s = time.monotonic()
-            self.diag.set(1, f'{BAD_COMMAND}: {exc}; keeping the last one')
+            self.diag.ignored(f'ignored {topics.TAIL_COMMAND.name}: {exc}; keeping the last one')
             if self.lockstep:  # the tick still needs its setpoint
                 self.emit(msg.stamp_ns)
             return
         self.command = command
-        self.got_command = True
         if self.diag.message != 'running':
             self.diag.set(0, 'running')
         if self.lockstep:
             self.emit(msg.stamp_ns)
-
-    def expire_warning(self) -> None:
-        if time.monotonic() - self.last_bad_s > WARN_HOLD_S:
-            self.diag.clear_warning(BAD_COMMAND, message=(
-                'running' if self.got_command else 'waiting for tail/command'))
 
     def emit(self, stamp_ns: int) -> None:
         last = self.state.last_setpoint_rad
