@@ -23,6 +23,7 @@ from robosalmon_msgs.msg import HeadingReference, TailCommand
 from robosalmon_ros.bag.reader import open_bag
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.runner import run_scenario
+from robosalmon_ros.hardware.calibrate import TELEMETRY_GAP_S
 from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import wire
@@ -286,6 +287,57 @@ def test_calibration_against_the_emulator_recovers_its_mapping(tmp_path: Path) -
          '--pic-port', str(tmp_path / 'dead'), '--out', str(tmp_path / 'x.yaml')],
         capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 1 and 'no pot telemetry' in done.stderr, done.stderr
+
+
+def _calibrate_with_board_stopped(tmp: Path, after_steps: int,
+                                  stopped_s: float | None) -> tuple[int, str, float]:
+    """calibrate-servo against fake-board, the board frozen (SIGSTOP) once the sweep has done
+    after_steps steps: for stopped_s, or for good (None). Returns exit code, output and the
+    seconds from the freeze to the exit."""
+    robosalmon = str(REPO / '.venv' / 'bin' / 'robosalmon')
+    board = subprocess.Popen([robosalmon, 'fake-board', '--link-dir', str(tmp / 'p')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    output: list[str] = []
+    try:
+        assert board.stdout is not None and board.stdout.readline().startswith('pololu: ')
+        calibrate = subprocess.Popen(
+            [robosalmon, 'calibrate-servo', '--pololu-port', str(tmp / 'p' / 'pololu'),
+             '--pic-port', str(tmp / 'p' / 'pic'), '--dwell-s', '0.15',
+             '--out', str(tmp / 'servo_calibration.yaml')],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        assert calibrate.stdout is not None
+        steps = 0
+        frozen_at = math.inf
+        for line in calibrate.stdout:
+            output.append(line)
+            steps += ' -> ' in line
+            if steps == after_steps and frozen_at == math.inf:
+                board.send_signal(19)  # SIGSTOP
+                frozen_at = time.monotonic()
+                if stopped_s is not None:
+                    time.sleep(stopped_s)
+                    board.send_signal(18)  # SIGCONT
+        code = calibrate.wait(timeout=120)
+        return code, ''.join(output), time.monotonic() - frozen_at
+    finally:
+        board.send_signal(18)
+        board.send_signal(2)
+        board.wait(timeout=30)
+
+
+def test_calibration_rides_out_a_stalled_board_and_names_one_that_stopped(
+        tmp_path: Path) -> None:
+    """A board (or emulator on a loaded host) that stalls for longer than a dwell's half does
+    not fail the sweep: the step waits for its readings. One whose telemetry stops for good is
+    one clear line, exit 1, TELEMETRY_GAP_S after the last frame."""
+    code, output, _ = _calibrate_with_board_stopped(tmp_path / 'stall', 5, 0.6)
+    assert code == 0, output
+    cal = load_calibration(tmp_path / 'stall' / 'servo_calibration.yaml')
+    assert cal.neutral_us == pytest.approx(BoardModel().neutral_us, abs=8.0)
+    code, output, waited_s = _calibrate_with_board_stopped(tmp_path / 'dead', 3, None)
+    assert code == 1, output
+    assert 'telemetry stopped during the sweep' in output and 'Traceback' not in output
+    assert TELEMETRY_GAP_S <= waited_s < TELEMETRY_GAP_S + 20.0
 
 
 def test_heading_hold_runs_on_the_imu_when_nothing_publishes_odom(tmp_path: Path) -> None:

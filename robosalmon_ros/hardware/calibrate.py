@@ -30,6 +30,9 @@ from robosalmon_ros.board.servo_calibration import (
 from robosalmon_ros.hardware.serial_port import SerialPort
 
 APPROACH_S = 1.5  # time to reach the sweep's first pulse (0.23 s / 60 deg at 4.8 V)
+# No pot frame for this long: the telemetry has stopped. A loaded host stalls the board (or its
+# emulator) for tenths of a second, longer than a dwell's half; a step then waits for readings.
+TELEMETRY_GAP_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,28 @@ def wait_for_telemetry(pic: SerialPort, parser: TelemetryParser, timeout_s: floa
     raise CalibrationError(f'no pot telemetry on {pic.path} within {timeout_s:.0f} s')
 
 
+def _dwell(pic: SerialPort, parser: TelemetryParser, dwell_s: float) -> list[int]:
+    """The pot readings (counts) of one step's dwell: those received in its second half, or,
+    when a stall left that half empty, the first received after it. Empty only when no pot
+    frame came for TELEMETRY_GAP_S."""
+    start = time.monotonic()
+    settle, end = start + dwell_s / 2.0, start + dwell_s
+    last_frame = start
+    readings: list[int] = []
+    pic.drain()
+    while True:
+        now = time.monotonic()
+        if (now >= end and readings) or now - last_frame > TELEMETRY_GAP_S:
+            return readings
+        for received_ns, chunk in pic.drain():
+            for frame in parser.feed(chunk):
+                if isinstance(frame.payload, PotSample):
+                    last_frame = received_ns * 1e-9
+                    if last_frame >= settle:
+                        readings.append(frame.payload.adc)
+        time.sleep(0.005)
+
+
 def run_calibration(pololu_port: str, pic_port: str, adc_per_rad: float, channel: int = 0,
                     pololu_baud: int = 9600, pic_baud: int = 115200,
                     sweep: Sweep = Sweep(),
@@ -110,19 +135,11 @@ def run_calibration(pololu_port: str, pic_port: str, adc_per_rad: float, channel
                 time.sleep(APPROACH_S)
                 continue
             board.send(pololu.set_position_absolute(channel, pololu.pulse_us_to_half_us(pulse)))
-            settle = time.monotonic() + sweep.dwell_s / 2.0
-            end = time.monotonic() + sweep.dwell_s
-            readings: list[int] = []
-            pic.drain()
-            while time.monotonic() < end:
-                for received_ns, chunk in pic.drain():
-                    for frame in parser.feed(chunk):
-                        if (isinstance(frame.payload, PotSample)
-                                and received_ns * 1e-9 >= settle):
-                            readings.append(frame.payload.adc)
-                time.sleep(0.005)
+            readings = _dwell(pic, parser, sweep.dwell_s)
             if not readings:
-                raise CalibrationError(f'telemetry stopped during the sweep (at {pulse:.0f} us)')
+                raise CalibrationError(
+                    f'telemetry stopped during the sweep (at {pulse:.0f} us): no pot frame '
+                    f'in {TELEMETRY_GAP_S:.0f} s')
             pulses.append(pulse)
             means.append(float(np.mean(readings)))
             if progress is not None:
