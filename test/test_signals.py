@@ -177,3 +177,25 @@ def test_a_signalled_hil_mission_stops_the_servo_and_writes_its_run(tmp_path: Pa
     assert summary['end_reason'] == 'interrupted'
     assert summary['provenance']['interrupted_by'] == 'SIGINT'
     assert not [n for n in nodes if running(n)]
+
+
+def test_a_sigint_the_kernel_hands_to_a_thread_still_stops_fake_board(tmp_path: Path) -> None:
+    """A process-directed signal may go to any thread (it did, after a SIGCONT); fake-board's
+    main thread slept on an untimed wait and never ran its handler. tgkill sends the SIGINT
+    to the emulator's thread."""
+    import ctypes
+
+    board = subprocess.Popen([str(ROBOSALMON), 'fake-board', '--link-dir', str(tmp_path / 'p')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert board.stdout is not None and board.stdout.readline().startswith('pololu: ')
+        threads = [int(t) for t in os.listdir(f'/proc/{board.pid}/task') if int(t) != board.pid]
+        assert threads, 'the emulator runs in a thread of its own'
+        libc = ctypes.CDLL(None, use_errno=True)
+        sys_tgkill = 234  # x86_64
+        assert libc.syscall(sys_tgkill, board.pid, threads[0], signal.SIGINT) == 0
+        assert board.wait(timeout=10) == 0
+    finally:
+        if board.poll() is None:
+            board.kill()
+            board.wait()

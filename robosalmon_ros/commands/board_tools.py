@@ -29,7 +29,10 @@ def cmd_fake_board(args: argparse.Namespace) -> int:
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _s, _f: done.set())
-    done.wait()
+    # a timed wait: a signal the kernel hands to the emulator's thread (it may, e.g. on the
+    # SIGINT right after a SIGCONT) runs its handler only once the main thread wakes
+    while not done.wait(0.2):
+        pass
     board.stop()
     print(f'fake-board: {len(board.log.commands)} Pololu commands, '
           f'{board.log.frames_sent} telemetry frames', file=sys.stderr)
