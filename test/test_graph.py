@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from graph_helpers import (
     NODES,
     REPO,
@@ -216,6 +217,25 @@ def test_real_time_mode_runs_on_the_wall_clock(tmp_path: Path) -> None:
             assert 35.0 < rate < 60.0  # 50 Hz on the wall clock (loaded 2-core margin)
             assert len(commands) > 50
             assert all(math.isfinite(c.offset_rad) for c in commands)
+            # the body's time keeps to the wall clock, also over a stall of the plant (late
+            # timer callbacks make up the ticks they missed)
+            sim_times: list[tuple[float, float]] = []
+
+            def on_diagnostics(msg: DiagnosticArray) -> None:
+                for status in msg.status:
+                    values = {v.key: v.value for v in status.values}
+                    if status.name.endswith('plant_simulator') and 'sim_time_s' in values:
+                        sim_times.append((time.monotonic(), float(values['sim_time_s'])))
+
+            node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+            assert spin_until(executor, lambda: len(sim_times) > 2, 10.0)
+            wall0, sim0 = sim_times[-1]
+            procs['plant_simulator'].send_signal(signal.SIGSTOP)
+            time.sleep(1.0)
+            procs['plant_simulator'].send_signal(signal.SIGCONT)
+            spin_until(executor, lambda: False, 2.0)
+            wall1, sim1 = sim_times[-1]
+            assert sim1 - sim0 == pytest.approx(wall1 - wall0, abs=0.3)
     finally:
         codes = stop(procs)
     assert codes == dict.fromkeys(NODES, 0), codes

@@ -56,6 +56,9 @@ from robosalmon_ros.runtime.node import (
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
+# real time: a late timer callback makes up at most this many missed ticks (a longer stall is
+# not replayed; the body's time then falls behind the wall clock, and a WARN says so)
+CATCH_UP_TICKS_MAX = 50
 # wall seconds between sendings of odom(0) while tick 0's inputs are missing
 TICK0_RESEND_S = 1.0
 
@@ -103,6 +106,7 @@ class PlantSimulator(Node):
         self.use_current = bool(p['use_current'])
         self.k = 0
         self.started = False
+        self.last_tick_ns: int | None = None  # real time: the wall stamp of the last tick
         self.start_requested = p['start'] == 'auto'
         self.setpoints: dict[int, float] = {}
         self.currents: dict[int, np.ndarray] = {}
@@ -396,6 +400,16 @@ class PlantSimulator(Node):
         stamp = self.get_clock().now().nanoseconds
         if self.hil:
             self.apply_measured_servo(stamp)
+        # a callback that ran late (a loaded host) skipped ticks: the body makes them up with
+        # the latest inputs, so its time keeps to the wall clock (in HIL the servo does)
+        if self.last_tick_ns is not None:
+            missed = round((stamp - self.last_tick_ns) / (self.tick_s * 1e9)) - 1
+            if missed > CATCH_UP_TICKS_MAX:
+                self.diag.ignored(f'fell {missed * self.tick_s:.2f} s behind real time (the '
+                                  f'host stalled); made up {CATCH_UP_TICKS_MAX} ticks')
+            for _ in range(min(max(missed, 0), CATCH_UP_TICKS_MAX)):
+                self.integrate(self.latest_setpoint, self.latest_current)
+        self.last_tick_ns = stamp
         self.outbox.publish(self.odom_pub, m.odometry_bytes(self.state.x, stamp))
         self.report(self.state, self.latest_setpoint, self.latest_current, stamp)
         self.integrate(self.latest_setpoint, self.latest_current)
