@@ -14,12 +14,12 @@ gait:                     # cruise tail beat
 controller:
   type: pid               # pid | smc | ismc | none
   max_offset_deg: 20.0    # saturation of the tail offset
-  filter_tau_s: 0.5       # recoil filter on yaw error, yaw rate and sway speed
+  filter_tau_s: 0.5       # recoil filter on yaw error and yaw rate
   transfer_tau_s: 1.0     # decay of the bump left by a run-time controller switch
   smc:                    # Healey-Lienard; k and h are designed from these poles on config/identified_model.yaml
     poles: [-1.2, -1.6]
-    eta: 0.1
-    phi: 0.4
+    eta: 0.2
+    phi: 0.8
   ismc:                   # integral SMC on the identified Nomoto model (Fossen 2021, 16.479)
     lambda: 0.25
     k_d: 0.5

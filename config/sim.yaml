@@ -70,8 +70,8 @@
       poles:
       - -1.2
       - -1.6
-      eta: 0.1
-      phi: 0.4
+      eta: 0.2
+      phi: 0.8
     ismc:
       lambda: 0.25
       k_d: 0.5

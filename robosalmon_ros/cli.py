@@ -201,6 +201,20 @@ def build_parser() -> argparse.ArgumentParser:
     tlist.set_defaults(func=command('graph_tools', 'cmd_topic_list'))
     techo.set_defaults(func=command('graph_tools', 'cmd_topic_echo'))
     thz.set_defaults(func=command('graph_tools', 'cmd_topic_hz'))
+    study = sub.add_parser('study', help='a grid x seeds study or a threshold search of '
+                           'scenarios, in parallel (local workers or a Dask cluster)')
+    study.add_argument('file', help='study YAML (README, "Studies")')
+    study.add_argument('--out', help='output directory (default: runs/study-<name>-<time>)')
+    study.add_argument('--workers', type=count,
+                       help='local worker processes (default: one per core; 1: in process)')
+    study.add_argument('--scheduler', metavar='ADDRESS',
+                       help='run the cases on a Dask scheduler, e.g. tcp://127.0.0.1:8786')
+    again = study.add_mutually_exclusive_group()
+    again.add_argument('--resume', action='store_true',
+                       help='go on with the study in --out: skip the cases in its results.csv')
+    again.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    study.add_argument('--no-progress', action='store_true', help='no progress bar')
+    study.set_defaults(func=command('study', 'cmd_study'))
     ident = sub.add_parser(
         'identify', help='identify Nomoto K, T and the sway-yaw model; design the default gains'
     )

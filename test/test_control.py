@@ -37,11 +37,11 @@ def nomoto_run(cfg: ControllerConfig, yaw_ref: float, seconds: float = 80.0, yaw
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """First-order Nomoto plant T r' + r = K delta (Euler at 20 ms) under the controller."""
     dt = 0.02
-    yaw, r, v = yaw0, 0.0, 0.0
+    yaw, r = yaw0, 0.0
     state = ControllerState()
     yaws, offsets = [], []
     for _ in range(round(seconds / dt)):
-        state, out = heading_control_step(cfg, state, ssa(yaw), r, v, yaw_ref, 0.0, dt)
+        state, out = heading_control_step(cfg, state, ssa(yaw), r, yaw_ref, 0.0, dt)
         r += dt * (K_NOMOTO * out.offset_rad - r) / T_NOMOTO
         yaw += dt * r
         yaws.append(yaw)
@@ -106,7 +106,7 @@ def test_pid_anti_windup_limits_overshoot_after_saturation() -> None:
     state = ControllerState()
     integral_free = 0.0
     for _ in range(500):
-        state, _ = heading_control_step(cfg, state, 0.0, 0.0, 0.0, math.radians(150.0), 0.0, 0.02)
+        state, _ = heading_control_step(cfg, state, 0.0, 0.0, math.radians(150.0), 0.0, 0.02)
         integral_free += math.radians(150.0) * 0.02
     assert state.integral_rad_s < 0.1 * integral_free
 
@@ -119,7 +119,7 @@ def test_switching_controller_is_bumpless(first: str, second: str) -> None:
     offsets = []
     for i in range(1500):
         cfg = cfg_a if i < 600 else cfg_b
-        state, out = heading_control_step(cfg, state, yaw, r, 0.0, math.radians(40.0), 0.0, 0.02)
+        state, out = heading_control_step(cfg, state, yaw, r, math.radians(40.0), 0.0, 0.02)
         r += 0.02 * (K_NOMOTO * out.offset_rad - r) / T_NOMOTO
         yaw += 0.02 * r
         offsets.append(out.offset_rad)
@@ -131,10 +131,31 @@ def test_switching_controller_is_bumpless(first: str, second: str) -> None:
 @pytest.mark.parametrize('bad', [float('nan'), float('inf')])
 def test_non_finite_input_is_refused(bad: float) -> None:
     with pytest.raises(ParameterError, match='not finite'):
-        heading_control_step(config('pid'), ControllerState(), bad, 0.0, 0.0, 0.0, 0.0, 0.02)
+        heading_control_step(config('pid'), ControllerState(), bad, 0.0, 0.0, 0.0, 0.02)
     with pytest.raises(ParameterError, match='not finite'):
-        heading_control_step(config('smc'), ControllerState(), 0.0, 0.0, 0.0, bad, 0.0, 0.02)
+        heading_control_step(config('smc'), ControllerState(), 0.0, 0.0, bad, 0.0, 0.02)
     with pytest.raises(ParameterError):
         PidGains(kp=bad, ki=0.0, kd=0.0)
     with pytest.raises(ParameterError, match='unknown'):
         config('lqr')
+
+
+def test_smc_needs_a_stable_sway_mode_for_its_water_relative_sway_estimate() -> None:
+    a = np.array([[0.05, 0.24, 0.0], [-0.16, -3.1, 0.0], [0.0, 1.0, 0.0]])
+    b = np.array([-0.3, 2.07, 0.0])
+    with pytest.raises(ParameterError, match='stable sway mode'):
+        design_smc(a, b, (-1.2, -1.6), 0.2, 0.8)
+    a[0, 0] = -0.22
+    gains = design_smc(a, b, (-1.2, -1.6), 0.2, 0.8)
+    assert gains.sway_model == (-0.22, 0.24, -0.3)
+
+
+def test_the_smc_sway_estimate_follows_the_sway_equation() -> None:
+    """With the offset and yaw rate held, the estimate settles where v_dot = 0."""
+    cfg = config('smc')
+    a11, a12, b1 = cfg.smc.sway_model
+    state = ControllerState()
+    for _ in range(3000):  # 60 s, far beyond -1 / a11
+        state, out = heading_control_step(cfg, state, 0.0, 0.1, 0.0, 0.0, 0.02)
+    settled = -(a12 * 0.1 + b1 * out.offset_rad) / a11
+    assert state.sway_est_m_s == pytest.approx(settled, rel=1e-3)

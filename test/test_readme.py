@@ -2,7 +2,8 @@
 
 The README's ```bash blocks run in order, line by line, in a scratch folder that links the
 checkout's config/ and install/, with .venv/bin on PATH and this worker's ROS domain: a line
-ending in '&' runs in the background and gets SIGINT at the end of its block (exit 0 expected);
+ending in '&' runs in the background and gets SIGINT at the end of its block, the last started
+first, each waited for (exit 0 expected);
 a line marked '# until Ctrl-C' gets SIGINT after a few seconds; every other line must exit 0.
 A block preceded by '<!-- not-run: reason -->' is skipped and listed with its reason.
 """
@@ -103,10 +104,11 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
             if proc.returncode != 0 or 'Traceback' in out:
                 failures.append(f'{shell}: exit {proc.returncode}\n{out[-3000:]}')
     finally:
-        for _, proc in background:
+        # stopped as one stops services by hand, the last started first, each waited for (a
+        # Dask worker outlives its scheduler this way, as it must)
+        for shell, proc in reversed(background):
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
-        for shell, proc in background:
             try:
                 out, _ = proc.communicate(timeout=60)
             except subprocess.TimeoutExpired:

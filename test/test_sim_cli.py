@@ -12,7 +12,7 @@ import pytest
 
 from robosalmon_ros.cli import main
 from robosalmon_ros.core.runner import COLUMNS
-from robosalmon_ros.interface.config import config_dir
+from robosalmon_ros.interface.config import config_dir, load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((config_dir() / 'scenarios').glob('*.yaml'))
@@ -51,7 +51,7 @@ def test_every_shipped_scenario_produces_csv_summary_and_plot(path: Path, tmp_pa
     assert 'current' in prov['seeds']
     assert (out / 'plot.png').stat().st_size > 10_000
     wp_field = rows[-1]['waypoint_index']
-    if 'mission' in path.stem:
+    if load_scenario(path).waypoints:
         assert summary['mission_completed'] is True
         assert int(wp_field) == 4  # equals the number of waypoints when done
         assert rows[0]['cross_track_m'] != ''

@@ -4,10 +4,17 @@ Conventions: NED yaw, positive to starboard; the control input is the tail centr
 delta (rad), positive to starboard, which turns the fish to starboard (Nomoto K > 0).
 
 Both controllers share the recoil filter: first-order low-pass (time constant ``filter_tau_s``)
-of the sway speed, the yaw rate and the heading error, the error filtered through its wrapped
-increment ssa(e - e_f) so the filter never sees a 2 pi jump. A switch of controller at run time
-is bumpless: the PID integrator is preset so its first output equals the last offset, and any
-remaining difference decays with ``transfer_tau_s``.
+of the yaw rate and the heading error, the error filtered through its wrapped increment
+ssa(e - e_f) so the filter never sees a 2 pi jump.
+
+The sliding-mode surface's sway is the sway relative to the water, which no sensor gives: it
+is estimated from the identified sway equation, v_dot = a11 v + a12 r + b1 delta, driven by
+the filtered yaw rate and the offset applied (an open-loop observer, stable as a11 < 0). The
+ground-referenced sway of odom would not do: a current's share of it cancels a heading error
+on the surface, and the fish settles with that error (a false equilibrium).
+
+A switch of controller at run time is bumpless: the PID integrator is preset so its first
+output equals the last offset, and any remaining difference decays with ``transfer_tau_s``.
 """
 
 import math
@@ -39,7 +46,9 @@ class SmcGains:
     """Sliding-mode steering (Healey & Lienard) on x = [v, r, psi].
 
     k: state feedback (k3 = 0); h: sliding vector (left null vector of A - b k^T, h3 = 1);
-    eta (rad/s) switching gain; phi (rad) boundary-layer width of tanh(sigma / phi).
+    eta (rad/s) switching gain; phi (rad) boundary-layer width of tanh(sigma / phi);
+    sway_model: (a11 1/s, a12 m/rad, b1 m/s^2/rad), the design model's sway row, which the
+    water-relative sway estimate integrates.
     """
 
     k: tuple[float, float, float]
@@ -47,11 +56,15 @@ class SmcGains:
     hb: float  # h^T b of the design model
     eta: float
     phi: float
+    sway_model: tuple[float, float, float]
 
     def __post_init__(self) -> None:
-        values = (*self.k, *self.h, self.hb, self.eta, self.phi)
+        values = (*self.k, *self.h, self.hb, self.eta, self.phi, *self.sway_model)
         if not all(math.isfinite(v) for v in values):
             raise ParameterError('SMC gains must be finite')
+        if self.sway_model[0] >= 0.0:
+            raise ParameterError(
+                f'SMC needs a stable sway mode (a11 < 0), got a11 = {self.sway_model[0]}')
         if self.eta < 0.0 or self.phi <= 0.0:
             raise ParameterError(f'SMC needs eta >= 0 and phi > 0, got {self.eta}, {self.phi}')
         if abs(self.hb) < 1e-9:
@@ -107,7 +120,7 @@ class ControllerState:
     initialized: bool = False
     error_f_rad: float = 0.0
     yaw_rate_f_rad_s: float = 0.0
-    sway_f_m_s: float = 0.0
+    sway_est_m_s: float = 0.0  # water-relative sway, estimated (see the module docstring)
     yaw_rate_ref_f_rad_s: float = 0.0
     integral_rad_s: float = 0.0
     ismc_integral_rad_s: float = 0.0
@@ -136,7 +149,6 @@ def heading_control_step(
     state: ControllerState,
     yaw_rad: float,
     yaw_rate_rad_s: float,
-    sway_m_s: float,
     yaw_ref_rad: float,
     yaw_rate_ref_rad_s: float,
     dt_s: float,
@@ -147,20 +159,24 @@ def heading_control_step(
         ParameterError: a measurement or reference is NaN/infinite (the caller holds the last
             offset), or dt_s is not > 0.
     """
-    values = (yaw_rad, yaw_rate_rad_s, sway_m_s, yaw_ref_rad, yaw_rate_ref_rad_s, dt_s)
+    values = (yaw_rad, yaw_rate_rad_s, yaw_ref_rad, yaw_rate_ref_rad_s, dt_s)
     if not all(map(math.isfinite, values)):
         raise ParameterError('heading controller input is not finite')
     if dt_s <= 0.0:
         raise ParameterError(f'dt_s must be > 0, got {dt_s}')
     error = ssa(yaw_ref_rad - yaw_rad)
+    a11, a12, b1 = config.smc.sway_model
     if not state.initialized:
-        e_f, r_f, v_f = error, yaw_rate_rad_s, sway_m_s
+        e_f, r_f, v_est = error, yaw_rate_rad_s, 0.0
         rd_f = yaw_rate_ref_rad_s
     else:
         alpha = 1.0 - math.exp(-dt_s / config.filter_tau_s)
         e_f = ssa(state.error_f_rad + alpha * ssa(error - state.error_f_rad))
         r_f = state.yaw_rate_f_rad_s + alpha * (yaw_rate_rad_s - state.yaw_rate_f_rad_s)
-        v_f = state.sway_f_m_s + alpha * (sway_m_s - state.sway_f_m_s)
+        # exact step of v_dot = a11 v + a12 r + b1 delta with r and the last offset held
+        decay = math.exp(a11 * dt_s)
+        v_est = state.sway_est_m_s * decay + (decay - 1.0) / a11 * (
+            a12 * r_f + b1 * state.last_offset_rad)
         rd_f = state.yaw_rate_ref_f_rad_s + alpha * (
             yaw_rate_ref_rad_s - state.yaw_rate_ref_f_rad_s
         )
@@ -190,9 +206,9 @@ def heading_control_step(
         sg = config.smc
         k1, k2, _ = sg.k
         h1, h2, h3 = sg.h
-        sigma = h1 * v_f + h2 * (r_f - rd_f) + h3 * (-e_f)
+        sigma = h1 * v_est + h2 * (r_f - rd_f) + h3 * (-e_f)
         switching = sg.eta * math.tanh(sigma / sg.phi)
-        raw = -(k1 * v_f + k2 * r_f) + (h3 * rd_f - switching) / sg.hb
+        raw = -(k1 * v_est + k2 * r_f) + (h3 * rd_f - switching) / sg.hb
         if switched:
             bump = state.last_offset_rad - raw
         unsat = raw + bump
@@ -221,7 +237,7 @@ def heading_control_step(
         initialized=True,
         error_f_rad=e_f,
         yaw_rate_f_rad_s=r_f,
-        sway_f_m_s=v_f,
+        sway_est_m_s=v_est,
         yaw_rate_ref_f_rad_s=rd_f,
         integral_rad_s=integral,
         ismc_integral_rad_s=ismc_integral,
@@ -293,5 +309,5 @@ def design_smc(
     hb = float(h @ b)
     return SmcGains(
         k=(float(k[0]), float(k[1]), 0.0), h=(float(h[0]), float(h[1]), 1.0), hb=hb, eta=eta,
-        phi=phi,
+        phi=phi, sway_model=(float(a[0, 0]), float(a[0, 1]), float(b[0])),
     )

@@ -105,6 +105,15 @@ def turning_diameter(
     return float(2.0 * np.mean(speed) / abs(r_mean))
 
 
+# the top-level scalars of summary.json, in its order (a study's results.csv has a column each)
+SUMMARY_SCALARS = (
+    'mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg', 'settling_time_s',
+    'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
+    'cross_track_max_m', 'servo_energy_j', 'rise_time_s', 'offset_rms_deg', 'end_time_s',
+    'end_reason',
+)
+
+
 def summarize(result: RunResult) -> dict[str, Any]:
     """The summary.json figures of a run (SI; degrees where the name says so; None = n/a)."""
     sc = result.scenario

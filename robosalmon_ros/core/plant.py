@@ -5,6 +5,7 @@ vector once; :func:`plant_step` advances one tick with the servo setpoint and th
 (zero-order hold, architecture.md §4) using ``n_sub`` fixed RK4 sub-steps of ``dt_s``.
 """
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -37,6 +38,13 @@ class PlantModel:
     params: Array = field(repr=False, compare=False)
     table: Array = field(repr=False, compare=False)
     geometry: TailGeometry = field(repr=False, compare=False)
+
+
+@functools.lru_cache(maxsize=16)
+def _tail_table(vehicle: VehicleParams) -> Array:
+    """The tail table of a vehicle, built once per process (0.6 s each): many runs of one
+    process (a study's worker) share it. Never written after it is built."""
+    return build_tail_table(vehicle)
 
 
 def build_plant_model(
@@ -101,7 +109,7 @@ def build_plant_model(
     p[k.P_JM] = servo.total_inertia_kg_m2
     p[k.P_BM] = servo.viscous_n_m_s_rad
     p[k.P_GEAR_EFF] = servo.gear_efficiency
-    table = build_tail_table(vehicle)
+    table = _tail_table(vehicle)
     p[k.P_TAB_N] = table.shape[0]
     p[k.P_TAB_STEP] = TABLE_STEP_RAD
     p[k.P_TAB_MIN] = -(table.shape[0] // 2) * TABLE_STEP_RAD

@@ -151,7 +151,7 @@ def run_scenario(
         # 3. offset
         if closed_loop:
             ctrl_state, c_out = heading_control_step(
-                ctrl_cfg, ctrl_state, x[5], x[11], x[7], yaw_ref, yaw_rate_ref, tick
+                ctrl_cfg, ctrl_state, x[5], x[11], yaw_ref, yaw_rate_ref, tick
             )
             offset = c_out.offset_rad
         else:

@@ -60,7 +60,7 @@ SCENARIO: dict[str, Spec] = {
     'gait.amplitude_deg': _num('cruise tail-beat amplitude', 'deg', 0.0, 30.0),
     'controller.type': _choice('heading controller', CONTROLLER_TYPES),
     'controller.max_offset_deg': _num('tail offset saturation', 'deg', 0.1, 45.0),
-    'controller.filter_tau_s': _num('recoil filter on yaw error, yaw rate and sway speed', 's',
+    'controller.filter_tau_s': _num('recoil filter on yaw error and yaw rate', 's',
                                     0.01, 10.0),
     'controller.transfer_tau_s': _num('decay of the bump left by a run-time controller switch',
                                       's', 0.01, 30.0),
@@ -122,6 +122,8 @@ SCENARIO: dict[str, Spec] = {
     'namespace': Spec('string', 'ROS namespace of the graph (relative: made absolute)'),
     'record': Spec('bool', 'record every topic to DIR/bag'),
 }
+# the seed of every random element a scenario has: a study's case sets each to its seed
+SEED_KEYS = ('current.seed',)
 
 
 @dataclass(frozen=True)

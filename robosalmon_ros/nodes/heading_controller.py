@@ -245,7 +245,7 @@ class HeadingController(Node):
             yaw_ref = frames.enu_yaw_to_ned_yaw(ref.values[0])
             try:
                 self.state, out = heading_control_step(
-                    cfg, self.state, meas.yaw_rad, meas.r_rad_s, meas.v_m_s, yaw_ref,
+                    cfg, self.state, meas.yaw_rad, meas.r_rad_s, yaw_ref,
                     -ref.values[1], self.dt)
                 offset = out.offset_rad
                 if self.diag.message != 'running':

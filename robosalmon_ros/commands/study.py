@@ -1,0 +1,61 @@
+"""``robosalmon study FILE [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]``."""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from robosalmon_ros.commands.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, out_dir_problem
+from robosalmon_ros.runtime.signals import StopFlag
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """Exit 0 (every case ran; a case's own error is in its row), 1 (the study could not run:
+    a cluster that cannot be reached, a full disk), 2 (bad input: a study key or value, a
+    non-empty --out without --resume or --overwrite), 130/143 (SIGINT/SIGTERM: every finished
+    case is in results.csv; --resume goes on)."""
+    stop = StopFlag()
+    stop.install()
+    from robosalmon_ros.core.errors import ScenarioError
+    from robosalmon_ros.study.run import STUDY_OUTPUTS, StudyError, run
+    from robosalmon_ros.study.spec import load_study
+
+    try:
+        spec = load_study(Path(args.file))
+    except ScenarioError as exc:
+        print(f'robosalmon study: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else Path('runs') / (
+        f'study-{spec.name}-{time.strftime("%Y%m%d-%H%M%S")}')
+    if not args.resume:
+        problem = out_dir_problem(out, overwrite=args.overwrite, outputs=STUDY_OUTPUTS)
+        if problem:
+            print(f'robosalmon study: {problem.replace("--overwrite", "--resume or --overwrite")}',
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
+    started = time.monotonic()
+    try:
+        frame = run(spec, out, workers=args.workers, scheduler=args.scheduler,
+                    resume=args.resume, progress=not args.no_progress,
+                    should_stop=lambda: stop.stop)
+    except StudyError as exc:
+        print(f'robosalmon study: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT if 'another study' in str(exc) or 'probed' in str(exc) \
+            else EXIT_FAILED
+    except OSError as exc:
+        print(f'robosalmon study: cannot write the outputs ({exc.filename or out}): '
+              f'{exc.strerror or exc}', file=sys.stderr)
+        return stop.exit_code or EXIT_FAILED
+    wall = time.monotonic() - started
+    counts = frame['status'].value_counts().to_dict()
+    done = ', '.join(f'{n} {s}' for s, n in sorted(counts.items()))
+    print(f'{spec.name}: {len(frame)} cases ({done}); ran {frame.attrs["ran"]}, '
+          f'{frame.attrs["skipped"]} from an earlier run, in {wall:.1f} s')
+    for row in [] if frame.attrs['interrupted'] else frame.attrs['thresholds']:
+        print('  threshold ' + ', '.join(f'{k} {v}' for k, v in row.items()))
+    print(f'  outputs in {out}')
+    if frame.attrs['interrupted']:
+        print(f'robosalmon study: interrupted by {stop.signal_name or "SIGINT"}: the finished '
+              f'cases are in {out / "results.csv"}; --resume goes on', file=sys.stderr)
+        return stop.exit_code or 130
+    return EXIT_OK

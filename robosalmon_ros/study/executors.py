@@ -1,0 +1,205 @@
+"""Where a study's cases run: in this process, in long-lived local worker processes, or on a
+Dask distributed cluster. Each takes cases (:class:`Task`) and gives back their rows as they
+finish; a case's row does not depend on the executor (:func:`~robosalmon_ros.study.worker.
+run_case` computes it from the case alone), except its ``wall_s``.
+
+Local workers are started once (a forkserver that has imported the kernels forks them), ignore
+SIGINT (the study stops them) and die with the study (PR_SET_PDEATHSIG).
+"""
+
+import contextlib
+import ctypes
+import multiprocessing
+import os
+import signal
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from robosalmon_ros.core.metrics import SUMMARY_SCALARS
+from robosalmon_ros.core.scenario import IdentifiedModel
+from robosalmon_ros.study.worker import run_case
+
+PR_SET_PDEATHSIG = 1
+DASK_POLL_S = 0.01  # the client's futures are polled: a Dask wait needs a default client
+
+
+@dataclass(frozen=True)
+class Task:
+    """One case as a worker receives it."""
+
+    case_id: str
+    resolved: Mapping[str, Any]
+    identified: IdentifiedModel
+
+
+Row = dict[str, Any]
+
+
+class Executor(Protocol):
+    """Runs tasks; :meth:`finished` gives the rows of those done (waiting up to timeout_s)."""
+
+    workers: int
+
+    def submit(self, task: Task) -> None: ...
+
+    def pending(self) -> int: ...
+
+    def finished(self, timeout_s: float) -> list[Row]: ...
+
+    def close(self) -> None: ...
+
+
+class SerialExecutor:
+    """One case after another, in this process; ``should_stop`` interrupts the running one."""
+
+    workers = 1
+
+    def __init__(self, should_stop: Callable[[], bool] | None = None) -> None:
+        self._queue: deque[Task] = deque()
+        self._should_stop = should_stop
+
+    def submit(self, task: Task) -> None:
+        self._queue.append(task)
+
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def finished(self, timeout_s: float) -> list[Row]:
+        if not self._queue:
+            return []
+        task = self._queue.popleft()
+        row = run_case(task.case_id, task.resolved, task.identified, self._should_stop)
+        return [] if row is None else [row]
+
+    def close(self) -> None:
+        self._queue.clear()
+
+
+def _worker_start() -> None:
+    """In each local worker: leave SIGINT to the study, die with it, load the kernels."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() == 1:  # the study died before the line above ran
+        os._exit(1)
+    from robosalmon_ros.core.warmup import warm_up
+
+    warm_up()
+
+
+def _run_task(task: Task) -> Row | None:
+    return run_case(task.case_id, task.resolved, task.identified)
+
+
+def error_row(case_id: str, error: str) -> Row:
+    """The row of a case whose worker failed (it died, or the cluster lost it)."""
+    return {'case_id': case_id, **dict.fromkeys(SUMMARY_SCALARS), 'status': 'error',
+            'error': error, 'wall_s': None}
+
+
+class _FutureExecutor:
+    """What the local and Dask executors share: the futures of rows, by case id."""
+
+    workers = 1
+
+    def __init__(self) -> None:
+        self._futures: dict[Any, str] = {}
+
+    def pending(self) -> int:
+        return len(self._futures)
+
+    def _collect(self, done: set[Any]) -> list[Row]:
+        rows = []
+        for future in done:
+            case_id = self._futures.pop(future)
+            try:
+                row = future.result()
+            except Exception as exc:  # the worker died under this case: the study goes on
+                row = error_row(case_id, f'worker failed: {type(exc).__name__}: {exc}')
+            if row is not None:
+                rows.append(row)
+        return rows
+
+
+class LocalExecutor(_FutureExecutor):
+    """``workers`` long-lived processes on this host."""
+
+    def __init__(self, workers: int) -> None:
+        super().__init__()
+        self.workers = workers
+        self._pool = self._start()
+
+    def _start(self) -> ProcessPoolExecutor:
+        context = multiprocessing.get_context('forkserver')
+        context.set_forkserver_preload(['robosalmon_ros.study.worker'])
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
+                                   initializer=_worker_start)
+
+    def submit(self, task: Task) -> None:
+        try:
+            future = self._pool.submit(_run_task, task)
+        except BrokenProcessPool:  # a worker died (its cases have error rows): start anew
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._start()
+            future = self._pool.submit(_run_task, task)
+        self._futures[future] = task.case_id
+
+    def finished(self, timeout_s: float) -> list[Row]:
+        if not self._futures:
+            return []
+        futures: list[Future[Row | None]] = list(self._futures)
+        done, _ = wait(futures, timeout=timeout_s, return_when=FIRST_COMPLETED)
+        return self._collect(set(done))
+
+    def close(self) -> None:
+        # the running cases are not waited for: a stopped study keeps its finished cases only
+        processes = list(getattr(self._pool, '_processes', {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                process.terminate()
+        for process in processes:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                process.join(5.0)
+        self._futures.clear()
+
+
+class DaskExecutor(_FutureExecutor):
+    """The workers of a Dask distributed scheduler (``tcp://HOST:PORT``)."""
+
+    def __init__(self, address: str, timeout_s: float = 30.0) -> None:
+        super().__init__()
+        from distributed import Client
+
+        self._client = Client(address, timeout=timeout_s, set_as_default=False)
+        self.workers = max(1, sum(
+            int(w.get('nthreads', 1))
+            for w in self._client.scheduler_info().get('workers', {}).values()))
+
+    def submit(self, task: Task) -> None:
+        # pure=False: a key of its own, so a case submitted again (a resumed study, another
+        # study on the same cluster) runs again, never a result cached under the same key
+        self._futures[self._client.submit(_run_task, task, pure=False)] = task.case_id
+
+    def finished(self, timeout_s: float) -> list[Row]:
+        if not self._futures:
+            return []
+        deadline = time.monotonic() + timeout_s
+        while True:
+            done = {f for f in self._futures if f.done()}
+            if done or time.monotonic() >= deadline:
+                return self._collect(done)
+            time.sleep(DASK_POLL_S)
+
+    def close(self) -> None:
+        if self._futures:  # (a cancel of nothing makes the scheduler log a traceback)
+            with contextlib.suppress(Exception):  # a cluster already gone has nothing to cancel
+                self._client.cancel(list(self._futures), force=True)
+        self._futures.clear()
+        with contextlib.suppress(Exception):
+            self._client.close(timeout=10)

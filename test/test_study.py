@@ -1,0 +1,358 @@
+"""`robosalmon study` (issue 15): a grid x seeds study and a threshold search, end to end, with
+each executor (in process, local workers, a Dask cluster of a `dask scheduler` and two `dask
+worker` processes on loopback); identical results, cases that `robosalmon sim` reproduces,
+--resume after SIGINT, and bad study files as one clear line, exit 2."""
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import yaml
+from graph_helpers import REPO
+
+from robosalmon_ros.core.metrics import SUMMARY_SCALARS
+from robosalmon_ros.study import run, simulate
+from robosalmon_ros.study.results import parse_field
+
+ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+DASK = REPO / '.venv' / 'bin' / 'dask'
+GRID_STUDY = {
+    'name': 'grid_seeds',
+    'base': {'duration_s': 25.0, 'heading_steps': [{'t_s': 1.0, 'yaw_deg': 30.0}],
+             'current': {'model': 'gauss_markov', 'speed_m_s': 0.05, 'sigma': 0.01,
+                         'direction_deg': 90.0}},
+    'grid': {'controller.type': ['pid', 'smc'], 'gait.amplitude_deg': [15.0, 25.0]},
+    'seeds': 3,
+}
+# one waypoint 4 m upstream: the mission times out once the current is too strong
+SEARCH_STUDY = {
+    'name': 'search',
+    'base': {'duration_s': 90.0, 'waypoints': [{'north_m': 4.0, 'east_m': 0.0}],
+             'current': {'model': 'constant', 'direction_deg': 180.0}},
+    'grid': {'controller.type': ['pid', 'smc']},
+    'search': {'key': 'current.speed_m_s', 'low': 0.0, 'high': 0.3, 'tolerance': 0.04,
+               'max_time_factor': 3.0},
+}
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline='') as stream:
+        return list(csv.DictReader(stream))
+
+
+def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in row.items() if k != 'wall_s'} for row in table]
+
+
+@pytest.fixture(scope='module')
+def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A `dask scheduler` and two single-threaded `dask worker` processes on loopback."""
+    tmp = tmp_path_factory.mktemp('dask')
+    env = dict(os.environ)
+    scheduler_file = tmp / 'scheduler.json'
+    processes = [subprocess.Popen(
+        [str(DASK), 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
+         '--scheduler-file', str(scheduler_file)], cwd=tmp, env=env,
+        stdout=(tmp / 'scheduler.log').open('wb'), stderr=subprocess.STDOUT)]
+    try:
+        deadline = time.monotonic() + 60.0
+        while not scheduler_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())['address']
+        for i in range(2):
+            processes.append(subprocess.Popen(
+                [str(DASK), 'worker', address, '--nthreads', '1', '--nworkers', '1',
+                 '--no-dashboard', '--host', '127.0.0.1', '--name', f'w{i}'], cwd=tmp, env=env,
+                stdout=(tmp / f'worker{i}.log').open('wb'), stderr=subprocess.STDOUT))
+        from distributed import Client
+
+        with Client(address, timeout=30, set_as_default=False) as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for process in reversed(processes):
+            process.send_signal(signal.SIGINT)
+        for process in processes:
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+
+
+def run_everywhere(study: dict[str, object], tmp: Path, cluster: str) -> dict[str, Path]:
+    """The study in process, on 2 local workers and on the Dask cluster: their folders."""
+    outs = {}
+    for name, kwargs in (('serial', {'workers': 1}), ('local', {'workers': 2}),
+                         ('dask', {'scheduler': cluster})):
+        outs[name] = tmp / name
+        run(study, outs[name], progress=False, **kwargs)  # type: ignore[arg-type]
+    return outs
+
+
+@pytest.fixture(scope='module')
+def grid_runs(tmp_path_factory: pytest.TempPathFactory, dask_cluster: str) -> dict[str, Path]:
+    return run_everywhere(GRID_STUDY, tmp_path_factory.mktemp('grid'), dask_cluster)
+
+
+@pytest.fixture(scope='module')
+def search_runs(tmp_path_factory: pytest.TempPathFactory, dask_cluster: str) -> dict[str, Path]:
+    return run_everywhere(SEARCH_STUDY, tmp_path_factory.mktemp('search'), dask_cluster)
+
+
+def test_a_grid_by_seeds_study_is_the_same_on_every_executor(grid_runs: dict[str, Path]) -> None:
+    serial = rows(grid_runs['serial'] / 'results.csv')
+    assert len(serial) == 2 * 2 * 3
+    assert [r['case_id'] for r in serial] == sorted(r['case_id'] for r in serial)
+    assert {r['status'] for r in serial} == {'completed'}
+    columns = list(serial[0])
+    assert columns == ['case_id', 'controller.type', 'gait.amplitude_deg', 'seed',
+                       *SUMMARY_SCALARS, 'status', 'error', 'wall_s']
+    for name in ('local', 'dask'):
+        assert without_wall(rows(grid_runs[name] / 'results.csv')) == without_wall(serial), name
+    # seeds 1..3 make different currents, hence different runs
+    energies = {r['servo_energy_j'] for r in serial if r['controller.type'] == 'pid'
+                and r['gait.amplitude_deg'] == '15.0'}
+    assert len(energies) == 3
+
+
+def test_a_case_rerun_with_sim_gives_its_figures_exactly(grid_runs: dict[str, Path],
+                                                          tmp_path: Path) -> None:
+    out = grid_runs['local']
+    row = next(r for r in rows(out / 'results.csv') if r['case_id'] == 'c3-s2')
+    case = yaml.safe_load((out / 'cases' / 'c3-s2.yaml').read_text())
+    assert case['controller']['type'] == 'smc' and case['gait']['amplitude_deg'] == 25.0
+    assert case['current']['seed'] == 2
+    done = subprocess.run([str(ROBOSALMON), 'sim', str(out / 'cases' / 'c3-s2.yaml'),
+                           '--out', str(tmp_path / 'sim')], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / 'sim' / 'summary.json').read_text())
+    for key in SUMMARY_SCALARS:
+        assert parse_field(row[key]) == summary[key], key
+
+
+def test_the_grid_study_writes_its_statistics_plots_and_report(grid_runs: dict[str, Path]
+                                                               ) -> None:
+    out = grid_runs['serial']
+    summary = json.loads((out / 'summary.json').read_text())
+    assert len(summary['groups']) == 4
+    group = summary['groups'][0]
+    assert group['grid'] == {'controller.type': 'pid', 'gait.amplitude_deg': 15.0}
+    energy = [float(r['servo_energy_j']) for r in rows(out / 'results.csv')
+              if r['case_id'].startswith('c0-')]
+    stats = group['metrics']['servo_energy_j']
+    mean = sum(energy) / 3
+    std = math.sqrt(sum((e - mean) ** 2 for e in energy) / 2)
+    assert stats['n'] == 3
+    assert stats['mean'] == pytest.approx(mean, rel=1e-12)
+    assert stats['std'] == pytest.approx(std, rel=1e-9)
+    # Student's t(0.975, 2) = 4.3027
+    assert stats['ci95_high'] - stats['mean'] == pytest.approx(4.302653 * std / math.sqrt(3),
+                                                               rel=1e-5)
+    for name in ('metrics.png', 'heatmap.png'):
+        assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    page = (out / 'report.html').read_text()
+    assert page.count('data:image/png;base64,') == 2 and 'src="http' not in page
+
+
+def test_a_threshold_search_brackets_the_same_threshold_on_every_executor(
+        search_runs: dict[str, Path]) -> None:
+    serial = rows(search_runs['serial'] / 'thresholds.csv')
+    assert list(serial[0]) == ['controller.type', 'threshold', 'low', 'high', 'probes']
+    for name in ('local', 'dask'):
+        assert rows(search_runs[name] / 'thresholds.csv') == serial, name
+        assert (without_wall(rows(search_runs[name] / 'results.csv'))
+                == without_wall(rows(search_runs['serial'] / 'results.csv'))), name
+    results = rows(search_runs['serial'] / 'results.csv')
+    for group, threshold in enumerate(serial):
+        probes = [r for r in results if r['case_id'].startswith(f'c{group}-')]
+        assert len(probes) == int(threshold['probes'])
+        low, high = float(threshold['low']), float(threshold['high'])
+        assert 0.0 < high - low <= 0.04 and float(threshold['threshold']) == low
+        by_value = {float(r['current.speed_m_s']): r for r in probes}
+        base_time = float(by_value[0.0]['mission_time_s'])
+        # the bracket's ends: a success at low, a failure at high, probed as such
+        assert by_value[low]['status'] == 'completed'
+        assert float(by_value[low]['mission_time_s']) <= 3.0 * base_time
+        failed = by_value[high]
+        assert failed['status'] != 'completed' or float(failed['mission_time_s']) > 3 * base_time
+        # every success lies below every failure (the search is a bisection)
+        ok = [v for v, r in by_value.items() if r['status'] == 'completed'
+              and float(r['mission_time_s']) <= 3.0 * base_time]
+        assert max(ok) == low and min(set(by_value) - set(ok)) == high
+    assert (search_runs['serial'] / 'thresholds.png').is_file()
+
+
+def test_resume_after_sigint_redoes_nothing(tmp_path: Path) -> None:
+    study = tmp_path / 'study.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'base': {**GRID_STUDY['base'],
+                                                            'duration_s': 60.0}, 'seeds': 6}))
+    out = tmp_path / 'out'
+    args = [str(ROBOSALMON), 'study', str(study), '--out', str(out), '--workers', '2',
+            '--no-progress']
+    first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120.0
+    results = out / 'results.csv'
+    while time.monotonic() < deadline and (
+            not results.is_file() or len(results.read_text().splitlines()) < 4):
+        time.sleep(0.05)
+    first.send_signal(signal.SIGINT)
+    _, stderr = first.communicate(timeout=60)
+    assert first.returncode == 130, stderr
+    assert '--resume' in stderr and 'Traceback' not in stderr
+    kept = rows(results)
+    assert 3 <= len(kept) < 24
+    again = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=300,
+                           check=False)
+    assert again.returncode == 0, again.stderr
+    assert f'ran {24 - len(kept)}, {len(kept)} from an earlier run' in again.stdout
+    final = {r['case_id']: r for r in rows(results)}
+    assert len(final) == 24
+    for row in kept:  # the finished cases were not run again: their rows are untouched
+        assert final[row['case_id']] == row
+    fresh = tmp_path / 'fresh'
+    run(study, fresh, workers=2, progress=False)
+    assert without_wall(rows(fresh / 'results.csv')) == without_wall(list(final.values()))
+    nothing = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=300,
+                             check=False)
+    assert 'ran 0, 24 from an earlier run' in nothing.stdout, nothing.stderr
+
+
+@pytest.mark.parametrize(('change', 'named'), [
+    ({'grid': {'controller.typ': ['pid']}}, 'grid.controller.typ'),
+    ({'grid': {'controller.type': ['pid', 'pd']}}, 'grid.controller.type'),
+    ({'grid': {'current.speed_m_s': [0.1, 99.0]}}, 'grid.current.speed_m_s'),
+    ({'grid': {'current.seed': [1, 2]}}, 'seeds: N'),
+    ({'seeds': 0}, 'seeds'),
+    ({'seeds': 'many'}, 'seeds'),
+    ({'colour': 'red'}, 'colour'),
+    ({'base': {'duration_s': -1.0}}, 'base.duration_s'),
+    ({'base': 'missing.yaml'}, 'missing.yaml: no such file'),
+    ({'search': {'key': 'controller.type', 'low': 0, 'high': 1, 'tolerance': 0.1}},
+     'search.key'),
+    ({'search': {'key': 'current.speed_m_s', 'low': 0.2, 'high': 0.1, 'tolerance': 0.01}},
+     'search.high'),
+    ({'search': {'key': 'current.speed_m_s', 'low': 0.0, 'high': 0.1}}, 'search.tolerance'),
+    ({'search': {'key': 'current.speed_m_s', 'low': 0.0, 'high': 9.0, 'tolerance': 0.1}},
+     'search.high'),
+])
+def test_a_bad_study_is_one_line_naming_the_key_exit_2(change: dict[str, object], named: str,
+                                                       tmp_path: Path) -> None:
+    study = tmp_path / 'bad.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, **change}))
+    done = subprocess.run([str(ROBOSALMON), 'study', str(study), '--out', str(tmp_path / 'o')],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 2, done.stderr
+    assert named in done.stderr and 'Traceback' not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path: Path) -> None:
+    study = tmp_path / 'study.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1, 'grid': {
+        'controller.type': ['pid']}}))
+    out = tmp_path / 'out'
+    args = [str(ROBOSALMON), 'study', str(study), '--out', str(out), '--workers', '1',
+            '--no-progress']
+    assert subprocess.run(args, capture_output=True, timeout=120, check=False).returncode == 0
+    (out / 'notes.txt').write_text('mine')
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2 and '--resume or --overwrite' in done.stderr
+    done = subprocess.run([*args, '--overwrite'], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    assert (out / 'notes.txt').read_text() == 'mine'
+    # a folder of another study is not resumed into
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 2}))
+    done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert done.returncode == 2 and 'another study' in done.stderr, done.stderr
+
+
+def test_a_case_that_raises_is_recorded_and_the_study_goes_on(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from robosalmon_ros.study import worker
+
+    real = worker.run_scenario
+
+    def flaky(scenario, **kwargs):  # type: ignore[no-untyped-def]
+        if scenario.controller.controller == 'smc':
+            raise FloatingPointError('the plant diverged')
+        return real(scenario, **kwargs)
+
+    monkeypatch.setattr(worker, 'run_scenario', flaky)
+    frame = run({**GRID_STUDY, 'seeds': 1}, workers=1, progress=False)
+    assert list(frame['status']) == ['completed', 'completed', 'error', 'error']
+    assert list(frame['error'])[2] == 'FloatingPointError: the plant diverged'
+    assert frame['mean_surge_m_s'].isna().tolist() == [False, False, True, True]
+
+
+def test_simulate_returns_the_trajectory_and_summary_of_sim() -> None:
+    trajectory, summary = simulate({'duration_s': 5.0})
+    assert len(trajectory) == 51 and trajectory['t_s'].iloc[-1] == 5.0
+    assert summary['end_time_s'] == 5.0 and summary['end_reason'] == 'duration'
+    # results.csv's columns are every top-level scalar of summary.json
+    scalars = [k for k, v in summary.items() if not isinstance(v, list | dict)]
+    assert scalars == list(SUMMARY_SCALARS)
+
+
+STUDIES = sorted((REPO / 'config' / 'studies').glob('*.yaml'))
+
+
+def test_the_shipped_studies_cover_the_thesis_comparisons() -> None:
+    from robosalmon_ros.study.spec import load_study
+
+    specs = {path.stem: load_study(path) for path in STUDIES}
+    assert set(specs) == {'forward_motion', 'heading_steps', 'los_square', 'max_current',
+                          'gauss_markov_currents'}
+    assert specs['forward_motion'].grid_keys == ('gait.frequency_hz', 'gait.amplitude_deg')
+    assert dict(specs['heading_steps'].grid)['controller.type'] == ('pid', 'smc')
+    max_current = specs['max_current']
+    assert max_current.search is not None and max_current.search.key == 'current.speed_m_s'
+    assert dict(max_current.grid)['current.direction_deg'] == (90.0, 180.0)
+    assert set(dict(max_current.grid)['controller.type']) == {'pid', 'smc'}
+    gauss = specs['gauss_markov_currents']
+    assert gauss.seeds is not None and gauss.seeds >= 20
+    assert gauss.base['current']['model'] == 'gauss_markov'
+
+
+@pytest.mark.parametrize('path', STUDIES, ids=lambda p: p.stem)
+def test_every_shipped_study_runs_cut_short(path: Path, tmp_path: Path) -> None:
+    """Each shipped study through `robosalmon study`, its runs cut to 2 s and to 2 seeds."""
+    doc = yaml.safe_load(path.read_text())
+    base = doc['base']
+    if isinstance(base, str):
+        base = yaml.safe_load((path.parent / base).read_text())
+    doc['base'] = {**base, 'duration_s': 2.0}
+    doc['base'].pop('heading_steps', None)
+    if 'seeds' in doc:
+        doc['seeds'] = 2
+    study = tmp_path / path.name
+    study.write_text(yaml.safe_dump(doc))
+    done = subprocess.run([str(ROBOSALMON), 'study', str(study), '--out', str(tmp_path / 'out'),
+                           '--no-progress'], capture_output=True, text=True, timeout=300,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / 'out' / 'report.html').is_file()
+    table = rows(tmp_path / 'out' / 'results.csv')
+    assert table and {r['status'] for r in table} <= {'completed', 'timed_out'}
+
+
+def test_the_readme_python_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from test_readme import readme_blocks
+
+    blocks = [b for b in readme_blocks() if b.info == 'python' and b.not_run is None]
+    assert blocks, 'the README shows no runnable python example'
+    monkeypatch.chdir(tmp_path)
+    for block in blocks:
+        exec(compile('\n'.join(block.text), f'README.md:{block.line}', 'exec'), {})
+    printed = capsys.readouterr().out
+    assert 'overshoot_deg' in printed and 'smc' in printed
