@@ -70,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('file', help='scenario YAML (architecture.md §7 schema)')
     sim.add_argument('--out', help='output directory (default: runs/sim-<time>-<pid>)')
     sim.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    sim.add_argument('--no-plot', action='store_true',
+                     help='write no plot.png (matplotlib is then not loaded: a quicker run)')
     sim.set_defaults(func=command('sim', 'cmd_sim'))
     mission = sub.add_parser('mission', help='run a mission on the ROS 2 node graph')
     mission.add_argument('file', nargs='?', help='mission YAML (default: the square mission)')

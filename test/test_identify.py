@@ -5,17 +5,21 @@ import math
 import numpy as np
 import pytest
 
-from robosalmon_ros.commands.identify import identified_yaml
+from robosalmon_ros.commands.identify import default_design, identified_yaml
 from robosalmon_ros.core.control import design_pid
 from robosalmon_ros.core.identify import (
-    FILTER_TAU_S,
     PID_OMEGA_N,
     PID_ZETA,
-    design_defaults,
     fit_nomoto,
     identify_cruise_model,
 )
-from robosalmon_ros.interface.config import config_dir, load_defaults, load_identified, load_yaml
+from robosalmon_ros.interface.config import (
+    config_dir,
+    load_defaults,
+    load_identified,
+    load_yaml,
+    scenario_from_mapping,
+)
 
 
 def test_nomoto_fit_recovers_a_known_first_order_response() -> None:
@@ -38,7 +42,7 @@ def test_shipped_identified_model_and_gains_are_reproducible() -> None:
     assert found.nomoto_t == pytest.approx(shipped.nomoto_t, abs=2e-6)
     assert np.allclose(found.a_matrix, shipped.a_matrix, atol=2e-6)
     assert np.allclose(found.b_vector, shipped.b_vector, atol=2e-6)
-    design = design_defaults(found)
+    design = default_design(found)
     # the file on disk is exactly what `robosalmon identify --write` would write
     text = (config_dir() / 'identified_model.yaml').read_text()
     assert text == identified_yaml(found, design)
@@ -46,8 +50,11 @@ def test_shipped_identified_model_and_gains_are_reproducible() -> None:
     assert pid['kp'] == pytest.approx(design.pid.kp, abs=2e-6)
     assert pid['ki'] == pytest.approx(design.pid.ki, abs=2e-6)
     assert pid['kd'] == pytest.approx(design.pid.kd, abs=2e-6)
-    again = design_pid(shipped.nomoto_k, shipped.nomoto_t + FILTER_TAU_S, PID_OMEGA_N, PID_ZETA)
+    tau_f = load_defaults()['controller']['filter_tau_s']
+    again = design_pid(shipped.nomoto_k, shipped.nomoto_t + tau_f, PID_OMEGA_N, PID_ZETA)
     assert again.kp == pytest.approx(pid['kp'], abs=2e-6)
+    # the SMC identify prints is the one every scenario runs (poles, eta, phi: defaults.yaml)
+    assert default_design(shipped).smc == scenario_from_mapping(None).controller.smc
     on_disk = load_yaml(config_dir() / 'identified_model.yaml')
     assert on_disk['pid_design']['omega_n'] == PID_OMEGA_N
 

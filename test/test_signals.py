@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -199,3 +200,32 @@ def test_a_sigint_the_kernel_hands_to_a_thread_still_stops_fake_board(tmp_path: 
         if board.poll() is None:
             board.kill()
             board.wait()
+
+
+def test_the_tick_source_stops_first_then_the_graph_then_the_recorder(tmp_path: Path) -> None:
+    """A plant still ticking while the other nodes take SIGINT ran the graph on past the run's
+    end (a bag with 116 ticks too many on a loaded host): it is stopped, and waited for,
+    first."""
+    from robosalmon_ros.runtime.supervisor import Supervisor
+
+    script = ('import signal, sys, time\n'
+              'def stop(*_):\n'
+              '    open(sys.argv[1], "a").write(f"{sys.argv[2]} {time.monotonic()}\\n")\n'
+              '    time.sleep(0.3)\n'
+              '    sys.exit(0)\n'
+              'signal.signal(signal.SIGINT, stop)\n'
+              'while True: time.sleep(0.05)\n')
+    order = tmp_path / 'order.txt'
+    children = Supervisor(tmp_path, dict(os.environ))
+    for name in ('los_guidance', 'mcap_recorder', 'plant_simulator', 'heading_controller'):
+        children.start(name, command=[sys.executable, '-c', script, str(order), name])
+    time.sleep(1.0)
+    assert children.stop() == dict.fromkeys(
+        ('los_guidance', 'mcap_recorder', 'plant_simulator', 'heading_controller'), 0)
+    stopped = [line.split() for line in order.read_text().splitlines()]
+    names = [name for name, _ in stopped]
+    assert names[0] == 'plant_simulator' and names[-1] == 'mcap_recorder'
+    times = {name: float(t) for name, t in stopped}
+    # the plant had exited (0.3 s after its SIGINT) before the others got theirs
+    others = min(times['los_guidance'], times['heading_controller'])
+    assert others >= times['plant_simulator'] + 0.25

@@ -144,3 +144,23 @@ def test_a_full_disk_is_one_line_and_exit_1(tmp_path: Path) -> None:
     assert done.returncode == 1, done.stderr
     assert 'Traceback' not in done.stderr
     assert 'cannot write the outputs' in done.stderr and 'No space left' in done.stderr
+
+
+def test_no_plot_writes_the_same_run_without_plot_png_or_matplotlib(tmp_path: Path) -> None:
+    scenario = config_dir() / 'scenarios' / 'heading_step_20_pid.yaml'
+    assert main(['sim', str(scenario), '--out', str(tmp_path / 'plot')]) == 0
+    # a process of its own: this one may have loaded matplotlib already
+    done = subprocess.run(
+        [sys.executable, '-c', 'import sys\nfrom robosalmon_ros.cli import main\n'
+         f'code = main(["sim", {str(scenario)!r}, "--out", {str(tmp_path / "bare")!r}, '
+         '"--no-plot"])\nprint("matplotlib" in sys.modules)\nsys.exit(code)'],
+        capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == 'False'
+    assert not (tmp_path / 'bare' / 'plot.png').exists()
+    for name in ('trajectory.csv',):
+        assert (tmp_path / 'bare' / name).read_text() == (tmp_path / 'plot' / name).read_text()
+    plot = json.loads((tmp_path / 'plot' / 'summary.json').read_text())
+    bare = json.loads((tmp_path / 'bare' / 'summary.json').read_text())
+    assert {k: v for k, v in bare.items() if k != 'provenance'} == {
+        k: v for k, v in plot.items() if k != 'provenance'}

@@ -53,7 +53,8 @@ def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
 
 @pytest.fixture(scope='module')
 def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """A `dask scheduler` and two single-threaded `dask worker` processes on loopback."""
+    """A `dask scheduler` and two single-threaded `dask worker` processes on loopback, as the
+    README starts them (on a free port)."""
     tmp = tmp_path_factory.mktemp('dask')
     env = dict(os.environ)
     scheduler_file = tmp / 'scheduler.json'
@@ -68,8 +69,8 @@ def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         address = json.loads(scheduler_file.read_text())['address']
         for i in range(2):
             processes.append(subprocess.Popen(
-                [str(DASK), 'worker', address, '--nthreads', '1', '--nworkers', '1',
-                 '--no-dashboard', '--host', '127.0.0.1', '--name', f'w{i}'], cwd=tmp, env=env,
+                [str(DASK), 'worker', address, '--nthreads', '1', '--no-dashboard'], cwd=tmp,
+                env=env,
                 stdout=(tmp / f'worker{i}.log').open('wb'), stderr=subprocess.STDOUT))
         from distributed import Client
 
@@ -356,3 +357,14 @@ def test_the_readme_python_example_runs(tmp_path: Path, monkeypatch: pytest.Monk
         exec(compile('\n'.join(block.text), f'README.md:{block.line}', 'exec'), {})
     printed = capsys.readouterr().out
     assert 'overshoot_deg' in printed and 'smc' in printed
+
+
+@pytest.mark.parametrize('value', [0.1, 1e-300, -2.5e17, 7, True, False, None, 'pid',
+                                   [-1.2, -1.6], [{'t_s': 5.0, 'yaw_deg': 45.0}], math.inf])
+def test_a_results_field_reads_back_as_written(value: object) -> None:
+    from robosalmon_ros.study.worker import format_value
+
+    text = format_value(value)
+    assert parse_field(text) == value
+    if isinstance(value, list) and value and isinstance(value[0], dict):
+        assert text == '[{t_s: 5.0, yaw_deg: 45.0}]'  # as a study file writes it

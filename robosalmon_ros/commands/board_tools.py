@@ -22,13 +22,14 @@ def cmd_fake_board(args: argparse.Namespace) -> int:
     model = BoardModel(telemetry_hz=args.telemetry_hz, heading=args.heading,
                        yaw_deg=args.yaw_deg, yaw_rate_deg_s=args.yaw_rate_deg_s)
     board = FakeBoard(model, Path(args.link_dir) if args.link_dir else None)
+    # the handlers before the ports are announced: a SIGINT right after them is a clean stop
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _s, _f: done.set())
     board.start()
     link = Path(args.link_dir) if args.link_dir else None
     print(f'pololu: {link / "pololu" if link else board.pololu_path}')
     print(f'pic: {link / "pic" if link else board.pic_path}', flush=True)
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda _s, _f: done.set())
     # a timed wait: a signal the kernel hands to the emulator's thread (it may, e.g. on the
     # SIGINT right after a SIGCONT) runs its handler only once the main thread wakes
     while not done.wait(0.2):

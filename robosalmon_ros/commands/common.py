@@ -95,22 +95,23 @@ class OutputError(Exception):
 
 
 def write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
-                      command_line: list[str]) -> dict[str, object]:
-    """trajectory.csv, summary.json (with provenance) and plot.png of a run.
+                      command_line: list[str], plot: bool = True) -> dict[str, object]:
+    """trajectory.csv, summary.json (with provenance) and, unless ``plot`` is False,
+    plot.png of a run.
 
     Raises:
         OutputError: a file could not be written (its reason names the file).
     """
     try:
-        return _write_run_outputs(result, out, title, extra, command_line)
+        return _write_run_outputs(result, out, title, extra, command_line, plot)
     except OSError as exc:
         where = exc.filename or out
         raise OutputError(f'cannot write the outputs ({where}): {exc.strerror or exc}') from None
 
 
 def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[str, object],
-                       command_line: list[str]) -> dict[str, object]:
-    from robosalmon_ros.bag.run_output import provenance, write_csv, write_plot, write_summary
+                       command_line: list[str], plot: bool) -> dict[str, object]:
+    from robosalmon_ros.bag.run_output import provenance, write_csv, write_summary
     from robosalmon_ros.core.metrics import summarize
     from robosalmon_ros.interface.config import load_identified
 
@@ -131,7 +132,10 @@ def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[s
     })
     write_csv(out / 'trajectory.csv', result.output_rows)
     write_summary(out / 'summary.json', summary, prov)
-    write_plot(out / 'plot.png', result, title)
+    if plot:
+        from robosalmon_ros.bag.run_output import write_plot
+
+        write_plot(out / 'plot.png', result, title)
     return summary
 
 

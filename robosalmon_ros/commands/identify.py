@@ -40,6 +40,19 @@ def identified_yaml(identified: IdentifiedModel, design: Design) -> str:
     )
 
 
+def default_design(identified: IdentifiedModel) -> Design:
+    """The gains designed on ``identified`` with the recoil filter and the SMC's poles, eta and
+    phi of config/defaults.yaml (their one home)."""
+    from robosalmon_ros.core.identify import design_defaults
+    from robosalmon_ros.interface.config import load_defaults
+
+    controller = load_defaults()['controller']
+    smc = controller['smc']
+    return design_defaults(identified, float(controller['filter_tau_s']),
+                           (float(smc['poles'][0]), float(smc['poles'][1])), float(smc['eta']),
+                           float(smc['phi']))
+
+
 def write_identified_yaml(path: Path, identified: IdentifiedModel, design: Design) -> None:
     """Write identified_model.yaml (the PID defaults are its pid_design: nothing else changes)."""
     path.write_text(identified_yaml(identified, design), encoding='utf-8')
@@ -47,11 +60,11 @@ def write_identified_yaml(path: Path, identified: IdentifiedModel, design: Desig
 
 def cmd_identify(args: argparse.Namespace) -> int:
     """robosalmon identify [--write]: identify the steering model and design the gains."""
-    from robosalmon_ros.core.identify import design_defaults, identify_cruise_model
+    from robosalmon_ros.core.identify import identify_cruise_model
     from robosalmon_ros.interface.config import config_dir
 
     model = identify_cruise_model()
-    design = design_defaults(model)
+    design = default_design(model)
     print(f'cruise speed        {model.speed_m_s:.4f} m/s')
     print(f'Nomoto K            {model.nomoto_k:.4f} 1/s')
     print(f'Nomoto T            {model.nomoto_t:.4f} s')

@@ -20,8 +20,8 @@ from robosalmon_ros.runtime.signals import StopFlag
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    """robosalmon sim FILE [--out DIR] [--overwrite]: exit 0, or 1 (run failed), 2 (bad input),
-    130/143 (SIGINT/SIGTERM: the ticks run so far are written)."""
+    """robosalmon sim FILE [--out DIR] [--overwrite] [--no-plot]: exit 0, or 1 (run failed),
+    2 (bad input), 130/143 (SIGINT/SIGTERM: the ticks run so far are written)."""
     stop = StopFlag()
     stop.install()
     from robosalmon_ros.core.errors import RoboSalmonError
@@ -53,7 +53,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         summary = write_run_outputs(
             result, out, f'{path.stem} ({scenario.controller.controller})',
             {'scenario_file': str(path), 'wall_time_s': wall,
-             'interrupted_by': stop.signal_name or None}, args.command_line)
+             'interrupted_by': stop.signal_name or None}, args.command_line,
+            plot=not args.no_plot)
     except OutputError as exc:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return stop.exit_code or EXIT_FAILED

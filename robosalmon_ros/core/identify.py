@@ -13,7 +13,8 @@ gait (1 Hz, 20 deg):
 The designs: PID by pole placement on (K, T + tau_f) with ``PID_OMEGA_N`` and ``PID_ZETA``, where
 tau_f is the recoil filter in the loop (with the filter the loop is s^2 (1 + T s)(1 + tau_f s) +
 K (K_d s^2 + K_p s + K_i), and T + tau_f plays the Nomoto T of the design formula); SMC by pole
-placement on (A, b) with the poles, eta and phi of config/defaults.yaml. ``robosalmon identify``
+placement on (A, b) with the poles, eta and phi the caller passes (``robosalmon identify``
+takes them and tau_f from config/defaults.yaml, their one home). ``robosalmon identify``
 runs this; test_identify.py checks that the shipped files are what it finds.
 """
 
@@ -47,10 +48,6 @@ PRBS_SEED = 7
 # within a fraction of a beat), and zeta is the smallest round value that keeps K_d > 0.
 PID_OMEGA_N = 0.6
 PID_ZETA = 1.6
-FILTER_TAU_S = 0.5
-SMC_POLES = (-1.2, -1.6)
-SMC_ETA = 0.1
-SMC_PHI = 0.4
 
 
 @dataclass(frozen=True)
@@ -172,13 +169,15 @@ def identify_cruise_model(model: PlantModel | None = None) -> IdentifiedModel:
 
 def design_defaults(
     identified: IdentifiedModel,
-    poles: tuple[float, float] = SMC_POLES,
-    eta: float = SMC_ETA,
-    phi: float = SMC_PHI,
+    filter_tau_s: float,
+    poles: tuple[float, float],
+    eta: float,
+    phi: float,
 ) -> Design:
-    """The default PID and SMC gains designed on an identified model."""
+    """The default PID and SMC gains designed on an identified model, with the recoil filter
+    ``filter_tau_s`` (s) in the PID's loop and the SMC's poles (1/s), eta (rad/s), phi (rad)."""
     pid = design_pid(
-        identified.nomoto_k, identified.nomoto_t + FILTER_TAU_S, PID_OMEGA_N, PID_ZETA
+        identified.nomoto_k, identified.nomoto_t + filter_tau_s, PID_OMEGA_N, PID_ZETA
     )
     smc = design_smc(
         np.array(identified.a_matrix), np.array(identified.b_vector), poles, eta, phi

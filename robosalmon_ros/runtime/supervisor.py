@@ -2,9 +2,10 @@
 
 One :class:`Supervisor` starts each node as ``ros2 run`` would (the installed executable, the
 command's ROS arguments, one log per node in the run folder), tells the command when one has
-exited, and stops them in order: SIGINT to the graph, then to the recorder once the graph is
-quiet (so it writes what is still on its way); a node still running ``timeout_s`` later gets
-SIGUSR1 (it writes its threads' stacks to its log) and then SIGKILL.
+exited, and stops them in order: SIGINT to the tick's source (the plant, or a replayer), so
+that no tick starts after the run's end, then to the rest of the graph, then to the recorder
+once the graph is quiet (so it writes what is still on its way); a node still running
+``timeout_s`` later gets SIGUSR1 (it writes its threads' stacks to its log) and then SIGKILL.
 
 Each node runs in a process group of its own, so a terminal's Ctrl-C (SIGINT to the foreground
 group) reaches the command only, and the command stops the nodes in order. A node watches its
@@ -26,6 +27,9 @@ from robosalmon_ros.interface.config import config_dir
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
 RECORDER = 'mcap_recorder'
+# the nodes whose messages start a tick: stopped (and waited for) before the others, or the
+# graph runs on for as long as they take to stop (a loaded host: seconds of sim time)
+TICK_SOURCES = ('plant_simulator', 'mcap_replayer')
 # wall time the recorder gets, after the graph stopped, for the messages still queued for it
 RECORDER_DRAIN_S = 0.3
 # wall seconds a node that did not stop gets to write its stacks before SIGKILL
@@ -99,11 +103,13 @@ class Supervisor:
     """A command's child node processes: start, watch, stop in order, report."""
 
     def __init__(self, out_dir: Path, env: dict[str, str], ros_args: Sequence[str] = (),
-                 last: Sequence[str] = (RECORDER,)) -> None:
+                 last: Sequence[str] = (RECORDER,),
+                 first: Sequence[str] = TICK_SOURCES) -> None:
         self.out_dir = out_dir
         self.env = env
         self.ros_args = list(ros_args)
         self.last = tuple(last)
+        self.first = tuple(first)
         self.children: dict[str, subprocess.Popen[bytes]] = {}
 
     def log(self, name: str) -> Path:
@@ -135,12 +141,15 @@ class Supervisor:
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int | None]:
         """SIGINT every node, wait for it, kill what does not stop (after SIGUSR1); returns
-        the exit codes (None: killed). The ``last`` nodes stop after the others."""
+        the exit codes (None: killed). The ``first`` nodes stop before the others, the
+        ``last`` ones after them."""
         codes: dict[str, int | None] = {}
-        first = {k: v for k, v in self.children.items() if k not in self.last}
+        first = {k: v for k, v in self.children.items() if k in self.first}
+        middle = {k: v for k, v in self.children.items()
+                  if k not in self.first and k not in self.last}
         then = {k: v for k, v in self.children.items() if k in self.last}
-        for group in (first, then):
-            if group is then and then and first:
+        for group in (first, middle, then):
+            if group is then and then and (first or middle):
                 time.sleep(RECORDER_DRAIN_S)
             for proc in group.values():
                 if proc.poll() is None:

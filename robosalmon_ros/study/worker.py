@@ -86,5 +86,6 @@ def format_value(value: Any) -> str:
     if isinstance(value, float):
         return repr(value) if math.isfinite(value) or math.isinf(value) else ''
     if isinstance(value, list | tuple | dict):
-        return str(yaml.safe_dump(value, default_flow_style=True, width=1_000_000)).strip()
+        return str(yaml.safe_dump(value, default_flow_style=True, sort_keys=False,
+                                  width=1_000_000)).strip()
     return str(value)
