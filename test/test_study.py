@@ -243,6 +243,8 @@ def test_resume_after_sigint_redoes_nothing(tmp_path: Path) -> None:
     ({'search': {'key': 'current.speed_m_s', 'low': 0.0, 'high': 0.1}}, 'search.tolerance'),
     ({'search': {'key': 'current.speed_m_s', 'low': 0.0, 'high': 9.0, 'tolerance': 0.1}},
      'search.high'),
+    ({'search': {'key': 'current.speed_m_s', 'low': 0.0, 'high': 0.25, 'tolerance': 1e-320}},
+     'search.tolerance'),
 ])
 def test_a_bad_study_is_one_line_naming_the_key_exit_2(change: dict[str, object], named: str,
                                                        tmp_path: Path) -> None:
@@ -368,3 +370,76 @@ def test_a_results_field_reads_back_as_written(value: object) -> None:
     assert parse_field(text) == value
     if isinstance(value, list) and value and isinstance(value[0], dict):
         assert text == '[{t_s: 5.0, yaw_deg: 45.0}]'  # as a study file writes it
+
+
+def test_a_terminal_sigterm_to_the_whole_group_keeps_only_finished_cases(tmp_path: Path
+                                                                          ) -> None:
+    """SIGTERM to the study's process group (workers too) once reported every pending case as
+    an error, exit 0; SIGKILL of the study left its workers running."""
+    study = tmp_path / 'study.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'base': {**GRID_STUDY['base'],
+                                                            'duration_s': 120.0}, 'seeds': 6}))
+    for sig, code in ((signal.SIGTERM, 143), (signal.SIGKILL, -9)):
+        out = tmp_path / f'out{sig}'
+        proc = subprocess.Popen([str(ROBOSALMON), 'study', str(study), '--out', str(out),
+                                 '--workers', '2', '--no-progress'], start_new_session=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and (not (out / 'results.csv').is_file() or len(
+                (out / 'results.csv').read_text().splitlines()) < 3):
+            time.sleep(0.05)
+        workers = [int(p) for p in subprocess.run(
+            ['pgrep', '-s', str(proc.pid)], capture_output=True, text=True).stdout.split()]
+        assert len(workers) >= 3  # the study and its two workers
+        os.killpg(proc.pid, sig)
+        proc.communicate(timeout=60)
+        assert proc.returncode == code
+        table = rows(out / 'results.csv')
+        assert table and {r['status'] for r in table} == {'completed'}, table
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(os.path.exists(f'/proc/{p}') for p in workers):
+            time.sleep(0.1)
+        assert not [p for p in workers if os.path.exists(f'/proc/{p}')
+                    and Path(f'/proc/{p}/stat').read_text().split()[2] != 'Z']
+
+
+def test_resume_refuses_a_folder_it_cannot_tell_is_this_study(tmp_path: Path) -> None:
+    study = tmp_path / 'study.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1}))
+    out = tmp_path / 'out'
+    args = [str(ROBOSALMON), 'study', str(study), '--out', str(out), '--workers', '1',
+            '--no-progress']
+    assert subprocess.run(args, capture_output=True, timeout=120, check=False).returncode == 0
+    held = (out / 'study.yaml').read_text()
+    (out / 'study.yaml').unlink()
+    done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert done.returncode == 2 and 'cannot tell which study' in done.stderr, done.stderr
+    (out / 'study.yaml').write_text(held)
+    with (out / 'results.csv').open('a') as stream:
+        stream.write('c9,' + ','.join(['x'] * (len(rows(out / 'results.csv')[0]) - 1)) + '\n')
+    done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert done.returncode == 2 and "'c9' is not one of this study's" in done.stderr
+    assert (out / 'study.yaml').read_text() == held  # a refused resume changes nothing
+    (out / 'mine.png').write_bytes(b'x')
+    (out / 'cases' / 'notes.txt').write_text('mine')
+    done = subprocess.run([*args, '--overwrite'], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    assert (out / 'mine.png').is_file() and (out / 'cases' / 'notes.txt').is_file()
+
+
+@pytest.mark.parametrize('extra', [
+    ['--scheduler', 'nonsense'], ['--scheduler', 'tcp://'], ['--scheduler', 'tls://h:1'],
+    ['--out', '/proc/x', '--resume']])
+def test_a_bad_scheduler_or_out_is_exit_2_at_once(extra: list[str], tmp_path: Path) -> None:
+    study = tmp_path / 'study.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1}))
+    command = [str(ROBOSALMON), 'study', str(study), '--no-progress', *extra]
+    if '--out' not in extra:
+        command += ['--out', str(tmp_path / 'o')]
+    started = time.monotonic()
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2, done.stderr
+    assert 'Traceback' not in done.stderr and time.monotonic() - started < 20.0

@@ -17,7 +17,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     from robosalmon_ros.core.errors import ScenarioError
-    from robosalmon_ros.study.run import STUDY_OUTPUTS, StudyError, run
+    from robosalmon_ros.study.run import STUDY_OUTPUTS, StudyError, StudyInputError, run
     from robosalmon_ros.study.spec import load_study
 
     try:
@@ -27,7 +27,13 @@ def cmd_study(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     out = Path(args.out) if args.out else Path('runs') / (
         f'study-{spec.name}-{time.strftime("%Y%m%d-%H%M%S")}')
-    if not args.resume:
+    if args.resume:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f'robosalmon study: cannot use {out}: {exc.strerror or exc}', file=sys.stderr)
+            return EXIT_BAD_INPUT
+    else:
         problem = out_dir_problem(out, overwrite=args.overwrite, outputs=STUDY_OUTPUTS)
         if problem:
             print(f'robosalmon study: {problem.replace("--overwrite", "--resume or --overwrite")}',
@@ -40,8 +46,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                     should_stop=lambda: stop.stop)
     except StudyError as exc:
         print(f'robosalmon study: {exc}', file=sys.stderr)
-        return EXIT_BAD_INPUT if 'another study' in str(exc) or 'probed' in str(exc) \
-            else EXIT_FAILED
+        return EXIT_BAD_INPUT if isinstance(exc, StudyInputError) else EXIT_FAILED
     except OSError as exc:
         print(f'robosalmon study: cannot write the outputs ({exc.filename or out}): '
               f'{exc.strerror or exc}', file=sys.stderr)

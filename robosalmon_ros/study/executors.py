@@ -3,8 +3,11 @@ Dask distributed cluster. Each takes cases (:class:`Task`) and gives back their 
 finish; a case's row does not depend on the executor (:func:`~robosalmon_ros.study.worker.
 run_case` computes it from the case alone), except its ``wall_s``.
 
-Local workers are started once (a forkserver that has imported the kernels forks them), ignore
-SIGINT (the study stops them) and die with the study (PR_SET_PDEATHSIG).
+Local workers are started once (spawned children of the study, each loading the kernels once),
+ignore SIGINT and SIGTERM (the study stops them: a terminal's signal to the whole group must not
+kill a case half-way) and die with the study (PR_SET_PDEATHSIG, SIGKILL). A case whose worker
+died (or whose cluster lost it) is not a result: it is run again on a fresh worker, and after
+``RETRIES`` such failures the study stops with :class:`WorkerLostError`.
 """
 
 import contextlib
@@ -20,11 +23,11 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from robosalmon_ros.core.metrics import SUMMARY_SCALARS
 from robosalmon_ros.core.scenario import IdentifiedModel
 from robosalmon_ros.study.worker import run_case
 
 PR_SET_PDEATHSIG = 1
+RETRIES = 2  # times a case whose worker died is run again before the study gives up
 DASK_POLL_S = 0.01  # the client's futures are polled: a Dask wait needs a default client
 
 
@@ -80,12 +83,13 @@ class SerialExecutor:
         self._queue.clear()
 
 
-def _worker_start() -> None:
-    """In each local worker: leave SIGINT to the study, die with it, load the kernels."""
+def _worker_start(study_pid: int) -> None:
+    """In each local worker: leave the signals to the study, die with it, load the kernels."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    if os.getppid() == 1:  # the study died before the line above ran
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != study_pid:  # the study died before the line above ran
         os._exit(1)
     from robosalmon_ros.core.warmup import warm_up
 
@@ -96,34 +100,52 @@ def _run_task(task: Task) -> Row | None:
     return run_case(task.case_id, task.resolved, task.identified)
 
 
-def error_row(case_id: str, error: str) -> Row:
-    """The row of a case whose worker failed (it died, or the cluster lost it)."""
-    return {'case_id': case_id, **dict.fromkeys(SUMMARY_SCALARS), 'status': 'error',
-            'error': error, 'wall_s': None}
+class WorkerLostError(Exception):
+    """Workers keep dying under a case, or the Dask scheduler went away: the study cannot go
+    on (its finished cases are kept)."""
 
 
 class _FutureExecutor:
-    """What the local and Dask executors share: the futures of rows, by case id."""
+    """What the local and Dask executors share: the futures of rows, with their tasks."""
 
     workers = 1
 
     def __init__(self) -> None:
-        self._futures: dict[Any, str] = {}
+        self._futures: dict[Any, Task] = {}
+        self._failures: dict[str, int] = {}
 
     def pending(self) -> int:
         return len(self._futures)
 
+    def submit(self, task: Task) -> None:
+        self._futures[self._submit(task)] = task
+
+    def _submit(self, task: Task) -> Any:
+        raise NotImplementedError
+
     def _collect(self, done: set[Any]) -> list[Row]:
+        """The rows of the finished futures; a case whose worker failed is run again."""
         rows = []
         for future in done:
-            case_id = self._futures.pop(future)
+            task = self._futures.pop(future)
             try:
                 row = future.result()
-            except Exception as exc:  # the worker died under this case: the study goes on
-                row = error_row(case_id, f'worker failed: {type(exc).__name__}: {exc}')
+            except Exception as exc:  # the worker died under it (run_case itself never raises)
+                failures = self._failures.get(task.case_id, 0) + 1
+                self._failures[task.case_id] = failures
+                if failures > RETRIES:
+                    raise WorkerLostError(f'{task.case_id}: its worker failed {failures} times '
+                                     f'({type(exc).__name__}: {str(exc).splitlines()[0]})'
+                                     ) from None
+                self._restart()
+                self.submit(task)
+                continue
             if row is not None:
                 rows.append(row)
         return rows
+
+    def _restart(self) -> None:
+        """Make the executor usable again after a worker died."""
 
 
 class LocalExecutor(_FutureExecutor):
@@ -135,19 +157,24 @@ class LocalExecutor(_FutureExecutor):
         self._pool = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
-        context = multiprocessing.get_context('forkserver')
-        context.set_forkserver_preload(['robosalmon_ros.study.worker'])
+        # spawned, so that the study is each worker's parent (PR_SET_PDEATHSIG needs that)
+        context = multiprocessing.get_context('spawn')
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
-                                   initializer=_worker_start)
+                                   initializer=_worker_start, initargs=(os.getpid(),))
 
-    def submit(self, task: Task) -> None:
+    def _submit(self, task: Task) -> Any:
         try:
-            future = self._pool.submit(_run_task, task)
-        except BrokenProcessPool:  # a worker died (its cases have error rows): start anew
+            return self._pool.submit(_run_task, task)
+        except BrokenProcessPool:
+            self._restart()
+            return self._pool.submit(_run_task, task)
+
+    def _restart(self) -> None:
+        try:
+            self._pool.submit(int)  # raises when a worker died and broke the pool
+        except BrokenProcessPool:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = self._start()
-            future = self._pool.submit(_run_task, task)
-        self._futures[future] = task.case_id
 
     def finished(self, timeout_s: float) -> list[Row]:
         if not self._futures:
@@ -181,10 +208,14 @@ class DaskExecutor(_FutureExecutor):
             int(w.get('nthreads', 1))
             for w in self._client.scheduler_info().get('workers', {}).values()))
 
-    def submit(self, task: Task) -> None:
+    def _submit(self, task: Task) -> Any:
         # pure=False: a key of its own, so a case submitted again (a resumed study, another
         # study on the same cluster) runs again, never a result cached under the same key
-        self._futures[self._client.submit(_run_task, task, pure=False)] = task.case_id
+        return self._client.submit(_run_task, task, pure=False)
+
+    def _restart(self) -> None:
+        if self._client.status != 'running':
+            raise WorkerLostError('lost the Dask scheduler')
 
     def finished(self, timeout_s: float) -> list[Row]:
         if not self._futures:

@@ -7,8 +7,10 @@ summary.json, the plots and report.html; study.yaml is the study as run, which `
 checks the folder against.
 """
 
+import csv
 import math
 import os
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +27,7 @@ from robosalmon_ros.study.executors import (
     LocalExecutor,
     SerialExecutor,
     Task,
+    WorkerLostError,
 )
 from robosalmon_ros.study.results import (
     RESULTS_FILE,
@@ -36,7 +39,7 @@ from robosalmon_ros.study.results import (
     write_table,
 )
 from robosalmon_ros.study.search import Bisection
-from robosalmon_ros.study.spec import Case, StudySpec, load_study
+from robosalmon_ros.study.spec import MAX_PROBES, Case, StudySpec, load_study
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -44,13 +47,20 @@ if TYPE_CHECKING:
 STUDY_FILE = 'study.yaml'
 CASES_DIR = 'cases'
 # what a study writes into its folder; --overwrite removes these and nothing else
-STUDY_OUTPUTS = (RESULTS_FILE, THRESHOLDS_FILE, 'summary.json', STUDY_FILE, CASES_DIR, '*.png',
-                 'report.html', '*.tmp')
+STUDY_OUTPUTS = (RESULTS_FILE, THRESHOLDS_FILE, 'summary.json', STUDY_FILE, f'{CASES_DIR}/c*.yaml',
+                 'metrics.png', 'heatmap.png', 'thresholds.png', 'report.html',
+                 f'{RESULTS_FILE}.tmp')
 POLL_S = 0.2  # how often a waiting study looks at its stop flag
+IN_FLIGHT_PER_WORKER = 2  # cases submitted ahead of the workers (a stop leaves the rest unrun)
+SCHEDULER_ADDRESS = re.compile(r'^tcp://[^\s/:]+:[0-9]{1,5}$')
 
 
 class StudyError(Exception):
-    """The study cannot run: its folder holds another study, a cluster cannot be reached."""
+    """The study cannot go on: a cluster that cannot be reached or went away (exit 1)."""
+
+
+class StudyInputError(StudyError):
+    """Bad input: a folder that holds another study, a malformed scheduler address (exit 2)."""
 
 
 @dataclass
@@ -85,10 +95,15 @@ def study_document(spec: StudySpec) -> dict[str, Any]:
 def make_executor(workers: int | None, scheduler: str | None,
                   should_stop: Callable[[], bool] | None) -> Executor:
     if scheduler:
+        if not SCHEDULER_ADDRESS.match(scheduler):
+            raise StudyInputError(f'--scheduler {scheduler!r}: give tcp://HOST:PORT')
         try:
             return DaskExecutor(scheduler)
         except (OSError, TimeoutError, ValueError) as exc:
             raise StudyError(f'cannot reach the Dask scheduler {scheduler}: {exc}') from None
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise StudyInputError(f'workers {workers!r}: an integer >= 1 (or None: one per core)')
     n = default_workers() if workers is None else workers
     if n <= 1:
         return SerialExecutor(should_stop)
@@ -136,15 +151,7 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
     results = ResultsFile(out / RESULTS_FILE if out else Path(os.devnull), columns)
     if out is not None:
         if resume and (out / RESULTS_FILE).is_file():
-            study_path = out / STUDY_FILE
-            if study_path.is_file() and yaml.safe_load(
-                    study_path.read_text()) != study_document(spec):
-                raise StudyError(f'{out} holds another study ({study_path} differs): give '
-                                 'another --out, or --overwrite')
-            try:
-                results.load()
-            except ValueError as exc:
-                raise StudyError(str(exc)) from None
+            check_resumable(spec, out, results)
         (out / STUDY_FILE).write_text(yaml.safe_dump(study_document(spec), sort_keys=False))
         results.start()
     cases = _Cases(spec, out)
@@ -164,7 +171,8 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
                     for group in range(len(spec.combinations())) for seed in spec.seed_values()]
         total = len(searches)
         width = spec.search.high - spec.search.low
-        per_search = 2 + max(0, math.ceil(math.log2(width / spec.search.tolerance)))
+        per_search = 2 + min(MAX_PROBES, max(0, math.ceil(math.log2(
+            width / spec.search.tolerance))))
         bar_total = total * per_search
     bar = tqdm(total=bar_total, desc=spec.name, unit='case', disable=not progress,
                dynamic_ncols=True, leave=True)
@@ -190,7 +198,7 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
                 submit(case, search)
                 return
             if parse_field(row[spec.search.key]) != value:  # type: ignore[union-attr]
-                raise StudyError(f'{results.path}: {case.case_id} probed another value: the '
+                raise StudyInputError(f'{results.path}: {case.case_id} probed another value: the '
                                  'study changed; give another --out, or --overwrite')
             skipped += 1
             take({k: parse_field(v) for k, v in row.items()}, case, search)
@@ -199,18 +207,18 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
         pending[case.case_id] = (case, search)
         executor.submit(cases.task(case))
 
+    window = IN_FLIGHT_PER_WORKER * max(1, executor.workers)
+    waiting = [case for case in queue if case.case_id not in known]
+    skipped += len(queue) - len(waiting)
+    bar.update(len(queue) - len(waiting))
+    waiting.reverse()
+    keyboard = False
     try:
-        if spec.search is None:
-            for case in queue:
-                if case.case_id in known:
-                    skipped += 1
-                    bar.update(1)
-                else:
-                    submit(case, None)
-        else:
-            for search in searches:
-                next_probe(search)
-        while pending:
+        for search in searches:
+            next_probe(search)
+        while pending or waiting:
+            while waiting and len(pending) < window and not stop():
+                submit(waiting.pop(), None)
             if stop():
                 interrupted = True
                 break
@@ -226,13 +234,55 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
                 interrupted = True
                 break
     except KeyboardInterrupt:
-        interrupted = True
+        interrupted = keyboard = True
+    except WorkerLostError as exc:
+        raise StudyError(f'{exc}; the finished cases are kept (--resume goes on)') from None
     finally:
         bar.close()
         executor.close()
         if out is not None:
             results.write_sorted()
+    if keyboard:  # (after the finished cases are written) Python's own way to say so
+        raise KeyboardInterrupt
     return Outcome(results.rows, total, ran, skipped, interrupted, searches)
+
+
+CASE_ID = re.compile(r'^c([0-9]+)(?:-s([0-9]+))?(?:-p([0-9]+))?$')
+
+
+def check_resumable(spec: StudySpec, out: Path, results: ResultsFile) -> None:
+    """Load the finished rows of ``out`` for --resume, or refuse a folder that does not hold
+    this study (StudyInputError): study.yaml missing or different, other columns, a case id
+    this study does not have."""
+    study_path = out / STUDY_FILE
+    hint = 'give another --out, or --overwrite'
+    if not study_path.is_file():
+        raise StudyInputError(f'{out} has {RESULTS_FILE} but no {STUDY_FILE}: cannot tell which '
+                              f'study it holds; {hint}')
+    try:
+        held = yaml.safe_load(study_path.read_text())
+    except (yaml.YAMLError, OSError, UnicodeDecodeError):
+        held = None
+    if held != study_document(spec):
+        raise StudyInputError(f'{out} holds another study ({study_path} differs); {hint}')
+    try:
+        results.load()
+    except (ValueError, csv.Error, UnicodeDecodeError) as exc:
+        raise StudyInputError(f'{exc}; {hint}') from None
+    groups = len(spec.combinations())
+    seeds = set(spec.seed_values())
+    for case_id in results.rows:
+        match = CASE_ID.match(case_id)
+        ok = match is not None and int(match.group(1)) < groups and (
+            spec.seeds is None or (match.group(2) is not None and int(match.group(2)) in seeds))
+        if ok and match is not None and spec.search is None:
+            ok = match.group(3) is None and case_id == spec.case_id(
+                int(match.group(1)), int(match.group(2) or next(iter(seeds))))
+        if ok and match is not None and spec.search is not None:
+            ok = match.group(3) is not None and int(match.group(3)) < MAX_PROBES
+        if not ok:
+            raise StudyInputError(f'{results.path}: case {case_id!r} is not one of this '
+                                  f"study's; {hint}")
 
 
 def threshold_rows(spec: StudySpec, searches: list[Bisection]) -> list[dict[str, Any]]:
@@ -291,4 +341,4 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
     return frame
 
 
-__all__ = ['STUDY_OUTPUTS', 'ScenarioError', 'StudyError', 'run']
+__all__ = ['STUDY_OUTPUTS', 'ScenarioError', 'StudyError', 'StudyInputError', 'run']

@@ -38,6 +38,8 @@ SEARCH_KEYS = ('key', 'low', 'high', 'tolerance', 'max_time_factor')
 MAX_CASES = 1_000_000  # a grid larger than this is a typo (and its results.csv would not fit)
 MAX_SEEDS = 100_000
 MAX_PROBES = 60  # bisection steps of one search: (high - low) / 2**58 is below any tolerance
+# a finer tolerance only probes the same float again
+MIN_RELATIVE_TOLERANCE = 1e-12
 NAME_PATTERN = re.compile(r'^[A-Za-z0-9_.-]{1,80}$')
 
 
@@ -94,7 +96,7 @@ class StudySpec:
 
     def case_id(self, group: int, seed: int, probe: int | None = None) -> str:
         """``c<group>[-s<seed>][-p<probe>]``, zero-padded so ids sort in study order."""
-        n_groups = max(1, len(self.combinations()))
+        n_groups = max(1, math.prod(len(v) for _, v in self.grid))
         text = f'c{group:0{len(str(n_groups - 1))}d}'
         if self.seeds is not None:
             text += f'-s{seed:0{len(str(self.seeds))}d}'
@@ -245,8 +247,10 @@ def _search(value: Any, grid: tuple[tuple[str, tuple[Any, ...]], ...]) -> Search
         SCENARIO[key].check(f'search.{name} ({key})', numbers[name])
     if not numbers['low'] < numbers['high']:
         raise ScenarioError('search.high', 'must be above search.low')
-    if not 0.0 < numbers['tolerance'] < numbers['high'] - numbers['low']:
-        raise ScenarioError('search.tolerance', 'must be > 0 and below high - low')
+    width = numbers['high'] - numbers['low']
+    if not width * MIN_RELATIVE_TOLERANCE <= numbers['tolerance'] < width:
+        raise ScenarioError('search.tolerance', f'must be below high - low and at least '
+                            f'{MIN_RELATIVE_TOLERANCE:g} of it')
     if numbers['max_time_factor'] < 1.0:
         raise ScenarioError('search.max_time_factor', 'must be >= 1')
     return Search(key, numbers['low'], numbers['high'], numbers['tolerance'],
