@@ -189,7 +189,7 @@ class LocalExecutor(_FutureExecutor):
         self._pool.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             with contextlib.suppress(OSError, ValueError, AttributeError):
-                process.terminate()
+                process.kill()  # they ignore SIGTERM (see the module docstring)
         for process in processes:
             with contextlib.suppress(OSError, ValueError, AttributeError):
                 process.join(5.0)

@@ -198,8 +198,8 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
                 submit(case, search)
                 return
             if parse_field(row[spec.search.key]) != value:  # type: ignore[union-attr]
-                raise StudyInputError(f'{results.path}: {case.case_id} probed another value: the '
-                                 'study changed; give another --out, or --overwrite')
+                raise StudyInputError(f'{results.path}: {case.case_id} probed another value: '
+                                      'the study changed; give another --out, or --overwrite')
             skipped += 1
             take({k: parse_field(v) for k, v in row.items()}, case, search)
 
