@@ -322,7 +322,12 @@ def _calibrate_with_board_stopped(tmp: Path, after_steps: int,
     finally:
         board.send_signal(18)
         board.send_signal(2)
-        board.wait(timeout=30)
+        try:
+            board.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # a board that ignored SIGINT must not outlive the test
+            board.kill()
+            board.wait()
+            raise
 
 
 def test_calibration_rides_out_a_stalled_board_and_names_one_that_stopped(
