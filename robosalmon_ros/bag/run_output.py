@@ -85,20 +85,24 @@ def provenance(
     return block
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
+    """``value`` for json.dumps: non-finite floats as None, numpy scalars as Python ones,
+    mapping keys as strings."""
+    if isinstance(value, np.generic):
+        return json_safe(value.item())
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
 def write_summary(path: Path, summary: Mapping[str, Any], prov: Mapping[str, Any]) -> None:
     """summary.json: the metrics plus a ``provenance`` block (non-finite numbers as null)."""
     document = {**summary, 'provenance': prov}
-    path.write_text(json.dumps(_json_safe(document), indent=2, sort_keys=False) + '\n')
+    path.write_text(json.dumps(json_safe(document), indent=2, sort_keys=False) + '\n')
 
 
 def plottable(values: Any) -> NDArray[np.float64]:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robosalmon_ros.bag.run_output import json_safe
 from robosalmon_ros.core.metrics import SUMMARY_SCALARS
 from robosalmon_ros.study.spec import StudySpec
 
@@ -75,8 +76,8 @@ def group_summary(spec: StudySpec, frame: 'pd.DataFrame',
             'grid': dict(combo), 'cases': len(rows),
             'status': {s: int((rows['status'] == s).sum())
                        for s in ('completed', 'timed_out', 'error')},
-            'metrics': {m: statistics(_numbers(ran[m])) for m in NUMERIC_METRICS
-                        if _numbers(ran[m])},
+            'metrics': {m: statistics(numbers) for m in NUMERIC_METRICS
+                        if (numbers := _numbers(ran[m]))},
         }
         mine = [t for t in thresholds if all(t.get(k) == v for k, v in combo)]
         if mine:
@@ -85,18 +86,6 @@ def group_summary(spec: StudySpec, frame: 'pd.DataFrame',
     return {'study': spec.name, 'cases': len(frame),
             'search': None if spec.search is None else spec.search.key,
             'seeds': spec.seeds, 'groups': groups}
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.generic):
-        return _json_safe(value.item())
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def _label(combo: Sequence[tuple[str, Any]]) -> str:
@@ -245,7 +234,7 @@ def write_report(spec: StudySpec, frame: 'pd.DataFrame',
                  thresholds: Sequence[Mapping[str, Any]], out: Path) -> dict[str, Any]:
     """summary.json, the plots and report.html in ``out``; returns the summary."""
     summary = group_summary(spec, frame, thresholds)
-    (out / 'summary.json').write_text(json.dumps(_json_safe(summary), indent=2) + '\n')
+    (out / 'summary.json').write_text(json.dumps(json_safe(summary), indent=2) + '\n')
     plots = []
     for name, draw in (('metrics.png', plot_metrics), ('heatmap.png', plot_heatmap),
                        ('thresholds.png', plot_thresholds)):

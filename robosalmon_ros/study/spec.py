@@ -29,8 +29,14 @@ from pathlib import Path
 from typing import Any
 
 from robosalmon_ros.core.errors import ScenarioError
-from robosalmon_ros.interface.config import load_yaml, scenario_from_mapping
-from robosalmon_ros.interface.parameters import SCENARIO, SEED_KEYS
+from robosalmon_ros.core.scenario import parse_scenario
+from robosalmon_ros.interface.config import (
+    load_defaults,
+    load_identified,
+    load_yaml,
+    scenario_from_mapping,
+)
+from robosalmon_ros.interface.parameters import SCENARIO, SEED_KEYS, resolve_scenario
 from robosalmon_ros.interface.schema import shown
 
 STUDY_KEYS = ('name', 'base', 'grid', 'seeds', 'search')
@@ -40,6 +46,7 @@ MAX_SEEDS = 100_000
 MAX_PROBES = 60  # bisection steps of one search: (high - low) / 2**58 is below any tolerance
 # a finer tolerance only probes the same float again
 MIN_RELATIVE_TOLERANCE = 1e-12
+MAX_TIME_FACTOR = 3.0  # a search's default: success is a mission within 3x its time at low
 NAME_PATTERN = re.compile(r'^[A-Za-z0-9_.-]{1,80}$')
 
 
@@ -52,7 +59,7 @@ class Search:
     low: float
     high: float
     tolerance: float
-    max_time_factor: float = 3.0
+    max_time_factor: float = MAX_TIME_FACTOR
 
 
 @dataclass(frozen=True)
@@ -239,7 +246,7 @@ def _search(value: Any, grid: tuple[tuple[str, tuple[Any, ...]], ...]) -> Search
         raise ScenarioError('search.key', f'{key} is also a grid key')
     numbers: dict[str, float] = {}
     for name in SEARCH_KEYS[1:]:
-        item = value.get(name, 3.0)
+        item = value.get(name, MAX_TIME_FACTOR)
         if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
             raise ScenarioError(f'search.{name}', f'{shown(item)}: a finite number')
         numbers[name] = float(item)
@@ -259,8 +266,9 @@ def _search(value: Any, grid: tuple[tuple[str, tuple[Any, ...]], ...]) -> Search
 
 def _validate(spec: StudySpec) -> None:
     """Every grid combination (at the search's ends) parses as a scenario."""
+    defaults, identified = load_defaults(), load_identified()  # once: a grid may be large
     try:
-        scenario_from_mapping(spec.base)
+        parse_scenario(resolve_scenario(spec.base, defaults), identified)
     except ScenarioError as exc:
         raise ScenarioError(f'base.{exc.key}' if exc.key else 'base', message(exc)) from None
     ends: Sequence[float | None] = (None,) if spec.search is None else (
@@ -270,7 +278,8 @@ def _validate(spec: StudySpec) -> None:
         for value in ends:
             case = Case('', group, combo, seed, None, value)
             try:
-                scenario_from_mapping(spec.scenario_mapping(case))
+                parse_scenario(resolve_scenario(spec.scenario_mapping(case), defaults),
+                               identified)
             except ScenarioError as exc:
                 where = ', '.join(f'{k}={shown(v)}' for k, v in combo) or 'the base'
                 raise ScenarioError(exc.key, f'{message(exc)} (grid combination {where})'
