@@ -61,12 +61,15 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
             reader.deserialize(raw, connection.msgtype)  # custom types from the stored msgdefs
             counts[connection.topic] += 1
     assert types['/robosalmon/tail/state'] == 'robosalmon_msgs/msg/TailState'
+    # what a failure needs to tell which side moved: the collector's end or the graph's
+    seen = (f"summary: end {summary['end_time_s']} s, mission {summary['mission_time_s']} s, "
+            f"{summary['end_reason']}; bag: {dict(counts)}; mission output: {done.stdout}")
     for topic in TICK_TOPICS:
         # every tick the mission collected is in the bag. The graph runs on until SIGINT: the
         # collector's last piece of tick k is tail/state (k), which the plant sends after odom
         # (k + 1), so a tick or two more are in the bag; guidance/status adds the queued status.
         # A node slow to stop on SIGINT would add far more.
-        assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 5, topic
+        assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 5, f'{topic}: {seen}'
     assert counts['/robosalmon/waypoints'] == 1
     assert counts['/clock'] >= ticks // declared_defaults('plant_simulator')['clock_every_ticks']
     assert '/parameter_events' not in counts
