@@ -7,7 +7,10 @@ Prints, measured in this run (every ratio has its baseline from the same run):
   tick), and the ratio (target <= 3);
 * the real-time factor of the loop alone (``run_scenario`` in a warm process) and of the whole
   ``robosalmon sim`` process (start to exit, with and without ``--no-plot``), and their ratio
-  (target >= 0.5).
+  (target >= 0.5);
+* where the process's time goes: its wall time, and the floor of any process that runs the
+  loop (the interpreter, numpy and numba imported, the compiled kernels loaded from their
+  cache: ``core.warmup`` in a fresh process), against the loop's own time.
 
 Run: .venv/bin/python bench/bench_sim_process.py [--rounds R]
 """
@@ -62,12 +65,21 @@ def process_s(*extra: str) -> float:
         return time.perf_counter() - started
 
 
+def floor_s() -> float:
+    """Wall time of a process that imports the kernels and loads them from the cache."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, '-c', 'from robosalmon_ros.core.warmup import warm_up; '
+                    'warm_up()'], check=True, cwd=REPO)
+    return time.perf_counter() - started
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rounds', type=int, default=3)
     args = parser.parse_args()
     sys.path.insert(0, str(REPO))
-    print('round  tick us  RK4 us  tick/RK4   loop RTF  process RTF (--no-plot / plot)  ratio')
+    print('round  tick us  RK4 us  tick/RK4   loop RTF  process RTF (--no-plot / plot)  ratio'
+          '   process s  floor s  loop s')
     ratios, tick_ratios = [], []
     for i in range(args.rounds):
         loop_s, sim_s, rk4_s, ticks = loop_figures()
@@ -78,7 +90,8 @@ def main() -> None:
         ratios.append((sim_s / bare) / loop_rtf)
         print(f'{i + 1:5d}  {loop_s / ticks * 1e6:7.1f}  {rk4_s / ticks * 1e6:6.1f}  '
               f'{loop_s / rk4_s:8.1f}  {loop_rtf:8.0f}x  {sim_s / bare:8.0f}x / '
-              f'{sim_s / plotted:4.0f}x                {ratios[-1]:5.2f}')
+              f'{sim_s / plotted:4.0f}x                {ratios[-1]:5.2f}   '
+              f'{bare:9.2f}  {floor_s():7.2f}  {loop_s:6.3f}')
     print(f'median: tick / RK4 sub-steps {statistics.median(tick_ratios):.1f} (target <= 3); '
           f'sim process RTF / loop RTF {statistics.median(ratios):.2f} with --no-plot '
           '(target >= 0.5)')

@@ -1,17 +1,23 @@
-"""Angle helpers. Every angle difference in the project goes through :func:`ssa`."""
+"""Angle helpers. Every angle difference in the project goes through :func:`ssa`, which is
+compiled (:mod:`jit`) so the compiled closed loop calls the same function Python does."""
 
 import math
+
+import numpy as np
+
+from robosalmon_ros.core.jit import jit
 
 TWO_PI = 2.0 * math.pi
 
 
+@jit
 def ssa(angle_rad: float) -> float:
     """Smallest signed angle: wrap ``angle_rad`` to (-pi, pi].
 
     Equivalent to MSS ``ssa.m`` except that +pi (not -pi) is kept, so a heading of exactly 180 deg
     stays +pi as the trajectory file convention (yaw in (-pi, pi]) requires.
     """
-    wrapped = math.fmod(angle_rad + math.pi, TWO_PI)
+    wrapped: float = np.fmod(angle_rad + math.pi, TWO_PI)  # (numba has no math.fmod)
     if wrapped < 0.0:
         wrapped += TWO_PI
     wrapped -= math.pi

@@ -19,12 +19,16 @@ output equals the last offset, and any remaining difference decays with ``transf
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.core.angles import ssa
 from robosalmon_ros.core.errors import ParameterError, require_non_negative, require_positive
+from robosalmon_ros.core.jit import jit
+
+Array = NDArray[np.float64]
 
 CONTROLLER_TYPES = ('pid', 'smc', 'ismc', 'none')
 
@@ -140,8 +144,187 @@ class ControllerOutput:
     saturated: bool
 
 
+# ---- the compiled step -------------------------------------------------------------------------
+# The step is scalar code over float64 vectors, compiled with the plant (core/loop.py runs it in
+# the closed loop); heading_control_step packs the dataclasses into these vectors, so the
+# simulator and the heading_controller node run one implementation.
+CTRL_PID, CTRL_SMC, CTRL_ISMC, CTRL_NONE = range(4)  # CONTROLLER_TYPES in order
+# the configuration vector
+(C_KIND, C_KP, C_KI, C_KD, C_SMC_K1, C_SMC_K2, C_SMC_H1, C_SMC_H2, C_SMC_H3, C_SMC_HB, C_SMC_ETA,
+ C_SMC_PHI, C_SMC_A11, C_SMC_A12, C_SMC_B1, C_NOMOTO_K, C_NOMOTO_T, C_ISMC_LAMBDA, C_ISMC_KD,
+ C_ISMC_KSIGMA, C_ISMC_PHIB, C_MAX_OFFSET, C_FILTER_TAU, C_TRANSFER_TAU) = range(24)
+N_CONFIG = 24
+# the state vector (CS_ACTIVE: the code of the controller of the last step, -1 before it)
+(CS_INITIALIZED, CS_ERROR_F, CS_RATE_F, CS_SWAY_EST, CS_RATE_REF_F, CS_INTEGRAL, CS_ISMC_INTEGRAL,
+ CS_BUMP, CS_LAST_OFFSET, CS_ACTIVE) = range(10)
+N_STATE = 10
+# the output vector (CO_SATURATED: 1.0 or 0.0)
+CO_OFFSET, CO_ERROR, CO_INTEGRATOR, CO_SIGMA, CO_SATURATED = range(5)
+N_OUTPUT = 5
+# what control_kernel returns
+CONTROL_OK, CONTROL_NOT_FINITE, CONTROL_BAD_STEP = range(3)
+
+
+@jit
 def _sat(value: float, limit: float) -> float:
     return min(max(value, -limit), limit)
+
+
+@jit
+def control_kernel(cfg: Array, st: Array, yaw_rad: float, yaw_rate_rad_s: float,
+                   yaw_ref_rad: float, yaw_rate_ref_rad_s: float, dt_s: float,
+                   out: Array) -> int:
+    """One control step on the vectors above: updates ``st`` in place and fills ``out``.
+    Returns CONTROL_OK, or CONTROL_NOT_FINITE / CONTROL_BAD_STEP with ``st`` untouched."""
+    if not (math.isfinite(yaw_rad) and math.isfinite(yaw_rate_rad_s)
+            and math.isfinite(yaw_ref_rad) and math.isfinite(yaw_rate_ref_rad_s)
+            and math.isfinite(dt_s)):
+        return CONTROL_NOT_FINITE
+    if dt_s <= 0.0:
+        return CONTROL_BAD_STEP
+    error = ssa(yaw_ref_rad - yaw_rad)
+    a11, a12, b1 = cfg[C_SMC_A11], cfg[C_SMC_A12], cfg[C_SMC_B1]
+    initialized = st[CS_INITIALIZED] != 0.0
+    if not initialized:
+        e_f, r_f, v_est = error, yaw_rate_rad_s, 0.0
+        rd_f = yaw_rate_ref_rad_s
+    else:
+        alpha = 1.0 - math.exp(-dt_s / cfg[C_FILTER_TAU])
+        e_f = ssa(st[CS_ERROR_F] + alpha * ssa(error - st[CS_ERROR_F]))
+        r_f = st[CS_RATE_F] + alpha * (yaw_rate_rad_s - st[CS_RATE_F])
+        # exact step of v_dot = a11 v + a12 r + b1 delta with r and the last offset held
+        decay = math.exp(a11 * dt_s)
+        v_est = st[CS_SWAY_EST] * decay + (decay - 1.0) / a11 * (
+            a12 * r_f + b1 * st[CS_LAST_OFFSET])
+        rd_f = st[CS_RATE_REF_F] + alpha * (yaw_rate_ref_rad_s - st[CS_RATE_REF_F])
+    limit = cfg[C_MAX_OFFSET]
+    integral = st[CS_INTEGRAL]
+    ismc_integral = st[CS_ISMC_INTEGRAL]
+    last_offset = st[CS_LAST_OFFSET]
+    bump = st[CS_BUMP] * math.exp(-dt_s / cfg[C_TRANSFER_TAU])
+    kind = int(cfg[C_KIND])
+    switched = initialized and int(st[CS_ACTIVE]) != kind
+    sigma = 0.0
+    integrator_out = 0.0
+    if kind == CTRL_PID:
+        kp, ki, kd = cfg[C_KP], cfg[C_KI], cfg[C_KD]
+        if switched and ki > 0.0:
+            # bumpless transfer: preset the integral so the raw output equals the last offset
+            integral = (last_offset - kp * e_f + kd * r_f) / ki
+            integral = _sat(integral, limit / ki)
+            bump = 0.0
+        raw = kp * e_f + ki * integral - kd * (r_f - rd_f)
+        unsat = raw + bump
+        offset = _sat(unsat, limit)
+        # conditional integration: only when not saturated or when the error unwinds it
+        if offset == unsat or e_f * unsat < 0.0:
+            integral += e_f * dt_s
+        integrator_out = ki * integral
+    elif kind == CTRL_SMC:
+        h3 = cfg[C_SMC_H3]
+        sigma = cfg[C_SMC_H1] * v_est + cfg[C_SMC_H2] * (r_f - rd_f) + h3 * (-e_f)
+        switching = cfg[C_SMC_ETA] * math.tanh(sigma / cfg[C_SMC_PHI])
+        raw = -(cfg[C_SMC_K1] * v_est + cfg[C_SMC_K2] * r_f) + (
+            h3 * rd_f - switching) / cfg[C_SMC_HB]
+        if switched:
+            bump = last_offset - raw
+        unsat = raw + bump
+        offset = _sat(unsat, limit)
+    elif kind == CTRL_ISMC:
+        e_psi = -e_f
+        e_r = r_f - rd_f
+        lam = cfg[C_ISMC_LAMBDA]
+        r_r_dot = -2.0 * lam * e_r - lam * lam * e_psi
+        r_r = rd_f - 2.0 * lam * e_psi - lam * lam * ismc_integral
+        sigma = r_f - r_r
+        sat_s = _sat(sigma / cfg[C_ISMC_PHIB], 1.0)
+        raw = (cfg[C_NOMOTO_T] * r_r_dot + r_r - cfg[C_ISMC_KD] * sigma
+               - cfg[C_ISMC_KSIGMA] * sat_s) / cfg[C_NOMOTO_K]
+        if switched:
+            bump = last_offset - raw
+        unsat = raw + bump
+        offset = _sat(unsat, limit)
+        if offset == unsat or e_psi * unsat > 0.0:
+            ismc_integral += e_psi * dt_s
+        integrator_out = ismc_integral
+    else:  # 'none': hold zero offset
+        unsat = 0.0
+        offset = 0.0
+    st[CS_INITIALIZED] = 1.0
+    st[CS_ERROR_F] = e_f
+    st[CS_RATE_F] = r_f
+    st[CS_SWAY_EST] = v_est
+    st[CS_RATE_REF_F] = rd_f
+    st[CS_INTEGRAL] = integral
+    st[CS_ISMC_INTEGRAL] = ismc_integral
+    st[CS_BUMP] = bump
+    st[CS_LAST_OFFSET] = offset
+    st[CS_ACTIVE] = kind
+    out[CO_OFFSET] = offset
+    out[CO_ERROR] = e_f
+    out[CO_INTEGRATOR] = integrator_out
+    out[CO_SIGMA] = sigma
+    out[CO_SATURATED] = 1.0 if offset != unsat else 0.0
+    return CONTROL_OK
+
+
+@lru_cache(maxsize=64)
+def _config_tuple(config: ControllerConfig) -> tuple[float, ...]:
+    pid, smc, ismc = config.pid, config.smc, config.ismc
+    values = [0.0] * N_CONFIG
+    values[C_KIND] = CONTROLLER_TYPES.index(config.controller)
+    values[C_KP], values[C_KI], values[C_KD] = pid.kp, pid.ki, pid.kd
+    values[C_SMC_K1], values[C_SMC_K2] = smc.k[0], smc.k[1]
+    values[C_SMC_H1], values[C_SMC_H2], values[C_SMC_H3] = smc.h
+    values[C_SMC_HB], values[C_SMC_ETA], values[C_SMC_PHI] = smc.hb, smc.eta, smc.phi
+    values[C_SMC_A11], values[C_SMC_A12], values[C_SMC_B1] = smc.sway_model
+    values[C_NOMOTO_K], values[C_NOMOTO_T] = ismc.nomoto_k, ismc.nomoto_t
+    values[C_ISMC_LAMBDA], values[C_ISMC_KD] = ismc.lam, ismc.k_d
+    values[C_ISMC_KSIGMA], values[C_ISMC_PHIB] = ismc.k_sigma, ismc.phi_b
+    values[C_MAX_OFFSET] = config.max_offset_rad
+    values[C_FILTER_TAU] = config.filter_tau_s
+    values[C_TRANSFER_TAU] = config.transfer_tau_s
+    return tuple(float(v) for v in values)
+
+
+def config_vector(config: ControllerConfig) -> Array:
+    """The configuration vector of control_kernel."""
+    return np.array(_config_tuple(config))
+
+
+def state_vector(state: ControllerState) -> Array:
+    """The state vector of control_kernel."""
+    st = np.empty(N_STATE)
+    st[CS_INITIALIZED] = 1.0 if state.initialized else 0.0
+    st[CS_ERROR_F] = state.error_f_rad
+    st[CS_RATE_F] = state.yaw_rate_f_rad_s
+    st[CS_SWAY_EST] = state.sway_est_m_s
+    st[CS_RATE_REF_F] = state.yaw_rate_ref_f_rad_s
+    st[CS_INTEGRAL] = state.integral_rad_s
+    st[CS_ISMC_INTEGRAL] = state.ismc_integral_rad_s
+    st[CS_BUMP] = state.bump_rad
+    st[CS_LAST_OFFSET] = state.last_offset_rad
+    st[CS_ACTIVE] = CONTROLLER_TYPES.index(state.active) if state.active else -1
+    return st
+
+
+def state_from_vector(st: Array) -> ControllerState:
+    """The ControllerState a state vector holds."""
+    active = int(st[CS_ACTIVE])
+    return ControllerState(
+        initialized=bool(st[CS_INITIALIZED]), error_f_rad=float(st[CS_ERROR_F]),
+        yaw_rate_f_rad_s=float(st[CS_RATE_F]), sway_est_m_s=float(st[CS_SWAY_EST]),
+        yaw_rate_ref_f_rad_s=float(st[CS_RATE_REF_F]), integral_rad_s=float(st[CS_INTEGRAL]),
+        ismc_integral_rad_s=float(st[CS_ISMC_INTEGRAL]), bump_rad=float(st[CS_BUMP]),
+        last_offset_rad=float(st[CS_LAST_OFFSET]),
+        active=CONTROLLER_TYPES[active] if active >= 0 else '')
+
+
+def control_error(code: int, dt_s: float) -> ParameterError:
+    """The error a control_kernel code other than CONTROL_OK stands for."""
+    if code == CONTROL_NOT_FINITE:
+        return ParameterError('heading controller input is not finite')
+    return ParameterError(f'dt_s must be > 0, got {dt_s}')
 
 
 def heading_control_step(
@@ -153,104 +336,22 @@ def heading_control_step(
     yaw_rate_ref_rad_s: float,
     dt_s: float,
 ) -> tuple[ControllerState, ControllerOutput]:
-    """One control step at the tick rate.
+    """One control step at the tick rate (control_kernel on the dataclasses).
 
     Raises:
         ParameterError: a measurement or reference is NaN/infinite (the caller holds the last
             offset), or dt_s is not > 0.
     """
-    values = (yaw_rad, yaw_rate_rad_s, yaw_ref_rad, yaw_rate_ref_rad_s, dt_s)
-    if not all(map(math.isfinite, values)):
-        raise ParameterError('heading controller input is not finite')
-    if dt_s <= 0.0:
-        raise ParameterError(f'dt_s must be > 0, got {dt_s}')
-    error = ssa(yaw_ref_rad - yaw_rad)
-    a11, a12, b1 = config.smc.sway_model
-    if not state.initialized:
-        e_f, r_f, v_est = error, yaw_rate_rad_s, 0.0
-        rd_f = yaw_rate_ref_rad_s
-    else:
-        alpha = 1.0 - math.exp(-dt_s / config.filter_tau_s)
-        e_f = ssa(state.error_f_rad + alpha * ssa(error - state.error_f_rad))
-        r_f = state.yaw_rate_f_rad_s + alpha * (yaw_rate_rad_s - state.yaw_rate_f_rad_s)
-        # exact step of v_dot = a11 v + a12 r + b1 delta with r and the last offset held
-        decay = math.exp(a11 * dt_s)
-        v_est = state.sway_est_m_s * decay + (decay - 1.0) / a11 * (
-            a12 * r_f + b1 * state.last_offset_rad)
-        rd_f = state.yaw_rate_ref_f_rad_s + alpha * (
-            yaw_rate_ref_rad_s - state.yaw_rate_ref_f_rad_s
-        )
-    limit = config.max_offset_rad
-    integral = state.integral_rad_s
-    ismc_integral = state.ismc_integral_rad_s
-    bump = state.bump_rad * math.exp(-dt_s / config.transfer_tau_s)
-    switched = state.initialized and state.active != config.controller
-    sigma = 0.0
-    integrator_out = 0.0
-    kind = config.controller
-    if kind == 'pid':
-        g = config.pid
-        if switched and g.ki > 0.0:
-            # bumpless transfer: preset the integral so the raw output equals the last offset
-            integral = (state.last_offset_rad - g.kp * e_f + g.kd * r_f) / g.ki
-            integral = _sat(integral, limit / g.ki)
-            bump = 0.0
-        raw = g.kp * e_f + g.ki * integral - g.kd * (r_f - rd_f)
-        unsat = raw + bump
-        offset = _sat(unsat, limit)
-        # conditional integration: only when not saturated or when the error unwinds it
-        if offset == unsat or e_f * unsat < 0.0:
-            integral += e_f * dt_s
-        integrator_out = g.ki * integral
-    elif kind == 'smc':
-        sg = config.smc
-        k1, k2, _ = sg.k
-        h1, h2, h3 = sg.h
-        sigma = h1 * v_est + h2 * (r_f - rd_f) + h3 * (-e_f)
-        switching = sg.eta * math.tanh(sigma / sg.phi)
-        raw = -(k1 * v_est + k2 * r_f) + (h3 * rd_f - switching) / sg.hb
-        if switched:
-            bump = state.last_offset_rad - raw
-        unsat = raw + bump
-        offset = _sat(unsat, limit)
-    elif kind == 'ismc':
-        g2 = config.ismc
-        e_psi = -e_f
-        e_r = r_f - rd_f
-        lam = g2.lam
-        r_r_dot = -2.0 * lam * e_r - lam * lam * e_psi
-        r_r = rd_f - 2.0 * lam * e_psi - lam * lam * ismc_integral
-        sigma = r_f - r_r
-        sat_s = _sat(sigma / g2.phi_b, 1.0)
-        raw = (g2.nomoto_t * r_r_dot + r_r - g2.k_d * sigma - g2.k_sigma * sat_s) / g2.nomoto_k
-        if switched:
-            bump = state.last_offset_rad - raw
-        unsat = raw + bump
-        offset = _sat(unsat, limit)
-        if offset == unsat or e_psi * unsat > 0.0:
-            ismc_integral += e_psi * dt_s
-        integrator_out = ismc_integral
-    else:  # 'none': hold zero offset
-        unsat = 0.0
-        offset = 0.0
-    new_state = ControllerState(
-        initialized=True,
-        error_f_rad=e_f,
-        yaw_rate_f_rad_s=r_f,
-        sway_est_m_s=v_est,
-        yaw_rate_ref_f_rad_s=rd_f,
-        integral_rad_s=integral,
-        ismc_integral_rad_s=ismc_integral,
-        bump_rad=bump,
-        last_offset_rad=offset,
-        active=kind,
-    )
-    return new_state, ControllerOutput(
-        offset_rad=offset,
-        error_rad=e_f,
-        integrator=integrator_out,
-        sliding_surface=sigma,
-        saturated=offset != unsat,
+    st = state_vector(state)
+    out = np.empty(N_OUTPUT)
+    code = control_kernel(config_vector(config), st, float(yaw_rad), float(yaw_rate_rad_s),
+                          float(yaw_ref_rad), float(yaw_rate_ref_rad_s), float(dt_s), out)
+    if code != CONTROL_OK:
+        raise control_error(code, dt_s)
+    return state_from_vector(st), ControllerOutput(
+        offset_rad=float(out[CO_OFFSET]), error_rad=float(out[CO_ERROR]),
+        integrator=float(out[CO_INTEGRATOR]), sliding_surface=float(out[CO_SIGMA]),
+        saturated=bool(out[CO_SATURATED]),
     )
 
 

@@ -8,6 +8,7 @@ body ``base_link`` FLU, yaw positive counter-clockwise from east.
 import math
 
 from robosalmon_ros.core.angles import ssa
+from robosalmon_ros.core.jit import jit
 
 
 def ned_to_enu_position(
@@ -75,6 +76,7 @@ def enu_quaternion_to_ned_euler(
     return roll_enu, -pitch_enu, enu_yaw_to_ned_yaw(yaw_enu)
 
 
+@jit  # the compiled closed loop's ground velocity too
 def body_to_ned_velocity(
     roll_rad: float, pitch_rad: float, yaw_rad: float, u: float, v: float, w: float
 ) -> tuple[float, float, float]:

@@ -5,18 +5,24 @@ vector once; :func:`plant_step` advances one tick with the servo setpoint and th
 (zero-order hold, architecture.md §4) using ``n_sub`` fixed RK4 sub-steps of ``dt_s``.
 """
 
+import contextlib
 import functools
+import hashlib
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.core import kernel as k
+from robosalmon_ros.core import tail
 from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.params import VehicleParams, roll_damping_n_m_s, spheroid_added_mass
 from robosalmon_ros.core.servo import THESIS_PROFILE_MAX_DT_S, ServoParams
 from robosalmon_ros.core.tail import (
+    TAB_COLUMNS,
     TABLE_STEP_RAD,
     TailGeometry,
     build_tail_table,
@@ -42,9 +48,24 @@ class PlantModel:
 
 @functools.lru_cache(maxsize=16)
 def _tail_table(vehicle: VehicleParams) -> Array:
-    """The tail table of a vehicle, built once per process (0.6 s each): many runs of one
-    process (a study's worker) share it. Never written after it is built."""
-    return build_tail_table(vehicle)
+    """The tail table of a vehicle, built once (0.3-0.6 s) and kept on disk beside the compiled
+    kernels, so a new process loads it in a millisecond; many runs of one process (a study's
+    worker) share it. Never written after it is built."""
+    source = Path(tail.__file__)
+    key = hashlib.sha256(repr(vehicle).encode() + source.read_bytes()).hexdigest()[:24]
+    path = source.parent / '__pycache__' / f'tail_table-{key}.npy'
+    with contextlib.suppress(OSError, ValueError):
+        table: Array = np.load(path, allow_pickle=False)
+        if table.ndim == 2 and table.shape[1] == TAB_COLUMNS and np.all(np.isfinite(table)):
+            return table
+    table = build_tail_table(vehicle)
+    # a cache that cannot be written (a read-only install) only costs the build
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(exist_ok=True)
+        partial = path.with_name(f'{path.stem}.{os.getpid()}.npy')
+        np.save(partial, table, allow_pickle=False)
+        os.replace(partial, path)  # whole or absent, even with several processes at once
+    return table
 
 
 def build_plant_model(

@@ -20,26 +20,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from robosalmon_ros.core import control, current, gait, guidance, loop
 from robosalmon_ros.core import kernel as k
-from robosalmon_ros.core.control import ControllerState, heading_control_step
-from robosalmon_ros.core.current import current_advance, current_ned, current_start
+from robosalmon_ros.core.control import ControllerState
+from robosalmon_ros.core.current import current_start
+from robosalmon_ros.core.errors import GuidanceError, ParameterError
 from robosalmon_ros.core.frames import body_to_ned_velocity
-from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, TailCommand, tail_beat_step
-from robosalmon_ros.core.guidance import (
-    STATE_COMPLETED,
-    GuidanceState,
-    guidance_step,
-    start_mission,
-)
-from robosalmon_ros.core.plant import (
-    PlantModel,
-    PlantState,
-    build_plant_model,
-    initial_state,
-    plant_step,
-)
+from robosalmon_ros.core.gait import TailBeatLimits
+from robosalmon_ros.core.guidance import start_mission
+from robosalmon_ros.core.plant import PlantModel, PlantState, build_plant_model, initial_state
 from robosalmon_ros.core.scenario import Scenario
-from robosalmon_ros.core.schedule import schedule_value
 
 COLUMNS = (
     't_s', 'north_m', 'east_m', 'down_m', 'roll_rad', 'pitch_rad', 'yaw_rad', 'u_m_s', 'v_m_s',
@@ -93,6 +83,14 @@ def tail_limits(scenario: Scenario) -> TailBeatLimits:
     return TailBeatLimits(max_offset_rad=scenario.controller.max_offset_rad)
 
 
+# a stop request is looked at every this many ticks at least (about 5 ms of a compiled run)
+STOP_CHECK_TICKS = 500
+
+
+def _schedule_rows(schedule: tuple[tuple[float, float], ...]) -> NDArray[np.float64]:
+    return np.array(schedule, dtype=np.float64).reshape(-1, 2)
+
+
 def run_scenario(
     scenario: Scenario,
     progress: ProgressCallback | None = None,
@@ -100,115 +98,88 @@ def run_scenario(
     model: PlantModel | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
-    """Run the closed loop of a scenario on the pure core. ``should_stop`` (checked after
-    each tick is logged) ends the run early, with end reason 'interrupted' and the ticks run."""
+    """Run the closed loop of a scenario on the pure core (compiled: core/loop.py).
+    ``progress`` is called every ``progress_every_s`` of simulated time; ``should_stop``
+    (checked at least every STOP_CHECK_TICKS ticks) ends the run early, with end reason
+    'interrupted' and the ticks run.
+
+    Raises:
+        ParameterError: the controller or the tail-beat generator met a non-finite input
+            (the plant diverged).
+        GuidanceError: guidance met a non-finite position or velocity.
+    """
     model = model or scenario_plant_model(scenario)
     tick = scenario.tick_s
-    n_sub = scenario.substeps
     n_ticks = math.floor(scenario.duration_s * scenario.tick_hz + 1e-9)
     plant = initial_state(
         scenario.initial_north_m, scenario.initial_east_m, scenario.initial_yaw_rad,
         scenario.initial_u_m_s,
     )
-    limits = tail_limits(scenario)
-    tb_state = TailBeatState()
-    ctrl_cfg = scenario.controller
-    ctrl_state = ControllerState()
-    cur_params = scenario.current
-    cur_state = current_start(cur_params)
-    guid: GuidanceState | None = None
     n_wp = len(scenario.waypoints)
+    guid_state = np.zeros(guidance.N_STATE)
     if n_wp:
-        guid = start_mission(scenario.waypoints, plant.north_m, plant.east_m, plant.yaw_rad)
-    closed_loop = ctrl_cfg.controller != 'none'
+        guid_state = guidance.state_vector(start_mission(
+            scenario.waypoints, plant.north_m, plant.east_m, plant.yaw_rad))
+    progress_ticks = max(1, round(progress_every_s * scenario.tick_hz))
+    settings = np.zeros(loop.N_SETTINGS)
+    settings[loop.L_TICK_S] = tick
+    settings[loop.L_N_SUB] = scenario.substeps
+    settings[loop.L_N_TICKS] = n_ticks
+    settings[loop.L_HAS_MISSION] = 1.0 if n_wp else 0.0
+    settings[loop.L_CLOSED_LOOP] = 1.0 if scenario.controller.controller != 'none' else 0.0
+    settings[loop.L_INITIAL_YAW] = scenario.initial_yaw_rad
+    settings[loop.L_FREQUENCY] = scenario.frequency_hz
+    settings[loop.L_AMPLITUDE] = scenario.amplitude_rad
+    settings[loop.L_MISSION_TAIL_S] = MISSION_TAIL_S
+    settings[loop.L_PAUSE_TICKS] = (math.gcd(progress_ticks, STOP_CHECK_TICKS)
+                                    if progress is not None else STOP_CHECK_TICKS)
+    x = plant.x.copy()
+    ctrl_state = control.state_vector(ControllerState())
+    ctrl_out = np.zeros(control.N_OUTPUT)
+    guid_out = np.zeros(guidance.N_OUTPUT)
+    tail_state = np.zeros(gait.N_STATE)
+    tail_out = np.zeros(gait.N_OUTPUT)
+    cur_state = current.state_vector(current_start(scenario.current))
+    vcn = np.zeros(3)
     log = np.full((n_ticks + 1, len(COLUMNS)), np.nan)
     aux = np.empty(k.N_AUX)
-    completed_at: float | None = None
-    end_reason = 'duration'
-    progress_ticks = max(1, round(progress_every_s * scenario.tick_hz))
-    last_row = n_ticks
-    for tick_index in range(n_ticks + 1):
-        t = tick_index * tick
-        x = plant.x
-        # 2. heading reference
-        yaw_ref = math.nan
-        yaw_rate_ref = 0.0
-        cross_track = math.nan
-        wp_index = math.nan
-        if guid is not None:
-            n_dot, e_dot = ground_velocity(x)
-            guid, g_out = guidance_step(
-                scenario.guidance, guid, x[0], x[1], t, tick, n_dot, e_dot
-            )
-            yaw_ref = g_out.yaw_ref_rad
-            yaw_rate_ref = g_out.yaw_rate_ref_rad_s
-            cross_track = g_out.cross_track_m
-            wp_index = float(g_out.active_index)
-            if g_out.mission_state == STATE_COMPLETED and completed_at is None:
-                completed_at = t
-        elif closed_loop:
-            yaw_ref = schedule_value(scenario.heading_steps, t, scenario.initial_yaw_rad)
-        # 3. offset
-        if closed_loop:
-            ctrl_state, c_out = heading_control_step(
-                ctrl_cfg, ctrl_state, x[5], x[11], yaw_ref, yaw_rate_ref, tick
-            )
-            offset = c_out.offset_rad
-        else:
-            offset = schedule_value(scenario.offset_schedule, t, 0.0)
-        # 4. servo setpoint
-        tb_state, setpoint, applied = tail_beat_step(
-            limits, tb_state,
-            TailCommand(scenario.frequency_hz, scenario.amplitude_rad, offset), tick,
-        )
-        # 5. current
-        vcn = current_ned(cur_params, cur_state)
-        # log tick k
-        k.evaluate(x, model.params, model.table, setpoint, 0.0, vcn, aux)
-        row = log[tick_index]
-        row[0] = t
-        row[1:13] = x[0:12]
-        row[13] = setpoint
-        row[14] = x[k.S_BETA]
-        row[15] = aux[k.A_CURRENT]
-        row[16] = applied.offset_rad
-        row[17] = aux[k.A_TIP_Y]
-        row[18] = aux[k.A_FIN]
-        row[19] = aux[k.A_THRUST]
-        row[20] = yaw_ref
-        row[21] = cross_track
-        row[22] = wp_index
-        row[23] = vcn[0]
-        row[24] = vcn[1]
-        row[25] = vcn[2]
-        row[26] = x[k.S_BETA_DOT]
-        row[27] = aux[k.A_VOLT]
-        row[28] = aux[k.A_YT]
-        row[29] = aux[k.A_NT]
-        row[30] = x[k.S_ENERGY]
-        if progress is not None and tick_index % progress_ticks == 0:
-            active = n_wp if guid is None else min(guid.active_index, n_wp)
-            progress(t, scenario.duration_s, active, n_wp)
-        if completed_at is not None and t >= completed_at + MISSION_TAIL_S - 1e-9:
-            end_reason = 'mission_completed'
-            last_row = tick_index
-            break
-        if tick_index == n_ticks:
+    args = (
+        x, model.params, model.table,
+        control.config_vector(scenario.controller), ctrl_state, ctrl_out,
+        guidance.params_vector(scenario.guidance),
+        guidance.waypoint_array(scenario.waypoints), guid_state, guid_out,
+        _schedule_rows(scenario.heading_steps), _schedule_rows(scenario.offset_schedule),
+        gait.limits_vector(tail_limits(scenario)), tail_state, tail_out,
+        current.params_vector(scenario.current), current.seed_word(scenario.current),
+        cur_state, vcn, aux, log,
+    )
+    first, step_first = 0, False
+    while True:
+        status, last_row = loop.run_ticks(settings, first, step_first, *args)
+        if status == loop.FAILED_GUIDANCE:
+            raise GuidanceError(f'{guidance.GUIDANCE_NOT_FINITE_MESSAGE} at t = '
+                                f'{last_row * tick:.2f} s')
+        if status == loop.FAILED_CONTROL:
+            raise control.control_error(control.CONTROL_NOT_FINITE, tick)
+        if status == loop.FAILED_TAIL:
+            raise ParameterError('tail command has a non-finite field')
+        if progress is not None and last_row % progress_ticks == 0:
+            active = n_wp if not n_wp else min(int(guid_state[guidance.GS_INDEX]), n_wp)
+            progress(last_row * tick, scenario.duration_s, active, n_wp)
+        if status != loop.PAUSED:
+            end_reason = 'mission_completed' if status == loop.END_COMPLETED else 'duration'
             break
         if should_stop is not None and should_stop():
             end_reason = 'interrupted'
-            last_row = tick_index
             break
-        # 6. integrate to t_{k+1}
-        plant = plant_step(model, plant, setpoint, vcn, tick, n_sub)
-        cur_state = current_advance(cur_params, cur_state, tick)
-    reached = 0 if guid is None else guid.active_index
+        first, step_first = last_row, True
+    completed = float(guid_state[guidance.GS_COMPLETED_AT])
     return RunResult(
         scenario=scenario,
         log=log[: last_row + 1],
         end_reason=end_reason,
-        mission_completed=completed_at is not None,
-        mission_time_s=completed_at,
-        waypoints_reached=reached,
-        final_state=plant,
+        mission_completed=n_wp > 0 and not math.isnan(completed),
+        mission_time_s=None if math.isnan(completed) or not n_wp else completed,
+        waypoints_reached=int(guid_state[guidance.GS_INDEX]) if n_wp else 0,
+        final_state=PlantState(t_s=last_row * tick, x=x),
     )

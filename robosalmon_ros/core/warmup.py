@@ -1,14 +1,47 @@
 """Compile and cache the numba kernels once (``make setup`` runs this), so no run pays for it.
 
 numba caches the machine code beside the sources (``__pycache__``); later processes load it in a
-fraction of a second. ``python -m robosalmon_ros.core.warmup`` prints the compile time.
+fraction of a second. The tail table is kept there too (plant._tail_table). ``python -m
+robosalmon_ros.core.warmup`` prints the compile time.
 """
 
+import math
 import time
 
 import numpy as np
 
-from robosalmon_ros.core import kernel
+from robosalmon_ros.core import control, current, gait, guidance, kernel, loop
+from robosalmon_ros.core.angles import ssa
+from robosalmon_ros.core.control import (
+    ControllerConfig,
+    ControllerState,
+    IsmcGains,
+    PidGains,
+    SmcGains,
+    heading_control_step,
+)
+from robosalmon_ros.core.current import (
+    CurrentParams,
+    current_advance,
+    current_ned,
+    current_start,
+    standard_normal,
+)
+from robosalmon_ros.core.frames import body_to_ned_velocity
+from robosalmon_ros.core.gait import (
+    TailBeatLimits,
+    TailBeatState,
+    TailCommand,
+    limit_command,
+    tail_beat_step,
+)
+from robosalmon_ros.core.guidance import (
+    GuidanceParams,
+    Waypoint,
+    guidance_step,
+    leg_errors,
+    start_mission,
+)
 from robosalmon_ros.core.plant import build_plant_model, initial_state, plant_step
 
 
@@ -22,7 +55,44 @@ def warm_up() -> float:
     out = np.empty(model.table.shape[1])
     kernel.tail_lookup(model.table, model.params, 0.1, out)
     kernel.cross_flow(0.1, 0.05)
+    # the steps the nodes call one at a time (the closed loop below calls the same kernels)
+    ssa(1.0)
+    body_to_ned_velocity(0.0, 0.0, 0.0, 0.1, 0.0, 0.0)
+    config = ControllerConfig('pid', PidGains(1.0, 0.1, 0.5), SMC, IsmcGains(1.0, 0.5, 1.0, 1.0,
+                                                                            0.1, 0.1))
+    heading_control_step(config, ControllerState(), 0.0, 0.0, 0.1, 0.0, 0.02)
+    waypoints = (Waypoint(5.0, 0.0), Waypoint(5.0, 5.0))
+    guidance_step(GuidanceParams(), start_mission(waypoints, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.02)
+    tail_beat_step(TailBeatLimits(), TailBeatState(), TailCommand(1.0, 0.3, 0.0), 0.02)
+    limit_command(TailBeatLimits(), TailCommand(1.0, 0.3, 0.0))
+    leg_errors(waypoints[0], waypoints[1], 1.0, 1.0)
+    flow = CurrentParams(model='gauss_markov', speed_m_s=0.1, sigma=0.01)
+    current_ned(flow, current_advance(flow, current_start(flow), 0.02))
+    standard_normal(1, 0, 0)
+    # the closed loop with the argument types runner.run_scenario passes
+    settings = np.zeros(loop.N_SETTINGS)
+    settings[[loop.L_TICK_S, loop.L_N_SUB, loop.L_N_TICKS, loop.L_HAS_MISSION,
+              loop.L_CLOSED_LOOP, loop.L_PAUSE_TICKS]] = (0.02, 4, 10, 1, 1, 5)
+    no_steps = np.zeros((0, 2))
+    loop.run_ticks(
+        settings, 0, False, initial_state().x.copy(), model.params, model.table,
+        control.config_vector(config), control.state_vector(ControllerState()),
+        np.zeros(control.N_OUTPUT), guidance.params_vector(GuidanceParams()),
+        guidance.waypoint_array(waypoints),
+        guidance.state_vector(start_mission(waypoints, 0.0, 0.0, 0.0)),
+        np.zeros(guidance.N_OUTPUT), no_steps, no_steps,
+        gait.limits_vector(TailBeatLimits()), np.zeros(gait.N_STATE), np.zeros(gait.N_OUTPUT),
+        current.params_vector(flow), current.seed_word(flow),
+        current.state_vector(current_start(flow)), np.zeros(3), aux,
+        np.zeros((11, 31)))
+    loop.schedule_at(no_steps, 0.0, 0.0)
+    assert math.isfinite(model.table[0, 0])
     return time.perf_counter() - started
+
+
+# gains of no design: only their types matter here
+SMC = SmcGains(k=(0.1, 1.0, 0.0), h=(0.1, 1.0, 1.0), hb=1.0, eta=0.2, phi=0.8,
+               sway_model=(-1.0, 0.1, 0.1))
 
 
 if __name__ == '__main__':

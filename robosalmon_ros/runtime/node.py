@@ -24,6 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.warmup import warm_up
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.parameters import NODES
 from robosalmon_ros.interface.topics import (
@@ -564,6 +565,11 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     flag.install()
     if early_stop_requested():
         return exit_code()  # told to stop while it was still loading: it never started
+    # the compiled steps load now, not at the first tick, which they would make late by 0.3 s
+    # (a watchdog downstream counts it against a real-time graph)
+    warm_up()
+    if early_stop_requested():
+        return exit_code()
     hold_to_loopback(os.environ)
     # SIGUSR1 writes every thread's stack to stderr: the mission sends it to a node that does
     # not stop, before it kills it
