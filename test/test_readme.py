@@ -10,6 +10,7 @@ A block preceded by '<!-- not-run: reason -->' is skipped and listed with its re
 
 import os
 import re
+import select
 import signal
 import subprocess
 import time
@@ -23,7 +24,7 @@ README = REPO / 'README.md'
 NOT_RUN = re.compile(r'<!-- not-run: (.+?) -->')
 UNTIL_CTRL_C = '# until Ctrl-C'
 BACKGROUND_SETTLE_S = 3.0  # a background program gets this long before the next line
-CTRL_C_AFTER_S = 4.0
+CTRL_C_AFTER_S = 2.0  # after its first line
 LINE_TIMEOUT_S = 600.0
 
 
@@ -91,11 +92,17 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
                 continue
             proc = subprocess.Popen(f'exec {shell}', shell=True, cwd=cwd, env=env,
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            first = ''
             if UNTIL_CTRL_C in command:
+                # Ctrl-C once it runs (its first line out), as a user would: on a loaded host
+                # its start (imports, discovery) can outlast any fixed wait
+                ready, _, _ = select.select([proc.stdout], [], [], LINE_TIMEOUT_S)
+                first = proc.stdout.readline() if ready and proc.stdout else ''
                 time.sleep(CTRL_C_AFTER_S)
                 proc.send_signal(signal.SIGINT)
             try:
                 out, _ = proc.communicate(timeout=LINE_TIMEOUT_S)
+                out = first + out
             except subprocess.TimeoutExpired:
                 proc.kill()
                 out, _ = proc.communicate()
