@@ -420,6 +420,8 @@ def test_a_hil_mission_swims_with_the_emulated_servo(tmp_path: Path) -> None:
     # the servo in the bag is the measured one, following the setpoints
     bag = open_bag(tmp_path / 'run' / 'bag')
     assert bag.topics['/robosalmon/tail/servo_measured'].count > 500
+    # its own stop closes the ports: no error about them (it said "the Pololu port is gone")
+    assert 'port is gone' not in (tmp_path / 'run' / 'hardware_bridge.log').read_text()
 
 
 def test_garbage_on_the_telemetry_line_is_counted_and_survived(tmp_path: Path) -> None:

@@ -83,8 +83,9 @@ def tail_limits(scenario: Scenario) -> TailBeatLimits:
     return TailBeatLimits(max_offset_rad=scenario.controller.max_offset_rad)
 
 
-# a stop request is looked at every this many ticks at least (about 5 ms of a compiled run)
-STOP_CHECK_TICKS = 500
+# a stop request is looked at every this many ticks at least (about 10 ms of a compiled run;
+# a call of the loop costs tens of microseconds in argument checks)
+STOP_CHECK_TICKS = 2500
 
 
 def _schedule_rows(schedule: tuple[tuple[float, float], ...]) -> NDArray[np.float64]:
@@ -141,7 +142,7 @@ def run_scenario(
     tail_out = np.zeros(gait.N_OUTPUT)
     cur_state = current.state_vector(current_start(scenario.current))
     vcn = np.zeros(3)
-    log = np.full((n_ticks + 1, len(COLUMNS)), np.nan)
+    log = np.empty((n_ticks + 1, len(COLUMNS)))  # every row run is written whole
     aux = np.empty(k.N_AUX)
     args = (
         x, model.params, model.table,

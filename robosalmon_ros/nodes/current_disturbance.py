@@ -89,7 +89,7 @@ class CurrentDisturbance(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(CurrentDisturbance, args)
+    return run_node(CurrentDisturbance, args, kernels=True)
 
 
 if __name__ == '__main__':

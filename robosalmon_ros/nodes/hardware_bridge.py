@@ -261,6 +261,8 @@ class HardwareBridge(ClosingNode):
         return (1, '; '.join(parts)) if parts else (0, 'board present')
 
     def update_status(self) -> None:
+        if self._closed:  # released: the ports were stopped on purpose, nothing was lost
+            return
         level, message = self.status_now()
         kinds = self.core.warning_kinds
         if (self.diag.level, self.diag.message) != (bytes([level]), message):
@@ -300,7 +302,7 @@ def imu_message(yaw_ned_rad: float, yaw_rate_ned_rad_s: float, stamp_ns: int) ->
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(HardwareBridge, args)
+    return run_node(HardwareBridge, args, kernels=True)
 
 
 if __name__ == '__main__':

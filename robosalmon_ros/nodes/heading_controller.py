@@ -279,7 +279,7 @@ def measurement_from_imu(msg: Imu) -> tuple[int, m.Measurement]:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(HeadingController, args)
+    return run_node(HeadingController, args, kernels=True)
 
 
 if __name__ == '__main__':

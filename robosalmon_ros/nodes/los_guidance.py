@@ -334,7 +334,7 @@ class LosGuidance(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(LosGuidance, args)
+    return run_node(LosGuidance, args, kernels=True)
 
 
 if __name__ == '__main__':

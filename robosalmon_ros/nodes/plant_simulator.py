@@ -436,7 +436,7 @@ class PlantSimulator(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PlantSimulator, args)
+    return run_node(PlantSimulator, args, kernels=True)
 
 
 if __name__ == '__main__':

@@ -100,7 +100,7 @@ class TailServoDriver(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(TailServoDriver, args)
+    return run_node(TailServoDriver, args, kernels=True)
 
 
 if __name__ == '__main__':

@@ -554,9 +554,11 @@ def tear_down(nodes: Sequence[Node], exit_code: Callable[[], int]) -> None:
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
-             flag: StopFlag | None = None, exit_code: Callable[[], int] = lambda: 0) -> int:
+             flag: StopFlag | None = None, exit_code: Callable[[], int] = lambda: 0,
+             kernels: bool = False) -> int:
     """main() of a node executable: init, build the node, spin, and on SIGINT/SIGTERM exit with
-    ``exit_code()`` (0 by default).
+    ``exit_code()`` (0 by default). ``kernels``: the node runs the core's compiled steps, which
+    are loaded before anything else.
 
     A start-up error (a parameter out of range, an inconsistent configuration) is printed and
     gives exit code 2. A node that ends by itself sets ``flag.stop``.
@@ -565,11 +567,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     flag.install()
     if early_stop_requested():
         return exit_code()  # told to stop while it was still loading: it never started
-    # the compiled steps load now, not at the first tick, which they would make late by 0.3 s
-    # (a watchdog downstream counts it against a real-time graph)
-    warm_up()
-    if early_stop_requested():
-        return exit_code()
+    if kernels:
+        # the compiled steps load now, not at the first tick, which they would make late by
+        # 0.3 s (a watchdog downstream counts it against a real-time graph)
+        warm_up()
+        if early_stop_requested():
+            return exit_code()
     hold_to_loopback(os.environ)
     # SIGUSR1 writes every thread's stack to stderr: the mission sends it to a node that does
     # not stop, before it kills it
