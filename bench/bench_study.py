@@ -81,7 +81,7 @@ def bare_simulation_s(study: dict[str, object], seeds: int) -> tuple[float, floa
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--cases', type=int, default=48)
+    parser.add_argument('--cases', type=int, default=480)
     parser.add_argument('--rounds', type=int, default=3)
     parser.add_argument('--no-max-current', action='store_true')
     args = parser.parse_args()

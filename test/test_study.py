@@ -20,6 +20,7 @@ from graph_helpers import REPO
 from robosalmon_ros.core.metrics import SUMMARY_SCALARS
 from robosalmon_ros.study import run, simulate
 from robosalmon_ros.study.results import parse_field
+from robosalmon_ros.study.run import StudyInputError
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 DASK = REPO / '.venv' / 'bin' / 'dask'
@@ -279,6 +280,29 @@ def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path: Path) -> None:
     assert done.returncode == 2 and 'another study' in done.stderr, done.stderr
 
 
+def test_the_api_refuses_a_folder_of_another_study_unless_told(tmp_path: Path) -> None:
+    first = run({**GRID_STUDY, 'seeds': 2}, tmp_path, workers=1, progress=False)
+    assert (tmp_path / 'cases' / 'c3-s2.yaml').is_file()
+    (tmp_path / 'notes.txt').write_text('mine')
+    one_seed = {**GRID_STUDY, 'seeds': 1}
+    with pytest.raises(StudyInputError, match=r'resume=True .* overwrite=True'):
+        run(one_seed, tmp_path, workers=1, progress=False)
+    assert (tmp_path / 'results.csv').read_text().count('\n') == len(first) + 1  # untouched
+    with pytest.raises(StudyInputError, match='another study'):
+        run(one_seed, tmp_path, workers=1, progress=False, resume=True)
+    again = run(one_seed, tmp_path, workers=1, progress=False, overwrite=True)
+    # the earlier study's outputs are gone, not mixed with these; the rest is kept
+    assert sorted(p.name for p in (tmp_path / 'cases').iterdir()) == [
+        f'{c}.yaml' for c in again['case_id']]
+    assert (tmp_path / 'notes.txt').read_text() == 'mine'
+
+
+def test_workers_and_a_scheduler_exclude_each_other() -> None:
+    with pytest.raises(StudyInputError, match='exclude each other'):
+        run({**GRID_STUDY, 'seeds': 1}, workers=2, scheduler='tcp://127.0.0.1:9',
+            progress=False)
+
+
 def test_a_case_that_raises_is_recorded_and_the_study_goes_on(
         monkeypatch: pytest.MonkeyPatch) -> None:
     from robosalmon_ros.study import worker
@@ -432,7 +456,7 @@ def test_resume_refuses_a_folder_it_cannot_tell_is_this_study(tmp_path: Path) ->
 
 @pytest.mark.parametrize('extra', [
     ['--scheduler', 'nonsense'], ['--scheduler', 'tcp://'], ['--scheduler', 'tls://h:1'],
-    ['--out', '/proc/x', '--resume']])
+    ['--out', '/proc/x', '--resume'], ['--scheduler', 'tcp://127.0.0.1:9', '--workers', '2']])
 def test_a_bad_scheduler_or_out_is_exit_2_at_once(extra: list[str], tmp_path: Path) -> None:
     study = tmp_path / 'study.yaml'
     study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1}))

@@ -15,7 +15,6 @@ import ctypes
 import multiprocessing
 import os
 import signal
-import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -28,7 +27,6 @@ from robosalmon_ros.study.worker import run_case
 
 PR_SET_PDEATHSIG = 1
 RETRIES = 2  # times a case whose worker died is run again before the study gives up
-DASK_POLL_S = 0.01  # the client's futures are polled: a Dask wait needs a default client
 
 
 @dataclass(frozen=True)
@@ -44,9 +42,11 @@ Row = dict[str, Any]
 
 
 class Executor(Protocol):
-    """Runs tasks; :meth:`finished` gives the rows of those done (waiting up to timeout_s)."""
+    """Runs tasks; :meth:`finished` gives the rows of those done (waiting up to timeout_s).
+    ``in_flight`` tasks a worker is given ahead (a stop leaves the rest unrun)."""
 
     workers: int
+    in_flight: int
 
     def submit(self, task: Task) -> None: ...
 
@@ -61,6 +61,7 @@ class SerialExecutor:
     """One case after another, in this process; ``should_stop`` interrupts the running one."""
 
     workers = 1
+    in_flight = 1
 
     def __init__(self, should_stop: Callable[[], bool] | None = None) -> None:
         self._queue: deque[Task] = deque()
@@ -109,6 +110,7 @@ class _FutureExecutor:
     """What the local and Dask executors share: the futures of rows, with their tasks."""
 
     workers = 1
+    in_flight = 2
 
     def __init__(self) -> None:
         self._futures: dict[Any, Task] = {}
@@ -199,6 +201,11 @@ class LocalExecutor(_FutureExecutor):
 class DaskExecutor(_FutureExecutor):
     """The workers of a Dask distributed scheduler (``tcp://HOST:PORT``)."""
 
+    # a case travels client -> scheduler -> worker and back: with two ahead, a worker of
+    # 35 ms cases waited on that round trip a third of the time (1.26x serial on 2 workers
+    # against 1.61x with eight)
+    in_flight = 8
+
     def __init__(self, address: str, timeout_s: float = 30.0) -> None:
         super().__init__()
         from distributed import Client
@@ -220,12 +227,12 @@ class DaskExecutor(_FutureExecutor):
     def finished(self, timeout_s: float) -> list[Row]:
         if not self._futures:
             return []
-        deadline = time.monotonic() + timeout_s
-        while True:
-            done = {f for f in self._futures if f.done()}
-            if done or time.monotonic() >= deadline:
-                return self._collect(done)
-            time.sleep(DASK_POLL_S)
+        from distributed import wait
+
+        # the client is made current for the wait only: it is no process-wide default
+        with self._client.as_current(), contextlib.suppress(TimeoutError):
+            wait(list(self._futures), timeout=timeout_s, return_when='FIRST_COMPLETED')
+        return self._collect({f for f in self._futures if f.done()})
 
     def close(self) -> None:
         if self._futures:  # (a cancel of nothing makes the scheduler log a traceback)

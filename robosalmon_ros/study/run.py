@@ -41,6 +41,10 @@ from robosalmon_ros.study.results import (
 from robosalmon_ros.study.search import Bisection
 from robosalmon_ros.study.spec import MAX_PROBES, Case, StudySpec, load_study
 
+# libyaml's emitter (in PyYAML's wheels): the pure-Python one took 6 ms a case, a fifth of a
+# square mission's simulation
+CASE_DUMPER: Any = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -51,7 +55,6 @@ STUDY_OUTPUTS = (RESULTS_FILE, THRESHOLDS_FILE, 'summary.json', STUDY_FILE, f'{C
                  'metrics.png', 'heatmap.png', 'thresholds.png', 'report.html',
                  f'{RESULTS_FILE}.tmp')
 POLL_S = 0.2  # how often a waiting study looks at its stop flag
-IN_FLIGHT_PER_WORKER = 2  # cases submitted ahead of the workers (a stop leaves the rest unrun)
 SCHEDULER_ADDRESS = re.compile(r'^tcp://[^\s/:]+:[0-9]{1,5}$')
 
 
@@ -95,6 +98,9 @@ def study_document(spec: StudySpec) -> dict[str, Any]:
 def make_executor(workers: int | None, scheduler: str | None,
                   should_stop: Callable[[], bool] | None) -> Executor:
     if scheduler:
+        if workers is not None:
+            raise StudyInputError('--workers and --scheduler exclude each other: the '
+                                  "scheduler's workers run the cases")
         if not SCHEDULER_ADDRESS.match(scheduler):
             raise StudyInputError(f'--scheduler {scheduler!r}: give tcp://HOST:PORT')
         try:
@@ -126,7 +132,7 @@ class _Cases:
         if self.cases_dir is not None:
             path = self.cases_dir / f'{case.case_id}.yaml'
             temporary = path.with_suffix('.tmp')
-            temporary.write_text(yaml.safe_dump(resolved, sort_keys=False))
+            temporary.write_text(yaml.dump(resolved, Dumper=CASE_DUMPER, sort_keys=False))
             temporary.replace(path)
         return Task(case.case_id, resolved, self.identified)
 
@@ -207,7 +213,7 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
         pending[case.case_id] = (case, search)
         executor.submit(cases.task(case))
 
-    window = IN_FLIGHT_PER_WORKER * max(1, executor.workers)
+    window = executor.in_flight * max(1, executor.workers)
     waiting = [case for case in queue if case.case_id not in known]
     skipped += len(queue) - len(waiting)
     bar.update(len(queue) - len(waiting))
@@ -300,8 +306,8 @@ def threshold_rows(spec: StudySpec, searches: list[Bisection]) -> list[dict[str,
 
 def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | None = None,
         workers: int | None = None, scheduler: str | None = None, resume: bool = False,
-        progress: bool = True, should_stop: Callable[[], bool] | None = None
-        ) -> 'pd.DataFrame':
+        progress: bool = True, should_stop: Callable[[], bool] | None = None,
+        overwrite: bool = False) -> 'pd.DataFrame':
     """Run a study and return its results (a DataFrame, a row per case, sorted by case_id).
 
     Args:
@@ -310,10 +316,14 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
         workers: local worker processes (None: one per core; 1: in this process).
         scheduler: a Dask scheduler address (``tcp://HOST:PORT``): its workers run the cases.
         resume: skip the cases already in ``out``/results.csv.
+        overwrite: replace the outputs of an earlier study in ``out`` (STUDY_OUTPUTS; nothing
+            else there is touched). Without it or ``resume``, a folder holding them is refused.
 
     Raises:
         ScenarioError: a bad study key or value (naming it).
-        StudyError: the folder holds another study; the scheduler cannot be reached.
+        StudyInputError: ``out`` holds another study (or, without resume or overwrite, any
+            study's outputs); workers and a scheduler both given.
+        StudyError: the scheduler cannot be reached.
     """
     import pandas as pd
 
@@ -324,6 +334,14 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
     folder = None if out is None else Path(out)
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            earlier = sorted(path for pattern in STUDY_OUTPUTS for path in folder.glob(pattern))
+            if earlier and not overwrite:
+                raise StudyInputError(f'{folder} holds the outputs of a study '
+                                      f'({earlier[0].name}): pass resume=True to go on with it '
+                                      'or overwrite=True to replace them')
+            for path in earlier:
+                path.unlink()
     executor = make_executor(workers, scheduler, should_stop)
     outcome = execute(spec, folder, executor, resume, should_stop, progress)
     columns = result_columns(spec)
