@@ -3,17 +3,20 @@
 # pid_design holds the default PID gains (scenario key controller.pid; this file is
 # their one home), designed on K and T + tau_f (the recoil filter);
 # the SMC gains are designed at load time on A and b from controller.smc.poles.
-nomoto_k: 0.663423        # 1/s
-nomoto_t_s: 0.055000
+# x_dot = A x + b delta + e delta_dot: A from kicks of r and v, b and e (the offset-
+# rate term, the tail's paddling) from a random offset sequence; K and T: the yaw mode.
+nomoto_k: 0.736275        # 1/s
+nomoto_t_s: 1.091261      # s
 speed_m_s: 0.191233
 a_matrix:                # x = [v, r, psi], NED/FRD
-  - [-0.221059, 0.239383, 0.000000]
-  - [-0.163979, -3.131710, 0.000000]
+  - [-0.242490, -0.001455, 0.000000]
+  - [-0.025902, -0.916315, 0.000000]
   - [0.000000, 1.000000, 0.000000]
-b_vector: [-0.297015, 2.066954, 0.000000]
+b_vector: [-0.145001, 0.659057, 0.000000]
+e_vector: [-0.049895, 0.522969, 0.000000]
 pid_design:               # pole placement on the Nomoto model
   omega_n: 0.6
-  zeta: 1.6
-  kp: 0.301165
-  ki: 0.018070
-  kd: 0.098881
+  zeta: 1.0
+  kp: 0.778043
+  ki: 0.046683
+  kd: 1.235289

@@ -63,14 +63,14 @@
     lockstep: true
     controller: pid
     pid:
-      kp: 0.301165
-      ki: 0.01807
-      kd: 0.098881
+      kp: 0.778043
+      ki: 0.046683
+      kd: 1.235289
     smc:
       poles:
-      - -1.2
-      - -1.6
-      eta: 0.2
+      - -0.35
+      - -1.0
+      eta: 0.3
       phi: 0.8
     ismc:
       lambda: 0.25

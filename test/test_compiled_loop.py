@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from robosalmon_ros.core import kernel
-from robosalmon_ros.core.control import ControllerState, heading_control_step
+from robosalmon_ros.core.control import ControllerState, PidGains, heading_control_step
 from robosalmon_ros.core.current import (
     CurrentParams,
     current_advance,
@@ -125,8 +125,12 @@ def test_the_compiled_loop_equals_the_nodes_steps_tick_by_tick(name: str) -> Non
 
 
 def test_the_square_track_ends_where_the_python_loop_ended() -> None:
-    # the end of the square from the Python runner this loop replaced (commit a98b0fd)
-    result = run_scenario(VARIANTS['square_mission'])
+    # the end of the square from the Python runner this loop replaced (commit a98b0fd), with
+    # that commit's PID gains (designed on the steering model identified then)
+    square = VARIANTS['square_mission']
+    old_gains = dataclasses.replace(square.controller,
+                                    pid=PidGains(kp=0.301165, ki=0.01807, kd=0.098881))
+    result = run_scenario(dataclasses.replace(square, controller=old_gains))
     assert result.mission_time_s == pytest.approx(207.08, abs=1e-9)
     assert result.final_state is not None
     np.testing.assert_allclose(result.final_state.x[:2], [0.38032553, 1.45869637], atol=1e-6)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 from helpers import cycle_mean, run, swim
 
+from robosalmon_ros.core import kernel
 from robosalmon_ros.core.metrics import summarize
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.plant import build_plant_model
@@ -59,3 +60,34 @@ def test_v12_v13_pull_out_yaw_rate_decays() -> None:
     assert during > 0.03
     assert abs(after) < 0.1 * during
     assert yaw[t >= 15.0][-1] - yaw[t <= 10.0][-1] > math.radians(10.0)
+
+
+def test_v11_the_circle_widens_past_45_deg_of_sideslip_where_the_munk_moment_peaks() -> None:
+    """Why V11 holds only up to about 17.5 deg (README, Results): the steady turn is carried
+    by the hull's Munk moment -(X_udot - Y_vdot) u v, which the sideslip drives (the tail's
+    own mean yaw moment opposes the turn). u v = V^2 sin(2 slip) / 2 is largest at 45 deg of
+    sideslip; more offset gives more slip, less Munk moment, a lower yaw rate, a wider circle."""
+    model = build_plant_model()
+    p = model.params
+    turns = []
+    for offset in (10.0, 15.0, 17.5, 20.0, 25.0):
+        result = run({
+            'duration_s': 90.0, 'initial': {'u_m_s': 0.19},
+            'controller': {'type': 'none', 'max_offset_deg': 25.0},
+            'offset_schedule': [{'t_s': 8.0, 'offset_deg': offset}],
+        })
+        steady = result.log[result.column('t_s') > 50.0]
+        u, v, r = steady[:, 7], steady[:, 8], steady[:, 12]
+        munk = float(np.mean(-(p[kernel.P_XUD] - p[kernel.P_YVD]) * u * v))
+        tail = float(np.mean(steady[:, 29]))  # the tail's yaw moment
+        slip = math.degrees(math.atan2(-np.mean(v), np.mean(u)))
+        turns.append((offset, summarize(result)['turning_diameter_m'], float(np.mean(r)), munk,
+                      tail, slip))
+    diameters = [t[1] for t in turns]
+    # the smallest circle, the largest yaw rate and the largest Munk moment: all at 17.5 deg
+    assert min(diameters) == diameters[2]
+    assert max(t[2] for t in turns) == turns[2][2]
+    assert max(t[3] for t in turns) == turns[2][3]
+    assert all(t[4] < 0.0 < t[3] for t in turns)  # the tail holds back, the hull turns
+    assert 40.0 < turns[2][5] < 50.0  # the slip there is about 45 deg
+    assert diameters[4] > diameters[3] > diameters[2]

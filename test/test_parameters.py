@@ -187,7 +187,9 @@ def test_set_parameters_takes_integers_and_rejects_with_the_schemas_reason(
         assert not bad.successful and 'pid.kp' in bad.reason and '[0, 20]' in bad.reason
         arrays = node.set_parameters([Parameter('smc.poles', value=[-1000.0, -2000.0])])[0]
         assert not arrays.successful and 'out of range' in arrays.reason
-        assert node.get_parameter('smc.poles').value == pytest.approx([-1.2, -1.6])
+        # the refused value left the default (config/defaults.yaml) in place
+        assert node.get_parameter('smc.poles').value == pytest.approx(
+            load_defaults()['controller']['smc']['poles'])
         ints = node.set_parameters([Parameter('smc.poles', value=[-1, -2])])[0]
         assert ints.successful, ints.reason
         assert list(node.get_parameter('smc.poles').value) == [-1.0, -2.0]

@@ -122,7 +122,7 @@ def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[s
         'identified_model': {
             'nomoto_k': identified.nomoto_k, 'nomoto_t_s': identified.nomoto_t,
             'a_matrix': [list(r) for r in identified.a_matrix],
-            'b_vector': list(identified.b_vector),
+            'b_vector': list(identified.b_vector), 'e_vector': list(identified.e_vector),
         },
         'smc_design': {
             'k': list(scenario.controller.smc.k), 'h': list(scenario.controller.smc.h),

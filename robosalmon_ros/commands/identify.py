@@ -17,6 +17,7 @@ def identified_yaml(identified: IdentifiedModel, design: Design) -> str:
     """The text of config/identified_model.yaml."""
     a = identified.a_matrix
     b = identified.b_vector
+    e = identified.e_vector
     rows = '\n'.join(f'  - [{r[0]:.6f}, {r[1]:.6f}, {r[2]:.6f}]' for r in a)
     return (
         '# Linear steering model identified from the simulator at the cruise gait '
@@ -25,12 +26,15 @@ def identified_yaml(identified: IdentifiedModel, design: Design) -> str:
         '# pid_design holds the default PID gains (scenario key controller.pid; this file is\n'
         '# their one home), designed on K and T + tau_f (the recoil filter);\n'
         '# the SMC gains are designed at load time on A and b from controller.smc.poles.\n'
+        '# x_dot = A x + b delta + e delta_dot: A from kicks of r and v, b and e (the offset-\n'
+        "# rate term, the tail's paddling) from a random offset sequence; K and T: the yaw mode.\n"
         f'nomoto_k: {identified.nomoto_k:.6f}        # 1/s\n'
-        f'nomoto_t_s: {identified.nomoto_t:.6f}\n'
+        f'nomoto_t_s: {identified.nomoto_t:.6f}      # s\n'
         f'speed_m_s: {identified.speed_m_s:.6f}\n'
         'a_matrix:                # x = [v, r, psi], NED/FRD\n'
         f'{rows}\n'
         f'b_vector: [{b[0]:.6f}, {b[1]:.6f}, {b[2]:.6f}]\n'
+        f'e_vector: [{e[0]:.6f}, {e[1]:.6f}, {e[2]:.6f}]\n'
         'pid_design:               # pole placement on the Nomoto model\n'
         f'  omega_n: {design.pid_omega_n}\n'
         f'  zeta: {design.pid_zeta}\n'
@@ -72,6 +76,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     for row in model.a_matrix:
         print('   ' + '  '.join(f'{v:9.4f}' for v in row))
     print('b                   ' + '  '.join(f'{v:.4f}' for v in model.b_vector))
+    print('e (offset rate)     ' + '  '.join(f'{v:.4f}' for v in model.e_vector))
     print(f'PID design          kp = {design.pid.kp:.4f}, ki = {design.pid.ki:.4f}, '
           f'kd = {design.pid.kd:.4f}')
     smc = design.smc

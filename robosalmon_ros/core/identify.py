@@ -2,20 +2,30 @@
 
 model.md §4.2 (audit): the printed linear sway-yaw model is only an approximation of the full
 model, so the controllers are designed on a model identified from the simulator at the cruise
-gait (1 Hz, 20 deg):
+gait (1 Hz, 20 deg), x = [v, r, psi]:
+
+    x_dot = A x + b delta + e delta_dot
 
 1. cruise straight until steady; U = mean surge;
-2. Nomoto K, T: an offset step of ``STEP_OFFSET_DEG`` from cruise, the tail-beat-averaged yaw rate
-   fitted by a first-order model driven by the same averaged input;
-3. (A, b) of x = [v, r, psi]: a seeded random offset sequence of +-``STEP_OFFSET_DEG``; the
-   averaged v, r, delta and their derivatives fitted by least squares.
+2. A (the sway-yaw block): kicks of the yaw rate and of the sway speed from the cruise state,
+   offset held at zero; the kicked run minus the unkicked one (same gait phase, so the beat
+   cancels) decays as x_dot = A x, fitted by least squares;
+3. b and e: a seeded random offset sequence of +-``STEP_OFFSET_DEG``; the tail-beat-averaged
+   x_dot - A x fitted on the averaged offset and its rate. The offset-rate term e is the tail's
+   sideways "paddling": the fin's reactive force follows the tip's lateral speed, so the yaw
+   rate answers an offset change within a fraction of a beat, and then creeps on with the
+   yaw mode (about 1.1 s). Fitting A together with b and no kick (as before) put that fast
+   answer into A: a yaw damping of -3.13 /s against the kick's -0.92;
+4. Nomoto: K is the steady yaw rate per offset of (A, b); T is the time constant of the yaw
+   mode of A (the eigenvalue whose eigenvector is mostly yaw rate).
 
 The designs: PID by pole placement on (K, T + tau_f) with ``PID_OMEGA_N`` and ``PID_ZETA``, where
 tau_f is the recoil filter in the loop (with the filter the loop is s^2 (1 + T s)(1 + tau_f s) +
 K (K_d s^2 + K_p s + K_i), and T + tau_f plays the Nomoto T of the design formula); SMC by pole
 placement on (A, b) with the poles, eta and phi the caller passes (``robosalmon identify``
 takes them and tau_f from config/defaults.yaml, their one home). ``robosalmon identify``
-runs this; test_identify.py checks that the shipped files are what it finds.
+runs this; test_identify.py checks that the shipped files are what it finds and the model
+against kicks and an offset sequence it was not fitted on.
 """
 
 import math
@@ -28,7 +38,13 @@ from robosalmon_ros.core.control import PidGains, SmcGains, design_pid, design_s
 from robosalmon_ros.core.errors import IdentificationError
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, TailCommand, tail_beat_step
 from robosalmon_ros.core.metrics import period_average
-from robosalmon_ros.core.plant import PlantModel, build_plant_model, initial_state, plant_step
+from robosalmon_ros.core.plant import (
+    PlantModel,
+    PlantState,
+    build_plant_model,
+    initial_state,
+    plant_step,
+)
 from robosalmon_ros.core.scenario import IdentifiedModel
 
 Array = NDArray[np.float64]
@@ -39,15 +55,16 @@ TICK_HZ = 50.0
 DT_S = 0.005
 CRUISE_S = 40.0
 STEP_OFFSET_DEG = 5.0
-STEP_WINDOW_S = 15.0
 PRBS_S = 240.0
 PRBS_SEED = 7
+KICK_YAW_RATE_RAD_S = 0.05
+KICK_SWAY_M_S = 0.02
+KICK_WINDOW_S = 6.0
 # PID: w_n at most 2 pi f / 10 keeps the loop clear of the tail beat (model.md §5.1); the
-# design lag is the Nomoto T plus the recoil filter, which dominates here (T is about 0.05 s:
-# moving the tail sideways paddles the fish round at once, so the yaw rate follows the offset
-# within a fraction of a beat), and zeta is the smallest round value that keeps K_d > 0.
+# design lag is the Nomoto T (the yaw mode, about 1.1 s) plus the recoil filter, and zeta = 1
+# (critical damping; 2 zeta w_n (T + tau_f) = 1.9 > 1, so K_d > 0).
 PID_OMEGA_N = 0.6
-PID_ZETA = 1.6
+PID_ZETA = 1.0
 
 
 @dataclass(frozen=True)
@@ -61,9 +78,10 @@ class Design:
 
 
 def _simulate_offsets(
-    model: PlantModel, offsets_rad: Array, u0: float
+    model: PlantModel, offsets_rad: Array, u0: float, kick: tuple[int, int, float] | None = None
 ) -> tuple[Array, Array, Array, Array]:
-    """Open-loop run with a per-tick offset sequence; returns (t, u, v, r) per tick."""
+    """Open-loop run with a per-tick offset sequence; returns (t, u, v, r) per tick. ``kick``
+    (tick, state index, increment) adds to one state at the start of that tick."""
     tick = 1.0 / TICK_HZ
     n_sub = round(tick / DT_S)
     limits = TailBeatLimits()
@@ -77,6 +95,10 @@ def _simulate_offsets(
     zero = np.zeros(3)
     amp = math.radians(GAIT_AMPLITUDE_DEG)
     for i in range(n):
+        if kick is not None and i == kick[0]:
+            kicked = state.x.copy()
+            kicked[kick[1]] += kick[2]
+            state = PlantState(t_s=state.t_s, x=kicked)
         x = state.x
         u[i], v[i], r[i] = x[6], x[7], x[11]
         tb, setpoint, _ = tail_beat_step(
@@ -86,84 +108,97 @@ def _simulate_offsets(
     return t, u, v, r
 
 
-def _first_order_response(u_in: Array, k_gain: float, t_const: float, dt: float) -> Array:
-    """Exact ZOH discretisation of T y' + y = K u, y(0) = 0."""
-    a = math.exp(-dt / t_const)
-    y = np.empty_like(u_in)
-    acc = 0.0
-    for i, value in enumerate(u_in):
-        y[i] = acc
-        acc = a * acc + (1.0 - a) * k_gain * value
-    return y
+def fit_decay(t: Array, x: Array) -> Array:
+    """Least-squares A of x_dot = A x from free responses: x (n, m) sampled at t, one run or
+    several stacked (each run's samples consecutive); the midpoint rule keeps it second order.
+    Rows whose step in t is not the sampling step (a seam between runs) are left out."""
+    dt = float(np.median(np.diff(t)))
+    keep = np.isclose(np.diff(t), dt)
+    mid = 0.5 * (x[1:] + x[:-1])[keep]
+    rate = (np.diff(x, axis=0) / dt)[keep]
+    coef, *_ = np.linalg.lstsq(mid, rate, rcond=None)
+    return np.asarray(coef.T)
 
 
-def fit_nomoto(t: Array, r_avg: Array, delta_avg: Array) -> tuple[float, float]:
-    """Least-squares K (grid over T, K linear) of a first-order response to delta_avg."""
-    dt = float(t[1] - t[0])
-    best: tuple[float, float, float] | None = None
-    for t_const in np.arange(0.01, 5.0, 0.005):
-        basis = _first_order_response(delta_avg, 1.0, float(t_const), dt)
-        denom = float(basis @ basis)
-        if denom <= 0.0:
-            continue
-        k_gain = float(basis @ r_avg) / denom
-        resid = float(np.sum((r_avg - k_gain * basis) ** 2))
-        if best is None or resid < best[2]:
-            best = (k_gain, float(t_const), resid)
-    if best is None or best[0] <= 0.0:
-        raise IdentificationError('the offset step produced no positive yaw-rate response')
-    return best[0], best[1]
+def yaw_mode(a2: Array) -> float:
+    """The eigenvalue (1/s) of a sway-yaw block whose eigenvector is mostly yaw rate."""
+    values, vectors = np.linalg.eig(a2)
+    index = int(np.argmax(np.abs(vectors[1, :]) / np.linalg.norm(vectors, axis=0)))
+    return float(np.real(values[index]))
 
 
-def identify_cruise_model(model: PlantModel | None = None) -> IdentifiedModel:
-    """Run the identification experiments on the full simulator (about 300 s of sim time)."""
-    model = model or build_plant_model()
-    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
+def kick_responses(model: PlantModel) -> tuple[Array, Array, float]:
+    """Kicks of r and of v from the cruise state: (t, stacked differences [v, r] of the kicked
+    runs from the unkicked one, the cruise speed)."""
     n_cruise = round(CRUISE_S * TICK_HZ)
-    n_step = round(STEP_WINDOW_S * TICK_HZ)
-    delta0 = math.radians(STEP_OFFSET_DEG)
-    # cruise, then step
-    offsets = np.concatenate([np.zeros(n_cruise), np.full(n_step, delta0)])
-    t, u, _, r = _simulate_offsets(model, offsets, 0.19)
-    speed = float(np.mean(u[n_cruise - 10 * window:n_cruise]))
-    r_avg = period_average(r, window)
-    d_avg = period_average(offsets, window)
-    base = float(np.mean(r_avg[n_cruise - 5 * window:n_cruise - window]))
-    sel = slice(n_cruise - window, n_cruise + n_step - window)
-    k_gain, t_const = fit_nomoto(t[sel], r_avg[sel] - base, d_avg[sel])
-    # random binary offset sequence from cruise
-    rng = np.random.default_rng(PRBS_SEED)
+    n_free = round(KICK_WINDOW_S * TICK_HZ)
+    zeros = np.zeros(n_cruise + n_free)
+    _, u0, v0, r0 = _simulate_offsets(model, zeros, 0.19)
+    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
+    speed = float(np.mean(u0[n_cruise - 10 * window:n_cruise]))
+    times: list[Array] = []
+    runs: list[Array] = []
+    for index, size in ((11, KICK_YAW_RATE_RAD_S), (7, KICK_SWAY_M_S)):
+        t, _, v, r = _simulate_offsets(model, zeros, 0.19, (n_cruise, index, size))
+        runs.append(np.column_stack([v - v0, r - r0])[n_cruise:])
+        # each run on its own stretch of time, so fit_decay sees the seam
+        times.append(t[n_cruise:] + len(times) * 2.0 * KICK_WINDOW_S)
+    return np.concatenate(times), np.vstack(runs), speed
+
+
+def offset_sequence(seed: int, seconds: float) -> Array:
+    """Per-tick offsets: a cruise, then +-STEP_OFFSET_DEG held 1.5-5 s, flipped at random."""
+    n_cruise = round(CRUISE_S * TICK_HZ)
+    rng = np.random.default_rng(seed)
     seq: list[float] = [0.0] * n_cruise
-    level = delta0
-    while len(seq) < n_cruise + round(PRBS_S * TICK_HZ):
+    level = math.radians(STEP_OFFSET_DEG)
+    while len(seq) < n_cruise + round(seconds * TICK_HZ):
         hold = int(rng.integers(round(1.5 * TICK_HZ), round(5.0 * TICK_HZ)))
         seq.extend([level] * hold)
         level = -level if rng.random() < 0.8 else level
-    prbs = np.array(seq)
-    _, _, v2, r2 = _simulate_offsets(model, prbs, 0.19)
-    v_avg = period_average(v2, window)
-    r2_avg = period_average(r2, window)
-    d2_avg = period_average(prbs, window)
+    return np.array(seq)
+
+
+def averaged_response(model: PlantModel, offsets: Array) -> tuple[Array, Array, Array]:
+    """Tail-beat averages (v, r, offset) per tick of an open-loop run."""
+    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
+    _, _, v, r = _simulate_offsets(model, offsets, 0.19)
+    return (period_average(v, window), period_average(r, window),
+            period_average(offsets, window))
+
+
+def identify_cruise_model(model: PlantModel | None = None) -> IdentifiedModel:
+    """Run the identification experiments on the full simulator (about 330 s of sim time)."""
+    model = model or build_plant_model()
+    t_kick, kicked, speed = kick_responses(model)
+    a2 = fit_decay(t_kick, kicked)
+    prbs = offset_sequence(PRBS_SEED, PRBS_S)
+    v_avg, r_avg, d_avg = averaged_response(model, prbs)
     dt = 1.0 / TICK_HZ
-    fit = slice(n_cruise + window, prbs.size - window)
-    vd = np.gradient(v_avg, dt)[fit]
-    rd = np.gradient(r2_avg, dt)[fit]
-    # the offset rate is a regressor too: moving the tail sideways paddles the fish round
-    # (the fin's reactive force follows y_T_dot), so leaving it out would bias A and b
-    dd = np.gradient(d2_avg, dt)[fit]
-    regress = np.column_stack([v_avg[fit], r2_avg[fit], d2_avg[fit], dd, np.ones(vd.size)])
+    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
+    fit = slice(round(CRUISE_S * TICK_HZ) + window, prbs.size - window)
+    x_avg = np.column_stack([v_avg, r_avg])[fit]
+    x_dot = np.column_stack([np.gradient(v_avg, dt), np.gradient(r_avg, dt)])[fit]
+    d_dot = np.gradient(d_avg, dt)[fit]
+    regress = np.column_stack([d_avg[fit], d_dot, np.ones(d_dot.size)])
     if np.linalg.cond(regress) > 1e8:
-        raise IdentificationError('the sway-yaw regression is ill-conditioned')
-    coef_v, *_ = np.linalg.lstsq(regress, vd, rcond=None)
-    coef_r, *_ = np.linalg.lstsq(regress, rd, rcond=None)
+        raise IdentificationError('the offset regression is ill-conditioned')
+    coef, *_ = np.linalg.lstsq(regress, x_dot - x_avg @ a2.T, rcond=None)
+    b2, e2 = coef[0], coef[1]
+    lam = yaw_mode(a2)
+    if not (np.all(np.linalg.eigvals(a2).real < 0.0) and b2[1] > 0.0):
+        raise IdentificationError(f'the identified sway-yaw model is not stable and steering '
+                                  f'to starboard: A = {a2.tolist()}, b = {b2.tolist()}')
+    k_gain = float(-np.linalg.solve(a2, b2)[1])
     a = (
-        (float(coef_v[0]), float(coef_v[1]), 0.0),
-        (float(coef_r[0]), float(coef_r[1]), 0.0),
+        (float(a2[0, 0]), float(a2[0, 1]), 0.0),
+        (float(a2[1, 0]), float(a2[1, 1]), 0.0),
         (0.0, 1.0, 0.0),
     )
-    b = (float(coef_v[2]), float(coef_r[2]), 0.0)
     return IdentifiedModel(
-        nomoto_k=k_gain, nomoto_t=t_const, a_matrix=a, b_vector=b, speed_m_s=speed,
+        nomoto_k=k_gain, nomoto_t=-1.0 / lam, a_matrix=a,
+        b_vector=(float(b2[0]), float(b2[1]), 0.0), speed_m_s=speed,
+        e_vector=(float(e2[0]), float(e2[1]), 0.0),
     )
 
 

@@ -41,13 +41,17 @@ MAX_TICKS = 5_000_000
 
 @dataclass(frozen=True)
 class IdentifiedModel:
-    """Linear steering model identified from the simulator at the cruise gait (model.md §4.2)."""
+    """Linear steering model identified from the simulator at the cruise gait (model.md §4.2):
+    x_dot = A x + b delta + e delta_dot, x = [v, r, psi] (m/s, rad/s, rad), delta the tail
+    offset (rad); Nomoto K (1/s) and T (s) of its yaw mode (core/identify.py)."""
 
     nomoto_k: float  # 1/s
     nomoto_t: float  # s
     a_matrix: tuple[tuple[float, float, float], ...]  # x = [v, r, psi]
     b_vector: tuple[float, float, float]
     speed_m_s: float
+    # the offset-rate input: (m/s, rad/s, rad) per rad of offset change
+    e_vector: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)

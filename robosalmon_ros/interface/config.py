@@ -111,12 +111,14 @@ def identified_from_mapping(data: Any) -> IdentifiedModel:
     try:
         rows = [[float(v) for v in row] for row in data['a_matrix']]
         b = [float(v) for v in data['b_vector']]
-        if len(rows) != 3 or any(len(row) != 3 for row in rows) or len(b) != 3:
-            raise ValueError('A must be 3x3 and b a 3-vector')
+        e = [float(v) for v in data['e_vector']]
+        if len(rows) != 3 or any(len(row) != 3 for row in rows) or len(b) != 3 or len(e) != 3:
+            raise ValueError('A must be 3x3, b and e 3-vectors')
         a = tuple((row[0], row[1], row[2]) for row in rows)
         return IdentifiedModel(
             nomoto_k=float(data['nomoto_k']), nomoto_t=float(data['nomoto_t_s']),
             a_matrix=a, b_vector=(b[0], b[1], b[2]), speed_m_s=float(data['speed_m_s']),
+            e_vector=(e[0], e[1], e[2]),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ScenarioError(IDENTIFIED_FILE, f'malformed: {exc}') from None
