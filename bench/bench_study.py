@@ -5,8 +5,8 @@ from the same run):
 * cases per second of a study of square missions in process (``--workers 1``) and on 2 local
   workers, and their ratio (target >= 1.7 on 2 cores);
 * the per-case overhead: a case's wall time in the in-process study against the bare
-  ``run_scenario`` of the same cases (same seeds), as a share of that simulation time
-  (target <= 5 %);
+  ``run_scenario`` of the same cases (same seeds, each bare run just before its case), as a
+  share of that simulation time (target <= 5 %);
 * the same study on a Dask ``LocalCluster`` of 2 single-threaded worker processes against the
   in-process run (target >= 1.6);
 * the wall time of the shipped maximum-current study (``config/studies/max_current.yaml``) on
@@ -48,35 +48,38 @@ def timed_study(study: dict[str, object], tmp: Path, name: str, **kwargs: object
     return wall
 
 
-def cases_only_s(study: dict[str, object], tmp: Path) -> float:
-    """Wall seconds of the in-process study's cases alone (what a case costs, without the
-    report written once at the end)."""
-    from robosalmon_ros.study.executors import SerialExecutor
+def per_case_overhead(study: dict[str, object], tmp: Path) -> tuple[float, float]:
+    """(seconds of the in-process study, seconds of bare run_scenario of the same cases): each
+    case's bare run is made just before the study runs it (the machine's speed drifts by
+    several per cent within seconds, so the two are measured side by side, case by case) and
+    taken out of the study's time. The study's time leaves out the report, written once."""
+    from robosalmon_ros.core.runner import run_scenario
+    from robosalmon_ros.core.scenario import parse_scenario
+    from robosalmon_ros.study.executors import SerialExecutor, Task
     from robosalmon_ros.study.run import execute
     from robosalmon_ros.study.spec import load_study
 
-    spec = load_study(study)
-    (tmp / 'cases_only').mkdir()
+    class PairedExecutor(SerialExecutor):
+        """The in-process executor; each task's bare run (parse untimed) goes first."""
+
+        bare_s = 0.0  # the bare runs' time
+        aside_s = 0.0  # everything this class adds, to take out of the study's time
+
+        def submit(self, task: Task) -> None:
+            started = time.perf_counter()
+            scenario = parse_scenario(task.resolved, task.identified)
+            bare_start = time.perf_counter()
+            run_scenario(scenario)
+            ended = time.perf_counter()
+            self.bare_s += ended - bare_start
+            self.aside_s += ended - started
+            super().submit(task)
+
+    executor = PairedExecutor()
+    (tmp / 'paired').mkdir()
     started = time.perf_counter()
-    execute(spec, tmp / 'cases_only', SerialExecutor(), progress=False)
-    return time.perf_counter() - started
-
-
-def bare_simulation_s(study: dict[str, object], seeds: int) -> tuple[float, float]:
-    """(mean wall seconds of run_scenario alone, mean simulated seconds) over `seeds` seeds."""
-    from robosalmon_ros.core.runner import run_scenario
-    from robosalmon_ros.interface.config import scenario_from_mapping
-
-    walls, sims = [], []
-    for seed in range(1, seeds + 1):
-        base = dict(study['base'])  # type: ignore[arg-type]
-        base['current'] = {**base['current'], 'seed': seed}
-        scenario = scenario_from_mapping(base)
-        started = time.perf_counter()
-        result = run_scenario(scenario)
-        walls.append(time.perf_counter() - started)
-        sims.append(float(result.log[-1, 0]))
-    return statistics.mean(walls), statistics.mean(sims)
+    execute(load_study(study), tmp / 'paired', executor, progress=False)
+    return time.perf_counter() - started - executor.aside_s, executor.bare_s
 
 
 def main() -> None:
@@ -90,30 +93,33 @@ def main() -> None:
     from robosalmon_ros.core.warmup import warm_up
 
     warm_up()
+    with tempfile.TemporaryDirectory() as folder:  # the report's imports (matplotlib, ...)
+        timed_study(square_study(2), Path(folder), 'warm', workers=1)
     study = square_study(args.cases)
     print(f'== a study of {args.cases} square missions in a Gauss-Markov current, one per seed; '
           f'each round measures all, as the machine speed drifts ==')
     print('round  in process  2 workers (ratio)  Dask 2 workers (ratio)  per-case overhead  '
           'report')
     local_ratios, dask_ratios, overheads = [], [], []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        for i in range(args.rounds):
-            with tempfile.TemporaryDirectory() as folder:
-                tmp = Path(folder)
+    for i in range(args.rounds):
+        with tempfile.TemporaryDirectory() as folder:
+            tmp = Path(folder)
+            cases_s, bare_s = per_case_overhead(study, tmp)
+            serial = timed_study(study, tmp, 'serial', workers=1)
+            local = timed_study(study, tmp, 'local', workers=2)
+            # the cluster (its scheduler is a thread of this process) is up for its own run
+            # only: idle, it still takes the GIL now and then from the runs above
+            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                              dashboard_address=None) as cluster:
                 timed_study(square_study(2), tmp, 'dask_warm',
                             scheduler=cluster.scheduler_address)
-                bare_wall, _ = bare_simulation_s(study, args.cases)
-                cases_s = cases_only_s(study, tmp)
-                serial = timed_study(study, tmp, 'serial', workers=1)
-                local = timed_study(study, tmp, 'local', workers=2)
                 dask = timed_study(study, tmp, 'dask', scheduler=cluster.scheduler_address)
-            local_ratios.append(serial / local)
-            dask_ratios.append(serial / dask)
-            overheads.append((cases_s / args.cases - bare_wall) / bare_wall)
-            print(f'{i + 1:5d}  {serial:8.2f} s  {local:6.2f} s ({serial / local:4.2f})    '
-                  f'{dask:6.2f} s ({serial / dask:4.2f})         {overheads[-1] * 100:6.1f} %'
-                  f'        {serial - cases_s:4.2f} s')
+        local_ratios.append(serial / local)
+        dask_ratios.append(serial / dask)
+        overheads.append((cases_s - bare_s) / bare_s)
+        print(f'{i + 1:5d}  {serial:8.2f} s  {local:6.2f} s ({serial / local:4.2f})    '
+              f'{dask:6.2f} s ({serial / dask:4.2f})         {overheads[-1] * 100:6.1f} %'
+              f'        {serial - cases_s:4.2f} s')
     print(f'median: 2 local workers / in process {statistics.median(local_ratios):.2f} '
           f'(target >= 1.7); Dask LocalCluster of 2 / in process '
           f'{statistics.median(dask_ratios):.2f} (target >= 1.6); per-case overhead '

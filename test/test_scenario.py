@@ -153,3 +153,39 @@ def test_graph_only_keys_are_accepted() -> None:
     sc = scenario({'namespace': '/fish2', 'record': False})
     assert sc.namespace == '/fish2'
     assert sc.record is False
+
+
+TRICKY_DOCUMENT = {
+    'names': ['yes', 'No', 'off', 'null', '~', '', '1.0', '0x1', '.inf', 'a: b', '#x', '-x',
+              'tab\there', 'quote"s', 'ü', 'pid', 'path/to/file.yaml'],
+    'floats': [1e-05, 1e16, -0.0, 5e-324, 1.7976931348623157e308, 0.1, 2.0 / 3.0, 3.0,
+               math.inf, -math.inf],
+    'nested': [{'x': [{'y': 1}], 'z': {}}, [1, [2]], {}],
+    'empty': [], 'none': None, 'flag': False, 'deep': {'a': {'b': {'c': [True, 7]}}},
+}
+
+
+@pytest.mark.parametrize('path', SCENARIOS, ids=lambda p: p.stem)
+def test_a_resolved_scenario_written_by_document_yaml_reads_back_equal(path: Path) -> None:
+    from robosalmon_ros.interface.config import document_yaml, load_yaml
+    from robosalmon_ros.interface.parameters import resolve_scenario
+
+    resolved = resolve_scenario(load_yaml(path), load_defaults())
+    text = document_yaml(resolved)
+    assert yaml.safe_load(text) == resolved
+    assert yaml.safe_load(text) == yaml.safe_load(yaml.safe_dump(resolved, sort_keys=False))
+
+
+def test_document_yaml_keeps_strings_floats_and_nesting_exact() -> None:
+    from robosalmon_ros.interface.config import document_yaml
+
+    text = document_yaml(TRICKY_DOCUMENT)
+    back = yaml.safe_load(text)
+    assert back == TRICKY_DOCUMENT
+    assert [repr(f) for f in back['floats']] == [repr(f) for f in TRICKY_DOCUMENT['floats']]
+    assert math.isnan(yaml.safe_load(document_yaml({'x': math.nan}))['x'])
+    # PyYAML's own form where a plain writer would be read back as a string
+    assert 'floats: [1.0e-05, 1.0e+16,' in text
+    # what it does not write plainly (a key that is not a name) is PyYAML's
+    assert document_yaml({'a b': 1, 2: 'x'}) == yaml.safe_dump({'a b': 1, 2: 'x'},
+                                                                sort_keys=False)

@@ -303,6 +303,42 @@ def test_workers_and_a_scheduler_exclude_each_other() -> None:
             progress=False)
 
 
+def test_a_worker_killed_mid_study_costs_no_case(tmp_path: Path) -> None:
+    """SIGKILL of a local worker while cases run: its cases run again on a new pool, and the
+    results are the serial ones (cases of 300 s, about 60 ms each, so the kill lands between
+    the first row and the last)."""
+    import multiprocessing
+    import threading
+
+    study = {**GRID_STUDY, 'base': {**GRID_STUDY['base'],  # type: ignore[dict-item]
+                                    'duration_s': 300.0}}
+    out = tmp_path / 'killed'
+    killed: list[int] = []
+
+    def kill_a_worker() -> None:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            results = out / 'results.csv'
+            done = len(results.read_text().splitlines()) - 1 if results.is_file() else 0
+            workers = multiprocessing.active_children()
+            if done >= 1 and workers:
+                killed.append(done)
+                os.kill(workers[0].pid, signal.SIGKILL)  # type: ignore[arg-type]
+                return
+            time.sleep(0.002)
+
+    killer = threading.Thread(target=kill_a_worker)
+    killer.start()
+    frame = run(study, out, workers=2, progress=False)
+    killer.join()
+    assert killed and killed[0] < 12, killed  # the kill came while cases were still to run
+    assert set(frame['status']) == {'completed'} and len(frame) == 12
+    serial = run(study, tmp_path / 'serial', workers=1, progress=False)
+    assert without_wall(rows(out / 'results.csv')) == without_wall(
+        rows(tmp_path / 'serial' / 'results.csv'))
+    assert frame.drop(columns='wall_s').equals(serial.drop(columns='wall_s'))
+
+
 def test_a_case_that_raises_is_recorded_and_the_study_goes_on(
         monkeypatch: pytest.MonkeyPatch) -> None:
     from robosalmon_ros.study import worker

@@ -128,9 +128,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
     if sc.frequency_hz > 0.0 and mean_surge > 1e-3:
         a_pp = float(np.max(tip[last]) - np.min(tip[last]))
         strouhal = sc.frequency_hz * a_pp / mean_surge
-    window = max(1, round(sc.tick_hz / sc.frequency_hz)) if sc.frequency_hz > 0.0 else 1
     yaw = log[:, COLUMN['yaw_rad']]
-    yaw_avg = period_average(np.unwrap(yaw), window)
     turning: float | None = None
     if sc.offset_schedule and sc.offset_schedule[-1][1] != 0.0:
         t_last_change = sc.offset_schedule[-1][0]
@@ -142,6 +140,9 @@ def summarize(result: RunResult) -> dict[str, Any]:
                 log[sel, COLUMN['r_rad_s']], ground[sel],
             )
     steps: list[StepMetrics] = []
+    if sc.heading_steps:  # (a tenth of a mission's summary, for nothing: only steps use it)
+        window = max(1, round(sc.tick_hz / sc.frequency_hz)) if sc.frequency_hz > 0.0 else 1
+        yaw_avg = period_average(np.unwrap(yaw), window)
     for i, (t_step, yaw_ref) in enumerate(sc.heading_steps):
         if t_step >= t_end:
             break

@@ -7,6 +7,7 @@ on several keys at once and builds the frozen :class:`Scenario`. An invalid comb
 :class:`ScenarioError` naming the key.
 """
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ from robosalmon_ros.core.control import (
     ControllerConfig,
     IsmcGains,
     PidGains,
+    SmcGains,
     design_smc,
 )
 from robosalmon_ros.core.current import (
@@ -94,6 +96,15 @@ class Scenario:
         return round(self.tick_hz / self.output_rate_hz)
 
 
+@functools.lru_cache(maxsize=256)
+def _smc_design(a_matrix: tuple[tuple[float, float, float], ...],
+                b_vector: tuple[float, float, float], poles: tuple[float, float], eta: float,
+                phi: float) -> SmcGains:
+    """design_smc, once per design (the cases of a study share a few; it costs 0.3 ms)."""
+    return design_smc(np.array(a_matrix, dtype=float), np.array(b_vector, dtype=float), poles,
+                      eta, phi)
+
+
 def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scenario:
     """Check a resolved scenario document across keys and build the :class:`Scenario`.
 
@@ -127,10 +138,9 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
     except ParameterError as exc:
         raise ScenarioError('controller.pid', str(exc)) from None
     smc_doc = ctrl['smc']
-    a = np.array(identified.a_matrix, dtype=float)
-    b = np.array(identified.b_vector, dtype=float)
     try:
-        smc = design_smc(a, b, smc_doc['poles'], smc_doc['eta'], smc_doc['phi'])
+        smc = _smc_design(identified.a_matrix, identified.b_vector, tuple(smc_doc['poles']),
+                          smc_doc['eta'], smc_doc['phi'])
     except ParameterError as exc:
         raise ScenarioError('controller.smc', str(exc)) from None
     ismc_doc = ctrl['ismc']

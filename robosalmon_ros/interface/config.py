@@ -5,7 +5,10 @@ source checkout this package runs from; ``share/robosalmon_ros/config`` under th
 prefix or any prefix on ``AMENT_PREFIX_PATH`` (a colcon or pip install).
 """
 
+import json
+import math
 import os
+import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -84,6 +87,78 @@ def load_yaml(path: Path) -> Any:
         raise ScenarioError('', f'{path}: nested too deeply') from None
     except OSError as exc:
         raise ScenarioError('', f'{path}: {exc.strerror or exc}') from None
+
+
+# a string written bare: a name that YAML 1.1 reads back as the same string
+PLAIN_STRING = re.compile(r'[A-Za-z_][A-Za-z0-9_./-]*')
+YAML_WORDS = frozenset({'y', 'n', 'yes', 'no', 'on', 'off', 'true', 'false', 'null'})
+
+
+class _NotPlainDataError(Exception):
+    """A value :func:`document_yaml` leaves to PyYAML (not str keys and plain scalars)."""
+
+
+def document_yaml(doc: dict[str, Any]) -> str:
+    """A scenario document (nested str-keyed mappings, lists, str, bool, int, float, None) as
+    block YAML that ``yaml.safe_load`` reads back equal, floats exact (written as PyYAML's
+    SafeDumper writes them, from repr). A study writes one for every case: PyYAML's representer
+    costs about 1.4 ms a scenario, this a tenth of it. Anything else goes to yaml.safe_dump."""
+    try:
+        return '\n'.join(_mapping_lines(doc, '')) + '\n' if doc else '{}\n'
+    except _NotPlainDataError:
+        return str(yaml.safe_dump(doc, sort_keys=False))
+
+
+def _scalar(value: Any) -> str:
+    if value is None:
+        return 'null'
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return '.nan'
+        if math.isinf(value):
+            return '.inf' if value > 0 else '-.inf'
+        text = repr(value).lower()
+        # YAML 1.1 reads 1e-05 as a string: PyYAML's representer writes 1.0e-05
+        return text.replace('e', '.0e', 1) if '.' not in text and 'e' in text else text
+    if isinstance(value, str):
+        if PLAIN_STRING.fullmatch(value) and value.lower() not in YAML_WORDS:
+            return value
+        return json.dumps(value, ensure_ascii=False)  # a JSON string is a YAML double-quoted one
+    raise _NotPlainDataError
+
+
+def _mapping_lines(doc: dict[Any, Any], indent: str) -> list[str]:
+    lines = []
+    for key, value in doc.items():
+        if not isinstance(key, str) or not PLAIN_STRING.fullmatch(key):
+            raise _NotPlainDataError
+        lines.extend(_entry_lines(f'{indent}{key}:', value, indent + '  ', indent))
+    return lines
+
+
+def _entry_lines(head: str, value: Any, indent: str, item_indent: str) -> list[str]:
+    """The lines of ``head`` (``key:`` or ``-``) followed by ``value``."""
+    if isinstance(value, dict) and value:
+        return [head, *_mapping_lines(value, indent)]
+    if isinstance(value, list) and value and any(isinstance(v, dict | list) for v in value):
+        lines = [head]
+        for item in value:
+            inner = item_indent + '  '
+            if isinstance(item, dict) and item:  # its first key on the dash's line
+                first, *rest = _mapping_lines(item, inner)
+                lines += [f'{item_indent}- {first[len(inner):]}', *rest]
+            else:
+                lines += _entry_lines(f'{item_indent}-', item, inner, inner)
+        return lines
+    if isinstance(value, dict):
+        return [f'{head} {{}}']
+    if isinstance(value, list):
+        return [f'{head} [{", ".join(_scalar(v) for v in value)}]']
+    return [f'{head} {_scalar(value)}']
 
 
 def load_defaults() -> dict[str, Any]:

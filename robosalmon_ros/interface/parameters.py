@@ -14,6 +14,7 @@ The values live in the config files, never here: ``config/defaults.yaml`` (every
 the README's tables) is derived from these tables and those files.
 """
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -339,9 +340,10 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def _sections() -> set[str]:
-    return {'.'.join(key.split('.')[:i]) for key in SCENARIO
-            for i in range(1, key.count('.') + 1)}
+@functools.cache
+def _sections() -> frozenset[str]:
+    return frozenset('.'.join(key.split('.')[:i]) for key in SCENARIO
+                     for i in range(1, key.count('.') + 1))
 
 
 def resolve_scenario(data: Any, defaults: Mapping[str, Any]) -> dict[str, Any]:

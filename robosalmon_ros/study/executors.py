@@ -97,8 +97,8 @@ def _worker_start(study_pid: int) -> None:
     warm_up()
 
 
-def _run_task(task: Task) -> Row | None:
-    return run_case(task.case_id, task.resolved, task.identified)
+def _run_tasks(tasks: tuple[Task, ...]) -> list[Row | None]:
+    return [run_case(task.case_id, task.resolved, task.identified) for task in tasks]
 
 
 class WorkerLostError(Exception):
@@ -107,43 +107,55 @@ class WorkerLostError(Exception):
 
 
 class _FutureExecutor:
-    """What the local and Dask executors share: the futures of rows, with their tasks."""
+    """What the local and Dask executors share: the futures of rows, each future running
+    up to ``cases_per_task`` cases (submitted ones wait for a full task or :meth:`finished`)."""
 
     workers = 1
     in_flight = 2
+    cases_per_task = 1
 
     def __init__(self) -> None:
-        self._futures: dict[Any, Task] = {}
+        self._futures: dict[Any, tuple[Task, ...]] = {}
+        self._waiting: list[Task] = []
         self._failures: dict[str, int] = {}
 
     def pending(self) -> int:
-        return len(self._futures)
+        return sum(len(tasks) for tasks in self._futures.values()) + len(self._waiting)
 
     def submit(self, task: Task) -> None:
-        self._futures[self._submit(task)] = task
+        self._waiting.append(task)
+        if len(self._waiting) >= self.cases_per_task:
+            self._send()
 
-    def _submit(self, task: Task) -> Any:
+    def _send(self) -> None:
+        """Submit the waiting cases, ``cases_per_task`` to a future."""
+        while self._waiting:
+            tasks = tuple(self._waiting[:self.cases_per_task])
+            del self._waiting[:self.cases_per_task]
+            self._futures[self._submit(tasks)] = tasks
+
+    def _submit(self, tasks: tuple[Task, ...]) -> Any:
         raise NotImplementedError
 
     def _collect(self, done: set[Any]) -> list[Row]:
-        """The rows of the finished futures; a case whose worker failed is run again."""
+        """The rows of the finished futures; cases whose worker failed are run again."""
         rows = []
         for future in done:
-            task = self._futures.pop(future)
+            tasks = self._futures.pop(future)
             try:
-                row = future.result()
+                result = future.result()
             except Exception as exc:  # the worker died under it (run_case itself never raises)
-                failures = self._failures.get(task.case_id, 0) + 1
-                self._failures[task.case_id] = failures
-                if failures > RETRIES:
-                    raise WorkerLostError(f'{task.case_id}: its worker failed {failures} times '
-                                     f'({type(exc).__name__}: {str(exc).splitlines()[0]})'
-                                     ) from None
+                for task in tasks:
+                    failures = self._failures.get(task.case_id, 0) + 1
+                    self._failures[task.case_id] = failures
+                    if failures > RETRIES:
+                        raise WorkerLostError(
+                            f'{task.case_id}: its worker failed {failures} times '
+                            f'({type(exc).__name__}: {str(exc).splitlines()[0]})') from None
                 self._restart()
-                self.submit(task)
+                self._futures[self._submit(tasks)] = tasks
                 continue
-            if row is not None:
-                rows.append(row)
+            rows += [row for row in result if row is not None]
         return rows
 
     def _restart(self) -> None:
@@ -164,12 +176,12 @@ class LocalExecutor(_FutureExecutor):
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
                                    initializer=_worker_start, initargs=(os.getpid(),))
 
-    def _submit(self, task: Task) -> Any:
+    def _submit(self, tasks: tuple[Task, ...]) -> Any:
         try:
-            return self._pool.submit(_run_task, task)
+            return self._pool.submit(_run_tasks, tasks)
         except BrokenProcessPool:
             self._restart()
-            return self._pool.submit(_run_task, task)
+            return self._pool.submit(_run_tasks, tasks)
 
     def _restart(self) -> None:
         try:
@@ -179,9 +191,10 @@ class LocalExecutor(_FutureExecutor):
             self._pool = self._start()
 
     def finished(self, timeout_s: float) -> list[Row]:
+        self._send()
         if not self._futures:
             return []
-        futures: list[Future[Row | None]] = list(self._futures)
+        futures: list[Future[list[Row | None]]] = list(self._futures)
         done, _ = wait(futures, timeout=timeout_s, return_when=FIRST_COMPLETED)
         return self._collect(set(done))
 
@@ -196,14 +209,17 @@ class LocalExecutor(_FutureExecutor):
             with contextlib.suppress(OSError, ValueError, AttributeError):
                 process.join(5.0)
         self._futures.clear()
+        self._waiting.clear()
 
 
 class DaskExecutor(_FutureExecutor):
     """The workers of a Dask distributed scheduler (``tcp://HOST:PORT``)."""
 
-    # a case travels client -> scheduler -> worker and back: with two ahead, a worker of
-    # 35 ms cases waited on that round trip a third of the time (1.26x serial on 2 workers
-    # against 1.61x with eight)
+    # a task travels client -> scheduler -> worker and back, a few ms of the scheduler's and
+    # client's time on the same cores as the workers: four 40 ms cases a task, and two tasks
+    # ahead of each worker, keep the workers busy (one case a task, two ahead: 1.26x serial
+    # on 2 workers; eight ahead: 1.4-1.6x)
+    cases_per_task = 4
     in_flight = 8
 
     def __init__(self, address: str, timeout_s: float = 30.0) -> None:
@@ -215,16 +231,17 @@ class DaskExecutor(_FutureExecutor):
             int(w.get('nthreads', 1))
             for w in self._client.scheduler_info().get('workers', {}).values()))
 
-    def _submit(self, task: Task) -> Any:
+    def _submit(self, tasks: tuple[Task, ...]) -> Any:
         # pure=False: a key of its own, so a case submitted again (a resumed study, another
         # study on the same cluster) runs again, never a result cached under the same key
-        return self._client.submit(_run_task, task, pure=False)
+        return self._client.submit(_run_tasks, tasks, pure=False)
 
     def _restart(self) -> None:
         if self._client.status != 'running':
             raise WorkerLostError('lost the Dask scheduler')
 
     def finished(self, timeout_s: float) -> list[Row]:
+        self._send()
         if not self._futures:
             return []
         from distributed import wait
@@ -239,5 +256,6 @@ class DaskExecutor(_FutureExecutor):
             with contextlib.suppress(Exception):  # a cluster already gone has nothing to cancel
                 self._client.cancel(list(self._futures), force=True)
         self._futures.clear()
+        self._waiting.clear()
         with contextlib.suppress(Exception):
             self._client.close(timeout=10)

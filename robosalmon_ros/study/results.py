@@ -10,7 +10,7 @@ import csv
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import yaml
 
@@ -47,6 +47,8 @@ class ResultsFile:
         self.path = path
         self.columns = list(columns)
         self.rows: dict[str, dict[str, str]] = {}
+        self._stream: TextIO | None = None  # open for appending while cases finish
+        self._writer: csv.DictWriter[str] | None = None
 
     def load(self) -> None:
         """The rows already in the file (``--resume``); a header of other columns is a
@@ -67,10 +69,19 @@ class ResultsFile:
     def append(self, row: Mapping[str, Any]) -> None:
         text = format_row(row, self.columns)
         self.rows[text['case_id']] = text
-        with self.path.open('a', newline='', encoding='utf-8') as stream:
-            csv.DictWriter(stream, self.columns, lineterminator='\n').writerow(text)
+        if self._stream is None or self._writer is None:
+            self._stream = self.path.open('a', newline='', encoding='utf-8')
+            self._writer = csv.DictWriter(self._stream, self.columns, lineterminator='\n')
+        self._writer.writerow(text)
+        self._stream.flush()  # (each row on disk as its case ends: a stopped study keeps it)
+
+    def close(self) -> None:
+        if self._stream is not None:
+            self._stream.close()
+            self._stream = self._writer = None
 
     def write_sorted(self) -> None:
+        self.close()
         temporary = self.path.with_suffix('.csv.tmp')
         with temporary.open('w', newline='', encoding='utf-8') as stream:
             writer = csv.DictWriter(stream, self.columns, lineterminator='\n')

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from robosalmon_ros.core.errors import ScenarioError
-from robosalmon_ros.interface.config import load_defaults, load_identified
+from robosalmon_ros.interface.config import document_yaml, load_defaults, load_identified
 from robosalmon_ros.interface.parameters import resolve_scenario
 from robosalmon_ros.study.executors import (
     DaskExecutor,
@@ -40,10 +40,6 @@ from robosalmon_ros.study.results import (
 )
 from robosalmon_ros.study.search import Bisection
 from robosalmon_ros.study.spec import MAX_PROBES, Case, StudySpec, load_study
-
-# libyaml's emitter (in PyYAML's wheels): the pure-Python one took 6 ms a case, a fifth of a
-# square mission's simulation
-CASE_DUMPER: Any = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -132,7 +128,7 @@ class _Cases:
         if self.cases_dir is not None:
             path = self.cases_dir / f'{case.case_id}.yaml'
             temporary = path.with_suffix('.tmp')
-            temporary.write_text(yaml.dump(resolved, Dumper=CASE_DUMPER, sort_keys=False))
+            temporary.write_text(document_yaml(resolved))
             temporary.replace(path)
         return Task(case.case_id, resolved, self.identified)
 
@@ -248,6 +244,7 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
         executor.close()
         if out is not None:
             results.write_sorted()
+        results.close()
     if keyboard:  # (after the finished cases are written) Python's own way to say so
         raise KeyboardInterrupt
     return Outcome(results.rows, total, ran, skipped, interrupted, searches)
