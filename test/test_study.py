@@ -3,6 +3,7 @@ each executor (in process, local workers, a Dask cluster of a `dask scheduler` a
 worker` processes on loopback); identical results, cases that `robosalmon sim` reproduces,
 --resume after SIGINT, and bad study files as one clear line, exit 2."""
 
+import contextlib
 import csv
 import json
 import math
@@ -52,11 +53,10 @@ def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
     return [{k: v for k, v in row.items() if k != 'wall_s'} for row in table]
 
 
-@pytest.fixture(scope='module')
-def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """A `dask scheduler` and two single-threaded `dask worker` processes on loopback, as the
-    README starts them (on a free port)."""
-    tmp = tmp_path_factory.mktemp('dask')
+@contextlib.contextmanager
+def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
+    """A `dask scheduler` and `workers` single-threaded `dask worker` processes on loopback, as
+    the README starts them (on a free port): the address and the processes, scheduler first."""
     env = dict(os.environ)
     scheduler_file = tmp / 'scheduler.json'
     processes = [subprocess.Popen(
@@ -68,7 +68,7 @@ def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         while not scheduler_file.is_file() and time.monotonic() < deadline:
             time.sleep(0.1)
         address = json.loads(scheduler_file.read_text())['address']
-        for i in range(2):
+        for i in range(workers):
             processes.append(subprocess.Popen(
                 [str(DASK), 'worker', address, '--nthreads', '1', '--no-dashboard'], cwd=tmp,
                 env=env,
@@ -76,16 +76,24 @@ def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         from distributed import Client
 
         with Client(address, timeout=30, set_as_default=False) as client:
-            client.wait_for_workers(2, timeout=60)
-        yield address
+            client.wait_for_workers(workers, timeout=60)
+        yield address, processes
     finally:
         for process in reversed(processes):
-            process.send_signal(signal.SIGINT)
+            with contextlib.suppress(ProcessLookupError):
+                process.send_signal(signal.SIGINT)
         for process in processes:
             try:
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 process.kill()
+
+
+@pytest.fixture(scope='module')
+def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """The cluster of the README: a scheduler and two workers."""
+    with dask_processes(tmp_path_factory.mktemp('dask'), 2) as (address, _):
+        yield address
 
 
 def run_everywhere(study: dict[str, object], tmp: Path, cluster: str) -> dict[str, Path]:
@@ -337,6 +345,46 @@ def test_a_worker_killed_mid_study_costs_no_case(tmp_path: Path) -> None:
     assert without_wall(rows(out / 'results.csv')) == without_wall(
         rows(tmp_path / 'serial' / 'results.csv'))
     assert frame.drop(columns='wall_s').equals(serial.drop(columns='wall_s'))
+
+
+def test_a_dask_scheduler_lost_mid_study_is_exit_1_keeping_the_finished_cases(
+        tmp_path: Path) -> None:
+    """The scheduler killed while cases run: the study says so and ends (exit 1, not a hang),
+    with every finished case in results.csv; --resume on another cluster runs only the rest."""
+    study = {**GRID_STUDY, 'base': {**GRID_STUDY['base'],  # type: ignore[dict-item]
+                                    'duration_s': 1500.0}}
+    study_file = tmp_path / 'study.yaml'
+    study_file.write_text(yaml.safe_dump(study))
+    out = tmp_path / 'out'
+    with dask_processes(tmp_path, 1) as (address, processes):
+        command = [str(ROBOSALMON), 'study', str(study_file), '--out', str(out),
+                   '--no-progress']
+        child = subprocess.Popen([*command, '--scheduler', address], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+        results = out / 'results.csv'
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and child.poll() is None and not (
+                results.is_file() and len(results.read_text().splitlines()) > 1):
+            time.sleep(0.01)
+        processes[0].kill()  # the scheduler
+        try:
+            _, stderr = child.communicate(timeout=90)
+        finally:
+            child.kill()
+    assert child.returncode == 1, stderr
+    assert f'lost the Dask scheduler at {address}' in stderr, stderr
+    assert 'Traceback' not in stderr and 'ERROR' not in stderr, stderr
+    kept = rows(results)
+    assert 1 <= len(kept) < 12 and {r['status'] for r in kept} == {'completed'}
+    (tmp_path / 'again').mkdir()
+    with dask_processes(tmp_path / 'again', 2) as (address, _):
+        done = subprocess.run([*command, '--scheduler', address, '--resume'],
+                              capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    again = rows(results)
+    assert len(again) == 12 and {r['status'] for r in again} == {'completed'}
+    assert without_wall([r for r in again if r['case_id'] in {k['case_id'] for k in kept}]) == (
+        without_wall(sorted(kept, key=lambda r: r['case_id'])))
 
 
 def test_a_case_that_raises_is_recorded_and_the_study_goes_on(

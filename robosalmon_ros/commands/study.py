@@ -39,6 +39,12 @@ def cmd_study(args: argparse.Namespace) -> int:
             print(f'robosalmon study: {problem.replace("--overwrite", "--resume or --overwrite")}',
                   file=sys.stderr)
             return EXIT_BAD_INPUT
+    if args.scheduler:
+        import distributed  # noqa: F401  (its logging is set up on import; then quietened)
+
+        from robosalmon_ros.study.executors import quiet_dask_logging
+
+        quiet_dask_logging()
     started = time.monotonic()
     try:
         frame = run(spec, out, workers=args.workers, scheduler=args.scheduler,

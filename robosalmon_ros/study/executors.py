@@ -84,6 +84,17 @@ class SerialExecutor:
         self._queue.clear()
 
 
+def quiet_dask_logging() -> None:
+    """Keep distributed's own log lines (a lost scheduler's reconnect tracebacks) off the
+    terminal: the study says in one line what happened. For the command line only; a
+    notebook keeps Dask's logging as configured."""
+    import logging
+
+    for name in [*logging.Logger.manager.loggerDict, 'distributed']:
+        if name == 'distributed' or name.startswith('distributed.'):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
 def _worker_start(study_pid: int) -> None:
     """In each local worker: leave the signals to the study, die with it, load the kernels."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -227,6 +238,7 @@ class DaskExecutor(_FutureExecutor):
         from distributed import Client
 
         self._client = Client(address, timeout=timeout_s, set_as_default=False)
+        self._address = address
         self.workers = max(1, sum(
             int(w.get('nthreads', 1))
             for w in self._client.scheduler_info().get('workers', {}).values()))
@@ -238,7 +250,7 @@ class DaskExecutor(_FutureExecutor):
 
     def _restart(self) -> None:
         if self._client.status != 'running':
-            raise WorkerLostError('lost the Dask scheduler')
+            raise WorkerLostError(f'lost the Dask scheduler at {self._address}')
 
     def finished(self, timeout_s: float) -> list[Row]:
         self._send()
@@ -246,9 +258,14 @@ class DaskExecutor(_FutureExecutor):
             return []
         from distributed import wait
 
-        # the client is made current for the wait only: it is no process-wide default
-        with self._client.as_current(), contextlib.suppress(TimeoutError):
-            wait(list(self._futures), timeout=timeout_s, return_when='FIRST_COMPLETED')
+        try:
+            # the client is made current for the wait only: it is no process-wide default
+            with self._client.as_current():
+                wait(list(self._futures), timeout=timeout_s, return_when='FIRST_COMPLETED')
+        except TimeoutError:
+            pass
+        except Exception:  # (FuturesCancelledError) the scheduler went away, or cancelled them
+            self._restart()
         return self._collect({f for f in self._futures if f.done()})
 
     def close(self) -> None:
