@@ -157,12 +157,23 @@ def test_graph_only_keys_are_accepted() -> None:
 
 TRICKY_DOCUMENT = {
     'names': ['yes', 'No', 'off', 'null', '~', '', '1.0', '0x1', '.inf', 'a: b', '#x', '-x',
-              'tab\there', 'quote"s', 'ü', 'pid', 'path/to/file.yaml'],
+              'tab\there', 'quote"s', 'back\\slash', 'line\nbreak', ' padded ', 'ü', 'a\x85b',
+              '\x7f', '\u2028', '\U0001f41f', 'pid', 'path/to/file.yaml', 'x' * 2000],
     'floats': [1e-05, 1e16, -0.0, 5e-324, 1.7976931348623157e308, 0.1, 2.0 / 3.0, 3.0,
                math.inf, -math.inf],
-    'nested': [{'x': [{'y': 1}], 'z': {}}, [1, [2]], {}],
+    'ints': [0, -1, 10**30, True, False],
+    'nested': [{'x': [{'y': 1}], 'z': {}}, [1, [2]], {}, [], [{}]],
     'empty': [], 'none': None, 'flag': False, 'deep': {'a': {'b': {'c': [True, 7]}}},
 }
+
+
+def typed(value: Any) -> Any:
+    """``value`` with every scalar tagged by its type (== takes True for 1 and 3 for 3.0)."""
+    if isinstance(value, dict):
+        return {typed(k): typed(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [typed(v) for v in value]
+    return (type(value).__name__, repr(value))
 
 
 @pytest.mark.parametrize('path', SCENARIOS, ids=lambda p: p.stem)
@@ -172,20 +183,37 @@ def test_a_resolved_scenario_written_by_document_yaml_reads_back_equal(path: Pat
 
     resolved = resolve_scenario(load_yaml(path), load_defaults())
     text = document_yaml(resolved)
-    assert yaml.safe_load(text) == resolved
-    assert yaml.safe_load(text) == yaml.safe_load(yaml.safe_dump(resolved, sort_keys=False))
+    assert typed(yaml.safe_load(text)) == typed(resolved)
+    assert typed(yaml.safe_load(text)) == typed(yaml.safe_load(yaml.safe_dump(resolved)))
+    assert text.isascii()
 
 
-def test_document_yaml_keeps_strings_floats_and_nesting_exact() -> None:
+@pytest.mark.parametrize('name, document', [
+    ('every kind', TRICKY_DOCUMENT),
+    # keys that YAML 1.1 reads as booleans or null, at any depth
+    ('keyword keys', {'on': 1, 'a': [{'off': 2}], 'b': {'null': 3, 'Yes': 4}}),
+    ('a long key', {'k' * 1500: 1}),
+    ('keys not names', {'a b': 1, 'x.y-z': 2, '': 3}),
+])
+def test_document_yaml_reads_back_equal_with_types_and_floats_exact(
+        name: str, document: dict[str, Any]) -> None:
     from robosalmon_ros.interface.config import document_yaml
 
-    text = document_yaml(TRICKY_DOCUMENT)
-    back = yaml.safe_load(text)
-    assert back == TRICKY_DOCUMENT
-    assert [repr(f) for f in back['floats']] == [repr(f) for f in TRICKY_DOCUMENT['floats']]
-    assert math.isnan(yaml.safe_load(document_yaml({'x': math.nan}))['x'])
+    assert typed(yaml.safe_load(document_yaml(document))) == typed(document), name
+
+
+def test_document_yaml_writes_pyyaml_s_forms_and_leaves_the_rest_to_it() -> None:
+    import numpy as np
+
+    from robosalmon_ros.interface.config import document_yaml
+
+    text = document_yaml({'floats': TRICKY_DOCUMENT['floats'], 'ok': ['a: b', 'yes', 'pid']})
     # PyYAML's own form where a plain writer would be read back as a string
-    assert 'floats: [1.0e-05, 1.0e+16,' in text
-    # what it does not write plainly (a key that is not a name) is PyYAML's
+    assert text == ('floats: [1.0e-05, 1.0e+16, -0.0, 5.0e-324, 1.7976931348623157e+308, 0.1, '
+                    '0.6666666666666666, 3.0, .inf, -.inf]\nok: ["a: b", "yes", pid]\n')
+    assert math.isnan(yaml.safe_load(document_yaml({'x': math.nan}))['x'])
     assert document_yaml({'a b': 1, 2: 'x'}) == yaml.safe_dump({'a b': 1, 2: 'x'},
                                                                 sort_keys=False)
+    # a numpy float is no float to YAML's safe dumper: refused, not written as its repr
+    with pytest.raises(yaml.representer.RepresenterError):
+        document_yaml({'x': np.float64(1.5)})

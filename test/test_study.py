@@ -13,6 +13,7 @@ import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -65,9 +66,14 @@ def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subproce
         stdout=(tmp / 'scheduler.log').open('wb'), stderr=subprocess.STDOUT)]
     try:
         deadline = time.monotonic() + 60.0
-        while not scheduler_file.is_file() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        address = json.loads(scheduler_file.read_text())['address']
+        while True:  # (the file is written in place: it may be read half written)
+            try:
+                address = json.loads(scheduler_file.read_text())['address']
+                break
+            except (OSError, ValueError, KeyError):
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
         for i in range(workers):
             processes.append(subprocess.Popen(
                 [str(DASK), 'worker', address, '--nthreads', '1', '--no-dashboard'], cwd=tmp,
@@ -281,6 +287,14 @@ def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path: Path) -> None:
                           check=False)
     assert done.returncode == 0, done.stderr
     assert (out / 'notes.txt').read_text() == 'mine'
+    # an --overwrite whose executor is refused removes nothing (it removed the study first)
+    before = (out / 'results.csv').read_text()
+    for scheduler in ('tcp://127.0.0.1:9', 'nonsense'):  # with --workers; not an address
+        done = subprocess.run([*args, '--overwrite', '--scheduler', scheduler],
+                              capture_output=True, text=True, timeout=120, check=False)
+        assert done.returncode == 2, done.stderr
+        assert (out / 'results.csv').read_text() == before
+        assert (out / 'report.html').is_file()
     # a folder of another study is not resumed into
     study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 2}))
     done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
@@ -305,18 +319,64 @@ def test_the_api_refuses_a_folder_of_another_study_unless_told(tmp_path: Path) -
     assert (tmp_path / 'notes.txt').read_text() == 'mine'
 
 
+def test_a_case_that_kills_its_worker_is_named_and_the_others_are_kept() -> None:
+    """A Dask task of four cases, one of which kills its worker every time: the others run
+    (each alone, once the task failed), the study names the right case, and the rows that
+    finished beside it are handed on with the error."""
+    from concurrent.futures import Future
+
+    from robosalmon_ros.study.executors import Task, WorkerLostError, _FutureExecutor
+
+    class FourToATask(_FutureExecutor):
+        cases_per_task = 4
+
+        def _submit(self, tasks: tuple[Task, ...]) -> Future[list[dict[str, str]]]:
+            future: Future[list[dict[str, str]]] = Future()
+            if any(task.case_id == 'poison' for task in tasks):
+                future.set_exception(RuntimeError('KilledWorker'))
+            else:
+                future.set_result([{'case_id': task.case_id} for task in tasks])
+            return future
+
+        def finished(self, timeout_s: float) -> list[dict[str, Any]]:
+            self._send()
+            return self._collect(set(self._futures))
+
+    executor = FourToATask()
+    for case_id in ('c1', 'c2', 'poison', 'c4'):
+        executor.submit(Task(case_id, {}, None))  # type: ignore[arg-type]
+    done: list[str] = []
+    with pytest.raises(WorkerLostError, match=r'^poison: its worker failed 3 times') as lost:
+        for _ in range(10):
+            done += [row['case_id'] for row in executor.finished(0.0)]
+    done += [row['case_id'] for row in lost.value.rows]
+    assert sorted(done) == ['c1', 'c2', 'c4']
+
+
 def test_workers_and_a_scheduler_exclude_each_other() -> None:
     with pytest.raises(StudyInputError, match='exclude each other'):
         run({**GRID_STUDY, 'seeds': 1}, workers=2, scheduler='tcp://127.0.0.1:9',
             progress=False)
 
 
-def test_a_worker_killed_mid_study_costs_no_case(tmp_path: Path) -> None:
+def test_a_worker_killed_mid_study_costs_no_case(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     """SIGKILL of a local worker while cases run: its cases run again on a new pool, and the
     results are the serial ones (cases of 300 s, about 60 ms each, so the kill lands between
     the first row and the last)."""
     import multiprocessing
     import threading
+
+    from robosalmon_ros.study.executors import LocalExecutor
+
+    restarts: list[int] = []
+    real_restart = LocalExecutor._restart
+
+    def counted(self: LocalExecutor) -> None:
+        restarts.append(1)
+        real_restart(self)
+
+    monkeypatch.setattr(LocalExecutor, '_restart', counted)
 
     study = {**GRID_STUDY, 'base': {**GRID_STUDY['base'],  # type: ignore[dict-item]
                                     'duration_s': 300.0}}
@@ -340,6 +400,7 @@ def test_a_worker_killed_mid_study_costs_no_case(tmp_path: Path) -> None:
     frame = run(study, out, workers=2, progress=False)
     killer.join()
     assert killed and killed[0] < 12, killed  # the kill came while cases were still to run
+    assert restarts, 'the kill broke no case: nothing was run again'
     assert set(frame['status']) == {'completed'} and len(frame) == 12
     serial = run(study, tmp_path / 'serial', workers=1, progress=False)
     assert without_wall(rows(out / 'results.csv')) == without_wall(

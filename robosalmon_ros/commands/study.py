@@ -17,7 +17,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     from robosalmon_ros.core.errors import ScenarioError
-    from robosalmon_ros.study.run import STUDY_OUTPUTS, StudyError, StudyInputError, run
+    from robosalmon_ros.study.run import StudyError, StudyInputError, run
     from robosalmon_ros.study.spec import load_study
 
     try:
@@ -34,7 +34,9 @@ def cmd_study(args: argparse.Namespace) -> int:
             print(f'robosalmon study: cannot use {out}: {exc.strerror or exc}', file=sys.stderr)
             return EXIT_BAD_INPUT
     else:
-        problem = out_dir_problem(out, overwrite=args.overwrite, outputs=STUDY_OUTPUTS)
+        # with --overwrite, run() removes the earlier outputs once the executor is up (a refused
+        # or unreachable scheduler leaves them in place); here the folder is only created
+        problem = out_dir_problem(out, overwrite=args.overwrite, outputs=())
         if problem:
             print(f'robosalmon study: {problem.replace("--overwrite", "--resume or --overwrite")}',
                   file=sys.stderr)
@@ -48,7 +50,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         frame = run(spec, out, workers=args.workers, scheduler=args.scheduler,
-                    resume=args.resume, progress=not args.no_progress,
+                    resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress,
                     should_stop=lambda: stop.stop)
     except StudyError as exc:
         print(f'robosalmon study: {exc}', file=sys.stderr)

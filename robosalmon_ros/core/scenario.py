@@ -139,10 +139,14 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
         raise ScenarioError('controller.pid', str(exc)) from None
     smc_doc = ctrl['smc']
     try:
-        smc = _smc_design(identified.a_matrix, identified.b_vector, tuple(smc_doc['poles']),
-                          smc_doc['eta'], smc_doc['phi'])
+        p1, p2 = (float(pole) for pole in smc_doc['poles'])
+        smc = _smc_design(identified.a_matrix, identified.b_vector, (p1, p2),
+                          float(smc_doc['eta']), float(smc_doc['phi']))
     except ParameterError as exc:
         raise ScenarioError('controller.smc', str(exc)) from None
+    except (TypeError, ValueError) as exc:  # (resolve_scenario's checks prevent these)
+        raise ScenarioError('controller.smc', f'needs two poles, eta and phi, all numbers: {exc}'
+                            ) from None
     ismc_doc = ctrl['ismc']
     try:
         ismc = IsmcGains(

@@ -92,31 +92,39 @@ def load_yaml(path: Path) -> Any:
 # a string written bare: a name that YAML 1.1 reads back as the same string
 PLAIN_STRING = re.compile(r'[A-Za-z_][A-Za-z0-9_./-]*')
 YAML_WORDS = frozenset({'y', 'n', 'yes', 'no', 'on', 'off', 'true', 'false', 'null'})
+PRINTABLE_ASCII = re.compile(r'[ -~]*')  # a JSON string of these is a YAML double-quoted one
+MAX_KEY_CHARS = 1024  # PyYAML's longest simple key
 
 
 class _NotPlainDataError(Exception):
-    """A value :func:`document_yaml` leaves to PyYAML (not str keys and plain scalars)."""
+    """A value :func:`document_yaml` leaves to PyYAML."""
 
 
 def document_yaml(doc: dict[str, Any]) -> str:
-    """A scenario document (nested str-keyed mappings, lists, str, bool, int, float, None) as
-    block YAML that ``yaml.safe_load`` reads back equal, floats exact (written as PyYAML's
-    SafeDumper writes them, from repr). A study writes one for every case: PyYAML's representer
-    costs about 1.4 ms a scenario, this a tenth of it. Anything else goes to yaml.safe_dump."""
+    """A scenario document as block YAML that ``yaml.safe_load`` reads back equal, floats exact
+    (written as PyYAML's SafeDumper writes them, from repr). A study writes one for every case:
+    PyYAML's representer costs about 1.4 ms a scenario, this a tenth of it. It writes
+    str-keyed mappings, lists and scalars of exactly str (names, or printable ASCII), bool,
+    int, float and None; a document with anything else is yaml.safe_dump's."""
     try:
         return '\n'.join(_mapping_lines(doc, '')) + '\n' if doc else '{}\n'
     except _NotPlainDataError:
         return str(yaml.safe_dump(doc, sort_keys=False))
 
 
+def _is_plain(text: str) -> bool:
+    return bool(PLAIN_STRING.fullmatch(text)) and text.lower() not in YAML_WORDS
+
+
 def _scalar(value: Any) -> str:
+    kind = type(value)  # exactly: a subclass (numpy's float64) may print as something else
     if value is None:
         return 'null'
-    if isinstance(value, bool):
+    if kind is bool:
         return 'true' if value else 'false'
-    if isinstance(value, int):
+    if kind is int:
         return str(value)
-    if isinstance(value, float):
+    if kind is float:
         if math.isnan(value):
             return '.nan'
         if math.isinf(value):
@@ -124,17 +132,18 @@ def _scalar(value: Any) -> str:
         text = repr(value).lower()
         # YAML 1.1 reads 1e-05 as a string: PyYAML's representer writes 1.0e-05
         return text.replace('e', '.0e', 1) if '.' not in text and 'e' in text else text
-    if isinstance(value, str):
-        if PLAIN_STRING.fullmatch(value) and value.lower() not in YAML_WORDS:
-            return value
-        return json.dumps(value, ensure_ascii=False)  # a JSON string is a YAML double-quoted one
+    if kind is str:
+        if _is_plain(value):
+            return str(value)
+        if PRINTABLE_ASCII.fullmatch(value):
+            return json.dumps(value)
     raise _NotPlainDataError
 
 
 def _mapping_lines(doc: dict[Any, Any], indent: str) -> list[str]:
     lines = []
     for key, value in doc.items():
-        if not isinstance(key, str) or not PLAIN_STRING.fullmatch(key):
+        if type(key) is not str or not _is_plain(key) or len(key) > MAX_KEY_CHARS:
             raise _NotPlainDataError
         lines.extend(_entry_lines(f'{indent}{key}:', value, indent + '  ', indent))
     return lines

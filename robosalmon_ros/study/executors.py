@@ -114,7 +114,11 @@ def _run_tasks(tasks: tuple[Task, ...]) -> list[Row | None]:
 
 class WorkerLostError(Exception):
     """Workers keep dying under a case, or the Dask scheduler went away: the study cannot go
-    on (its finished cases are kept)."""
+    on. ``rows``: the cases that finished in the same collection, to be kept."""
+
+    def __init__(self, message: str, rows: list[Row] | None = None) -> None:
+        super().__init__(message)
+        self.rows = rows or []
 
 
 class _FutureExecutor:
@@ -149,24 +153,36 @@ class _FutureExecutor:
         raise NotImplementedError
 
     def _collect(self, done: set[Any]) -> list[Row]:
-        """The rows of the finished futures; cases whose worker failed are run again."""
-        rows = []
+        """The rows of the finished futures; cases whose worker failed are run again (a
+        WorkerLostError when they cannot be, carrying the rows that did finish)."""
+        rows: list[Row] = []
+        failed: list[tuple[tuple[Task, ...], Exception]] = []
         for future in done:
             tasks = self._futures.pop(future)
             try:
                 result = future.result()
-            except Exception as exc:  # the worker died under it (run_case itself never raises)
-                for task in tasks:
-                    failures = self._failures.get(task.case_id, 0) + 1
-                    self._failures[task.case_id] = failures
-                    if failures > RETRIES:
-                        raise WorkerLostError(
-                            f'{task.case_id}: its worker failed {failures} times '
-                            f'({type(exc).__name__}: {str(exc).splitlines()[0]})') from None
-                self._restart()
-                self._futures[self._submit(tasks)] = tasks
+            except Exception as error:  # the worker died under it (run_case never raises)
+                failed.append((tasks, error))
                 continue
             rows += [row for row in result if row is not None]
+        if not failed:
+            return rows
+        try:
+            self._restart()
+            for tasks, cause in failed:
+                if len(tasks) > 1:  # which of them killed the worker is not known: each alone
+                    for task in tasks:
+                        self._futures[self._submit((task,))] = (task,)
+                    continue
+                case_id = tasks[0].case_id
+                self._failures[case_id] = failures = self._failures.get(case_id, 0) + 1
+                if failures > RETRIES:
+                    raise WorkerLostError(f'{case_id}: its worker failed {failures} times '
+                                          f'({type(cause).__name__}: '
+                                          f'{(str(cause).splitlines() or [""])[0]})')
+                self._futures[self._submit(tasks)] = tasks
+        except WorkerLostError as lost:
+            raise WorkerLostError(str(lost), rows) from None
         return rows
 
     def _restart(self) -> None:

@@ -128,7 +128,7 @@ class _Cases:
         if self.cases_dir is not None:
             path = self.cases_dir / f'{case.case_id}.yaml'
             temporary = path.with_suffix('.tmp')
-            temporary.write_text(document_yaml(resolved))
+            temporary.write_text(document_yaml(resolved), encoding='utf-8')
             temporary.replace(path)
         return Task(case.case_id, resolved, self.identified)
 
@@ -205,6 +205,16 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
             skipped += 1
             take({k: parse_field(v) for k, v in row.items()}, case, search)
 
+    def record(row: Mapping[str, Any]) -> Bisection | None:
+        """Append a finished case's row; the search it belongs to, if any."""
+        nonlocal ran
+        case, owner = pending.pop(row['case_id'])
+        full = {**case_fields(spec, case), **row}
+        results.append(full)
+        ran += 1
+        take(full, case, owner)
+        return owner
+
     def submit(case: Case, search: Bisection | None) -> None:
         pending[case.case_id] = (case, search)
         executor.submit(cases.task(case))
@@ -225,11 +235,7 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
                 interrupted = True
                 break
             for row in executor.finished(POLL_S):
-                case, owner = pending.pop(row['case_id'])
-                full = {**case_fields(spec, case), **row}
-                results.append(full)
-                ran += 1
-                take(full, case, owner)
+                owner = record(row)
                 if owner is not None:
                     next_probe(owner)
             if stop() and pending:
@@ -238,6 +244,8 @@ def execute(spec: StudySpec, out: Path | None, executor: Executor, resume: bool 
     except KeyboardInterrupt:
         interrupted = keyboard = True
     except WorkerLostError as exc:
+        for row in exc.rows:  # finished beside the case that could not be run
+            record(row)
         raise StudyError(f'{exc}; the finished cases are kept (--resume goes on)') from None
     finally:
         bar.close()
@@ -329,6 +337,7 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
     spec = study if isinstance(study, StudySpec) else load_study(
         Path(study) if isinstance(study, str | Path) else study)
     folder = None if out is None else Path(out)
+    earlier: list[Path] = []
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
         if not resume:
@@ -337,9 +346,14 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
                 raise StudyInputError(f'{folder} holds the outputs of a study '
                                       f'({earlier[0].name}): pass resume=True to go on with it '
                                       'or overwrite=True to replace them')
-            for path in earlier:
-                path.unlink()
+    # the executor first: a refused or unreachable one leaves the earlier outputs in place
     executor = make_executor(workers, scheduler, should_stop)
+    try:
+        for path in earlier:
+            path.unlink(missing_ok=True)
+    except OSError:
+        executor.close()
+        raise
     outcome = execute(spec, folder, executor, resume, should_stop, progress)
     columns = result_columns(spec)
     frame = pd.DataFrame([{c: parse_field(r.get(c, '')) for c in columns}
