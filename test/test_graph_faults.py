@@ -179,7 +179,12 @@ def test_a_burst_of_goals_is_answered_every_one_and_its_excess_rejected(tmp_path
             deadline = time.monotonic() + 30.0
             while not all(g.done() for g in goals) and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.1)
-            assert all(g.done() for g in goals), f'{sum(not g.done() for g in goals)} unanswered'
+            # (once, in a clean-clone run on a loaded host, one goal went unanswered: the
+            # node's log says whether it ever saw it)
+            assert all(g.done() for g in goals), (
+                f'{sum(not g.done() for g in goals)} unanswered: goals '
+                f'{[i for i, g in enumerate(goals) if not g.done()]}; los_guidance log:\n'
+                + (tmp_path / 'guidance.log').read_text(errors='replace')[-6000:])
             accepted = [g.result() for g in goals if g.result().accepted]
             # a queue of GOALS_QUEUED_MAX frees as the preempted goals finish
             assert GOALS_QUEUED_MAX <= len(accepted) < 50
