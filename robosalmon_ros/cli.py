@@ -16,6 +16,8 @@ from collections.abc import Callable, Sequence
 
 OVERWRITE_HELP = ("replace an earlier run's outputs in --out (without it, a non-empty --out is "
                   'refused)')
+MODEL_HELP = ("a model file (robosalmon fit's fit.yaml, or any YAML with a model: section): its "
+              "model keys overlay the scenario's")
 
 
 def command(module: str, name: str) -> Callable[[argparse.Namespace], int]:
@@ -70,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('file', help='scenario YAML (architecture.md §7 schema)')
     sim.add_argument('--out', help='output directory (default: runs/sim-<time>-<pid>)')
     sim.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    sim.add_argument('--model', metavar='FILE', help=MODEL_HELP)
     sim.add_argument('--no-plot', action='store_true',
                      help='write no plot.png (matplotlib is then not loaded: a quicker run)')
     sim.set_defaults(func=command('sim', 'cmd_sim'))
@@ -77,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('file', nargs='?', help='mission YAML (default: the square mission)')
     mission.add_argument('--out', help='output directory (default: runs/mission-<time>-<pid>)')
     mission.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    mission.add_argument('--model', metavar='FILE', help=MODEL_HELP)
     mission.add_argument('--single-process', action='store_true',
                          help='compose all nodes in one process and executor')
     mission.add_argument('--domain-id', type=domain_id, help='ROS domain of this run')

@@ -59,6 +59,18 @@ def test_bad_scenarios_are_exit_2_with_one_line_in_sim_and_mission(
         assert time.monotonic() - started < 60.0, name
 
 
+@pytest.mark.parametrize('command', ['sim', 'mission'])
+def test_a_bad_model_file_is_exit_2_in_sim_and_mission(command: str, tmp_path: Path) -> None:
+    model = tmp_path / 'fit.yaml'
+    model.write_text('model: {k_d: -1.0}\n')
+    scenario = [str(REPO / 'config' / 'scenarios' / 'square_mission.yaml')] if (
+        command == 'sim') else []  # (the mission's default is the square)
+    done = run(command, *scenario, '--model', str(model), '--out', str(tmp_path / 'o'),
+               tmp=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert 'model.k_d' in done.stderr and 'Traceback' not in done.stderr, done.stderr
+
+
 # (kind, a value of the wrong type as `-p name:=VALUE` writes it)
 WRONG = {
     'double': ['abc', 'true', '[1.0, 2.0]'],

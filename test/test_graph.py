@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from graph_helpers import (
     NODES,
@@ -180,6 +181,31 @@ def test_graph_matches_the_core_and_is_deterministic(tmp_path: Path) -> None:
     assert graph.shape == core.shape
     assert np.nanmax(np.abs(graph[:, 1:3] - core[:, 1:3])) < 1e-3  # within 1 mm
     assert np.array_equal(np.isnan(graph), np.isnan(core))
+
+
+def test_a_model_file_reaches_the_graph_as_it_reaches_sim(tmp_path: Path) -> None:
+    """mission --model: the plant node swims with the overlaid model, the run matching
+    `robosalmon sim --model` within 1 mm and not the run without it."""
+    mission = tmp_path / 'mission.yaml'
+    mission.write_text('duration_s: 40.0\nwaypoints: [{north_m: 4.0, east_m: 2.0}]\n')
+    model = tmp_path / 'fit.yaml'
+    model.write_text('model: {eta_t: 0.3, k_d: 4.0, tendon_bias_deg: 2.0}\nfit: {}\n')
+    for name, extra in (('sim', ['--model', str(model)]), ('plain', [])):
+        done = run_cli('sim', str(mission), '--out', str(tmp_path / name), '--no-plot', *extra)
+        assert done.returncode == 0, done.stderr
+    done = run_cli('mission', str(mission), '--model', str(model), '--out',
+                   str(tmp_path / 'graph'), '--domain-id', domain())
+    assert done.returncode == 0, done.stdout + done.stderr
+    params = yaml.safe_load((tmp_path / 'graph' / 'node_params.yaml').read_text())
+    plant = params['/**/plant_simulator']['ros__parameters']['model']
+    assert (plant['eta_t'], plant['k_d'], plant['tendon_bias_deg']) == (0.3, 4.0, 2.0)
+    graph = read_csv(tmp_path / 'graph' / 'trajectory.csv')
+    core = read_csv(tmp_path / 'sim' / 'trajectory.csv')
+    plain = read_csv(tmp_path / 'plain' / 'trajectory.csv')
+    assert graph.shape == core.shape
+    assert np.nanmax(np.abs(graph[:, 1:3] - core[:, 1:3])) < 1e-3
+    rows = min(len(plain), len(core))  # (the mission ends at another time without the model)
+    assert np.nanmax(np.abs(plain[:rows, 1:3] - core[:rows, 1:3])) > 0.05
 
 
 def test_killed_node_stops_the_mission_with_the_silent_input(tmp_path: Path) -> None:

@@ -164,3 +164,51 @@ def test_no_plot_writes_the_same_run_without_plot_png_or_matplotlib(tmp_path: Pa
     bare = json.loads((tmp_path / 'bare' / 'summary.json').read_text())
     assert {k: v for k, v in bare.items() if k != 'provenance'} == {
         k: v for k, v in plot.items() if k != 'provenance'}
+
+
+MODEL_FILE = ('model: {eta_t: 0.3, k_d: 4.0}\n'
+              'fit: {parameters: {eta_t: {estimate: 0.3, ci95: [0.29, 0.31]}}}\n')
+
+
+def test_a_model_file_overlays_the_scenario_s_model_section(tmp_path: Path) -> None:
+    """--model FILE: its model keys win over the scenario's, the scenario's other model keys
+    stay, and the run is the one of a scenario holding the merged section."""
+    base = 'duration_s: 30.0\nheading_steps: [{t_s: 5.0, yaw_deg: 30.0}]\n'
+    scenario = tmp_path / 'scenario.yaml'
+    scenario.write_text(base + 'model: {eta_t: 0.15, tendon_bias_deg: 1.5}\n')
+    merged = tmp_path / 'merged.yaml'
+    merged.write_text(base + 'model: {eta_t: 0.3, k_d: 4.0, tendon_bias_deg: 1.5}\n')
+    model = tmp_path / 'fit.yaml'
+    model.write_text(MODEL_FILE)
+    assert main(['sim', str(scenario), '--model', str(model), '--out', str(tmp_path / 'm'),
+                 '--no-plot']) == 0
+    assert main(['sim', str(merged), '--out', str(tmp_path / 'inline'), '--no-plot']) == 0
+    assert main(['sim', str(scenario), '--out', str(tmp_path / 'own'), '--no-plot']) == 0
+    trajectory = (tmp_path / 'm' / 'trajectory.csv').read_text()
+    assert trajectory == (tmp_path / 'inline' / 'trajectory.csv').read_text()
+    assert trajectory != (tmp_path / 'own' / 'trajectory.csv').read_text()
+    summary = json.loads((tmp_path / 'm' / 'summary.json').read_text())
+    assert json.dumps(summary).count(str(model)) >= 1  # the model file is in the provenance
+    resolved = load_scenario(scenario, model).resolved['model']
+    assert (resolved['eta_t'], resolved['k_d'], resolved['tendon_bias_deg']) == (0.3, 4.0, 1.5)
+
+
+@pytest.mark.parametrize('text, says', [
+    (None, 'no such file'),
+    ('model: [1, 2]\n', "a 'model:' mapping"),
+    ('eta_t: 0.3\n', "a 'model:' mapping"),
+    ('model: {eta_t: 0.3}\ncontroller: {type: pid}\n', 'controller: a model file holds'),
+    ('model: {eta_t: 50.0}\n', 'model.eta_t'),
+    ('model: {eta: 0.3}\n', 'model.eta: unknown key'),
+    ('model: {eta_t: 0.3\n', 'not valid YAML'),
+])
+def test_a_bad_model_file_is_exit_2_naming_it(text: str | None, says: str, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    model = tmp_path / 'fit.yaml'
+    if text is not None:
+        model.write_text(text)
+    scenario = config_dir() / 'scenarios' / 'heading_step_20_pid.yaml'
+    assert main(['sim', str(scenario), '--model', str(model), '--out', str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err
+    assert says in err and str(model) in err, err
+    assert not (tmp_path / 'o').exists()

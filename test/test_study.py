@@ -251,6 +251,8 @@ def test_resume_after_sigint_redoes_nothing(tmp_path: Path) -> None:
     ({'colour': 'red'}, 'colour'),
     ({'base': {'duration_s': -1.0}}, 'base.duration_s'),
     ({'base': 'missing.yaml'}, 'missing.yaml: no such file'),
+    ({'base_model': 'missing_fit.yaml'}, 'missing_fit.yaml: no such file'),
+    ({'base_model': 7}, 'base_model: 7: a model file path'),
     ({'search': {'key': 'controller.type', 'low': 0, 'high': 1, 'tolerance': 0.1}},
      'search.key'),
     ({'search': {'key': 'current.speed_m_s', 'low': 0.2, 'high': 0.1, 'tolerance': 0.01}},
@@ -446,6 +448,35 @@ def test_a_dask_scheduler_lost_mid_study_is_exit_1_keeping_the_finished_cases(
     assert len(again) == 12 and {r['status'] for r in again} == {'completed'}
     assert without_wall([r for r in again if r['case_id'] in {k['case_id'] for k in kept}]) == (
         without_wall(sorted(kept, key=lambda r: r['case_id'])))
+
+
+def test_base_model_overlays_every_case_s_model_and_a_grid_key_wins(tmp_path: Path) -> None:
+    """base_model: a model file's keys go into every case (its case file holds them, so `sim`
+    reproduces it), over the base's own model keys; a model key in the grid wins over both."""
+    fit = tmp_path / 'fits' / 'fit.yaml'
+    fit.parent.mkdir()
+    fit.write_text('model: {eta_t: 0.3, tendon_bias_deg: 1.0}\nfit: {bags: []}\n')
+    study_file = tmp_path / 'study.yaml'
+    study_file.write_text(yaml.safe_dump({
+        'name': 'fitted', 'base_model': 'fits/fit.yaml',
+        'base': {'duration_s': 20.0, 'model': {'eta_t': 0.15, 'k_d': 4.5}},
+        'grid': {'model.tendon_bias_deg': [0.0, 2.0]}}))
+    frame = run(study_file, tmp_path / 'out', workers=1, progress=False)
+    for case_id, bias in zip(frame['case_id'], (0.0, 2.0), strict=True):
+        model = yaml.safe_load((tmp_path / 'out' / 'cases' / f'{case_id}.yaml').read_text())[
+            'model']
+        assert (model['eta_t'], model['k_d'], model['tendon_bias_deg']) == (0.3, 4.5, bias)
+    plain = run({'name': 'plain', 'base': {'duration_s': 20.0,
+                                           'model': {'eta_t': 0.15, 'k_d': 4.5}},
+                 'grid': {'model.tendon_bias_deg': [0.0, 2.0]}}, workers=1, progress=False)
+    assert list(frame['mean_surge_m_s']) != list(plain['mean_surge_m_s'])
+    done = subprocess.run([str(ROBOSALMON), 'sim', str(tmp_path / 'out' / 'cases' /
+                                                        f'{frame["case_id"][1]}.yaml'),
+                           '--out', str(tmp_path / 'again'), '--no-plot'],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / 'again' / 'summary.json').read_text())
+    assert summary['mean_surge_m_s'] == frame['mean_surge_m_s'][1]
 
 
 def test_a_case_that_raises_is_recorded_and_the_study_goes_on(

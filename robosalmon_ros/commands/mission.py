@@ -458,7 +458,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
     path = Path(args.file) if args.file else config_dir() / 'scenarios' / 'square_mission.yaml'
     try:
-        scenario = load_scenario(path)
+        scenario = load_scenario(path, Path(args.model) if args.model else None)
     except RoboSalmonError as exc:
         print(f'robosalmon mission: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -508,7 +508,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
     try:
         summary = write_run_outputs(
             outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
-            {'scenario_file': str(path), 'wall_time_s': wall, 'graph': 'hil' if args.hil else (
+            {'scenario_file': str(path), 'model_file': args.model, 'wall_time_s': wall,
+             'graph': 'hil' if args.hil else (
                 'single_process' if args.single_process else 'processes'),
              'failure': outcome.failure, 'node_exit_codes': outcome.exit_codes,
              'notes': outcome.notes, 'interrupted_by': stop.signal_name or None,

@@ -30,7 +30,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     try:
-        scenario = load_scenario(path)
+        scenario = load_scenario(path, Path(args.model) if args.model else None)
     except RoboSalmonError as exc:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -52,7 +52,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     try:
         summary = write_run_outputs(
             result, out, f'{path.stem} ({scenario.controller.controller})',
-            {'scenario_file': str(path), 'wall_time_s': wall,
+            {'scenario_file': str(path), 'model_file': args.model, 'wall_time_s': wall,
              'interrupted_by': stop.signal_name or None}, args.command_line,
             plot=not args.no_plot)
     except OutputError as exc:

@@ -219,8 +219,39 @@ def scenario_from_mapping(data: Any) -> Scenario:
     return parse_scenario(resolve_scenario(data, load_defaults()), load_identified())
 
 
-def load_scenario(path: Path | None) -> Scenario:
-    """Parse a scenario file over the defaults (None: the defaults alone)."""
+# what a model file holds: a model section in the scenario schema, and (from robosalmon fit)
+# how it was fitted, which is not read here
+MODEL_FILE_KEYS = ('model', 'fit')
+
+
+def load_model_overlay(path: Path) -> dict[str, Any]:
+    """The ``model:`` mapping of a model file (``--model FILE``), checked key by key as a
+    scenario's model section is.
+
+    Raises:
+        ScenarioError: no such file, not YAML, no model mapping, another top-level key, or a
+            model key or value the schema refuses (the message names the file and the key).
+    """
+    if not path.is_file():
+        raise ScenarioError('', f'{path}: no such file')
+    data = load_yaml(path)
+    if not isinstance(data, dict) or not isinstance(data.get('model'), dict):
+        raise ScenarioError('', f"{path}: a model file holds a 'model:' mapping (the "
+                            "scenario's model section)")
+    extra = sorted(str(key) for key in data if key not in MODEL_FILE_KEYS)
+    if extra:
+        raise ScenarioError('', f'{path}: {extra[0]}: a model file holds model: (and fit:) '
+                            'only')
+    try:
+        resolve_scenario({'model': data['model']}, load_defaults())
+    except ScenarioError as exc:
+        raise ScenarioError('', f'{path}: {exc}') from None
+    return dict(data['model'])
+
+
+def load_scenario(path: Path | None, model_file: Path | None = None) -> Scenario:
+    """Parse a scenario file over the defaults (None: the defaults alone); ``model_file``'s
+    model section, when given, overlays the scenario's (its keys win)."""
     data: Any = None
     if path is not None:
         if not path.is_file():
@@ -228,6 +259,12 @@ def load_scenario(path: Path | None) -> Scenario:
         data = load_yaml(path)
         if data is not None and not isinstance(data, dict):
             raise ScenarioError('', f'{path}: the top level must be a mapping')
+    if model_file is not None:
+        overlay = load_model_overlay(model_file)
+        data = dict(data or {})
+        own = data.get('model')
+        if own is None or isinstance(own, dict):  # (another model: is the scenario's error)
+            data['model'] = {**(own or {}), **overlay}
     return scenario_from_mapping(data)
 
 

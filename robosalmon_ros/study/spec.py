@@ -5,6 +5,7 @@ threshold search; parsed and expanded into cases (README, "Studies").
 
     name: cross_current
     base: ../scenarios/square_mission.yaml   # or a scenario mapping
+    base_model: ../fits/fit.yaml             # optional: a model file (robosalmon fit's)
     grid:                                    # cartesian product over dotted scenario keys
       controller.type: [pid, smc]
     seeds: 20                                # seed 1..N into every seed key (SEED_KEYS)
@@ -33,13 +34,14 @@ from robosalmon_ros.core.scenario import parse_scenario
 from robosalmon_ros.interface.config import (
     load_defaults,
     load_identified,
+    load_model_overlay,
     load_yaml,
     scenario_from_mapping,
 )
 from robosalmon_ros.interface.parameters import SCENARIO, SEED_KEYS, resolve_scenario
 from robosalmon_ros.interface.schema import shown
 
-STUDY_KEYS = ('name', 'base', 'grid', 'seeds', 'search')
+STUDY_KEYS = ('name', 'base', 'base_model', 'grid', 'seeds', 'search')
 SEARCH_KEYS = ('key', 'low', 'high', 'tolerance', 'max_time_factor')
 MAX_CASES = 1_000_000  # a grid larger than this is a typo (and its results.csv would not fit)
 MAX_SEEDS = 100_000
@@ -152,8 +154,9 @@ def _set_dotted(doc: dict[str, Any], key: str, value: Any) -> None:
 
 
 def load_study(source: Path | Mapping[str, Any]) -> StudySpec:
-    """Parse and validate a study file (or its mapping). A relative ``base`` path is taken
-    from the study file's folder (from the working folder for a mapping).
+    """Parse and validate a study file (or its mapping). A relative ``base`` or
+    ``base_model`` path is taken from the study file's folder (from the working folder for a
+    mapping). ``base_model``'s model keys overlay the base's (a grid key still wins).
 
     Raises:
         ScenarioError: naming the study key, or the scenario key a case would set badly.
@@ -175,6 +178,8 @@ def load_study(source: Path | Mapping[str, Any]) -> StudySpec:
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
         raise ScenarioError('name', f'{shown(name)}: 1-80 letters, digits, _ . -')
     base = _base(data.get('base'), folder)
+    if data.get('base_model') is not None:
+        base = _with_model(base, data['base_model'], folder)
     grid = _grid(data.get('grid'))
     seeds = data.get('seeds')
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int)
@@ -205,6 +210,20 @@ def _base(value: Any, folder: Path) -> dict[str, Any]:
     if isinstance(value, Mapping):
         return copy.deepcopy(dict(value))
     raise ScenarioError('base', f'{shown(value)}: a scenario mapping or a scenario file path')
+
+
+def _with_model(base: dict[str, Any], value: Any, folder: Path) -> dict[str, Any]:
+    if not isinstance(value, str) or not value:
+        raise ScenarioError('base_model', f'{shown(value)}: a model file path')
+    path = Path(value) if Path(value).is_absolute() else folder / value
+    try:
+        overlay = load_model_overlay(path)
+    except ScenarioError as exc:
+        raise ScenarioError('base_model', str(exc)) from None
+    own = base.get('model')
+    if own is not None and not isinstance(own, dict):
+        return base  # (the base's own error is the one to report)
+    return {**base, 'model': {**(own or {}), **overlay}}
 
 
 def _grid(value: Any) -> tuple[tuple[str, tuple[Any, ...]], ...]:
