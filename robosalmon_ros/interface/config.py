@@ -249,6 +249,19 @@ def load_model_overlay(path: Path) -> dict[str, Any]:
     return dict(data['model'])
 
 
+def with_model_file(doc: Any, model_file: Path) -> Any:
+    """A scenario document with ``model_file``'s model keys over its own (a document whose
+    model: is not a mapping is left as it is: that is the error to report)."""
+    overlay = load_model_overlay(model_file)
+    if doc is not None and not isinstance(doc, dict):
+        return doc
+    data = dict(doc or {})
+    own = data.get('model')
+    if own is None or isinstance(own, dict):
+        data['model'] = {**(own or {}), **overlay}
+    return data
+
+
 def load_scenario(path: Path | None, model_file: Path | None = None) -> Scenario:
     """Parse a scenario file over the defaults (None: the defaults alone); ``model_file``'s
     model section, when given, overlays the scenario's (its keys win)."""
@@ -260,11 +273,7 @@ def load_scenario(path: Path | None, model_file: Path | None = None) -> Scenario
         if data is not None and not isinstance(data, dict):
             raise ScenarioError('', f'{path}: the top level must be a mapping')
     if model_file is not None:
-        overlay = load_model_overlay(model_file)
-        data = dict(data or {})
-        own = data.get('model')
-        if own is None or isinstance(own, dict):  # (another model: is the scenario's error)
-            data['model'] = {**(own or {}), **overlay}
+        data = with_model_file(data, model_file)
     return scenario_from_mapping(data)
 
 

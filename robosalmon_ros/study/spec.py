@@ -34,9 +34,9 @@ from robosalmon_ros.core.scenario import parse_scenario
 from robosalmon_ros.interface.config import (
     load_defaults,
     load_identified,
-    load_model_overlay,
     load_yaml,
     scenario_from_mapping,
+    with_model_file,
 )
 from robosalmon_ros.interface.parameters import SCENARIO, SEED_KEYS, resolve_scenario
 from robosalmon_ros.interface.schema import shown
@@ -217,13 +217,9 @@ def _with_model(base: dict[str, Any], value: Any, folder: Path) -> dict[str, Any
         raise ScenarioError('base_model', f'{shown(value)}: a model file path')
     path = Path(value) if Path(value).is_absolute() else folder / value
     try:
-        overlay = load_model_overlay(path)
+        return dict(with_model_file(base, path))
     except ScenarioError as exc:
         raise ScenarioError('base_model', str(exc)) from None
-    own = base.get('model')
-    if own is not None and not isinstance(own, dict):
-        return base  # (the base's own error is the one to report)
-    return {**base, 'model': {**(own or {}), **overlay}}
 
 
 def _grid(value: Any) -> tuple[tuple[str, tuple[Any, ...]], ...]:
