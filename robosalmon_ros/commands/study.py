@@ -42,8 +42,6 @@ def cmd_study(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return EXIT_BAD_INPUT
     if args.scheduler:
-        import distributed  # noqa: F401  (its logging is set up on import; then quietened)
-
         from robosalmon_ros.study.executors import quiet_dask_logging
 
         quiet_dask_logging()

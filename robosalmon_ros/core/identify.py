@@ -60,6 +60,9 @@ PRBS_SEED = 7
 KICK_YAW_RATE_RAD_S = 0.05
 KICK_SWAY_M_S = 0.02
 KICK_WINDOW_S = 6.0
+START_SURGE_M_S = 0.19  # each run starts near the cruise speed, to settle sooner
+BEAT_TICKS = round(TICK_HZ / GAIT_FREQUENCY_HZ)  # one tail beat: the averaging window
+CRUISE_TICKS = round(CRUISE_S * TICK_HZ)
 # PID: w_n at most 2 pi f / 10 keeps the loop clear of the tail beat (model.md §5.1); the
 # design lag is the Nomoto T (the yaw mode, about 1.1 s) plus the recoil filter, and zeta = 1
 # (critical damping; 2 zeta w_n (T + tau_f) = 1.9 > 1, so K_d > 0).
@@ -130,16 +133,14 @@ def yaw_mode(a2: Array) -> float:
 def kick_responses(model: PlantModel) -> tuple[Array, Array, float]:
     """Kicks of r and of v from the cruise state: (t, stacked differences [v, r] of the kicked
     runs from the unkicked one, the cruise speed)."""
-    n_cruise = round(CRUISE_S * TICK_HZ)
-    n_free = round(KICK_WINDOW_S * TICK_HZ)
-    zeros = np.zeros(n_cruise + n_free)
-    _, u0, v0, r0 = _simulate_offsets(model, zeros, 0.19)
-    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
-    speed = float(np.mean(u0[n_cruise - 10 * window:n_cruise]))
+    n_cruise = CRUISE_TICKS
+    zeros = np.zeros(n_cruise + round(KICK_WINDOW_S * TICK_HZ))
+    _, u0, v0, r0 = _simulate_offsets(model, zeros, START_SURGE_M_S)
+    speed = float(np.mean(u0[n_cruise - 10 * BEAT_TICKS:n_cruise]))
     times: list[Array] = []
     runs: list[Array] = []
     for index, size in ((11, KICK_YAW_RATE_RAD_S), (7, KICK_SWAY_M_S)):
-        t, _, v, r = _simulate_offsets(model, zeros, 0.19, (n_cruise, index, size))
+        t, _, v, r = _simulate_offsets(model, zeros, START_SURGE_M_S, (n_cruise, index, size))
         runs.append(np.column_stack([v - v0, r - r0])[n_cruise:])
         # each run on its own stretch of time, so fit_decay sees the seam
         times.append(t[n_cruise:] + len(times) * 2.0 * KICK_WINDOW_S)
@@ -148,11 +149,10 @@ def kick_responses(model: PlantModel) -> tuple[Array, Array, float]:
 
 def offset_sequence(seed: int, seconds: float) -> Array:
     """Per-tick offsets: a cruise, then +-STEP_OFFSET_DEG held 1.5-5 s, flipped at random."""
-    n_cruise = round(CRUISE_S * TICK_HZ)
     rng = np.random.default_rng(seed)
-    seq: list[float] = [0.0] * n_cruise
+    seq: list[float] = [0.0] * CRUISE_TICKS
     level = math.radians(STEP_OFFSET_DEG)
-    while len(seq) < n_cruise + round(seconds * TICK_HZ):
+    while len(seq) < CRUISE_TICKS + round(seconds * TICK_HZ):
         hold = int(rng.integers(round(1.5 * TICK_HZ), round(5.0 * TICK_HZ)))
         seq.extend([level] * hold)
         level = -level if rng.random() < 0.8 else level
@@ -161,10 +161,9 @@ def offset_sequence(seed: int, seconds: float) -> Array:
 
 def averaged_response(model: PlantModel, offsets: Array) -> tuple[Array, Array, Array]:
     """Tail-beat averages (v, r, offset) per tick of an open-loop run."""
-    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
-    _, _, v, r = _simulate_offsets(model, offsets, 0.19)
-    return (period_average(v, window), period_average(r, window),
-            period_average(offsets, window))
+    _, _, v, r = _simulate_offsets(model, offsets, START_SURGE_M_S)
+    return (period_average(v, BEAT_TICKS), period_average(r, BEAT_TICKS),
+            period_average(offsets, BEAT_TICKS))
 
 
 def identify_cruise_model(model: PlantModel | None = None) -> IdentifiedModel:
@@ -175,8 +174,7 @@ def identify_cruise_model(model: PlantModel | None = None) -> IdentifiedModel:
     prbs = offset_sequence(PRBS_SEED, PRBS_S)
     v_avg, r_avg, d_avg = averaged_response(model, prbs)
     dt = 1.0 / TICK_HZ
-    window = round(TICK_HZ / GAIT_FREQUENCY_HZ)
-    fit = slice(round(CRUISE_S * TICK_HZ) + window, prbs.size - window)
+    fit = slice(CRUISE_TICKS + BEAT_TICKS, prbs.size - BEAT_TICKS)
     x_avg = np.column_stack([v_avg, r_avg])[fit]
     x_dot = np.column_stack([np.gradient(v_avg, dt), np.gradient(r_avg, dt)])[fit]
     d_dot = np.gradient(d_avg, dt)[fit]

@@ -43,7 +43,7 @@ Row = dict[str, Any]
 
 class Executor(Protocol):
     """Runs tasks; :meth:`finished` gives the rows of those done (waiting up to timeout_s).
-    ``in_flight`` tasks a worker is given ahead (a stop leaves the rest unrun)."""
+    ``in_flight``: the cases a worker is given ahead (a stop leaves the rest unrun)."""
 
     workers: int
     in_flight: int
@@ -89,6 +89,8 @@ def quiet_dask_logging() -> None:
     terminal: the study says in one line what happened. For the command line only; a
     notebook keeps Dask's logging as configured."""
     import logging
+
+    import distributed  # noqa: F401  (it sets its loggers' levels on import: after that)
 
     for name in [*logging.Logger.manager.loggerDict, 'distributed']:
         if name == 'distributed' or name.startswith('distributed.'):

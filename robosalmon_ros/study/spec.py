@@ -198,7 +198,7 @@ def _base(value: Any, folder: Path) -> dict[str, Any]:
     if value is None:
         return {}
     if isinstance(value, str):
-        path = Path(value) if Path(value).is_absolute() else folder / value
+        path = folder / value  # (an absolute path stays itself)
         data = load_yaml(path) if path.is_file() else None
         if not path.is_file():
             raise ScenarioError('base', f'{path}: no such file')
@@ -215,9 +215,8 @@ def _base(value: Any, folder: Path) -> dict[str, Any]:
 def _with_model(base: dict[str, Any], value: Any, folder: Path) -> dict[str, Any]:
     if not isinstance(value, str) or not value:
         raise ScenarioError('base_model', f'{shown(value)}: a model file path')
-    path = Path(value) if Path(value).is_absolute() else folder / value
     try:
-        return dict(with_model_file(base, path))
+        return dict(with_model_file(base, folder / value))  # (an absolute path stays itself)
     except ScenarioError as exc:
         raise ScenarioError('base_model', str(exc)) from None
 
