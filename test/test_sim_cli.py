@@ -212,3 +212,12 @@ def test_a_bad_model_file_is_exit_2_naming_it(text: str | None, says: str, tmp_p
     err = capsys.readouterr().err
     assert says in err and str(model) in err, err
     assert not (tmp_path / 'o').exists()
+
+
+@pytest.mark.parametrize('command', ['sim', 'mission'])
+def test_an_empty_model_path_is_exit_2_not_ignored(command: str, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    scenario = config_dir() / 'scenarios' / 'heading_step_20_pid.yaml'
+    assert main([command, str(scenario), '--model', '', '--out', str(tmp_path / 'o')]) == 2
+    assert '--model: an empty path' in capsys.readouterr().err
+    assert not (tmp_path / 'o').exists()

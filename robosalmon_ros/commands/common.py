@@ -32,6 +32,21 @@ REPORT_OUTPUTS = ('*.png', 'summary.json', 'trajectory.csv', 'report.html')
 REPLAY_CHECK_OUTPUTS = ('replay_check.json', '*.log', 'log')
 
 
+def model_file_arg(value: str | None) -> Path | None:
+    """--model FILE as a path (None: not given).
+
+    Raises:
+        ScenarioError: an empty path (``--model ''`` named no file; it was silently ignored).
+    """
+    from robosalmon_ros.core.errors import ScenarioError
+
+    if value is None:
+        return None
+    if not value.strip():
+        raise ScenarioError('', '--model: an empty path names no model file')
+    return Path(value)
+
+
 def out_dir_problem(out: Path, overwrite: bool = False,
                     outputs: Sequence[str] = RUN_OUTPUTS) -> str | None:
     """Creates the output folder; the reason when it cannot be (None when it is ready).

@@ -12,6 +12,7 @@ from robosalmon_ros.commands.common import (
     OutputError,
     Progress,
     default_run_dir,
+    model_file_arg,
     out_dir_problem,
     print_summary,
     write_run_outputs,
@@ -30,7 +31,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     try:
-        scenario = load_scenario(path, Path(args.model) if args.model else None)
+        scenario = load_scenario(path, model_file_arg(args.model))
     except RoboSalmonError as exc:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
