@@ -221,6 +221,20 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     study.add_argument('--no-progress', action='store_true', help='no progress bar')
     study.set_defaults(func=command('study', 'cmd_study'))
+    fit = sub.add_parser('fit', help='fit model parameters to recorded runs (bags)')
+    fit.add_argument('bags', nargs='+', metavar='BAG', help='bags of this project (folders or '
+                     '.mcap files): vehicle, HIL or simulator')
+    fit.add_argument('--params', default='eta_t,k_d,tendon_bias_deg', metavar='KEYS',
+                     help="comma-separated keys of the scenario's model: section (default: "
+                     'eta_t,k_d,tendon_bias_deg)')
+    fit.add_argument('--segments', default='auto', metavar='auto|FILE',
+                     help='auto (straight swims, turns, heading steps found in the signals) or '
+                     'a YAML list of {bag, t_start_s, t_end_s, kind} windows')
+    fit.add_argument('--namespace', metavar='NS', help="the vehicle's namespace in the bags "
+                     '(default: the one they hold)')
+    fit.add_argument('--out', help='output directory (default: runs/fit-<time>-<pid>)')
+    fit.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    fit.set_defaults(func=command('fit', 'cmd_fit'))
     ident = sub.add_parser(
         'identify', help='identify Nomoto K, T and the sway-yaw model; design the default gains'
     )

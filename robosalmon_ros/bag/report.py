@@ -201,11 +201,19 @@ def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
     return found
 
 
-def load_run(path: Path) -> BagRun:
-    """Open and decode a bag; raises BagError when it cannot be read at all."""
+def in_namespace(name: str, namespace: str | None) -> bool:
+    """A topic of ``namespace`` (None: any); a namespace holds the names under it."""
+    if namespace is None:
+        return True
+    return name.startswith(namespace.rstrip('/') + '/')
+
+
+def load_run(path: Path, namespace: str | None = None) -> BagRun:
+    """Open and decode a bag (only the topics of ``namespace``, when given); raises BagError
+    when it cannot be read at all."""
     bag = open_bag(path)
     run = BagRun(bag, problems=list(bag.problems))
-    recorded = bag.topics
+    recorded = {name: t for name, t in bag.topics.items() if in_namespace(name, namespace)}
     for role in ROLES:
         topic = pick_topic(recorded, role)
         if topic is None:

@@ -4,6 +4,7 @@ compiled (:mod:`jit`) so the compiled closed loop calls the same function Python
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
 from robosalmon_ros.core.jit import jit
 
@@ -29,3 +30,9 @@ def ssa(angle_rad: float) -> float:
 def wrap_deg(angle_deg: float) -> float:
     """Wrap an angle in degrees to (-180, 180]."""
     return math.degrees(ssa(math.radians(angle_deg)))
+
+
+def ssa_array(angles_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`ssa` of every element (NaN stays NaN)."""
+    wrapped: NDArray[np.float64] = np.mod(angles_rad + math.pi, TWO_PI) - math.pi
+    return np.where(wrapped == -math.pi, math.pi, wrapped)

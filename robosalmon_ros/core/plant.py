@@ -47,18 +47,20 @@ class PlantModel:
 
 
 @functools.lru_cache(maxsize=16)
-def _tail_table(vehicle: VehicleParams) -> Array:
-    """The tail table of a vehicle, built once (0.3-0.6 s) and kept on disk beside the compiled
-    kernels, so a new process loads it in a millisecond; many runs of one process (a study's
-    worker) share it. Never written after it is built."""
+def _tail_table(geometry: TailGeometry, tail_mass_kg: float) -> Array:
+    """The tail table of a tail geometry, built once (0.3-0.6 s) and kept on disk beside the
+    compiled kernels, so a new process loads it in a millisecond; many runs of one process (a
+    study's worker, a fit's evaluations with other calibration values) share it. Never written
+    after it is built."""
     source = Path(tail.__file__)
-    key = hashlib.sha256(repr(vehicle).encode() + source.read_bytes()).hexdigest()[:24]
+    key = hashlib.sha256(repr((geometry, tail_mass_kg)).encode() + source.read_bytes()
+                         ).hexdigest()[:24]
     path = source.parent / '__pycache__' / f'tail_table-{key}.npy'
     with contextlib.suppress(OSError, ValueError):
         table: Array = np.load(path, allow_pickle=False)
         if table.ndim == 2 and table.shape[1] == TAB_COLUMNS and np.all(np.isfinite(table)):
             return table
-    table = build_tail_table(vehicle)
+    table = build_tail_table(geometry, tail_mass_kg)
     # a cache that cannot be written (a read-only install) only costs the build
     with contextlib.suppress(OSError):
         path.parent.mkdir(exist_ok=True)
@@ -130,14 +132,15 @@ def build_plant_model(
     p[k.P_JM] = servo.total_inertia_kg_m2
     p[k.P_BM] = servo.viscous_n_m_s_rad
     p[k.P_GEAR_EFF] = servo.gear_efficiency
-    table = _tail_table(vehicle)
+    geometry = tail_geometry(vehicle)
+    table = _tail_table(geometry, vehicle.tail_mass_kg)
     p[k.P_TAB_N] = table.shape[0]
     p[k.P_TAB_STEP] = TABLE_STEP_RAD
     p[k.P_TAB_MIN] = -(table.shape[0] // 2) * TABLE_STEP_RAD
     p[k.P_SERVO_MODE] = 1.0 if prescribed_servo else 0.0
     return PlantModel(
         vehicle=vehicle, servo=servo, thrust_model=thrust_model, params=p, table=table,
-        geometry=tail_geometry(vehicle),
+        geometry=geometry,
     )
 
 

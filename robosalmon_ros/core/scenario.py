@@ -105,6 +105,20 @@ def _smc_design(a_matrix: tuple[tuple[float, float, float], ...],
                       eta, phi)
 
 
+def vehicle_from_model(model_doc: Mapping[str, Any]) -> VehicleParams:
+    """The vehicle a resolved ``model:`` section describes (every key present, in range).
+
+    Raises:
+        ParameterError: a value the vehicle refuses.
+    """
+    return VehicleParams(
+        eta_t=model_doc['eta_t'], k_d=model_doc['k_d'],
+        inertial_recoil=model_doc['inertial_recoil'],
+        tendon_bias_rad=math.radians(model_doc['tendon_bias_deg']),
+        buoyancy_ratio=model_doc['buoyancy_ratio'],
+    )
+
+
 def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scenario:
     """Check a resolved scenario document across keys and build the :class:`Scenario`.
 
@@ -199,12 +213,7 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
     model_doc = doc['model']
     try:
         servo = ServoParams(profile=doc['servo']['profile'])
-        vehicle = VehicleParams(
-            eta_t=model_doc['eta_t'], k_d=model_doc['k_d'],
-            inertial_recoil=model_doc['inertial_recoil'],
-            tendon_bias_rad=math.radians(model_doc['tendon_bias_deg']),
-            buoyancy_ratio=model_doc['buoyancy_ratio'],
-        )
+        vehicle = vehicle_from_model(model_doc)
     except ParameterError as exc:
         raise ScenarioError('model', str(exc)) from None
     try:

@@ -189,7 +189,7 @@ def _link_moments(
     return sx, sy, h
 
 
-def build_tail_table(params: VehicleParams) -> NDArray[np.float64]:
+def build_tail_table(geom: TailGeometry, tail_mass_kg: float) -> NDArray[np.float64]:
     """Tabulate the tail map on a uniform grid in servo angle.
 
     Returns an (n, TAB_COLUMNS) array over beta in [-60, 60] deg at 0.05 deg steps (0 is a grid
@@ -197,7 +197,6 @@ def build_tail_table(params: VehicleParams) -> NDArray[np.float64]:
     phi_f, dphi_f/dbeta (exact), then the first and second derivatives of the link mass moments and
     H with its derivative (central differences of exact values) for the optional inertial recoil.
     """
-    geom = tail_geometry(params)
     n_half = round(TABLE_HALF_RANGE_RAD / TABLE_STEP_RAD)
     betas = np.arange(-n_half, n_half + 1) * TABLE_STEP_RAD
     table = np.zeros((betas.size, TAB_COLUMNS))
@@ -210,9 +209,9 @@ def build_tail_table(params: VehicleParams) -> NDArray[np.float64]:
         table[row, TAB_DY] = pose.dy_dbeta
         table[row, TAB_PHI] = pose.fin_angle_rad
         table[row, TAB_DPHI] = pose.dphi_dbeta
-        lo = _link_moments(geom, params.tail_mass_kg, float(beta) - eps)
-        mid = _link_moments(geom, params.tail_mass_kg, float(beta))
-        hi = _link_moments(geom, params.tail_mass_kg, float(beta) + eps)
+        lo = _link_moments(geom, tail_mass_kg, float(beta) - eps)
+        mid = _link_moments(geom, tail_mass_kg, float(beta))
+        hi = _link_moments(geom, tail_mass_kg, float(beta) + eps)
         table[row, TAB_SX1] = (hi[0] - lo[0]) / (2.0 * eps)
         table[row, TAB_SX2] = (hi[0] - 2.0 * mid[0] + lo[0]) / (eps * eps)
         table[row, TAB_SY1] = (hi[1] - lo[1]) / (2.0 * eps)

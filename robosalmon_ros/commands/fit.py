@@ -1,0 +1,133 @@
+"""``robosalmon fit BAG... [--params KEYS] [--segments auto|FILE] [--namespace NS] [--out DIR]``:
+fit model parameters to recorded runs; writes DIR/fit.yaml (a model file) and DIR/report.html.
+
+Exit codes: 0 fitted; 1 no usable segment (or the fit failed); 2 bad input (a bag without the
+needed topics, an unknown key, a malformed segments file, a non-empty --out); 130/143 on
+SIGINT/SIGTERM (nothing is written: a fit cut short is no estimate).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from robosalmon_ros.commands.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+    default_run_dir,
+    out_dir_problem,
+)
+from robosalmon_ros.runtime.signals import StopFlag
+
+FIT_OUTPUTS = ('fit.yaml', 'report.html')
+
+
+class FitInterruptedError(Exception):
+    """A stop signal came during the fit."""
+
+
+def _say(text: str) -> None:
+    print(f'robosalmon fit: {text}', file=sys.stderr)
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    """robosalmon fit: see the module docstring."""
+    stop = StopFlag()
+    stop.install()
+    from robosalmon_ros.bag.run_output import provenance
+    from robosalmon_ros.core.errors import ScenarioError
+    from robosalmon_ros.core.scenario import Scenario
+    from robosalmon_ros.fit.estimate import FitProblem, fit, fit_parameters, prepare
+    from robosalmon_ros.fit.recording import FitInputError, load_recording
+    from robosalmon_ros.fit.report import fit_document, write_fit_yaml, write_report_html
+    from robosalmon_ros.fit.segments import auto_segments, file_segments
+    from robosalmon_ros.interface.config import scenario_from_mapping
+
+    keys = [k.strip() for k in args.params.split(',') if k.strip()]
+    if not args.bags or any(not b.strip() for b in args.bags):
+        _say('name one or more bags (an empty path names none)')
+        return EXIT_BAD_INPUT
+    namespace = args.namespace
+    if namespace is not None:
+        namespace = '/' + namespace.strip('/')
+        if namespace == '/':
+            _say("--namespace: an empty namespace names none (leave it out for the bag's own)")
+            return EXIT_BAD_INPUT
+    base: Scenario = scenario_from_mapping(None)
+    try:
+        params = fit_parameters(keys, base.resolved['model'])
+        recordings = [load_recording(Path(b), namespace) for b in args.bags]
+    except FitInputError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else default_run_dir('fit')
+    problem_text = out_dir_problem(out, overwrite=args.overwrite, outputs=FIT_OUTPUTS)
+    if problem_text:
+        _say(problem_text)
+        return EXIT_BAD_INPUT
+    problems: list[str] = []
+    for rec in recordings:
+        for line in rec.problems:
+            problems.append(f'{rec.path}: {line}')
+            _say(f'{rec.path}: damage, read around: {line}')
+    limit = base.vehicle.max_servo_angle_rad
+    try:
+        if args.segments == 'auto':
+            segments = [s for i, rec in enumerate(recordings)
+                        for s in auto_segments(rec, i, limit)]
+        else:
+            segments = file_segments(Path(args.segments), recordings, limit)
+    except FitInputError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT
+    for i, seg in enumerate(segments):
+        if not seg.used:
+            _say(f'segment {i} ({recordings[seg.bag].name}, {seg.kind}, {seg.t_start_s:.1f}-'
+                 f'{seg.t_end_s:.1f} s) skipped: {seg.reason}')
+    used = [s for s in segments if s.used]
+    if not used:
+        _say(f'no usable segment in {len(segments)} found: nothing to fit')
+        return EXIT_FAILED
+    prepared = [prepare(recordings[s.bag], s) for s in used]
+    problem = FitProblem(prepared, params, base.resolved['model'], base.servo,
+                         base.thrust_model, base.dt_s)
+
+    def check_stop() -> None:
+        if stop.stop:
+            raise FitInterruptedError
+
+    problem.before_evaluation = check_stop
+    started = time.monotonic()
+    try:
+        result = fit(problem, log=_say)
+    except FitInterruptedError:
+        _say(f'interrupted by {stop.signal_name}: nothing written')
+        return stop.exit_code or EXIT_FAILED
+    except (ValueError, ScenarioError) as exc:
+        _say(f'the fit failed: {exc}')
+        return EXIT_FAILED
+    wall = time.monotonic() - started
+    prov = provenance({'model': base.resolved['model']}, args.command_line,
+                      {'wall_time_s': wall, 'namespace': namespace,
+                       'segments_file': None if args.segments == 'auto' else args.segments})
+    document = fit_document(result, recordings, segments, prov)
+    try:
+        write_fit_yaml(out / 'fit.yaml', document)
+        write_report_html(out / 'report.html', document, result, recordings, problems)
+    except OSError as exc:
+        _say(f'cannot write the outputs ({exc.filename or out}): {exc.strerror or exc}')
+        return EXIT_FAILED
+    print(f'fit: {len(used)} of {len(segments)} segments, {result.evaluations} evaluations, '
+          f'{wall:.1f} s')
+    for p in result.parameters:
+        if p.identifiable:
+            low, high = p.ci95
+            print(f'  {p.key:18s} {p.value:10.5g}  95 % [{low:.5g}, {high:.5g}]  '
+                  f'(from {p.initial:g})')
+        else:
+            print(f'  {p.key:18s} unidentifiable: {p.reason}')
+    for name, value in result.rms_fitted.items():
+        print(f'  rms {name:14s} {value:8.4g} (was {result.rms_initial.get(name, 0.0):.4g})')
+    print(f'  outputs in {out}')
+    return EXIT_OK

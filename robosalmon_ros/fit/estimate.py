@@ -1,0 +1,404 @@
+"""Fitting model parameters to recorded segments by bounded least squares.
+
+Each used segment is replayed from its initial state (the recorded state, smoothed over
+``STATE_SMOOTH_S``) with the recorded servo angle (smoothed over ``SERVO_SMOOTH_S``: measurement
+noise on the angle would otherwise add tail-beat power, hence thrust) through the kernel's
+prescribed-servo mode (core/replay.py). Residuals, every ``COMPARE_EVERY_S`` and each divided
+by its signal's scale: surge speed, yaw rate, heading and track (north and east), the first
+and the last only when the bag holds odom. Without odom the segment's initial surge comes from a
+run-in: the replay of up to ``RUN_IN_S`` of the recording before it, from rest.
+
+Uncertainty: the covariance s^2 (J^T J)^-1 at the solution (scipy's Jacobian), with s^2 the
+residual variance, inflated by (1 + rho) / (1 - rho) for the residuals' lag-1 autocorrelation
+rho (correlated samples carry less information than their count says). A parameter is reported
+unidentifiable, without a value, when the signals do not depend on it, when it ends on a bound,
+or when its 95 % interval is wider than ``MAX_CI_HALF_RELATIVE`` of its value (or, for a
+parameter whose range spans zero, ``MAX_CI_HALF_OF_RANGE`` of its allowed range).
+"""
+
+import copy
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robosalmon_ros.core import kernel as k
+from robosalmon_ros.core.angles import ssa_array
+from robosalmon_ros.core.errors import ParameterError
+from robosalmon_ros.core.plant import PlantModel, PlantState, build_plant_model, substeps
+from robosalmon_ros.core.replay import R_EAST, R_NORTH, R_R, R_U, R_YAW, replay_servo
+from robosalmon_ros.core.scenario import vehicle_from_model
+from robosalmon_ros.core.servo import ServoParams
+from robosalmon_ros.fit.recording import (
+    CURRENT_COLUMNS,
+    STATE_COLUMNS,
+    FitInputError,
+    Recording,
+)
+from robosalmon_ros.fit.segments import Segment
+from robosalmon_ros.interface.parameters import SCENARIO
+from robosalmon_ros.interface.schema import Spec
+
+Array = NDArray[np.float64]
+
+DEFAULT_PARAMS = ('eta_t', 'k_d', 'tendon_bias_deg')
+SERVO_SMOOTH_S = 0.18
+STATE_SMOOTH_S = 0.2
+COMPARE_EVERY_S = 0.1
+RUN_IN_S = 30.0
+MAX_CI_HALF_RELATIVE = 0.25
+MAX_CI_HALF_OF_RANGE = 0.1
+MAX_RHO = 0.95
+MAX_CORRELATION = 0.95  # beyond it an unidentifiable parameter's partner is named
+DIVERGED_RESIDUAL = 1e3  # a replay that left the finite numbers, in signal scales
+MAX_EVALUATIONS = 200
+# (unit, scale in SI, SI -> unit shown): each residual is divided by its scale
+SIGNALS: dict[str, tuple[str, float, float]] = {
+    'surge': ('m/s', 0.01, 1.0),
+    'yaw_rate': ('deg/s', math.radians(2.0), math.degrees(1.0)),
+    'heading': ('deg', math.radians(1.0), math.degrees(1.0)),
+    'track': ('m', 0.05, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class FitParameter:
+    """A ``model:`` key the fit varies, with the schema's range as its bounds."""
+
+    key: str
+    spec: Spec
+    initial: float
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        low = -math.inf if self.spec.low is None else float(self.spec.low)
+        high = math.inf if self.spec.high is None else float(self.spec.high)
+        return low, high
+
+
+def fit_parameters(keys: Sequence[str], model_doc: Mapping[str, Any]) -> list[FitParameter]:
+    """The parameters named (keys of the scenario's model: section), starting from
+    ``model_doc``'s values.
+
+    Raises:
+        FitInputError: an unknown key, one given twice, or one that is not a number.
+    """
+    numeric = sorted(key.split('.', 1)[1] for key, spec in SCENARIO.items()
+                     if key.startswith('model.') and spec.kind == 'double')
+    out: list[FitParameter] = []
+    for key in keys:
+        spec = SCENARIO.get(f'model.{key}')
+        if spec is None:
+            raise FitInputError(f'--params: {key!r} is not a key of the model: section; '
+                                f'one of {", ".join(numeric)}')
+        if spec.kind != 'double':
+            raise FitInputError(f'--params: model.{key} is a {spec.kind}, not a number to fit; '
+                                f'one of {", ".join(numeric)}')
+        if any(p.key == key for p in out):
+            raise FitInputError(f'--params: {key} given twice')
+        out.append(FitParameter(key, spec, float(model_doc[key])))
+    if not out:
+        raise FitInputError('--params: name at least one model key')
+    return out
+
+
+def savgol_window(seconds: float, tick_s: float) -> int:
+    """An odd Savitzky-Golay window of about ``seconds`` (at least 5 samples)."""
+    n = max(5, round(seconds / tick_s))
+    return n if n % 2 else n + 1
+
+
+def _smooth(values: Array, seconds: float, tick_s: float) -> Array:
+    from scipy.signal import savgol_filter
+
+    window = savgol_window(seconds, tick_s)
+    if values.size < window:
+        return values.copy()
+    return np.asarray(savgol_filter(values, window, 3), dtype=np.float64)
+
+
+def smoothed_at(values: Array, i: int, seconds: float, tick_s: float) -> float:
+    """values[i] smoothed by a centred Savitzky-Golay window of about ``seconds``; the raw
+    value where the window does not fit in finite samples (0 for NaN)."""
+    half = savgol_window(seconds, tick_s) // 2
+    window = values[max(0, i - half):i + half + 1]
+    if not math.isfinite(values[i]):
+        return 0.0
+    if window.size < 2 * half + 1 or not np.isfinite(window).all():
+        return float(values[i])
+    return float(_smooth(window, seconds, tick_s)[half])
+
+
+@dataclass(frozen=True)
+class PreparedSegment:
+    """A segment's inputs and measurements, ready to replay."""
+
+    segment: Segment
+    has_pose: bool
+    tick_s: float
+    x0: Array = field(repr=False)
+    servo_rad: Array = field(repr=False)
+    current_ned: Array = field(repr=False)
+    run_in_servo_rad: Array | None = field(repr=False)
+    run_in_current: Array | None = field(repr=False)
+    measured: dict[str, Array] = field(repr=False)  # REPLAY signals at the compared samples
+    compared: NDArray[np.int64] = field(repr=False)  # sample indices within the segment
+    t_s: Array = field(repr=False)
+
+
+def prepare(rec: Recording, seg: Segment) -> PreparedSegment:
+    """Smooth the inputs of one segment and pick its compared samples."""
+    sl = slice(seg.start, seg.stop)
+    servo_all = _smooth(np.nan_to_num(rec.column('servo_rad')), SERVO_SMOOTH_S, rec.tick_s)
+    current_all = np.nan_to_num(np.stack([rec.column(c) for c in CURRENT_COLUMNS], axis=1))
+    x0 = np.zeros(k.N_STATE)
+    for j, name in enumerate(STATE_COLUMNS):
+        x0[j] = smoothed_at(rec.column(name), seg.start, STATE_SMOOTH_S, rec.tick_s)
+    if not rec.has_pose:
+        x0[0] = x0[1] = x0[2] = 0.0
+        x0[6:9] = 0.0  # surge from the run-in
+    x0[k.S_BETA] = servo_all[seg.start]
+    every = max(1, round(COMPARE_EVERY_S / rec.tick_s))
+    compared = np.arange(every, seg.stop - seg.start, every)
+    idx = seg.start + compared
+    measured = {
+        'yaw': rec.column('yaw_rad')[idx], 'r': rec.column('r_rad_s')[idx],
+        'u': rec.column('u_m_s')[idx], 'north': rec.column('north_m')[idx],
+        'east': rec.column('east_m')[idx],
+    }
+    run_in_servo = run_in_current = None
+    if not rec.has_pose:
+        first = max(0, seg.start - round(RUN_IN_S / rec.tick_s))
+        if seg.start - first >= 2:
+            run_in_servo = servo_all[first:seg.start + 1]
+            run_in_current = current_all[first:seg.start + 1]
+    return PreparedSegment(
+        segment=seg, has_pose=rec.has_pose, tick_s=rec.tick_s, x0=x0,
+        servo_rad=servo_all[sl], current_ned=current_all[sl], run_in_servo_rad=run_in_servo,
+        run_in_current=run_in_current, measured=measured, compared=compared,
+        t_s=rec.t_s[sl] - rec.t_s[seg.start],
+    )
+
+
+def replay_segment(model: PlantModel, prep: PreparedSegment, n_sub: int) -> Array:
+    """The replayed REPLAY_COLUMNS over the segment's samples."""
+    x0 = prep.x0.copy()
+    if prep.run_in_servo_rad is not None and prep.run_in_current is not None:
+        run_in = replay_servo(model, PlantState(0.0, np.zeros(k.N_STATE)),
+                              prep.run_in_servo_rad, prep.run_in_current, prep.tick_s, n_sub)
+        if np.isfinite(run_in[-1]).all():
+            x0[6], x0[7] = run_in[-1, R_U], run_in[-1, 4]
+    return replay_servo(model, PlantState(0.0, x0), prep.servo_rad, prep.current_ned,
+                        prep.tick_s, n_sub)
+
+
+def signal_errors(prep: PreparedSegment, replay: Array) -> dict[str, Array]:
+    """Replayed minus measured, per signal, in SI (track: north then east)."""
+    sim = replay[prep.compared]
+    m = prep.measured
+    errors = {
+        'heading': ssa_array(sim[:, R_YAW] - m['yaw']),
+        'yaw_rate': sim[:, R_R] - m['r'],
+    }
+    if prep.has_pose:
+        errors['surge'] = sim[:, R_U] - m['u']
+        errors['track'] = np.concatenate((sim[:, R_NORTH] - m['north'],
+                                          sim[:, R_EAST] - m['east']))
+    return errors
+
+
+def weighted_residuals(errors: Mapping[str, Array]) -> Array:
+    parts = [errors[name] / SIGNALS[name][1] for name in SIGNALS if name in errors]
+    r = np.concatenate(parts) if parts else np.zeros(0)
+    return np.where(np.isfinite(r), r, DIVERGED_RESIDUAL)
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """A fitted parameter: its estimate (None when unidentifiable), 95 % interval, standard
+    deviation, and why it is not identifiable."""
+
+    key: str
+    unit: str
+    initial: float
+    value: float  # where the fit ended, identifiable or not
+    std: float
+    identifiable: bool
+    reason: str = ''
+
+    @property
+    def estimate(self) -> float | None:
+        return self.value if self.identifiable else None
+
+    @property
+    def ci95(self) -> tuple[float, float]:
+        return self.value - 1.96 * self.std, self.value + 1.96 * self.std
+
+
+@dataclass(frozen=True)
+class SegmentResult:
+    """A used segment's replay with the initial and the fitted values, and its RMS errors."""
+
+    prepared: PreparedSegment
+    initial_replay: Array = field(repr=False)
+    fitted_replay: Array = field(repr=False)
+    rms_initial: dict[str, float]
+    rms_fitted: dict[str, float]
+
+
+@dataclass(frozen=True)
+class FitResult:
+    parameters: list[ParameterEstimate]
+    correlation: Array
+    segments: list[SegmentResult]
+    rms_initial: dict[str, float]  # per signal, in the signal's unit
+    rms_fitted: dict[str, float]
+    evaluations: int
+    message: str
+    residual_rho: float
+
+
+def rms_by_signal(errors: Sequence[Mapping[str, Array]]) -> dict[str, float]:
+    """RMS of each signal over the given segments' errors, in the signal's shown unit."""
+    out: dict[str, float] = {}
+    for name, (_, _, shown) in SIGNALS.items():
+        parts = [e[name] for e in errors if name in e]
+        if parts:
+            values = np.concatenate(parts)
+            values = values[np.isfinite(values)]
+            out[name] = float(np.sqrt(np.mean(values**2)) * shown) if values.size else math.nan
+    return out
+
+
+def lag1_autocorrelation(blocks: Sequence[Array]) -> float:
+    """Pooled lag-1 autocorrelation of residual blocks (each block a signal of a segment)."""
+    num = den = 0.0
+    for block in blocks:
+        b = block[np.isfinite(block)]
+        if b.size < 3:
+            continue
+        b = b - b.mean()
+        num += float(np.dot(b[1:], b[:-1]))
+        den += float(np.dot(b, b))
+    return num / den if den > 0.0 else 0.0
+
+
+class FitProblem:
+    """The model of a set of parameter values, and the residuals of the prepared segments."""
+
+    def __init__(self, prepared: Sequence[PreparedSegment], params: Sequence[FitParameter],
+                 model_doc: Mapping[str, Any], servo: ServoParams, thrust_model: str,
+                 dt_s: float) -> None:
+        self.prepared = list(prepared)
+        self.params = list(params)
+        self.model_doc = dict(model_doc)
+        self.servo = servo
+        self.thrust_model = thrust_model
+        self.dt_s = dt_s
+        self.evaluations = 0
+        # called before each evaluation (a stop request raises from it)
+        self.before_evaluation: Callable[[], None] | None = None
+
+    def model(self, values: Sequence[float]) -> PlantModel:
+        doc = copy.deepcopy(self.model_doc)
+        for param, value in zip(self.params, values, strict=True):
+            doc[param.key] = float(value)
+        return build_plant_model(vehicle_from_model(doc), self.servo, self.thrust_model,
+                                 prescribed_servo=True)
+
+    def replays(self, values: Sequence[float]) -> list[Array]:
+        model = self.model(values)
+        return [replay_segment(model, p, substeps(p.tick_s, self.dt_s)) for p in self.prepared]
+
+    def errors(self, values: Sequence[float]) -> list[dict[str, Array]]:
+        return [signal_errors(p, r) for p, r in zip(self.prepared, self.replays(values),
+                                                    strict=True)]
+
+    def residuals(self, values: Array) -> Array:
+        self.evaluations += 1
+        if self.before_evaluation is not None:
+            self.before_evaluation()
+        try:
+            errors = self.errors([float(v) for v in values])
+        except ParameterError:  # values the vehicle refuses: as bad as a diverged replay
+            n = sum(weighted_residuals(e).size for e in self.errors(
+                [p.initial for p in self.params]))
+            return np.full(n, DIVERGED_RESIDUAL)
+        return np.concatenate([weighted_residuals(e) for e in errors])
+
+
+def _identifiability(param: FitParameter, value: float, std: float, column_norm: float,
+                     largest_norm: float) -> str:
+    """Why a parameter is not identifiable ('' when it is)."""
+    low, high = param.bounds
+    if not math.isfinite(std) or column_norm <= 1e-9 * max(largest_norm, 1e-300):
+        return 'the recorded signals do not depend on it'
+    span = high - low
+    if min(value - low, high - value) <= 1e-6 * span:
+        return f'it ends on a bound of its range ({low:g} to {high:g})'
+    half = 1.96 * std
+    if low < 0.0 < high:
+        if half > MAX_CI_HALF_OF_RANGE * span:
+            return (f'its 95 % interval (+-{half:.3g}) spans more than '
+                    f'{100 * MAX_CI_HALF_OF_RANGE:.0f} % of its range')
+    elif half > MAX_CI_HALF_RELATIVE * abs(value):
+        return (f'its 95 % interval (+-{half:.3g}) is wider than '
+                f'{100 * MAX_CI_HALF_RELATIVE:.0f} % of the estimate')
+    return ''
+
+
+def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> FitResult:
+    """Fit the problem's parameters; the result holds every statistic the report shows."""
+    from scipy.optimize import least_squares
+
+    params = problem.params
+    x0 = np.array([p.initial for p in params])
+    lows = np.array([p.bounds[0] for p in params])
+    highs = np.array([p.bounds[1] for p in params])
+    initial_errors = problem.errors(list(x0))
+    x_start = np.clip(x0, lows, highs)
+    log(f'fitting {", ".join(p.key for p in params)} on {len(problem.prepared)} segments')
+    sol = least_squares(problem.residuals, x_start, bounds=(lows, highs), x_scale='jac',
+                        diff_step=1e-3, max_nfev=MAX_EVALUATIONS)
+    values = [float(v) for v in sol.x]
+    fitted_errors = problem.errors(values)
+    residual = np.asarray(sol.fun)
+    m, n = residual.size, len(params)
+    s2 = float(np.sum(residual**2)) / max(m - n, 1)
+    blocks = [e[name] / SIGNALS[name][1] for e in fitted_errors for name in e]
+    rho = min(MAX_RHO, max(0.0, lag1_autocorrelation(blocks)))
+    jac = np.asarray(sol.jac, dtype=np.float64)
+    cov = np.linalg.pinv(jac.T @ jac) * s2 * (1.0 + rho) / (1.0 - rho)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    norms = np.linalg.norm(jac, axis=0)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        corr = cov / np.outer(std, std)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    np.fill_diagonal(corr, 1.0)
+    estimates = []
+    for i, param in enumerate(params):
+        reason = _identifiability(param, values[i], float(std[i]), float(norms[i]),
+                                  float(norms.max()))
+        partners = [f'{other.key} ({corr[i, j]:+.3f})' for j, other in enumerate(params)
+                    if j != i and abs(corr[i, j]) > MAX_CORRELATION]
+        if reason and partners:
+            reason += f'; correlated with {", ".join(partners)}: only their combination is ' \
+                      'determined'
+        estimates.append(ParameterEstimate(
+            key=param.key, unit=param.spec.unit, initial=param.initial, value=values[i],
+            std=float(std[i]), identifiable=not reason, reason=reason))
+    initial_replays = problem.replays(list(x0))
+    fitted_replays = problem.replays(values)
+    segments = [
+        SegmentResult(p, ri, rf, rms_by_signal([ei]), rms_by_signal([ef]))
+        for p, ri, rf, ei, ef in zip(problem.prepared, initial_replays, fitted_replays,
+                                     initial_errors, fitted_errors, strict=True)
+    ]
+    return FitResult(
+        parameters=estimates, correlation=corr, segments=segments,
+        rms_initial=rms_by_signal(initial_errors), rms_fitted=rms_by_signal(fitted_errors),
+        evaluations=problem.evaluations, message=str(sol.message), residual_rho=rho,
+    )

@@ -1,0 +1,137 @@
+"""A recorded run as the fit reads it: the signals on the tick grid, from any bag of the project.
+
+The topics are found through the registry (bag/report.py's roles), in the namespace given or
+the one the bag holds: the pose and body velocity from ``odom`` (or at least the heading and
+yaw rate from ``imu/data``), the servo arm angle from ``tail/state`` (simulator, HIL) or
+``tail/servo_measured`` (vehicle, HIL), the setpoint from ``tail/servo_setpoint`` and the current
+from ``env/current`` (none recorded: still water). What the bag's damage left unreadable is named
+in :attr:`Recording.problems`; the rest is used.
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robosalmon_ros.bag.reader import open_bag
+from robosalmon_ros.bag.report import ROLES, load_run, pick_topic
+from robosalmon_ros.bag.writer import BagError
+from robosalmon_ros.core.angles import ssa_array
+from robosalmon_ros.core.runner import COLUMN
+from robosalmon_ros.interface import topics
+
+Array = NDArray[np.float64]
+
+# the columns a replay starts from (the kernel's state order) and compares with
+STATE_COLUMNS = ('north_m', 'east_m', 'down_m', 'roll_rad', 'pitch_rad', 'yaw_rad', 'u_m_s',
+                 'v_m_s', 'w_m_s', 'p_rad_s', 'q_rad_s', 'r_rad_s')
+CURRENT_COLUMNS = ('current_north_m_s', 'current_east_m_s', 'current_down_m_s')
+# what the fit needs, and the topics that can give it
+NEEDS = {
+    'heading': (topics.ODOM, topics.IMU),
+    'servo angle': (topics.TAIL_STATE, topics.SERVO_MEASURED),
+}
+
+
+class FitInputError(Exception):
+    """A recording the fit cannot use at all (exit 2): the message says what is missing and
+    what was found."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One bag's signals on its tick grid (``table[:, COLUMN[name]]``, NaN where a stream gave
+    nothing); yaw is unwrapped."""
+
+    path: Path
+    namespace: str
+    tick_s: float
+    table: Array = field(repr=False)
+    has_pose: bool  # odom recorded: position and surge are compared too
+    servo_topic: str
+    setpoint_topic: str | None
+    problems: tuple[str, ...]
+
+    @property
+    def n(self) -> int:
+        return int(self.table.shape[0])
+
+    def column(self, name: str) -> Array:
+        return self.table[:, COLUMN[name]]
+
+    @property
+    def t_s(self) -> Array:
+        return self.column('t_s')
+
+    @property
+    def name(self) -> str:
+        return self.path.name if self.path.name not in ('', 'bag') else str(self.path)
+
+
+def namespaces_with(names: list[str], suffix: str) -> list[str]:
+    """The namespaces of the topics in ``names`` that end in ``/suffix``."""
+    tail = '/' + suffix
+    return sorted({name[:-len(tail)] or '/' for name in names if name.endswith(tail)})
+
+
+def _unwrapped(yaw: Array) -> Array:
+    """Yaw made continuous across +-pi (NaN gaps keep their place; each stretch restarts)."""
+    out = yaw.copy()
+    ok = np.isfinite(yaw)
+    idx = np.nonzero(ok)[0]
+    if idx.size:
+        steps = ssa_array(np.diff(yaw[idx]))
+        out[idx] = yaw[idx[0]] + np.concatenate(([0.0], np.cumsum(steps)))
+    return out
+
+
+def load_recording(path: Path, namespace: str | None = None) -> Recording:
+    """Read one bag for the fit.
+
+    Raises:
+        FitInputError: no bag there, several vehicles and no namespace, or the heading or the
+            servo angle missing (the message lists the topics found).
+    """
+    path = Path(path)
+    if (path / 'bag').is_dir() and not any(path.glob('*.mcap')):
+        path = path / 'bag'  # a run folder (robosalmon mission --out): its bag
+    try:
+        bag = open_bag(path)
+    except BagError as exc:
+        raise FitInputError(f'{path}: {exc}') from None
+    names = sorted(bag.topics)
+    if namespace is None:
+        vehicles = namespaces_with(names, topics.ODOM.name) or namespaces_with(
+            names, topics.IMU.name)
+        if len(vehicles) > 1:
+            raise FitInputError(f'{path}: holds several vehicles ({", ".join(vehicles)}): give '
+                                '--namespace')
+        namespace = vehicles[0] if vehicles else None
+    try:
+        run = load_run(path, namespace)
+    except BagError as exc:
+        raise FitInputError(f'{path}: {exc}') from None
+    found = ', '.join(f'{t.name} ({t.type}, {t.count})' for t in bag.topics.values()) or 'none'
+    missing = []
+    if not ('odom' in run.series or 'imu' in run.series):
+        missing.append('the heading (odom or imu/data)')
+    if not ('state' in run.series or 'measured' in run.series):
+        missing.append('the servo angle (tail/state or tail/servo_measured)')
+    where = f' in {namespace}' if namespace else ''
+    if missing:
+        raise FitInputError(f'{path}: {" and ".join(missing)} not recorded{where}; found: '
+                            f'{found}')
+    table = run.table.copy()
+    yaw = COLUMN['yaw_rad']
+    table[:, yaw] = _unwrapped(table[:, yaw])
+    recorded = {n: t for n, t in bag.topics.items()
+                if namespace is None or n.startswith(namespace.rstrip('/') + '/')}
+    roles = {role.key: role for role in ROLES}
+    servo = run.series.get('state') or run.series['measured']
+    setpoint = pick_topic(recorded, roles['setpoint'])
+    return Recording(
+        path=Path(path), namespace=namespace or '/', tick_s=1.0 / run.tick_hz, table=table,
+        has_pose='odom' in run.series, servo_topic=servo.topic,
+        setpoint_topic=setpoint.name if setpoint else None, problems=tuple(run.problems),
+    )

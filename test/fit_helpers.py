@@ -1,0 +1,87 @@
+"""Helpers of the fit tests: a noisy copy of a recorded bag, as a real vehicle's sensors would
+give it (the messages are decoded, perturbed and written again; everything else is copied)."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from robosalmon_ros.bag.reader import open_bag
+from robosalmon_ros.bag.writer import BagWriter
+from robosalmon_ros.interface import wire
+
+# the issue's measurement noise (1 sigma): position, yaw, servo angle; and the body velocities
+POSITION_SIGMA_M = 0.02
+YAW_SIGMA_RAD = math.radians(0.5)
+SERVO_SIGMA_RAD = math.radians(0.3)
+SURGE_SIGMA_M_S = 0.01
+YAW_RATE_SIGMA_RAD_S = math.radians(1.0)
+
+
+def _turned(q: tuple[float, float, float, float], angle: float) -> tuple[float, ...]:
+    """Quaternion (x, y, z, w) turned by ``angle`` about the world z axis."""
+    x, y, z, w = q
+    c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
+    # (0, 0, s, c) * (x, y, z, w)
+    return (c * x - s * y, c * y + s * x, c * z + s * w, c * w - s * z)
+
+
+def noisy_copy(source: Path, target: Path, seed: int | None, end_s: float | None = None,
+               namespaces: tuple[str, ...] = (), drop: tuple[str, ...] = ()) -> Path:
+    """``source`` bag written to the folder ``target`` with white noise (unless ``seed`` is
+    None) on odom (position, yaw, surge and yaw rate) and on the servo angle of tail/state and
+    tail/servo_measured; only up to ``end_s`` when given; every topic also under each of
+    ``namespaces`` (their namespace replaced); topics ending in a name of ``drop`` left out."""
+    rng = np.random.default_rng(seed)
+    bag = open_bag(source)
+    writer = BagWriter(target)
+    first = min((m.log_time_ns for m in bag.messages()), default=0)
+    kept = {n: t for n, t in bag.topics.items() if not any(n.endswith('/' + d) for d in drop)}
+
+    def copies(name: str) -> list[str]:
+        if not namespaces or not name.startswith('/') or name.count('/') < 2:
+            return [name]
+        rest = name.split('/', 2)[2]
+        return [name, *[f'{ns}/{rest}' for ns in namespaces]]
+
+    infos = {(name, copy): writer.add_topic(copy, t.type, t.offered_qos_profiles, t.type_hash,
+                                            t.definition or None)
+             for name, t in kept.items() for copy in copies(name)}
+    for msg in bag.messages():
+        if msg.topic not in kept:
+            continue
+        if end_s is not None and msg.log_time_ns - first > end_s * 1e9:
+            continue
+        data = _perturbed(msg.topic, kept[msg.topic].type, msg.data, rng, seed is not None)
+        for copy in copies(msg.topic):
+            writer.write(infos[(msg.topic, copy)], msg.log_time_ns, msg.publish_time_ns, data)
+    writer.close()
+    return target
+
+
+def _perturbed(name: str, type_name: str, data: bytes, rng: np.random.Generator,
+               noise: bool) -> bytes:
+    if not noise:
+        return data
+    if type_name == 'nav_msgs/msg/Odometry':
+        o = wire.decode_odometry(data)
+        px, py, pz = o.position
+        lin, ang = list(o.linear), list(o.angular)
+        lin[0] += rng.normal(0.0, SURGE_SIGMA_M_S)
+        ang[2] += rng.normal(0.0, YAW_RATE_SIGMA_RAD_S)
+        return wire.encode_odometry(
+            o.stamp_ns, o.frame_id, o.child_frame_id,
+            (px + rng.normal(0.0, POSITION_SIGMA_M), py + rng.normal(0.0, POSITION_SIGMA_M),
+             pz, *_turned(o.orientation, rng.normal(0.0, YAW_SIGMA_RAD))),
+            (*lin, *ang))
+    if type_name == 'robosalmon_msgs/msg/TailState':
+        s = wire.decode_tail_state(data)
+        values = list(s.values)
+        values[0] += rng.normal(0.0, SERVO_SIGMA_RAD)
+        return wire.encode_tail_state(s.stamp_ns, s.frame_id, values)
+    if type_name == 'sensor_msgs/msg/JointState' and name.endswith('servo_measured'):
+        j = wire.decode_joint_state(data)
+        position = [p + rng.normal(0.0, SERVO_SIGMA_RAD) for p in j.position]
+        return wire.encode_joint_state(j.stamp_ns, j.name, position, j.velocity, j.effort,
+                                       j.frame_id)
+    return data

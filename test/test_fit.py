@@ -1,0 +1,271 @@
+"""robosalmon fit: model values recovered from noisy mission bags, a held-out manoeuvre predicted,
+unidentifiable parameters named, bad input refused (issue 16)."""
+
+import json
+import math
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from fit_helpers import noisy_copy
+from graph_helpers import REPO, ros_env
+
+from robosalmon_ros.core import kernel as k
+from robosalmon_ros.core.errors import ParameterError
+from robosalmon_ros.core.plant import build_plant_model
+from robosalmon_ros.core.replay import R_EAST, R_NORTH, R_YAW, replay_servo
+from robosalmon_ros.core.runner import COLUMN
+from robosalmon_ros.fit.estimate import FitProblem, fit_parameters, prepare
+from robosalmon_ros.fit.recording import Recording, load_recording
+from robosalmon_ros.fit.segments import Segment, checked
+from robosalmon_ros.interface.config import load_model_overlay, scenario_from_mapping
+
+ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+# the "true" vehicle of the recordings: none of these is a default, none is given to the fit
+TRUTH = {'eta_t': 0.26, 'k_d': 4.2, 'tendon_bias_deg': 1.5}
+HELD_OUT = {
+    'duration_s': 60.0, 'controller': {'type': 'none'}, 'initial': {'u_m_s': 0.15},
+    'offset_schedule': [{'t_s': 10.0, 'offset_deg': 8.0}, {'t_s': 25.0, 'offset_deg': -6.0},
+                        {'t_s': 40.0, 'offset_deg': 0.0}],
+}
+
+
+def robosalmon(tmp: Path, *words: str, timeout: float = 600.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(ROBOSALMON), *words], env=ros_env(tmp), capture_output=True,
+                          text=True, timeout=timeout, check=False)
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The square mission and an open-loop manoeuvre, both on the ROS graph with the true
+    model (robosalmon mission --model), then their noisy copies."""
+    tmp = tmp_path_factory.mktemp('fit')
+    truth = tmp / 'truth.yaml'
+    truth.write_text(yaml.safe_dump({'model': TRUTH}))
+    held_out = tmp / 'held_out.yaml'
+    held_out.write_text(yaml.safe_dump(HELD_OUT))
+    domain = os.environ['ROS_DOMAIN_ID']
+    out: dict[str, Path] = {}
+    for name, scenario, seed in (('square', REPO / 'config/scenarios/square_mission.yaml', 7),
+                                 ('held_out', held_out, 8)):
+        done = robosalmon(tmp, 'mission', str(scenario), '--model', str(truth), '--out',
+                          str(tmp / name), '--domain-id', domain)
+        assert done.returncode == 0, done.stdout + done.stderr
+        out[name] = noisy_copy(tmp / name / 'bag', tmp / f'{name}_noisy', seed)
+        out[f'{name}_clean'] = tmp / name / 'bag'
+    return out
+
+
+@pytest.fixture(scope='module')
+def fitted(bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp('fitted')
+    done = robosalmon(out, 'fit', str(bags['square']), '--out', str(out / 'fit'))
+    assert done.returncode == 0, done.stdout + done.stderr
+    return {'dir': out / 'fit', 'doc': yaml.safe_load((out / 'fit' / 'fit.yaml').read_text()),
+            'stdout': done.stdout, 'stderr': done.stderr}
+
+
+def test_the_fit_recovers_the_true_model_from_a_noisy_mission_bag(fitted: dict[str, Any]
+                                                                   ) -> None:
+    doc = fitted['doc']
+    model, block = doc['model'], doc['fit']
+    seen = json.dumps(block['parameters'])
+    assert abs(model['eta_t'] / TRUTH['eta_t'] - 1.0) <= 0.10, seen
+    assert abs(model['k_d'] / TRUTH['k_d'] - 1.0) <= 0.10, seen
+    assert abs(model['tendon_bias_deg'] - TRUTH['tendon_bias_deg']) <= 0.3, seen
+    for key in TRUTH:
+        p = block['parameters'][key]
+        assert p['identifiable'] is True and p['estimate'] == model[key]
+        assert p['ci95'][0] < p['estimate'] < p['ci95'][1]
+    assert set(block['correlation']['eta_t']) == {'k_d', 'tendon_bias_deg'}
+    assert all(-1.0 <= v <= 1.0 for row in block['correlation'].values() for v in row.values())
+    # the residuals shrink, each signal, and the fitted heading error is near the noise
+    before, after = block['residual_rms']['per_signal_initial'], block['residual_rms']['per_signal']
+    assert set(after) == {'surge_m_s', 'yaw_rate_deg_s', 'heading_deg', 'track_m'}
+    assert all(after[key] < before[key] for key in after), (before, after)
+    used = [s for s in block['segments'] if s['used']]
+    assert len(block['residual_rms']['per_segment']) == len(used) >= 8
+    kinds = {s['kind'] for s in used}
+    assert 'step' in kinds and kinds & {'straight', 'turn'}, kinds
+    # a model file as sim, mission and studies read it: the same mapping
+    assert load_model_overlay(fitted['dir'] / 'fit.yaml') == model
+    page = (fitted['dir'] / 'report.html').read_text()
+    assert page.count('<img') == len(used) and 'unidentifiable' not in page
+
+
+def _heading_rms_deg(recording: Recording, model_values: dict[str, float]) -> float:
+    """Heading RMS of the whole recording replayed open loop from its first sample."""
+    base = scenario_from_mapping({'model': model_values})
+    seg = Segment(0, 'mission', 0, recording.n, 0.0, float(recording.t_s[-1]))
+    params = fit_parameters(['eta_t'], base.resolved['model'])
+    problem = FitProblem([prepare(recording, seg)], params, base.resolved['model'], base.servo,
+                         base.thrust_model, base.dt_s)
+    errors = problem.errors([float(base.resolved['model']['eta_t'])])[0]['heading']
+    return math.degrees(float(np.sqrt(np.mean(errors**2))))
+
+
+def test_the_fitted_model_predicts_a_held_out_open_loop_manoeuvre(
+        fitted: dict[str, Any], bags: dict[str, Path]) -> None:
+    held_out = load_recording(bags['held_out'])
+    default = _heading_rms_deg(held_out, {})
+    fitted_rms = _heading_rms_deg(held_out, fitted['doc']['model'])
+    assert fitted_rms <= 0.25 * default, (fitted_rms, default)
+
+
+def test_sim_swims_with_the_fitted_model(fitted: dict[str, Any], tmp_path: Path) -> None:
+    fit_yaml = str(fitted['dir'] / 'fit.yaml')
+    done = robosalmon(tmp_path, 'sim', str(REPO / 'config/scenarios/straight_f1p0_a20.yaml'),
+                      '--model', fit_yaml, '--out', str(tmp_path / 'run'), '--no-plot')
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['provenance']['model_file'] == fit_yaml
+    assert summary['provenance']['parameters']['model']['k_d'] == fitted['doc']['model']['k_d']
+
+
+def test_a_steady_swim_determines_only_the_ratio_of_thrust_to_drag(
+        bags: dict[str, Path], tmp_path: Path) -> None:
+    """The open-loop run starts at speed: eta_T and k_D move together, neither is given."""
+    done = robosalmon(tmp_path, 'fit', str(bags['held_out']), '--params', 'eta_t,k_d',
+                      '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
+    assert doc['model'] == {}
+    for key in ('eta_t', 'k_d'):
+        p = doc['fit']['parameters'][key]
+        assert p['identifiable'] is False and p['estimate'] is None and p['ci95'] is None
+        assert 'only their combination' in p['reason'], p['reason']
+        assert f'{key:18s} unidentifiable' in done.stdout
+    assert doc['fit']['correlation']['eta_t']['k_d'] > 0.95
+
+
+def test_the_replay_of_a_recorded_servo_retraces_the_run() -> None:
+    """Replaying the servo angle of a pure-core run (DC-motor servo) through the
+    prescribed-servo kernel gives back its track: the replay's only approximation is the arm's
+    constant rate within a tick."""
+    from robosalmon_ros.core.runner import run_scenario
+
+    scenario = scenario_from_mapping({'duration_s': 30.0, 'controller': {'type': 'none'},
+                                      'offset_schedule': [{'t_s': 5.0, 'offset_deg': 10.0}]})
+    log = run_scenario(scenario).log
+    model = build_plant_model(scenario.vehicle, scenario.servo, prescribed_servo=True)
+    start = np.zeros(k.N_STATE)
+    from robosalmon_ros.core.plant import PlantState
+
+    replay = replay_servo(model, PlantState(0.0, start), log[:, COLUMN['servo_rad']],
+                          np.zeros((log.shape[0], 3)), scenario.tick_s, scenario.substeps)
+    track = np.hypot(replay[:, R_NORTH] - log[:, COLUMN['north_m']],
+                     replay[:, R_EAST] - log[:, COLUMN['east_m']])
+    assert float(np.hypot(log[-1, COLUMN['north_m']], log[-1, COLUMN['east_m']])) > 3.0
+    assert track.max() < 0.02
+    yaw_error = np.degrees(np.abs(replay[:, R_YAW] - log[:, COLUMN['yaw_rad']]))
+    assert yaw_error.max() < 0.5
+    with pytest.raises(ParameterError, match='prescribed_servo'):
+        replay_servo(build_plant_model(), PlantState(0.0, start), log[:, COLUMN['servo_rad']],
+                     np.zeros((log.shape[0], 3)), scenario.tick_s, scenario.substeps)
+
+
+def test_a_saturated_or_short_segment_is_not_used() -> None:
+    n = 500
+    table = np.zeros((n, len(COLUMN)))
+    table[:, COLUMN['t_s']] = np.arange(n) * 0.02
+    table[:, COLUMN['servo_rad']] = math.radians(45.0)
+    rec = Recording(Path('x'), '/', 0.02, table, True, '/tail/state', None, ())
+    limit = math.radians(45.0)
+    sat = checked(rec, Segment(0, 'turn', 0, n, 0.0, 9.98), limit)
+    assert not sat.used and sat.reason.startswith('saturated') and '100 %' in sat.reason
+    short = checked(rec, Segment(0, 'turn', 0, 100, 0.0, 1.98), limit)
+    assert not short.used and short.reason.startswith('too short')
+    table[:, COLUMN['servo_rad']] = 0.0
+    assert checked(rec, Segment(0, 'straight', 0, n, 0.0, 9.98), limit).used
+
+
+# ---- bad input ---------------------------------------------------------------------------------
+def test_a_bag_without_the_servo_angle_is_refused_naming_what_it_holds(
+        bags: dict[str, Path], tmp_path: Path) -> None:
+    bag = noisy_copy(bags['square_clean'], tmp_path / 'no_servo', None, end_s=20.0,
+                     drop=('state', 'servo_measured'))
+    done = robosalmon(tmp_path, 'fit', str(bag), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 2, done.stderr
+    assert 'the servo angle (tail/state or tail/servo_measured) not recorded' in done.stderr
+    assert 'found: ' in done.stderr and '/robosalmon/odom (nav_msgs/msg/Odometry' in done.stderr
+    assert 'Traceback' not in done.stderr and not (tmp_path / 'fit' / 'fit.yaml').exists()
+
+
+@pytest.mark.parametrize(('params', 'message'), [
+    ('eta_t,wing_span', "'wing_span' is not a key of the model: section"),
+    ('thrust', 'model.thrust is a string, not a number to fit'),
+    ('eta_t,eta_t', 'eta_t given twice'),
+    (',', 'name at least one model key'),
+])
+def test_params_that_are_not_numbers_of_the_model_are_refused(
+        bags: dict[str, Path], tmp_path: Path, params: str, message: str) -> None:
+    done = robosalmon(tmp_path, 'fit', str(bags['held_out']), '--params', params, '--out',
+                      str(tmp_path / 'fit'))
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+
+
+def test_a_recording_too_short_for_any_segment_is_exit_1(bags: dict[str, Path],
+                                                          tmp_path: Path) -> None:
+    bag = noisy_copy(bags['square_clean'], tmp_path / 'short', None, end_s=2.5)
+    done = robosalmon(tmp_path, 'fit', str(bag), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 1, done.stderr
+    assert 'skipped: too short' in done.stderr and 'no usable segment' in done.stderr
+    assert 'Traceback' not in done.stderr
+
+
+def test_a_damaged_bag_is_fitted_on_what_reads_and_the_damage_is_named(
+        bags: dict[str, Path], tmp_path: Path) -> None:
+    mcap = next(bags['square'].glob('*.mcap'))
+    data = bytearray(mcap.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 4096] = bytes(4096)  # a chunk in the middle overwritten
+    damaged = tmp_path / 'damaged.mcap'
+    damaged.write_bytes(bytes(data))
+    done = robosalmon(tmp_path, 'fit', str(damaged), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    assert 'damage, read around' in done.stderr, done.stderr
+    doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
+    assert abs(doc['model']['k_d'] / TRUTH['k_d'] - 1.0) <= 0.15
+
+
+def test_a_segments_file_gives_the_windows(bags: dict[str, Path], tmp_path: Path) -> None:
+    windows = tmp_path / 'windows.yaml'
+    windows.write_text(yaml.safe_dump({'segments': [
+        {'t_start_s': 0.0, 't_end_s': 30.0, 'kind': 'straight'},
+        {'t_start_s': 36.0, 't_end_s': 54.0, 'kind': 'turn'},
+        {'t_start_s': 900.0, 't_end_s': 910.0},
+    ]}))
+    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+                      '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    segs = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())['fit']['segments']
+    assert [(s['kind'], s['used']) for s in segs] == [('straight', True), ('turn', True),
+                                                       ('mission', False)]
+    assert segs[0]['t_start_s'] == 0.0 and segs[1]['t_end_s'] == pytest.approx(54.0)
+    assert 'outside the recording' in segs[2]['reason']
+    windows.write_text('- {t_start_s: 10.0, t_end_s: 5.0}\n')
+    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+                      '--out', str(tmp_path / 'fit2'))
+    assert done.returncode == 2 and 'segment 0: t_end_s must be after t_start_s' in done.stderr
+    windows.write_text('- {t_start_s: 10.0, t_end_s: .nan}\n')
+    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+                      '--out', str(tmp_path / 'fit3'))
+    assert done.returncode == 2 and 't_end_s must be a finite number' in done.stderr
+
+
+def test_a_bag_of_two_vehicles_needs_a_namespace(bags: dict[str, Path], tmp_path: Path) -> None:
+    bag = noisy_copy(bags['held_out'], tmp_path / 'fleet', None, end_s=30.0,
+                     namespaces=('/fish2',))
+    done = robosalmon(tmp_path, 'fit', str(bag), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 2 and '/fish2, /robosalmon' in done.stderr, done.stderr
+    assert 'give --namespace' in done.stderr
+    done = robosalmon(tmp_path, 'fit', str(bag), '--namespace', 'fish2', '--params',
+                      'tendon_bias_deg', '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    done = robosalmon(tmp_path, 'fit', str(bag), '--namespace', '/nobody', '--out',
+                      str(tmp_path / 'fit2'))
+    assert done.returncode == 2 and 'not recorded in /nobody' in done.stderr
