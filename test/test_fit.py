@@ -83,8 +83,9 @@ def test_the_fit_recovers_the_true_model_from_a_noisy_mission_bag(fitted: dict[s
         assert p['ci95'][0] < p['estimate'] < p['ci95'][1]
     assert set(block['correlation']['eta_t']) == {'k_d', 'tendon_bias_deg'}
     assert all(-1.0 <= v <= 1.0 for row in block['correlation'].values() for v in row.values())
-    # the residuals shrink, each signal, and the fitted heading error is near the noise
-    before, after = block['residual_rms']['per_signal_initial'], block['residual_rms']['per_signal']
+    # the residuals shrink, each signal
+    rms = block['residual_rms']
+    before, after = rms['per_signal_initial'], rms['per_signal']
     assert set(after) == {'surge_m_s', 'yaw_rate_deg_s', 'heading_deg', 'track_m'}
     assert all(after[key] < before[key] for key in after), (before, after)
     used = [s for s in block['segments'] if s['used']]
