@@ -25,6 +25,13 @@ controller:
     k_d: 0.5
     k_sigma: 0.05
     phi_b: 0.1
+  steering:               # the model SMC and ISMC are designed on; null / []: config/identified_model.yaml
+    nomoto_k: null        # 1/s
+    nomoto_t_s: null      # s
+    speed_m_s: null
+    a_matrix: []          # 9 numbers, row by row, x = [v, r, psi]
+    b_vector: []
+    e_vector: []
 heading_steps: []         # [{t_s, yaw_deg}] NED heading reference steps
 offset_schedule: []       # [{t_s, offset_deg}] open-loop offset steps (controller type none)
 waypoints: []             # [{north_m, east_m}] the mission, NED

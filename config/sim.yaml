@@ -77,6 +77,10 @@
       k_d: 0.5
       k_sigma: 0.05
       phi_b: 0.1
+    steering:
+      nomoto_k: -1.0
+      nomoto_t_s: -1.0
+      speed_m_s: -1.0
     max_offset_deg: 20.0
     filter_tau_s: 0.5
     transfer_tau_s: 1.0

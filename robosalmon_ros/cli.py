@@ -240,8 +240,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ident.add_argument(
         '--write', nargs='?', const='-', metavar='FILE',
-        help='write the identified model (default: config/identified_model.yaml)',
+        help='write the identified model (default: config/identified_model.yaml); with '
+        '--model, FILE is needed and gets the model and the gains designed on it',
     )
+    ident.add_argument('--model', metavar='FILE', help="identify on a model file's model keys "
+                       "(robosalmon fit's fit.yaml) over the defaults")
     ident.set_defaults(func=command('identify', 'cmd_identify'))
     return parser
 

@@ -93,7 +93,7 @@ def test_the_fit_recovers_the_true_model_from_a_noisy_mission_bag(fitted: dict[s
     kinds = {s['kind'] for s in used}
     assert 'step' in kinds and kinds & {'straight', 'turn'}, kinds
     # a model file as sim, mission and studies read it: the same mapping
-    assert load_model_overlay(fitted['dir'] / 'fit.yaml') == model
+    assert load_model_overlay(fitted['dir'] / 'fit.yaml') == {'model': model}
     page = (fitted['dir'] / 'report.html').read_text()
     assert page.count('<img') == len(used) and 'unidentifiable' not in page
 

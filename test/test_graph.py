@@ -4,6 +4,7 @@ pure core, a killed node (architecture.md §3-4, issue: the ROS 2 node graph).""
 
 import csv
 import datetime
+import json
 import math
 import os
 import signal
@@ -36,6 +37,7 @@ from test_signals import start_mission, wait_for_progress
 from robosalmon_msgs.action import FollowWaypoints
 from robosalmon_msgs.msg import GuidanceStatus, TailCommand
 from robosalmon_ros.core.guidance import Waypoint
+from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.interface.messages import measurement_from_odometry, path_from_waypoints
 from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 from robosalmon_ros.interface.wire import decode_odometry, stamp_of
@@ -184,12 +186,22 @@ def test_graph_matches_the_core_and_is_deterministic(tmp_path: Path) -> None:
 
 
 def test_a_model_file_reaches_the_graph_as_it_reaches_sim(tmp_path: Path) -> None:
-    """mission --model: the plant node swims with the overlaid model, the run matching
-    `robosalmon sim --model` within 1 mm and not the run without it."""
+    """mission --model: the plant node swims with the overlaid model and the SMC is designed
+    on the file's steering model (identify --model's output), the run matching `robosalmon sim
+    --model` within 1 mm and not the run without it."""
     mission = tmp_path / 'mission.yaml'
-    mission.write_text('duration_s: 40.0\nwaypoints: [{north_m: 4.0, east_m: 2.0}]\n')
+    mission.write_text('duration_s: 40.0\ncontroller: {type: smc}\n'
+                       'waypoints: [{north_m: 4.0, east_m: 2.0}]\n')
+    shipped = load_identified()
+    steering = {'nomoto_k': 1.2 * shipped.nomoto_k, 'nomoto_t_s': shipped.nomoto_t,
+                'speed_m_s': shipped.speed_m_s,
+                'a_matrix': [v for row in shipped.a_matrix for v in row],
+                'b_vector': [1.2 * v for v in shipped.b_vector],
+                'e_vector': list(shipped.e_vector)}
     model = tmp_path / 'fit.yaml'
-    model.write_text('model: {eta_t: 0.3, k_d: 4.0, tendon_bias_deg: 2.0}\nfit: {}\n')
+    model.write_text(yaml.safe_dump({
+        'model': {'eta_t': 0.3, 'k_d': 4.0, 'tendon_bias_deg': 2.0},
+        'controller': {'steering': steering}, 'fit': {}, 'identify': {}}))
     for name, extra in (('sim', ['--model', str(model)]), ('plain', [])):
         done = run_cli('sim', str(mission), '--out', str(tmp_path / name), '--no-plot', *extra)
         assert done.returncode == 0, done.stderr
@@ -199,6 +211,12 @@ def test_a_model_file_reaches_the_graph_as_it_reaches_sim(tmp_path: Path) -> Non
     params = yaml.safe_load((tmp_path / 'graph' / 'node_params.yaml').read_text())
     plant = params['/**/plant_simulator']['ros__parameters']['model']
     assert (plant['eta_t'], plant['k_d'], plant['tendon_bias_deg']) == (0.3, 4.0, 2.0)
+    controller = params['/**/heading_controller']['ros__parameters']['steering']
+    assert controller['b_vector'] == steering['b_vector']
+    sim_smc = json.loads((tmp_path / 'sim' / 'summary.json').read_text())['provenance']
+    plain_smc = json.loads((tmp_path / 'plain' / 'summary.json').read_text())['provenance']
+    assert sim_smc['smc_design'] != plain_smc['smc_design']
+    assert sim_smc['identified_model']['b_vector'] == steering['b_vector']
     graph = read_csv(tmp_path / 'graph' / 'trajectory.csv')
     core = read_csv(tmp_path / 'sim' / 'trajectory.csv')
     plain = read_csv(tmp_path / 'plain' / 'trajectory.csv')

@@ -1,5 +1,7 @@
 """The shipped identified model and default gains are what `robosalmon identify` finds."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -117,3 +119,53 @@ def test_the_identified_model_predicts_an_offset_sequence_it_was_not_fitted_on()
     without = float(np.sqrt(np.mean((predicted_r(False) - measured) ** 2)))
     assert error < 0.15 * rms
     assert without > 1.5 * error  # the offset-rate term is needed, not decoration
+
+
+def test_identify_on_a_fitted_model_writes_an_overlay_and_leaves_the_shipped_files(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """identify --model fit.yaml --write OUT: the steering model identified on the fitted
+    model, the PID designed on it; sim --model OUT designs its SMC on that steering model."""
+    from robosalmon_ros.cli import main
+    from robosalmon_ros.core.scenario import steering_model
+    from robosalmon_ros.interface.config import load_model_overlay
+
+    shipped = {name: (config_dir() / name).read_bytes()
+               for name in ('identified_model.yaml', 'defaults.yaml', 'sim.yaml')}
+    fit = tmp_path / 'fit.yaml'
+    fit.write_text('model: {eta_t: 0.3, k_d: 4.0, tendon_bias_deg: 1.0}\nfit: {bags: []}\n')
+    tuned = tmp_path / 'tuned.yaml'
+    assert main(['identify', '--model', str(fit), '--write', str(tuned)]) == 0
+    assert f'wrote {tuned}' in capsys.readouterr().out
+    assert {name: (config_dir() / name).read_bytes() for name in shipped} == shipped
+    overlay = load_model_overlay(tuned)
+    assert overlay['model'] == {'eta_t': 0.3, 'k_d': 4.0, 'tendon_bias_deg': 1.0}
+    scenario = scenario_from_mapping({'model': overlay['model']})
+    identified = identify_cruise_model(build_plant_model(scenario.vehicle))
+    steering = steering_model(overlay['controller']['steering'], load_identified())
+    assert steering == identified and steering != load_identified()
+    design = default_design(identified)
+    assert overlay['controller']['pid'] == pytest.approx(
+        {'kp': design.pid.kp, 'ki': design.pid.ki, 'kd': design.pid.kd})
+    # a scenario run with the overlay: its SMC is designed on the fitted steering model
+    run = scenario_from_mapping({'controller': {**overlay['controller'], 'type': 'smc'},
+                                 'model': overlay['model']})
+    assert run.controller.smc.hb == pytest.approx(design.smc.hb)
+    assert run.controller.smc.hb != pytest.approx(scenario.controller.smc.hb)
+
+
+@pytest.mark.parametrize(('words', 'says'), [
+    (['--write'], 'with --model, --write needs a FILE'),
+    (['--write', '{out}'], "a 'model:' mapping"),
+])
+def test_identify_with_a_bad_model_request_is_exit_2(
+        words: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from robosalmon_ros.cli import main
+
+    fit = tmp_path / 'fit.yaml'
+    fit.write_text('model: {eta_t: 0.3}\n' if says.startswith('with') else 'eta_t: 0.3\n')
+    before = (config_dir() / 'identified_model.yaml').read_bytes()
+    argv = ['identify', '--model', str(fit), *(w.format(out=tmp_path / 'o.yaml') for w in words)]
+    assert main(argv) == 2
+    assert says in capsys.readouterr().err
+    assert (config_dir() / 'identified_model.yaml').read_bytes() == before
+    assert not (tmp_path / 'o.yaml').exists()

@@ -67,7 +67,39 @@ def edges(spec: Spec) -> list[Any]:
         assert spec.low is not None and spec.high is not None
         return [[spec.low, spec.high], [spec.high, spec.high], [spec.high + 1.0, spec.low],
                 [spec.low]]
+    if spec.kind == 'double_array' and spec.max_items:
+        assert spec.low is not None and spec.high is not None
+        full = spec.max_items
+        return [[], [spec.low] * full, [spec.high] * full, [spec.high + 1.0] * full,
+                [0.0] * (full + 1)]
     return []
+
+
+def test_a_whole_steering_model_designs_the_same_smc_in_sim_and_in_the_node(
+        context: rclpy.Context) -> None:
+    """controller.steering given whole: sim and heading_controller design the SMC and ISMC on
+    it, not on the shipped identified model."""
+    from robosalmon_ros.interface.config import load_identified
+
+    shipped = load_identified()
+    steering = {'nomoto_k': 0.9, 'nomoto_t_s': 1.4, 'speed_m_s': 0.2,
+                'a_matrix': [v for row in shipped.a_matrix for v in row],
+                'b_vector': [1.3 * v for v in shipped.b_vector], 'e_vector': [0.0] * 3}
+    sc = scenario_from_mapping({'controller': {'type': 'smc', 'steering': steering}})
+    plain = scenario_from_mapping({'controller': {'type': 'smc'}})
+    assert sc.controller.smc != plain.controller.smc
+    assert sc.controller.ismc.nomoto_k == 0.9 and sc.controller.ismc.nomoto_t == 1.4
+    node = build('heading_controller', context, node_parameters(sc)['heading_controller'])
+    try:
+        assert node.config.smc == sc.controller.smc  # type: ignore[attr-defined]
+        assert node.config.ismc == sc.controller.ismc  # type: ignore[attr-defined]
+    finally:
+        node.destroy_node()
+    node = build('heading_controller', context, node_parameters(plain)['heading_controller'])
+    try:
+        assert node.config.smc == plain.controller.smc  # type: ignore[attr-defined]
+    finally:
+        node.destroy_node()
 
 
 KEY_CASES = [(key, value) for key, spec in SCENARIO.items() for value in edges(spec)]

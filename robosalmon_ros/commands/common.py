@@ -128,11 +128,13 @@ def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[s
                        command_line: list[str], plot: bool) -> dict[str, object]:
     from robosalmon_ros.bag.run_output import provenance, write_csv, write_summary
     from robosalmon_ros.core.metrics import summarize
+    from robosalmon_ros.core.scenario import steering_model
     from robosalmon_ros.interface.config import load_identified
 
     scenario = result.scenario
     summary = summarize(result)
-    identified = load_identified()
+    # the model the controllers were designed on: the scenario's own, or the shipped one
+    identified = steering_model(scenario.resolved['controller']['steering'], load_identified())
     prov = provenance(scenario.resolved, command_line, {
         'identified_model': {
             'nomoto_k': identified.nomoto_k, 'nomoto_t_s': identified.nomoto_t,

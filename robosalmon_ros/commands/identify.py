@@ -1,10 +1,14 @@
-"""``robosalmon identify [--write [FILE]]``: the identified steering model and the designed gains,
-written to config/identified_model.yaml (the home of the default PID gains)."""
+"""``robosalmon identify [--model FILE] [--write [FILE]]``: the identified steering model and the
+designed gains, written to config/identified_model.yaml (the home of the default PID gains); with
+``--model`` (robosalmon fit's fit.yaml), identified on that model and written as an overlay to
+the FILE given (the shipped files change only without ``--model``)."""
 
 import argparse
+import sys
 from pathlib import Path
+from typing import Any
 
-from robosalmon_ros.commands.common import EXIT_OK
+from robosalmon_ros.commands.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, model_file_arg
 from robosalmon_ros.core.identify import (
     GAIT_AMPLITUDE_DEG,
     GAIT_FREQUENCY_HZ,
@@ -44,13 +48,14 @@ def identified_yaml(identified: IdentifiedModel, design: Design) -> str:
     )
 
 
-def default_design(identified: IdentifiedModel) -> Design:
+def default_design(identified: IdentifiedModel,
+                   controller: dict[str, Any] | None = None) -> Design:
     """The gains designed on ``identified`` with the recoil filter and the SMC's poles, eta and
-    phi of config/defaults.yaml (their one home)."""
+    phi of a resolved controller section (default: config/defaults.yaml's, their one home)."""
     from robosalmon_ros.core.identify import design_defaults
     from robosalmon_ros.interface.config import load_defaults
 
-    controller = load_defaults()['controller']
+    controller = controller or load_defaults()['controller']
     smc = controller['smc']
     return design_defaults(identified, float(controller['filter_tau_s']),
                            (float(smc['poles'][0]), float(smc['poles'][1])), float(smc['eta']),
@@ -62,13 +67,69 @@ def write_identified_yaml(path: Path, identified: IdentifiedModel, design: Desig
     path.write_text(identified_yaml(identified, design), encoding='utf-8')
 
 
-def cmd_identify(args: argparse.Namespace) -> int:
-    """robosalmon identify [--write]: identify the steering model and design the gains."""
-    from robosalmon_ros.core.identify import identify_cruise_model
-    from robosalmon_ros.interface.config import config_dir
+def overlay_yaml(model_file: Path, model_keys: dict[str, Any], identified: IdentifiedModel,
+                 design: Design, command_line: list[str]) -> str:
+    """The text of ``identify --model FILE --write OUT``: the model file's model keys and a
+    controller section (PID gains and the steering model SMC and ISMC are designed on)."""
+    import yaml
 
-    model = identify_cruise_model()
-    design = default_design(model)
+    from robosalmon_ros.bag.run_output import json_safe, provenance
+
+    doc = {
+        'model': model_keys,
+        'controller': {
+            'pid': {'kp': design.pid.kp, 'ki': design.pid.ki, 'kd': design.pid.kd},
+            'steering': {
+                'nomoto_k': identified.nomoto_k, 'nomoto_t_s': identified.nomoto_t,
+                'speed_m_s': identified.speed_m_s,
+                'a_matrix': [v for row in identified.a_matrix for v in row],
+                'b_vector': list(identified.b_vector), 'e_vector': list(identified.e_vector),
+            },
+        },
+        'identify': {
+            'model_file': str(model_file),
+            'pid_design': {'omega_n': design.pid_omega_n, 'zeta': design.pid_zeta},
+            'smc_design': {'k': list(design.smc.k), 'h': list(design.smc.h),
+                           'hb': design.smc.hb},
+            'provenance': provenance({'model': model_keys}, command_line),
+        },
+    }
+    header = ('# Gains designed by `robosalmon identify --model` on the steering model '
+              'identified with\n'
+              "# the model file's model keys: a model file for robosalmon sim/mission --model "
+              'and a\n'
+              "# study's base_model: (its model: and controller: overlay the scenario's).\n")
+    return header + yaml.safe_dump(json_safe(doc), sort_keys=False, width=99,
+                                         default_flow_style=None)
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """robosalmon identify [--model FILE] [--write [FILE]]: identify the steering model and
+    design the gains; exit 2 on a bad model file or --model with --write and no FILE, 1 when
+    the model cannot be identified."""
+    from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.core.identify import identify_cruise_model
+    from robosalmon_ros.core.runner import scenario_plant_model
+    from robosalmon_ros.interface.config import config_dir, load_model_overlay, load_scenario
+
+    try:
+        model_file = model_file_arg(args.model)
+        if model_file is not None and args.write == '-':
+            raise ValueError('with --model, --write needs a FILE: the shipped config files '
+                             'change only without --model')
+        scenario = load_scenario(None, model_file)
+        overlay = load_model_overlay(model_file) if model_file is not None else {}
+    except (RoboSalmonError, ValueError) as exc:
+        print(f'robosalmon identify: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        model = identify_cruise_model(scenario_plant_model(scenario))
+        design = default_design(model, dict(scenario.resolved['controller']))
+    except RoboSalmonError as exc:
+        print(f'robosalmon identify: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    if model_file is not None:
+        print(f'model file          {model_file}')
     print(f'cruise speed        {model.speed_m_s:.4f} m/s')
     print(f'Nomoto K            {model.nomoto_k:.4f} 1/s')
     print(f'Nomoto T            {model.nomoto_t:.4f} s')
@@ -82,7 +143,17 @@ def cmd_identify(args: argparse.Namespace) -> int:
     smc = design.smc
     print(f'SMC design          k = [{smc.k[0]:.4f}, {smc.k[1]:.4f}, 0], '
           f'h = [{smc.h[0]:.4f}, {smc.h[1]:.4f}, 1], h^T b = {smc.hb:.4f}')
-    if args.write:
+    if args.write and model_file is not None:
+        target = Path(args.write)
+        try:
+            target.write_text(overlay_yaml(model_file, overlay.get('model', {}), model, design,
+                                           args.command_line), encoding='utf-8')
+        except OSError as exc:
+            print(f'robosalmon identify: cannot write {target}: {exc.strerror or exc}',
+                  file=sys.stderr)
+            return EXIT_FAILED
+        print(f'wrote {target}')
+    elif args.write:
         from robosalmon_ros.commands.identify import write_identified_yaml
         from robosalmon_ros.interface.reference import write_generated
 

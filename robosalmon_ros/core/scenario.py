@@ -56,6 +56,38 @@ class IdentifiedModel:
     e_vector: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+def steering_model(steering: Mapping[str, Any], shipped: IdentifiedModel) -> IdentifiedModel:
+    """The steering model of a scenario's ``controller.steering`` section (resolved: every key
+    present): its own when it gives one, ``shipped`` when every key is null or empty.
+
+    Raises:
+        ScenarioError: some keys given and others not, or an array of the wrong length.
+    """
+    scalars = ('nomoto_k', 'nomoto_t_s', 'speed_m_s')
+    arrays = {'a_matrix': 9, 'b_vector': 3, 'e_vector': 3}
+    given = [key for key in scalars if steering[key] is not None]
+    given += [key for key in arrays if len(steering[key])]
+    if not given:
+        return shipped
+    missing = [key for key in (*scalars, *arrays) if key not in given]
+    if missing:
+        raise ScenarioError('controller.steering', f'give all of its keys or none; '
+                            f'{", ".join(missing)} missing')
+    for key, size in arrays.items():
+        if len(steering[key]) != size:
+            raise ScenarioError(f'controller.steering.{key}',
+                                f'needs {size} numbers, got {len(steering[key])}')
+    a = [float(v) for v in steering['a_matrix']]
+    b = [float(v) for v in steering['b_vector']]
+    e = [float(v) for v in steering['e_vector']]
+    return IdentifiedModel(
+        nomoto_k=float(steering['nomoto_k']), nomoto_t=float(steering['nomoto_t_s']),
+        a_matrix=((a[0], a[1], a[2]), (a[3], a[4], a[5]), (a[6], a[7], a[8])),
+        b_vector=(b[0], b[1], b[2]), speed_m_s=float(steering['speed_m_s']),
+        e_vector=(e[0], e[1], e[2]),
+    )
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A parsed, validated scenario or mission (NED, SI, radians)."""
@@ -124,7 +156,8 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
 
     Args:
         doc: the resolved document (nested as in the file; every key present and in range).
-        identified: the linear steering model the SMC and ISMC designs use.
+        identified: the linear steering model the SMC and ISMC designs use, unless the
+            scenario gives its own (``controller.steering``).
 
     Raises:
         ScenarioError: naming the offending key.
@@ -147,6 +180,7 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
     frequency = gait['frequency_hz']
     amplitude = math.radians(gait['amplitude_deg'])
     ctrl = doc['controller']
+    identified = steering_model(ctrl['steering'], identified)
     try:
         pid = PidGains(**ctrl['pid'])
     except ParameterError as exc:

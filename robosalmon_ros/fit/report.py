@@ -89,8 +89,8 @@ def write_fit_yaml(path: Path, document: dict[str, Any]) -> None:
     header = ('# A model file written by `robosalmon fit`: model: holds the identifiable fitted '
               "values\n# (robosalmon sim/mission --model, a study's base_model:); fit: says how "
               'they were found.\n')
-    path.write_text(header + yaml.safe_dump(json_safe(document), sort_keys=False,
-                                            width=99), encoding='utf-8')
+    path.write_text(header + yaml.safe_dump(json_safe(document), sort_keys=False, width=99,
+                                            default_flow_style=None), encoding='utf-8')
 
 
 def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Recording]

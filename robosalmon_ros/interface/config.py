@@ -219,18 +219,21 @@ def scenario_from_mapping(data: Any) -> Scenario:
     return parse_scenario(resolve_scenario(data, load_defaults()), load_identified())
 
 
-# what a model file holds: a model section in the scenario schema, and (from robosalmon fit)
-# how it was fitted, which is not read here
-MODEL_FILE_KEYS = ('model', 'fit')
+# what a model file holds: a model section in the scenario schema (robosalmon fit), maybe a
+# controller section designed on it (robosalmon identify --model), and how each was made (fit:,
+# identify:), which is not read here
+MODEL_FILE_KEYS = ('model', 'controller', 'fit', 'identify')
+OVERLAY_SECTIONS = ('model', 'controller')
 
 
 def load_model_overlay(path: Path) -> dict[str, Any]:
-    """The ``model:`` mapping of a model file (``--model FILE``), checked key by key as a
-    scenario's model section is.
+    """The sections a model file (``--model FILE``) overlays: ``model`` (a mapping, always
+    there) and ``controller`` (when the file has one), each checked key by key as a scenario's
+    sections are.
 
     Raises:
         ScenarioError: no such file, not YAML, no model mapping, another top-level key, or a
-            model key or value the schema refuses (the message names the file and the key).
+            key or value the schema refuses (the message names the file and the key).
     """
     if not path.is_file():
         raise ScenarioError('', f'{path}: no such file')
@@ -240,25 +243,40 @@ def load_model_overlay(path: Path) -> dict[str, Any]:
                             "scenario's model section)")
     extra = sorted(str(key) for key in data if key not in MODEL_FILE_KEYS)
     if extra:
-        raise ScenarioError('', f'{path}: {extra[0]}: a model file holds model: (and fit:) '
-                            'only')
-    try:
-        resolve_scenario({'model': data['model']}, load_defaults())
+        raise ScenarioError('', f'{path}: {extra[0]}: a model file holds '
+                            f'{", ".join(k + ":" for k in MODEL_FILE_KEYS)} only')
+    overlay = {key: data[key] for key in OVERLAY_SECTIONS if key in data}
+    if not isinstance(overlay.get('controller', {}), dict):
+        raise ScenarioError('', f'{path}: controller: expected a mapping')
+    try:  # key by key, and across keys (a steering model given whole or not at all)
+        parse_scenario(resolve_scenario(overlay, load_defaults()), load_identified())
     except ScenarioError as exc:
         raise ScenarioError('', f'{path}: {exc}') from None
-    return dict(data['model'])
+    return {key: dict(value) for key, value in overlay.items()}
+
+
+def _overlaid(own: Any, overlay: dict[str, Any]) -> Any:
+    """``own`` (a scenario's section) with ``overlay``'s keys over it, nested sections merged
+    (a section that is not a mapping is left as it is: that is the error to report)."""
+    if own is not None and not isinstance(own, dict):
+        return own
+    merged = dict(own or {})
+    for key, value in overlay.items():
+        below = merged.get(key)
+        merged[key] = (_overlaid(below, value) if isinstance(value, dict)
+                       and isinstance(below, dict) else value)
+    return merged
 
 
 def with_model_file(doc: Any, model_file: Path) -> Any:
-    """A scenario document with ``model_file``'s model keys over its own (a document whose
-    model: is not a mapping is left as it is: that is the error to report)."""
+    """A scenario document with ``model_file``'s model (and controller) keys over its own (a
+    document that is not a mapping is left as it is: that is the error to report)."""
     overlay = load_model_overlay(model_file)
     if doc is not None and not isinstance(doc, dict):
         return doc
     data = dict(doc or {})
-    own = data.get('model')
-    if own is None or isinstance(own, dict):
-        data['model'] = {**(own or {}), **overlay}
+    for section, values in overlay.items():
+        data[section] = _overlaid(data.get(section), values)
     return data
 
 

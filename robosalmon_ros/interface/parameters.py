@@ -34,6 +34,7 @@ MAX_RECORDS = 10_000
 GRAPH_ONLY = ('namespace', 'record')
 # the section of defaults.yaml with the defaults of the node-only parameters (not a scenario key)
 NODES_SECTION = 'nodes'
+STEERING_KEYS = ('nomoto_k', 'nomoto_t_s', 'speed_m_s', 'a_matrix', 'b_vector', 'e_vector')
 
 
 def _num(description: str, unit: str, low: float | None = None, high: float | None = None,
@@ -77,6 +78,21 @@ SCENARIO: dict[str, Spec] = {
     'controller.ismc.k_d': _num('integral SMC damping gain', '', 0.0, 20.0),
     'controller.ismc.k_sigma': _num('integral SMC switching gain', 'rad', 0.0, 10.0),
     'controller.ismc.phi_b': _num('integral SMC boundary layer', 'rad/s', 1e-3, 10.0),
+    # the linear steering model the SMC and ISMC are designed on (null / []: the shipped
+    # config/identified_model.yaml); `robosalmon identify --model FILE --write OUT` writes one
+    'controller.steering.nomoto_k': _num('Nomoto gain K of the steering model (null: shipped)',
+                                         '1/s', 1e-3, 100.0, nullable=True),
+    'controller.steering.nomoto_t_s': _num('Nomoto time constant T (null: shipped)', 's',
+                                           1e-3, 1000.0, nullable=True),
+    'controller.steering.speed_m_s': _num('cruise speed it was identified at (null: shipped)',
+                                          'm/s', 0.0, 5.0, nullable=True),
+    'controller.steering.a_matrix': Spec('double_array', 'A of x_dot = A x + b delta + e '
+                                         'delta_dot, x = [v, r, psi], row by row ([]: shipped)',
+                                         '', -1e3, 1e3, max_items=9),
+    'controller.steering.b_vector': Spec('double_array', 'b, the offset input ([]: shipped)', '',
+                                         -1e3, 1e3, max_items=3),
+    'controller.steering.e_vector': Spec('double_array', 'e, the offset-rate input ([]: '
+                                         'shipped)', '', -1e3, 1e3, max_items=3),
     'heading_steps': Spec('records', 'NED heading reference steps (not with waypoints)',
                           max_items=MAX_RECORDS, fields=(
                               ('t_s', _TIME_S),
@@ -230,6 +246,8 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
             ('pid', 'kp'), ('pid', 'ki'), ('pid', 'kd'), ('smc', 'poles'), ('smc', 'eta'),
             ('smc', 'phi'), ('ismc', 'lambda'), ('ismc', 'k_d'), ('ismc', 'k_sigma'),
             ('ismc', 'phi_b'))),
+        *(_mirror(f'steering.{name}', f'controller.steering.{name}', read_only=True)
+          for name in STEERING_KEYS),
         *(_mirror(name, f'controller.{name}') for name in (
             'max_offset_deg', 'filter_tau_s', 'transfer_tau_s')),
         _mirror('gait.frequency_hz'),
@@ -403,6 +421,12 @@ def node_defaults(node: str, defaults: Mapping[str, Any]) -> dict[str, Any]:
                 raise ScenarioError(key, 'missing from the defaults file')
             values[param.name] = param.spec.check(key, own[param.name])
     return {p.name: values[p.name] for p in NODES[node]}
+
+
+def from_ros_value(key: str, value: Any) -> Any:
+    """A node parameter's ROS value as the scenario key ``key`` holds it (a nullable's -1.0:
+    None)."""
+    return SCENARIO[key].from_ros(key, value)
 
 
 def scenario_parameters(node: str, resolved: Mapping[str, Any]) -> dict[str, Any]:

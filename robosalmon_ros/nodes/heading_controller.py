@@ -27,11 +27,12 @@ from robosalmon_ros.core.control import (
     heading_control_step,
 )
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.core.scenario import MAX_TICKS
+from robosalmon_ros.core.scenario import MAX_TICKS, steering_model
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
+from robosalmon_ros.interface.parameters import STEERING_KEYS, from_ros_value
 from robosalmon_ros.runtime.node import (
     Diagnostics,
     Outbox,
@@ -55,10 +56,13 @@ class HeadingController(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('heading_controller', **kwargs)
-        self.identified = load_identified()
         self.table = ParamTable(self, 'heading_controller', on_change=self.on_params)
         try:
-            self.config = self.make_config(self.table.values())
+            values = self.table.values()
+            self.identified = steering_model(
+                {name: from_ros_value(f'controller.steering.{name}', values[f'steering.{name}'])
+                 for name in STEERING_KEYS}, load_identified())
+            self.config = self.make_config(values)
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None
         self.pending: ControllerConfig | None = None
