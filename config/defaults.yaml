@@ -54,7 +54,7 @@ current:
   speed_max_m_s: null     # null: unbounded
   seed: 1
 servo:
-  profile: default        # default | thesis (thesis needs dt_s <= 0.001)
+  profile: default        # default | thesis | thesis_si (the thesis gains in its units, or in SI; both need dt_s <= 0.001)
 model:
   eta_t: 0.2              # surge reactive-force calibration
   k_d: 5.0                # hull surge-drag calibration

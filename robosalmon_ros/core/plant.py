@@ -20,7 +20,7 @@ from robosalmon_ros.core import kernel as k
 from robosalmon_ros.core import tail
 from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.params import VehicleParams, roll_damping_n_m_s, spheroid_added_mass
-from robosalmon_ros.core.servo import THESIS_PROFILE_MAX_DT_S, ServoParams
+from robosalmon_ros.core.servo import SMALL_STEP_PROFILES, THESIS_PROFILE_MAX_DT_S, ServoParams
 from robosalmon_ros.core.tail import (
     TAB_COLUMNS,
     TABLE_STEP_RAD,
@@ -205,9 +205,10 @@ def substeps(tick_s: float, dt_s: float) -> int:
 
 def check_servo_step(servo: ServoParams, dt_s: float) -> None:
     """Refuse steps the servo profile cannot integrate (thesis gains need dt <= 1 ms)."""
-    if servo.profile == 'thesis' and dt_s > THESIS_PROFILE_MAX_DT_S + 1e-12:
+    if servo.profile in SMALL_STEP_PROFILES and dt_s > THESIS_PROFILE_MAX_DT_S + 1e-12:
         raise ParameterError(
-            f'the thesis servo profile needs dt_s <= {THESIS_PROFILE_MAX_DT_S} s, got {dt_s}'
+            f'the {servo.profile} servo profile needs dt_s <= {THESIS_PROFILE_MAX_DT_S} s, got '
+            f'{dt_s}'
         )
 
 

@@ -1,8 +1,21 @@
 """Servo model parameters and the pulse-width mapping (model.md §3.1, hardware.md §3).
 
 Hitec HS-5645MG: DC motor + 200:1 gearbox, driven by a position PID that emulates the servo's own
-controller. Two gain profiles: ``default`` (physically plausible, K_d = 0.3) and ``thesis``
-(30/32/23 as printed, eq. 3.35; it needs integration steps of 1 ms or less).
+controller. Three gain profiles:
+
+* ``default``: physically plausible, K_d = 0.3 V s/rad (model.md §3.1 b).
+* ``thesis``: the printed 30/32/23 (eq. 3.35) read in the thesis's units: the thesis works in
+  degrees of arm angle (its PWM map is 0.1 deg/us), so K_p = 30 V/deg and K_i = 23 V/(deg s),
+  while the rate term acts on the measured arm rate in rad/s (the potentiometer's difference,
+  also the motor-speed estimate of §3.1), K_d = 32 V s/rad. This gives the response the thesis
+  describes: a 30 deg step with slight overshoot (0.3 %) and a 0.08 s rise, the 1 Hz +-20 deg
+  gait tracked with frame-held setpoints. No reading of all three gains in one unit can: the PD
+  zero -K_p/K_d = -0.94 1/s then dominates whatever the plant's scaling (arm or motor side,
+  with or without the gear ratio or the load torque), as ``thesis_si`` shows.
+* ``thesis_si``: the three gains in SI (V/rad ...), the audit reading of model.md §3.1: a 30 deg
+  step peaks at 38.3 deg (27.5 %), the held gait reaches a sixth of its amplitude.
+
+Both thesis readings need integration steps of 1 ms or less.
 """
 
 import math
@@ -10,11 +23,14 @@ from dataclasses import dataclass
 
 from robosalmon_ros.core.errors import ParameterError, require_positive
 
+_PER_DEG = 180.0 / math.pi  # a gain per degree, in per radian
 SERVO_PROFILES: dict[str, tuple[float, float, float]] = {
     # (K_p V/rad, K_d V s/rad, K_i V/(rad s))
     'default': (30.0, 0.3, 23.0),
-    'thesis': (30.0, 32.0, 23.0),
+    'thesis': (30.0 * _PER_DEG, 32.0, 23.0 * _PER_DEG),
+    'thesis_si': (30.0, 32.0, 23.0),
 }
+SMALL_STEP_PROFILES = ('thesis', 'thesis_si')  # they need dt <= THESIS_PROFILE_MAX_DT_S
 THESIS_PROFILE_MAX_DT_S = 0.001
 
 

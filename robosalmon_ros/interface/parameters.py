@@ -123,7 +123,7 @@ SCENARIO: dict[str, Spec] = {
     'current.speed_max_m_s': _num('upper speed bound (null, or -1 on ROS: none)', 'm/s',
                                   0.0, 10.0, nullable=True),
     'current.seed': Spec('integer', 'noise seed', '', 0, 2**31 - 1),
-    'servo.profile': _choice('servo gain profile (thesis needs dt_s <= 0.001)',
+    'servo.profile': _choice('servo gain profile (thesis, thesis_si need dt_s <= 0.001)',
                              tuple(SERVO_PROFILES)),
     'model.eta_t': _num('surge reactive-force calibration', '', 0.01, 2.0),
     'model.k_d': _num('hull surge-drag calibration', '', 0.1, 20.0),
