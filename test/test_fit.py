@@ -270,3 +270,72 @@ def test_a_bag_of_two_vehicles_needs_a_namespace(bags: dict[str, Path], tmp_path
     done = robosalmon(tmp_path, 'fit', str(bag), '--namespace', '/nobody', '--out',
                       str(tmp_path / 'fit2'))
     assert done.returncode == 2 and 'not recorded in /nobody' in done.stderr
+
+
+def test_a_glitch_in_the_servo_angle_is_set_aside_and_named(bags: dict[str, Path],
+                                                            tmp_path: Path) -> None:
+    """A few servo samples of 1e300 (or inf) are no measurement: set aside as missing, said,
+    and the fit goes on around them."""
+    from robosalmon_ros.bag.reader import open_bag
+    from robosalmon_ros.bag.writer import BagWriter
+    from robosalmon_ros.interface import wire
+
+    source = open_bag(bags['square'])
+    writer = BagWriter(tmp_path / 'glitch')
+    infos = {n: writer.add_topic(n, t.type, t.offered_qos_profiles, t.type_hash,
+                                 t.definition or None) for n, t in source.topics.items()}
+    first = min(m.log_time_ns for m in source.messages())
+    for msg in source.messages():
+        data = msg.data
+        t = (msg.log_time_ns - first) / 1e9
+        if msg.topic.endswith('/tail/state') and 30.0 <= t < 30.05:
+            s = wire.decode_tail_state(data)
+            data = wire.encode_tail_state(s.stamp_ns, s.frame_id,
+                                          [1e300 if t < 30.03 else math.inf, *s.values[1:]])
+        writer.write(infos[msg.topic], msg.log_time_ns, msg.publish_time_ns, data)
+    writer.close()
+    done = robosalmon(tmp_path, 'fit', str(tmp_path / 'glitch'), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    assert 'damage, read around: servo_rad: ' in done.stderr, done.stderr
+    assert 'samples beyond any measurement' in done.stderr
+    model = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())['model']
+    assert abs(model['k_d'] / TRUTH['k_d'] - 1.0) <= 0.15, model
+
+
+def test_a_signal_during_the_fit_writes_nothing_and_keeps_the_earlier_outputs(
+        bags: dict[str, Path], fitted: dict[str, Any], tmp_path: Path) -> None:
+    import shutil
+    import signal as signals
+
+    out = tmp_path / 'fit'
+    shutil.copytree(fitted['dir'], out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    proc = subprocess.Popen([str(ROBOSALMON), 'fit', str(bags['square']), '--out', str(out),
+                             '--overwrite'], env=ros_env(tmp_path), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    seen = []
+    for line in proc.stderr:  # the fit has begun: the bag is read, the segments cut
+        seen.append(line)
+        if 'fitting' in line:
+            proc.send_signal(signals.SIGINT)
+            break
+    _, rest = proc.communicate(timeout=120)
+    assert proc.returncode == 130, ''.join(seen) + rest
+    assert 'interrupted by SIGINT: nothing written' in rest
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.parametrize(('words', 'says'), [
+    (['{bag}', '{bag}/'], 'is given twice'),
+    (['{bag}', '--out', ''], '--out: an empty path names nothing'),
+    (['{bag}', '--segments', ''], '--segments: an empty path names nothing'),
+    (['{bag}', '--namespace', '//'], '--namespace: an empty namespace'),
+    (['{bag}/missing'], 'no bag at'),
+])
+def test_bad_command_lines_are_exit_2(bags: dict[str, Path], tmp_path: Path,
+                                      words: list[str], says: str) -> None:
+    argv = [w.format(bag=bags['held_out']) for w in words]
+    done = robosalmon(tmp_path, 'fit', *argv)
+    assert done.returncode == 2 and says in done.stderr, done.stderr
+    assert 'Traceback' not in done.stderr

@@ -168,7 +168,17 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
         problems.append(f'{topic.name}: {bad} messages could not be decoded ({first_error})')
     if not rows:
         return None
-    order = np.argsort(np.array(stamps, dtype=np.int64), kind='stable')
+    raw = np.array(stamps, dtype=np.int64)
+    back = np.nonzero(np.diff(raw) < 0)[0]
+    if back.size:  # the rows are sorted by stamp below; what was out of order is said
+        problems.append(f'{topic.name}: {back.size} stamps go back in time (the first from '
+                        f'{raw[back[0]] / NS_PER_S:.3f} s to {raw[back[0] + 1] / NS_PER_S:.3f} '
+                        's); the messages are taken in stamp order')
+    order = np.argsort(raw, kind='stable')
+    twice = int(np.count_nonzero(np.diff(raw[order]) == 0))
+    if twice:
+        problems.append(f'{topic.name}: {twice} stamps recorded twice (a clock that went back, '
+                        'or two publishers); the last of each is used')
     stamp_arr = np.array(stamps, dtype=np.int64)[order]
     keys = rows[0].keys()
     values = {k: np.array([r.get(k, math.nan) for r in rows], dtype=np.float64)[order]

@@ -7,9 +7,13 @@ SIGINT/SIGTERM (nothing is written: a fit cut short is no estimate).
 """
 
 import argparse
+import contextlib
+import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
@@ -19,6 +23,11 @@ from robosalmon_ros.commands.common import (
     out_dir_problem,
 )
 from robosalmon_ros.runtime.signals import StopFlag
+
+if TYPE_CHECKING:
+    from robosalmon_ros.core.scenario import Scenario
+    from robosalmon_ros.fit.estimate import FitParameter
+    from robosalmon_ros.fit.recording import Recording
 
 FIT_OUTPUTS = ('fit.yaml', 'report.html')
 
@@ -31,22 +40,46 @@ def _say(text: str) -> None:
     print(f'robosalmon fit: {text}', file=sys.stderr)
 
 
+def _write_atomically(path: Path, write: Callable[[Path], None]) -> Path:
+    """Write ``path`` through a temporary file beside it; returns the temporary file (renamed
+    into place by the caller once every output is written)."""
+    partial = path.with_name(f'.{path.name}.{os.getpid()}.partial')
+    write(partial)
+    return partial
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     """robosalmon fit: see the module docstring."""
     stop = StopFlag()
     stop.install()
-    from robosalmon_ros.bag.run_output import provenance
-    from robosalmon_ros.core.errors import ScenarioError
+    code = _fit(args, stop)
+    # a stop signal wins over whatever the fit got to (nothing is written after it)
+    return stop.exit_code if stop.exit_code is not None else code
+
+
+def _fit(args: argparse.Namespace, stop: StopFlag) -> int:
     from robosalmon_ros.core.scenario import Scenario
-    from robosalmon_ros.fit.estimate import FitProblem, fit, fit_parameters, prepare
+    from robosalmon_ros.fit.estimate import (
+        fit_parameters,
+    )
     from robosalmon_ros.fit.recording import FitInputError, load_recording
-    from robosalmon_ros.fit.report import fit_document, write_fit_yaml, write_report_html
-    from robosalmon_ros.fit.segments import auto_segments, file_segments
     from robosalmon_ros.interface.config import scenario_from_mapping
 
     keys = [k.strip() for k in args.params.split(',') if k.strip()]
+    bad_path = next((name for name, value in (('--out', args.out),
+                                              ('--segments', args.segments))
+                     if value is not None and not value.strip()), None)
+    if bad_path:
+        _say(f'{bad_path}: an empty path names nothing')
+        return EXIT_BAD_INPUT
     if not args.bags or any(not b.strip() for b in args.bags):
         _say('name one or more bags (an empty path names none)')
+        return EXIT_BAD_INPUT
+    resolved_bags = [str(Path(b).resolve()) for b in args.bags]
+    twice = next((b for i, b in enumerate(args.bags) if resolved_bags[i] in resolved_bags[:i]),
+                 None)
+    if twice is not None:
+        _say(f'{twice} is given twice: its data would count twice')
         return EXIT_BAD_INPUT
     namespace = args.namespace
     if namespace is not None:
@@ -57,15 +90,38 @@ def cmd_fit(args: argparse.Namespace) -> int:
     base: Scenario = scenario_from_mapping(None)
     try:
         params = fit_parameters(keys, base.resolved['model'])
-        recordings = [load_recording(Path(b), namespace) for b in args.bags]
+        recordings = []
+        for bag in args.bags:
+            if stop.stop:
+                return EXIT_FAILED
+            recordings.append(load_recording(Path(bag), namespace))
     except FitInputError as exc:
         _say(str(exc))
         return EXIT_BAD_INPUT
     out = Path(args.out) if args.out else default_run_dir('fit')
-    problem_text = out_dir_problem(out, overwrite=args.overwrite, outputs=FIT_OUTPUTS)
+    existed = out.exists()
+    # nothing is removed now: the outputs are replaced only once the new ones are written
+    problem_text = out_dir_problem(out, overwrite=args.overwrite, outputs=())
     if problem_text:
         _say(problem_text)
         return EXIT_BAD_INPUT
+    try:
+        return _fit_into(out, args, stop, base, params, recordings, namespace)
+    finally:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # a fit that wrote nothing leaves no folder
+
+
+def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenario',
+              params: 'list[FitParameter]', recordings: 'list[Recording]',
+              namespace: str | None) -> int:
+    from robosalmon_ros.bag.run_output import provenance
+    from robosalmon_ros.core.errors import ScenarioError
+    from robosalmon_ros.fit.estimate import FitProblem, diverging_segments, fit, prepare
+    from robosalmon_ros.fit.recording import FitInputError
+    from robosalmon_ros.fit.report import fit_document, write_fit_yaml, write_report_html
+    from robosalmon_ros.fit.segments import auto_segments, file_segments
+
     problems: list[str] = []
     for rec in recordings:
         for line in rec.problems:
@@ -81,6 +137,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
     except FitInputError as exc:
         _say(str(exc))
         return EXIT_BAD_INPUT
+    problem = FitProblem([prepare(recordings[s.bag], s) for s in segments if s.used], params,
+                         base.resolved['model'], base.servo, base.thrust_model, base.dt_s)
+    segments = diverging_segments(problem, segments)
     for i, seg in enumerate(segments):
         if not seg.used:
             _say(f'segment {i} ({recordings[seg.bag].name}, {seg.kind}, {seg.t_start_s:.1f}-'
@@ -89,9 +148,6 @@ def cmd_fit(args: argparse.Namespace) -> int:
     if not used:
         _say(f'no usable segment in {len(segments)} found: nothing to fit')
         return EXIT_FAILED
-    prepared = [prepare(recordings[s.bag], s) for s in used]
-    problem = FitProblem(prepared, params, base.resolved['model'], base.servo,
-                         base.thrust_model, base.dt_s)
 
     def check_stop() -> None:
         if stop.stop:
@@ -103,7 +159,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         result = fit(problem, log=_say)
     except FitInterruptedError:
         _say(f'interrupted by {stop.signal_name}: nothing written')
-        return stop.exit_code or EXIT_FAILED
+        return EXIT_FAILED
     except (ValueError, ScenarioError) as exc:
         _say(f'the fit failed: {exc}')
         return EXIT_FAILED
@@ -112,22 +168,43 @@ def cmd_fit(args: argparse.Namespace) -> int:
                       {'wall_time_s': wall, 'namespace': namespace,
                        'segments_file': None if args.segments == 'auto' else args.segments})
     document = fit_document(result, recordings, segments, prov)
+    partials: list[tuple[Path, Path]] = []
     try:
-        write_fit_yaml(out / 'fit.yaml', document)
-        write_report_html(out / 'report.html', document, result, recordings, problems)
+        for name, write in (
+                ('fit.yaml', lambda path: write_fit_yaml(path, document)),
+                ('report.html', lambda path: write_report_html(
+                    path, document, result, recordings, segments, problems))):
+            if stop.stop:
+                break
+            partials.append((_write_atomically(out / name, write), out / name))
+        if stop.stop:
+            _say(f'interrupted by {stop.signal_name}: nothing written')
+            return EXIT_FAILED
+        for partial, target in partials:
+            os.replace(partial, target)
+        partials = []
     except OSError as exc:
         _say(f'cannot write the outputs ({exc.filename or out}): {exc.strerror or exc}')
         return EXIT_FAILED
+    finally:
+        for partial, _ in partials:
+            with contextlib.suppress(OSError):
+                partial.unlink()
     print(f'fit: {len(used)} of {len(segments)} segments, {result.evaluations} evaluations, '
           f'{wall:.1f} s')
     for p in result.parameters:
         if p.identifiable:
             low, high = p.ci95
             print(f'  {p.key:18s} {p.value:10.5g}  95 % [{low:.5g}, {high:.5g}]  '
-                  f'(from {p.initial:g})')
+                  f'(from {p.initial:g}){"  " + p.note if p.note else ""}')
         else:
             print(f'  {p.key:18s} unidentifiable: {p.reason}')
     for name, value in result.rms_fitted.items():
         print(f'  rms {name:14s} {value:8.4g} (was {result.rms_initial.get(name, 0.0):.4g})')
+    if not result.converged:
+        _say(f'the optimizer stopped before converging ({result.message}): the estimates are '
+             'where it stopped')
+    if not any(p.identifiable for p in result.parameters):
+        _say("no parameter is identifiable from these segments: fit.yaml's model: is empty")
     print(f'  outputs in {out}')
     return EXIT_OK

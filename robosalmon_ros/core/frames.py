@@ -68,9 +68,11 @@ def ned_euler_to_enu_quaternion(
 def enu_quaternion_to_ned_euler(
     x: float, y: float, z: float, w: float
 ) -> tuple[float, float, float]:
-    """Quaternion (x, y, z, w) of FLU in ENU to ZYX Euler (roll, pitch, yaw) of FRD in NED."""
+    """Quaternion (x, y, z, w) of FLU in ENU to ZYX Euler (roll, pitch, yaw) of FRD in NED
+    (a quaternion with a NaN gives NaN angles)."""
     roll_enu = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    sinp = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+    sinp = 2.0 * (w * y - z * x)
+    sinp = sinp if math.isnan(sinp) else max(-1.0, min(1.0, sinp))  # (min/max drop a NaN)
     pitch_enu = math.asin(sinp)
     yaw_enu = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll_enu, -pitch_enu, enu_yaw_to_ned_yaw(yaw_enu)

@@ -8,18 +8,23 @@ by its signal's scale: surge speed, yaw rate, heading and track (north and east)
 and the last only when the bag holds odom. Without odom the segment's initial surge comes from a
 run-in: the replay of up to ``RUN_IN_S`` of the recording before it, from rest.
 
-Uncertainty: the covariance s^2 (J^T J)^-1 at the solution (scipy's Jacobian), with s^2 the
-residual variance, inflated by (1 + rho) / (1 - rho) for the residuals' lag-1 autocorrelation
-rho (correlated samples carry less information than their count says). A parameter is reported
-unidentifiable, without a value, when the signals do not depend on it, when it ends on a bound,
-or when its 95 % interval is wider than ``MAX_CI_HALF_RELATIVE`` of its value (or, for a
-parameter whose range spans zero, ``MAX_CI_HALF_OF_RANGE`` of its allowed range).
+Uncertainty: a cluster-robust (sandwich) covariance with the segments as clusters,
+(J^T J)^-1 (sum_s J_s^T r_s r_s^T J_s) (J^T J)^-1 S / (S - p) at the solution (scipy's Jacobian
+J, residuals r, S segments, p parameters): the residuals of one segment are correlated (an
+error in its initial state or its servo input runs through all of it), those of two segments are
+not. A parameter is reported unidentifiable, without a value, when the signals do not depend on
+it (moving it across its whole range changes the residuals by less than ``MIN_SENSITIVITY``
+noise units), when the problem is rank-deficient in it, when it ends on a bound, when there are
+no more segments than parameters, or when its 95 % interval is wider than
+``MAX_CI_HALF_RELATIVE`` of its value (or, for a parameter whose range spans zero,
+``MAX_CI_HALF_OF_RANGE`` of its allowed range). A strong correlation with another parameter
+(over ``MAX_CORRELATION``) is named either way.
 """
 
 import copy
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -51,7 +56,8 @@ COMPARE_EVERY_S = 0.1
 RUN_IN_S = 30.0
 MAX_CI_HALF_RELATIVE = 0.25
 MAX_CI_HALF_OF_RANGE = 0.1
-MAX_RHO = 0.95
+MIN_SENSITIVITY = 1e-3
+MAX_CONDITION = 1e10  # of the scaled J^T J: beyond it, the problem is rank-deficient
 MAX_CORRELATION = 0.95  # beyond it an unidentifiable parameter's partner is named
 DIVERGED_RESIDUAL = 1e3  # a replay that left the finite numbers, in signal scales
 MAX_EVALUATIONS = 200
@@ -228,6 +234,7 @@ class ParameterEstimate:
     std: float
     identifiable: bool
     reason: str = ''
+    note: str = ''  # a strong correlation of an identifiable parameter
 
     @property
     def estimate(self) -> float | None:
@@ -258,7 +265,7 @@ class FitResult:
     rms_fitted: dict[str, float]
     evaluations: int
     message: str
-    residual_rho: float
+    converged: bool
 
 
 def rms_by_signal(errors: Sequence[Mapping[str, Array]]) -> dict[str, float]:
@@ -271,19 +278,6 @@ def rms_by_signal(errors: Sequence[Mapping[str, Array]]) -> dict[str, float]:
             values = values[np.isfinite(values)]
             out[name] = float(np.sqrt(np.mean(values**2)) * shown) if values.size else math.nan
     return out
-
-
-def lag1_autocorrelation(blocks: Sequence[Array]) -> float:
-    """Pooled lag-1 autocorrelation of residual blocks (each block a signal of a segment)."""
-    num = den = 0.0
-    for block in blocks:
-        b = block[np.isfinite(block)]
-        if b.size < 3:
-            continue
-        b = b - b.mean()
-        num += float(np.dot(b[1:], b[:-1]))
-        den += float(np.dot(b, b))
-    return num / den if den > 0.0 else 0.0
 
 
 class FitProblem:
@@ -330,15 +324,34 @@ class FitProblem:
         return np.concatenate([weighted_residuals(e) for e in errors])
 
 
-def _identifiability(param: FitParameter, value: float, std: float, column_norm: float,
-                     largest_norm: float) -> str:
+def diverging_segments(problem: FitProblem, segments: Sequence[Segment]) -> list[Segment]:
+    """``segments`` with those whose replay leaves the finite numbers at the initial values
+    marked unused (their fixed penalty would swamp every estimate); the problem keeps the
+    others."""
+    replays = problem.replays([p.initial for p in problem.params])
+    bad = {id(p.segment) for p, r in zip(problem.prepared, replays, strict=True)
+           if not np.isfinite(r).all()}
+    problem.prepared = [p for p in problem.prepared if id(p.segment) not in bad]
+    return [replace(s, used=False, reason='its replay leaves the finite numbers at the initial '
+                    'values') if id(s) in bad else s for s in segments]
+
+
+def _identifiability(param: FitParameter, value: float, std: float, sensitivity: float,
+                     clusters: int, n_params: int, rank_deficient: bool) -> str:
     """Why a parameter is not identifiable ('' when it is)."""
     low, high = param.bounds
-    if not math.isfinite(std) or column_norm <= 1e-9 * max(largest_norm, 1e-300):
-        return 'the recorded signals do not depend on it'
     span = high - low
+    if sensitivity < MIN_SENSITIVITY:
+        return 'the recorded signals do not depend on it'
+    if rank_deficient:
+        return 'the signals cannot tell it from the other parameters (J^T J is singular)'
+    if clusters <= n_params:
+        return (f'{clusters} segment(s) for {n_params} parameter(s): too few to estimate its '
+                'uncertainty')
     if min(value - low, high - value) <= 1e-6 * span:
         return f'it ends on a bound of its range ({low:g} to {high:g})'
+    if not math.isfinite(std):
+        return 'its uncertainty is not finite'
     half = 1.96 * std
     if low < 0.0 < high:
         if half > MAX_CI_HALF_OF_RANGE * span:
@@ -348,6 +361,29 @@ def _identifiability(param: FitParameter, value: float, std: float, column_norm:
         return (f'its 95 % interval (+-{half:.3g}) is wider than '
                 f'{100 * MAX_CI_HALF_RELATIVE:.0f} % of the estimate')
     return ''
+
+
+def cluster_covariance(jac: Array, residual: Array, sizes: Sequence[int]
+                       ) -> tuple[Array, bool]:
+    """The sandwich covariance with each block of ``sizes`` rows a cluster (see the module
+    docstring), and whether J^T J is rank-deficient."""
+    n = jac.shape[1]
+    jtj = jac.T @ jac
+    scale = np.sqrt(np.clip(np.diag(jtj), 1e-300, None))
+    scaled = jtj / np.outer(scale, scale)
+    rank_deficient = bool(np.linalg.cond(scaled) > MAX_CONDITION)
+    bread = np.linalg.pinv(jtj)
+    meat = np.zeros((n, n))
+    row = 0
+    for size in sizes:
+        g = jac[row:row + size].T @ residual[row:row + size]
+        meat += np.outer(g, g)
+        row += size
+    clusters = len(sizes)
+    factor = clusters / (clusters - n) if clusters > n else math.inf
+    with np.errstate(invalid='ignore'):
+        cov = bread @ meat @ bread * factor
+    return cov, rank_deficient
 
 
 def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> FitResult:
@@ -366,30 +402,30 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
     values = [float(v) for v in sol.x]
     fitted_errors = problem.errors(values)
     residual = np.asarray(sol.fun)
-    m, n = residual.size, len(params)
-    s2 = float(np.sum(residual**2)) / max(m - n, 1)
-    blocks = [e[name] / SIGNALS[name][1] for e in fitted_errors for name in e]
-    rho = min(MAX_RHO, max(0.0, lag1_autocorrelation(blocks)))
+    sizes = [weighted_residuals(e).size for e in fitted_errors]
     jac = np.asarray(sol.jac, dtype=np.float64)
-    cov = np.linalg.pinv(jac.T @ jac) * s2 * (1.0 + rho) / (1.0 - rho)
+    cov, rank_deficient = cluster_covariance(jac, residual, sizes)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    norms = np.linalg.norm(jac, axis=0)
+    # the residual change (noise units) for the parameter moved across its range
+    spans = np.array([min(p.bounds[1] - p.bounds[0], 1e6) for p in params])
+    sensitivity = np.linalg.norm(jac, axis=0) * spans
     with np.errstate(invalid='ignore', divide='ignore'):
         corr = cov / np.outer(std, std)
-    corr = np.where(np.isfinite(corr), corr, 0.0)
+    corr = np.where(np.isfinite(corr), np.clip(corr, -1.0, 1.0), 0.0)
     np.fill_diagonal(corr, 1.0)
     estimates = []
     for i, param in enumerate(params):
-        reason = _identifiability(param, values[i], float(std[i]), float(norms[i]),
-                                  float(norms.max()))
+        reason = _identifiability(param, values[i], float(std[i]), float(sensitivity[i]),
+                                  len(sizes), len(params), rank_deficient)
         partners = [f'{other.key} ({corr[i, j]:+.3f})' for j, other in enumerate(params)
                     if j != i and abs(corr[i, j]) > MAX_CORRELATION]
-        if reason and partners:
-            reason += f'; correlated with {", ".join(partners)}: only their combination is ' \
-                      'determined'
+        note = f'correlated with {", ".join(partners)}' if partners else ''
+        if reason and note:
+            reason += f'; {note}: only their combination is determined'
         estimates.append(ParameterEstimate(
             key=param.key, unit=param.spec.unit, initial=param.initial, value=values[i],
-            std=float(std[i]), identifiable=not reason, reason=reason))
+            std=float(std[i]), identifiable=not reason, reason=reason,
+            note='' if reason else note))
     initial_replays = problem.replays(list(x0))
     fitted_replays = problem.replays(values)
     segments = [
@@ -400,5 +436,5 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
     return FitResult(
         parameters=estimates, correlation=corr, segments=segments,
         rms_initial=rms_by_signal(initial_errors), rms_fitted=rms_by_signal(fitted_errors),
-        evaluations=problem.evaluations, message=str(sol.message), residual_rho=rho,
+        evaluations=problem.evaluations, message=str(sol.message), converged=sol.status > 0,
     )

@@ -8,6 +8,7 @@ from ``env/current`` (none recorded: still water). What the bag's damage left un
 in :attr:`Recording.problems`; the rest is used.
 """
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,15 @@ Array = NDArray[np.float64]
 STATE_COLUMNS = ('north_m', 'east_m', 'down_m', 'roll_rad', 'pitch_rad', 'yaw_rad', 'u_m_s',
                  'v_m_s', 'w_m_s', 'p_rad_s', 'q_rad_s', 'r_rad_s')
 CURRENT_COLUMNS = ('current_north_m_s', 'current_east_m_s', 'current_down_m_s')
+# beyond these a recorded value is no measurement of this vehicle (a glitch, a damaged message):
+# it is set aside as missing
+PLAUSIBLE = {
+    'north_m': 1e6, 'east_m': 1e6, 'down_m': 1e4, 'roll_rad': math.pi, 'pitch_rad': math.pi,
+    'yaw_rad': 1e3, 'u_m_s': 10.0, 'v_m_s': 10.0, 'w_m_s': 10.0, 'p_rad_s': 50.0,
+    'q_rad_s': 50.0, 'r_rad_s': 50.0, 'servo_rad': math.radians(90.0),
+    'servo_cmd_rad': math.radians(90.0), 'current_north_m_s': 10.0, 'current_east_m_s': 10.0,
+    'current_down_m_s': 10.0,
+}
 # what the fit needs, and the topics that can give it
 NEEDS = {
     'heading': (topics.ODOM, topics.IMU),
@@ -113,16 +123,27 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
     except BagError as exc:
         raise FitInputError(f'{path}: {exc}') from None
     found = ', '.join(f'{t.name} ({t.type}, {t.count})' for t in bag.topics.values()) or 'none'
+    table = run.table.copy()
+    problems = list(run.problems)
+    for name, limit in PLAUSIBLE.items():
+        column = table[:, COLUMN[name]]
+        with np.errstate(invalid='ignore'):
+            bad = ~np.isnan(column) & ~(np.abs(column) <= limit)
+        if bad.any():
+            first = float(table[int(np.argmax(bad)), COLUMN['t_s']])
+            problems.append(f'{name}: {int(bad.sum())} samples beyond any measurement (|value| '
+                            f'> {limit:g}, first at t = {first:.2f} s) set aside as missing')
+            column[bad] = math.nan
     missing = []
-    if not ('odom' in run.series or 'imu' in run.series):
+    if not np.isfinite(table[:, COLUMN['yaw_rad']]).any():
         missing.append('the heading (odom or imu/data)')
-    if not ('state' in run.series or 'measured' in run.series):
+    if not np.isfinite(table[:, COLUMN['servo_rad']]).any():
         missing.append('the servo angle (tail/state or tail/servo_measured)')
     where = f' in {namespace}' if namespace else ''
     if missing:
+        damage = f'; the bag is damaged: {"; ".join(problems)}' if problems else ''
         raise FitInputError(f'{path}: {" and ".join(missing)} not recorded{where}; found: '
-                            f'{found}')
-    table = run.table.copy()
+                            f'{found}{damage}')
     yaw = COLUMN['yaw_rad']
     table[:, yaw] = _unwrapped(table[:, yaw])
     recorded = {n: t for n, t in bag.topics.items()
@@ -133,5 +154,5 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
     return Recording(
         path=Path(path), namespace=namespace or '/', tick_s=1.0 / run.tick_hz, table=table,
         has_pose='odom' in run.series, servo_topic=servo.topic,
-        setpoint_topic=setpoint.name if setpoint else None, problems=tuple(run.problems),
+        setpoint_topic=setpoint.name if setpoint else None, problems=tuple(problems),
     )

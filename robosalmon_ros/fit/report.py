@@ -49,15 +49,17 @@ def fit_document(result: FitResult, recordings: Sequence[Recording],
         if not p.identifiable:
             entry['reason'] = p.reason
             entry['ended_at'] = _round(p.value)
+        elif p.note:
+            entry['note'] = p.note
         parameters[p.key] = entry
     keys = [p.key for p in result.parameters]
     correlation = {a: {b: _round(float(result.correlation[i, j])) for j, b in enumerate(keys)
                        if j != i} for i, a in enumerate(keys)}
     used = [s for s in segments if s.used]
     per_segment = []
-    for index, seg_result in enumerate(result.segments):
+    for seg_result in result.segments:
         seg = seg_result.prepared.segment
-        per_segment.append({'segment': segments.index(seg) if seg in segments else index,
+        per_segment.append({'segment': _index_of(segments, seg),
                             'bag': recordings[seg.bag].name, 'kind': seg.kind,
                             **_rms_keys(seg_result.rms_fitted)})
     return {
@@ -70,7 +72,8 @@ def fit_document(result: FitResult, recordings: Sequence[Recording],
                 'per_signal_initial': _rms_keys(result.rms_initial),
                 'per_segment': per_segment,
             },
-            'residual_lag1_autocorrelation': _round(result.residual_rho),
+            'covariance': 'cluster-robust, the segments as clusters',
+            'converged': result.converged,
             'bags': [str(r.path) for r in recordings],
             'segments': [{
                 'bag': str(recordings[s.bag].path), 'kind': s.kind,
@@ -93,8 +96,13 @@ def write_fit_yaml(path: Path, document: dict[str, Any]) -> None:
                                             default_flow_style=None), encoding='utf-8')
 
 
-def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Recording]
-                  ) -> str:
+def _index_of(segments: Sequence[Segment], seg: Segment) -> int:
+    """The segment's number in the list (the one the command's lines and fit.yaml use)."""
+    return next(i for i, s in enumerate(segments) if s is seg or s == seg)
+
+
+def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Recording],
+                  number: int) -> str:
     import matplotlib
 
     matplotlib.use('Agg')
@@ -134,8 +142,8 @@ def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Rec
         ax.set_title('track', fontsize=9)
         ax.set_aspect('equal', adjustable='datalim')
     axes[0].legend(fontsize=7)
-    fig.suptitle(f'{recordings[seg.bag].name}: {seg.kind} {seg.t_start_s:.1f}-'
-                 f'{seg.t_end_s:.1f} s', fontsize=10)
+    fig.suptitle(f'segment {number}, {recordings[seg.bag].name}: {seg.kind} '
+                 f'{seg.t_start_s:.1f}-{seg.t_end_s:.1f} s', fontsize=10)
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=80)
@@ -144,7 +152,8 @@ def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Rec
 
 
 def write_report_html(path: Path, document: dict[str, Any], result: FitResult,
-                      recordings: Sequence[Recording], problems: Sequence[str]) -> None:
+                      recordings: Sequence[Recording], segments: Sequence[Segment],
+                      problems: Sequence[str]) -> None:
     """report.html: tables and the per-segment plots, images inline."""
     esc = html.escape
     fit_block = document['fit']
@@ -170,10 +179,16 @@ def write_report_html(path: Path, document: dict[str, Any], result: FitResult,
         f'<td>{s["t_start_s"]:.2f}</td><td>{s["t_end_s"]:.2f}</td>'
         f'<td>{"yes" if s["used"] else "no"}</td><td>{esc(s["reason"] or "")}</td></tr>'
         for i, s in enumerate(fit_block['segments']))
+    rms_names = list(fit_block['residual_rms']['per_signal'])
+    rms_rows = ''.join(
+        f'<tr><td>{r["segment"]}</td><td>{esc(r["kind"])}</td>'
+        + ''.join(f'<td>{r.get(name)}</td>' for name in rms_names) + '</tr>'
+        for r in fit_block['residual_rms']['per_segment'])
     images = []
     for i in range(min(len(result.segments), MAX_PLOTTED_SEGMENTS)):
-        images.append(f'<img alt="segment {i}" src="data:image/png;base64,'
-                      f'{_segment_plot(i, result, recordings)}">')
+        number = _index_of(segments, result.segments[i].prepared.segment)
+        images.append(f'<img alt="segment {number}" src="data:image/png;base64,'
+                      f'{_segment_plot(i, result, recordings, number)}">')
     left = len(result.segments) - len(images)
     more = f'<p>{left} more segments are not plotted (see the tables).</p>' if left > 0 else ''
     damage = ''.join(f'<li>{esc(p)}</li>' for p in problems)
@@ -190,8 +205,9 @@ td,th{{border:1px solid #ccc;padding:2px 6px;font-size:90%}}img{{max-width:100%}
 {corr_rows}</table>
 <h2>Residual RMS</h2><table><tr><th>signal</th><th>initial</th><th>fitted</th></tr>
 {signal_rows}</table>
-<p>Lag-1 autocorrelation of the residuals: {fit_block["residual_lag1_autocorrelation"]}
-(the intervals are widened for it).</p>
+<p>Intervals from the cluster-robust covariance (the segments as clusters).</p>
+<h2>Residual RMS per segment (fitted)</h2><table><tr><th>#</th><th>kind</th>
+{"".join(f"<th>{esc(n)}</th>" for n in rms_names)}</tr>{rms_rows}</table>
 <h2>Segments</h2><table><tr><th>#</th><th>bag</th><th>kind</th><th>start (s)</th>
 <th>end (s)</th><th>used</th><th>why not</th></tr>{seg_rows}</table>
 {"<h2>Damage and problems</h2><ul>" + damage + "</ul>" if damage else ""}

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.core.angles import ssa_array
-from robosalmon_ros.fit.recording import FitInputError, Recording
+from robosalmon_ros.fit.recording import STATE_COLUMNS, FitInputError, Recording
 
 Array = NDArray[np.float64]
 
@@ -57,7 +57,7 @@ def needed_finite(rec: Recording) -> NDArray[np.bool_]:
     """The samples holding everything a replay needs (pose too when the bag has it)."""
     names = ['yaw_rad', 'r_rad_s', 'servo_rad']
     if rec.has_pose:
-        names += ['north_m', 'east_m', 'u_m_s', 'v_m_s']
+        names = [*STATE_COLUMNS, 'servo_rad']
     ok = np.ones(rec.n, dtype=bool)
     for name in names:
         ok &= np.isfinite(rec.column(name))
@@ -67,9 +67,10 @@ def needed_finite(rec: Recording) -> NDArray[np.bool_]:
 def beat_period_samples(rec: Recording) -> int:
     """The tail beat's period in samples: the servo angle's strongest frequency in 0.2-3 Hz
     (1 Hz when the angle does not oscillate)."""
-    servo = np.nan_to_num(rec.column('servo_rad') - np.nanmean(rec.column('servo_rad')))
-    if servo.size < 16:
+    raw = rec.column('servo_rad')
+    if raw.size < 16 or not np.isfinite(raw).any():
         return max(1, round(1.0 / rec.tick_s))
+    servo = np.nan_to_num(raw - np.nanmean(raw))
     spectrum = np.abs(np.fft.rfft(servo))
     freqs = np.fft.rfftfreq(servo.size, rec.tick_s)
     band = (freqs >= 0.2) & (freqs <= 3.0)
@@ -153,8 +154,9 @@ def auto_segments(rec: Recording, bag: int, limit_rad: float) -> list[Segment]:
     step_len = max(2, round(STEP_WINDOW_S / rec.tick_s))
     segments: list[Segment] = []
 
-    def add(kind: str, start: int, stop: int) -> None:
-        last = min(stop, rec.n - 1)  # the segment's last sample is its end time
+    def add(kind: str, start: int, stop: int, run_stop: int) -> None:
+        # the segment's last sample is its end time (the next one's first, within a run)
+        last = min(stop, run_stop - 1)
         if last <= start:
             return
         seg = Segment(bag, kind, start, last + 1, float(t[start]), float(t[last]))
@@ -166,14 +168,14 @@ def auto_segments(rec: Recording, bag: int, limit_rad: float) -> list[Segment]:
             stop = cuts[i + 1] if i + 1 < len(cuts) else run_stop
             if start in steps:
                 end = min(stop, start + step_len)
-                add('step', start, end)
+                add('step', start, end, run_stop)
                 start = end
             if stop - start <= 1:
                 continue
             pieces = math.ceil((stop - start) / max_len)
             bounds = np.linspace(start, stop, pieces + 1).round().astype(int)
             for a, b in itertools.pairwise(bounds):
-                add(_label(offset[a:b]), int(a), int(b))
+                add(_label(offset[a:b]), int(a), int(b), run_stop)
     return segments
 
 
@@ -247,5 +249,11 @@ def file_segments(path: Path, recordings: Sequence[Recording], limit_rad: float
                                     end_s, False, f'outside the recording (0 to {t[-1]:.1f} s)'))
             continue
         seg = Segment(bag, kind, start, last + 1, float(t[start]), float(t[last]))
+        overlap = next((j for j, other in enumerate(segments) if other.used
+                        and other.bag == bag and other.start < seg.stop - 1
+                        and seg.start < other.stop - 1), None)
+        if overlap is not None:  # the same samples twice would count as twice the data
+            segments.append(replace(seg, used=False, reason=f'overlaps segment {overlap}'))
+            continue
         segments.append(checked(rec, seg, limit_rad))
     return segments
