@@ -55,6 +55,9 @@ current:
   seed: 1
 servo:
   profile: default        # default | thesis | thesis_si (the thesis gains in its units, or in SI; both need dt_s <= 0.001)
+  kp: null                # V/rad; null: the profile's (robosalmon fit fits the servo's gains)
+  kd: null                # V s/rad
+  ki: null                # V/(rad s)
 model:
   eta_t: 0.2              # surge reactive-force calibration
   k_d: 5.0                # hull surge-drag calibration

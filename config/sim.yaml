@@ -18,6 +18,9 @@
     servo_stale_ms: 200.0
     servo:
       profile: default
+      kp: -1.0
+      kd: -1.0
+      ki: -1.0
     model:
       eta_t: 0.2
       k_d: 5.0

@@ -232,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
                      'a YAML list of {bag, t_start_s, t_end_s, kind} windows')
     fit.add_argument('--namespace', metavar='NS', help="the vehicle's namespace in the bags "
                      '(default: the one they hold)')
+    fit.add_argument('--model', metavar='FILE', help='start from a model file (an earlier '
+                     'fit.yaml): its model: and servo: keys over the defaults')
     fit.add_argument('--out', help='output directory (default: runs/fit-<time>-<pid>)')
     fit.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     fit.set_defaults(func=command('fit', 'cmd_fit'))

@@ -102,8 +102,8 @@ def _heading_rms_deg(recording: Recording, model_values: dict[str, float]) -> fl
     """Heading RMS of the whole recording replayed open loop from its first sample."""
     base = scenario_from_mapping({'model': model_values})
     seg = Segment(0, 'mission', 0, recording.n, 0.0, float(recording.t_s[-1]))
-    params = fit_parameters(['eta_t'], base.resolved['model'])
-    problem = FitProblem([prepare(recording, seg)], params, base.resolved['model'], base.servo,
+    params = fit_parameters(['eta_t'], base.resolved)
+    problem = FitProblem([prepare(recording, seg)], params, base.resolved,
                          base.thrust_model, base.dt_s)
     errors = problem.errors([float(base.resolved['model']['eta_t'])])[0]['heading']
     return math.degrees(float(np.sqrt(np.mean(errors**2))))
@@ -174,7 +174,8 @@ def test_a_saturated_or_short_segment_is_not_used() -> None:
     table = np.zeros((n, len(COLUMN)))
     table[:, COLUMN['t_s']] = np.arange(n) * 0.02
     table[:, COLUMN['servo_rad']] = math.radians(45.0)
-    rec = Recording(Path('x'), '/', 0.02, table, True, '/tail/state', None, ())
+    streams = (table[:, COLUMN['t_s']], table[:, COLUMN['servo_rad']])
+    rec = Recording(Path('x'), '/', 0.02, table, True, '/tail/state', streams, streams, None, ())
     limit = math.radians(45.0)
     sat = checked(rec, Segment(0, 'turn', 0, n, 0.0, 9.98), limit)
     assert not sat.used and sat.reason.startswith('saturated') and '100 %' in sat.reason
@@ -339,3 +340,45 @@ def test_bad_command_lines_are_exit_2(bags: dict[str, Path], tmp_path: Path,
     done = robosalmon(tmp_path, 'fit', *argv)
     assert done.returncode == 2 and says in done.stderr, done.stderr
     assert 'Traceback' not in done.stderr
+
+
+def test_the_servo_of_a_hil_bag_is_fitted_and_its_residuals_reported(tmp_path: Path) -> None:
+    """robosalmon mission --hil against the board emulator (real pseudo-terminals), then fit
+    the servo's gains on the bag: setpoint against the pot's angle."""
+    mission = tmp_path / 'hil.yaml'
+    mission.write_text('duration_s: 25.0\nheading_steps: [{t_s: 5.0, yaw_deg: 30.0}, '
+                       '{t_s: 15.0, yaw_deg: -20.0}]\n')
+    board = subprocess.Popen([str(ROBOSALMON), 'fake-board', '--link-dir', str(tmp_path / 'p')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert board.stdout is not None
+        assert board.stdout.readline().startswith('pololu: ')
+        assert board.stdout.readline().startswith('pic: ')
+        done = robosalmon(tmp_path, 'mission', str(mission), '--hil', '--out',
+                          str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'p' / 'pololu'),
+                          '--pic-port', str(tmp_path / 'p' / 'pic'), '--domain-id',
+                          os.environ['ROS_DOMAIN_ID'])
+    finally:
+        board.send_signal(2)
+        board.wait(timeout=30)
+    assert done.returncode == 0, done.stdout + done.stderr
+    start = tmp_path / 'start.yaml'  # a servo far from the emulator's (30, 0.3, 23)
+    start.write_text('model: {}\nservo: {kp: 15.0, ki: 10.0}\n')
+    done = robosalmon(tmp_path, 'fit', str(tmp_path / 'run'), '--params', 'servo.kp,servo.ki',
+                      '--model', str(start), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    assert 'rms servo' in done.stdout and 'pot offset' in done.stdout
+    doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
+    rms = doc['fit']['residual_rms']
+    before, after = rms['per_signal_initial']['servo_deg'], rms['per_signal']['servo_deg']
+    assert after < 1.0 and after < before / 3, (before, after)
+    assert all('servo_deg' in row for row in rms['per_segment'])
+    assert doc['servo']['kp'] > 15.0 and doc['model'] == {}, doc['servo']
+    assert 0.0 <= doc['fit']['servo_delay_s'] <= 0.2
+    # the fitted servo is a model file sim takes (its servo: keys over the profile's gains)
+    done = robosalmon(tmp_path, 'sim', str(REPO / 'config/scenarios/tank_heading_step.yaml'),
+                      '--model', str(tmp_path / 'fit' / 'fit.yaml'), '--out',
+                      str(tmp_path / 'sim'), '--no-plot')
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / 'sim' / 'summary.json').read_text())
+    assert summary['provenance']['parameters']['servo']['kp'] == doc['servo']['kp']

@@ -8,6 +8,7 @@ SIGINT/SIGTERM (nothing is written: a fit cut short is no estimate).
 
 import argparse
 import contextlib
+import math
 import os
 import sys
 import time
@@ -15,11 +16,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     EXIT_OK,
     default_run_dir,
+    model_file_arg,
     out_dir_problem,
 )
 from robosalmon_ros.runtime.signals import StopFlag
@@ -58,12 +62,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace, stop: StopFlag) -> int:
+    from robosalmon_ros.core.errors import ScenarioError
     from robosalmon_ros.core.scenario import Scenario
     from robosalmon_ros.fit.estimate import (
         fit_parameters,
     )
     from robosalmon_ros.fit.recording import FitInputError, load_recording
-    from robosalmon_ros.interface.config import scenario_from_mapping
+    from robosalmon_ros.interface.config import load_scenario
 
     keys = [k.strip() for k in args.params.split(',') if k.strip()]
     bad_path = next((name for name, value in (('--out', args.out),
@@ -87,9 +92,13 @@ def _fit(args: argparse.Namespace, stop: StopFlag) -> int:
         if namespace == '/':
             _say("--namespace: an empty namespace names none (leave it out for the bag's own)")
             return EXIT_BAD_INPUT
-    base: Scenario = scenario_from_mapping(None)
     try:
-        params = fit_parameters(keys, base.resolved['model'])
+        base: Scenario = load_scenario(None, model_file_arg(args.model))
+    except ScenarioError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT
+    try:
+        params = fit_parameters(keys, base.resolved)
         recordings = []
         for bag in args.bags:
             if stop.stop:
@@ -137,8 +146,15 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
     except FitInputError as exc:
         _say(str(exc))
         return EXIT_BAD_INPUT
+    if any(p.section == 'servo' for p in params):
+        no_setpoint = [rec.name for rec in recordings
+                       if not np.isfinite(rec.column('servo_cmd_rad')).any()]
+        if no_setpoint:
+            _say(f'fitting the servo needs its setpoint (tail/servo_setpoint or tail/state); '
+                 f'{", ".join(no_setpoint)} has none')
+            return EXIT_BAD_INPUT
     problem = FitProblem([prepare(recordings[s.bag], s) for s in segments if s.used], params,
-                         base.resolved['model'], base.servo, base.thrust_model, base.dt_s)
+                         base.resolved, base.thrust_model, base.dt_s)
     segments = diverging_segments(problem, segments)
     for i, seg in enumerate(segments):
         if not seg.used:
@@ -164,10 +180,13 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
         _say(f'the fit failed: {exc}')
         return EXIT_FAILED
     wall = time.monotonic() - started
-    prov = provenance({'model': base.resolved['model']}, args.command_line,
-                      {'wall_time_s': wall, 'namespace': namespace,
+    prov = provenance({'model': base.resolved['model'], 'servo': base.resolved['servo']},
+                      args.command_line,
+                      {'wall_time_s': wall, 'namespace': namespace, 'model_file': args.model,
                        'segments_file': None if args.segments == 'auto' else args.segments})
-    document = fit_document(result, recordings, segments, prov)
+    document = fit_document(result, recordings, segments, prov,
+                            (problem.servo_delay_s, problem.servo_offset_rad)
+                            if problem.fits_servo else None)
     partials: list[tuple[Path, Path]] = []
     try:
         for name, write in (
@@ -201,6 +220,10 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
             print(f'  {p.key:18s} unidentifiable: {p.reason}')
     for name, value in result.rms_fitted.items():
         print(f'  rms {name:14s} {value:8.4g} (was {result.rms_initial.get(name, 0.0):.4g})')
+    if problem.fits_servo:
+        print(f'  servo delay        {1000 * problem.servo_delay_s:.0f} ms (setpoint to '
+              "measured angle, besides the servo's own lag), pot offset "
+              f'{math.degrees(problem.servo_offset_rad):+.2f} deg')
     if not result.converged:
         _say(f'the optimizer stopped before converging ({result.message}): the estimates are '
              'where it stopped')

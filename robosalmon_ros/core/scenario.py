@@ -137,6 +137,20 @@ def _smc_design(a_matrix: tuple[tuple[float, float, float], ...],
                       eta, phi)
 
 
+SERVO_GAIN_KEYS = {'kp': 'kp_v_rad', 'kd': 'kd_v_s_rad', 'ki': 'ki_v_rad_s'}
+
+
+def servo_from_section(servo_doc: Mapping[str, Any]) -> ServoParams:
+    """The servo a resolved ``servo:`` section describes: its profile, with the gains it gives
+    (null: the profile's).
+
+    Raises:
+        ParameterError: an unknown profile or a gain the servo refuses.
+    """
+    return ServoParams(profile=servo_doc['profile'],
+                       **{field: servo_doc[key] for key, field in SERVO_GAIN_KEYS.items()})
+
+
 def vehicle_from_model(model_doc: Mapping[str, Any]) -> VehicleParams:
     """The vehicle a resolved ``model:`` section describes (every key present, in range).
 
@@ -246,7 +260,7 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
         raise ScenarioError('current', str(exc)) from None
     model_doc = doc['model']
     try:
-        servo = ServoParams(profile=doc['servo']['profile'])
+        servo = servo_from_section(doc['servo'])
         vehicle = vehicle_from_model(model_doc)
     except ParameterError as exc:
         raise ScenarioError('model', str(exc)) from None

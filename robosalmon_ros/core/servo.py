@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 from robosalmon_ros.core.errors import ParameterError, require_positive
+from robosalmon_ros.core.jit import jit
 
 _PER_DEG = 180.0 / math.pi  # a gain per degree, in per radian
 SERVO_PROFILES: dict[str, tuple[float, float, float]] = {
@@ -39,6 +40,10 @@ class ServoParams:
     """DC-motor, gearbox and position-loop parameters, SI (model.md §2)."""
 
     profile: str = 'default'
+    # a gain given here replaces the profile's (a fitted servo: robosalmon fit)
+    kp_v_rad: float | None = None
+    kd_v_s_rad: float | None = None
+    ki_v_rad_s: float | None = None
     supply_v: float = 6.0
     gear_ratio: float = 200.0
     k_e_v_s_rad: float = 0.00515  # = K_t in N m/A
@@ -56,11 +61,18 @@ class ServoParams:
             )
         require_positive(self, 'servo parameter', 'supply_v', 'gear_ratio', 'k_e_v_s_rad',
                          'resistance_ohm', 'motor_inertia_kg_m2', 'gear_efficiency')
+        for name in ('kp_v_rad', 'kd_v_s_rad', 'ki_v_rad_s'):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ParameterError(f'servo gain {name} must be finite and >= 0, got {value}')
 
     @property
     def gains(self) -> tuple[float, float, float]:
-        """(K_p, K_d, K_i) of the selected profile."""
-        return SERVO_PROFILES[self.profile]
+        """(K_p, K_d, K_i): the profile's, each replaced by its override when one is given."""
+        kp, kd, ki = SERVO_PROFILES[self.profile]
+        return (kp if self.kp_v_rad is None else self.kp_v_rad,
+                kd if self.kd_v_s_rad is None else self.kd_v_s_rad,
+                ki if self.ki_v_rad_s is None else self.ki_v_rad_s)
 
     @property
     def total_inertia_kg_m2(self) -> float:
@@ -143,31 +155,45 @@ def servo_step(params: ServoParams, state: ServoState, setpoint_rad: float | Non
     ``dt_s`` in ``n_sub`` semi-implicit Euler steps. ``setpoint_rad`` None: limp (no drive, the
     loop integral is cleared). ``stops_rad``: mechanical end stops that stop the arm dead.
 
-    This is what the board emulator's servo runs; the plant integrates the same loop inside
-    its kernel with the tail attached.
+    This is what the board emulator's servo runs, and what robosalmon fit replays a recorded
+    setpoint through; the plant integrates the same loop inside its kernel with the tail
+    attached.
     """
     kp, kd, ki = params.gains
-    h = dt_s / n_sub
-    angle, rate, integral, energy = (state.angle_rad, state.rate_rad_s, state.integral_rad_s,
-                                     state.energy_j)
-    vs = params.supply_v
+    low, high = stops_rad if stops_rad is not None else (-math.inf, math.inf)
+    angle, rate, integral, energy = servo_advance(
+        kp, kd, ki, params.supply_v, params.gear_ratio, params.k_e_v_s_rad,
+        params.resistance_ohm, params.total_inertia_kg_m2, params.viscous_n_m_s_rad,
+        state.angle_rad, state.rate_rad_s, state.integral_rad_s, state.energy_j,
+        0.0 if setpoint_rad is None else setpoint_rad, setpoint_rad is None, dt_s / n_sub,
+        n_sub, low, high)
+    return ServoState(angle, rate, integral, energy)
+
+
+@jit
+def servo_advance(kp: float, kd: float, ki: float, vs: float, gear: float, k_e: float,
+                  resistance: float, inertia: float, viscous: float, angle: float, rate: float,
+                  integral: float, energy: float, setpoint: float, limp: bool, h: float,
+                  n_sub: int, stop_low: float, stop_high: float
+                  ) -> tuple[float, float, float, float]:
+    """``n_sub`` semi-implicit Euler steps of ``h`` of :func:`servo_step` (compiled: a fit's
+    servo replay takes it a hundred thousand times)."""
     for _ in range(n_sub):
-        if setpoint_rad is None:
+        if limp:
             volt, integral = 0.0, 0.0
         else:
-            err = setpoint_rad - angle
+            err = setpoint - angle
             v_unsat = kp * err - kd * rate + ki * integral
             volt = min(vs, max(-vs, v_unsat))
             if not ((v_unsat > vs and err > 0.0) or (v_unsat < -vs and err < 0.0)):
                 integral += err * h
-        omega_m = params.gear_ratio * rate
-        current = (volt - params.k_e_v_s_rad * omega_m) / params.resistance_ohm
-        omega_m_dot = (params.k_e_v_s_rad * current - params.viscous_n_m_s_rad * omega_m) / (
-            params.total_inertia_kg_m2)
-        rate += h * omega_m_dot / params.gear_ratio
+        omega_m = gear * rate
+        current = (volt - k_e * omega_m) / resistance
+        omega_m_dot = (k_e * current - viscous * omega_m) / inertia
+        rate += h * omega_m_dot / gear
         angle += h * rate
         energy += h * volt * current
-        if stops_rad is not None and not stops_rad[0] <= angle <= stops_rad[1]:
-            angle = min(stops_rad[1], max(stops_rad[0], angle))
+        if angle < stop_low or angle > stop_high:
+            angle = min(stop_high, max(stop_low, angle))
             rate = 0.0
-    return ServoState(angle, rate, integral, energy)
+    return angle, rate, integral, energy

@@ -43,6 +43,8 @@ from robosalmon_ros.core.guidance import (
     start_mission,
 )
 from robosalmon_ros.core.plant import build_plant_model, initial_state, plant_step
+from robosalmon_ros.core.replay import replay_servo
+from robosalmon_ros.core.servo import ServoParams, ServoState, servo_step
 
 
 def warm_up() -> float:
@@ -55,6 +57,10 @@ def warm_up() -> float:
     out = np.empty(model.table.shape[1])
     kernel.tail_lookup(model.table, model.params, 0.1, out)
     kernel.cross_flow(0.1, 0.05)
+    # the servo alone (the board emulator, a fit's servo replay) and a fit's body replay
+    servo_step(ServoParams(), ServoState(), 0.1, 0.02, 4, (-1.0, 1.0))
+    hil = build_plant_model(prescribed_servo=True)
+    replay_servo(hil, initial_state(), np.array([0.0, 0.01, 0.02]), np.zeros((3, 3)), 0.02, 4)
     # the steps the nodes call one at a time (the closed loop below calls the same kernels)
     ssa(1.0)
     body_to_ned_velocity(0.0, 0.0, 0.0, 0.1, 0.0, 0.0)

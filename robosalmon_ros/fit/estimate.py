@@ -35,8 +35,8 @@ from robosalmon_ros.core.angles import ssa_array
 from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.plant import PlantModel, PlantState, build_plant_model, substeps
 from robosalmon_ros.core.replay import R_EAST, R_NORTH, R_R, R_U, R_YAW, replay_servo
-from robosalmon_ros.core.scenario import vehicle_from_model
-from robosalmon_ros.core.servo import ServoParams
+from robosalmon_ros.core.scenario import SERVO_GAIN_KEYS, servo_from_section, vehicle_from_model
+from robosalmon_ros.core.servo import ServoParams, servo_advance
 from robosalmon_ros.fit.recording import (
     CURRENT_COLUMNS,
     STATE_COLUMNS,
@@ -54,6 +54,9 @@ SERVO_SMOOTH_S = 0.18
 STATE_SMOOTH_S = 0.2
 COMPARE_EVERY_S = 0.1
 RUN_IN_S = 30.0
+MAX_DELAY_S = 0.2  # the servo's transport delay is looked for up to this
+DELAY_STEP_S = 0.005
+SERVO_STEP_S = 0.0005  # the servo model's integration step in a servo replay
 MAX_CI_HALF_RELATIVE = 0.25
 MAX_CI_HALF_OF_RANGE = 0.1
 MIN_SENSITIVITY = 1e-3
@@ -67,16 +70,27 @@ SIGNALS: dict[str, tuple[str, float, float]] = {
     'yaw_rate': ('deg/s', math.radians(2.0), math.degrees(1.0)),
     'heading': ('deg', math.radians(1.0), math.degrees(1.0)),
     'track': ('m', 0.05, 1.0),
+    'servo': ('deg', math.radians(0.5), math.degrees(1.0)),
 }
 
 
 @dataclass(frozen=True)
 class FitParameter:
-    """A ``model:`` key the fit varies, with the schema's range as its bounds."""
+    """A scenario key the fit varies, with the schema's range as its bounds: a key of the
+    ``model:`` section (named as it is there: ``eta_t``) or a servo gain (``servo.kp``)."""
 
     key: str
     spec: Spec
     initial: float
+
+    @property
+    def section(self) -> str:
+        return 'servo' if self.key.startswith('servo.') else 'model'
+
+    @property
+    def name(self) -> str:
+        """The key within its section."""
+        return self.key.split('.', 1)[1] if self.section == 'servo' else self.key
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -85,27 +99,35 @@ class FitParameter:
         return low, high
 
 
-def fit_parameters(keys: Sequence[str], model_doc: Mapping[str, Any]) -> list[FitParameter]:
-    """The parameters named (keys of the scenario's model: section), starting from
-    ``model_doc``'s values.
+def fit_parameters(keys: Sequence[str], resolved: Mapping[str, Any]) -> list[FitParameter]:
+    """The parameters named (keys of the scenario's model: section, or servo.kp, servo.kd,
+    servo.ki), starting from the resolved scenario's values (a servo gain left null: the
+    profile's).
 
     Raises:
         FitInputError: an unknown key, one given twice, or one that is not a number.
     """
-    numeric = sorted(key.split('.', 1)[1] for key, spec in SCENARIO.items()
-                     if key.startswith('model.') and spec.kind == 'double')
+    numeric = sorted([key.split('.', 1)[1] for key, spec in SCENARIO.items()
+                      if key.startswith('model.') and spec.kind == 'double']
+                     + [f'servo.{gain}' for gain in SERVO_GAIN_KEYS])
+    servo = servo_from_section(resolved['servo'])
     out: list[FitParameter] = []
     for key in keys:
-        spec = SCENARIO.get(f'model.{key}')
-        if spec is None:
-            raise FitInputError(f'--params: {key!r} is not a key of the model: section; '
-                                f'one of {", ".join(numeric)}')
+        full = key if key.startswith('servo.') else f'model.{key}'
+        spec = SCENARIO.get(full)
+        if spec is None or (key.startswith('servo.') and key[6:] not in SERVO_GAIN_KEYS):
+            raise FitInputError(f'--params: {key!r} is not a key of the model: section or a '
+                                f'servo gain; one of {", ".join(numeric)}')
         if spec.kind != 'double':
             raise FitInputError(f'--params: model.{key} is a {spec.kind}, not a number to fit; '
                                 f'one of {", ".join(numeric)}')
         if any(p.key == key for p in out):
             raise FitInputError(f'--params: {key} given twice')
-        out.append(FitParameter(key, spec, float(model_doc[key])))
+        if key.startswith('servo.'):
+            initial = servo.gains[('kp', 'kd', 'ki').index(key[6:])]
+        else:
+            initial = float(resolved['model'][key])
+        out.append(FitParameter(key, spec, float(initial)))
     if not out:
         raise FitInputError('--params: name at least one model key')
     return out
@@ -153,6 +175,13 @@ class PreparedSegment:
     measured: dict[str, Array] = field(repr=False)  # REPLAY signals at the compared samples
     compared: NDArray[np.int64] = field(repr=False)  # sample indices within the segment
     t_s: Array = field(repr=False)
+    # the servo alone, on its own streams (s from the segment's start): the measured angle's
+    # compared stamps, the setpoints from MAX_DELAY_S before the start, the arm at the start
+    servo_compare_t_s: Array = field(repr=False)
+    setpoint_t_s: Array = field(repr=False)
+    setpoint_rad: Array = field(repr=False)
+    servo_angle0_rad: float = 0.0
+    servo_rate_rad_s: float = 0.0
 
 
 def prepare(rec: Recording, seg: Segment) -> PreparedSegment:
@@ -181,12 +210,64 @@ def prepare(rec: Recording, seg: Segment) -> PreparedSegment:
         if seg.start - first >= 2:
             run_in_servo = servo_all[first:seg.start + 1]
             run_in_current = current_all[first:seg.start + 1]
+    # the servo alone, on its own streams: the measured angle every COMPARE_EVERY_S
+    pot_t, pot_v = rec.servo_series
+    t0, t1 = float(rec.t_s[seg.start]), float(rec.t_s[seg.stop - 1])
+    inside = np.nonzero((pot_t > t0) & (pot_t <= t1))[0]
+    picked = inside[np.unique(np.floor((pot_t[inside] - t0) / COMPARE_EVERY_S),
+                              return_index=True)[1]] if inside.size else inside
+    measured['servo'] = pot_v[picked]
+    sp_t, sp_v = rec.setpoint_series
+    keep = (sp_t >= t0 - MAX_DELAY_S - 1.0) & (sp_t <= t1)
+    if pot_t.size >= 2:
+        angle0 = float(np.interp(t0, pot_t, pot_v))
+        rate = float((np.interp(t0 + rec.tick_s, pot_t, pot_v) - angle0) / rec.tick_s)
+    else:
+        angle0, rate = float(servo_all[seg.start]), 0.0
     return PreparedSegment(
         segment=seg, has_pose=rec.has_pose, tick_s=rec.tick_s, x0=x0,
         servo_rad=servo_all[sl], current_ned=current_all[sl], run_in_servo_rad=run_in_servo,
         run_in_current=run_in_current, measured=measured, compared=compared,
-        t_s=rec.t_s[sl] - rec.t_s[seg.start],
+        t_s=rec.t_s[sl] - rec.t_s[seg.start], servo_compare_t_s=pot_t[picked] - t0,
+        setpoint_t_s=sp_t[keep] - t0, setpoint_rad=sp_v[keep], servo_angle0_rad=angle0,
+        servo_rate_rad_s=rate,
     )
+
+
+def replay_servo_alone(servo: ServoParams, prep: PreparedSegment, delay_s: float,
+                       offset_rad: float = 0.0) -> Array:
+    """The measured angle (rad) the servo model predicts at the segment's compared stamps: the
+    servo alone (core/servo.py, the board emulator's) driven by the recorded setpoints, each
+    from its stamp plus ``delay_s`` until the next, from the measured angle and rate; the pot
+    reads the arm ``offset_rad`` high (the calibration's residual error)."""
+    kp, kd, ki = servo.gains
+    consts = (kp, kd, ki, servo.supply_v, servo.gear_ratio, servo.k_e_v_s_rad,
+              servo.resistance_ohm, servo.total_inertia_kg_m2, servo.viscous_n_m_s_rad)
+    changes = prep.setpoint_t_s + delay_s
+    # the times the held setpoint changes or an angle is compared, in order
+    events = np.union1d(changes[changes > 0.0], prep.servo_compare_t_s)
+    angle, rate = prep.servo_angle0_rad - offset_rad, prep.servo_rate_rad_s
+    integral = energy = 0.0
+    out = np.full(prep.servo_compare_t_s.size, math.nan)
+    compare = {float(t): i for i, t in enumerate(prep.servo_compare_t_s)}
+    before = int(np.searchsorted(changes, 0.0, side='right')) - 1
+    setpoint = float(prep.setpoint_rad[before]) if before >= 0 else angle
+    t = 0.0
+    for event in events:
+        span = float(event) - t
+        if span > 0.0:
+            n_sub = max(1, math.ceil(span / SERVO_STEP_S))
+            angle, rate, integral, energy = servo_advance(
+                *consts, angle, rate, integral, energy, setpoint, False, span / n_sub, n_sub,
+                -math.inf, math.inf)
+            t = float(event)
+        index = compare.get(float(event))
+        if index is not None:
+            out[index] = angle + offset_rad
+        j = int(np.searchsorted(changes, t, side='right')) - 1
+        if j >= 0:
+            setpoint = float(prep.setpoint_rad[j])
+    return out
 
 
 def replay_segment(model: PlantModel, prep: PreparedSegment, n_sub: int) -> Array:
@@ -201,8 +282,10 @@ def replay_segment(model: PlantModel, prep: PreparedSegment, n_sub: int) -> Arra
                         prep.tick_s, n_sub)
 
 
-def signal_errors(prep: PreparedSegment, replay: Array) -> dict[str, Array]:
-    """Replayed minus measured, per signal, in SI (track: north then east)."""
+def signal_errors(prep: PreparedSegment, replay: Array, servo_replay: Array | None = None
+                  ) -> dict[str, Array]:
+    """Replayed minus measured, per signal, in SI (track: north then east; servo: only with
+    a servo replay)."""
     sim = replay[prep.compared]
     m = prep.measured
     errors = {
@@ -213,6 +296,8 @@ def signal_errors(prep: PreparedSegment, replay: Array) -> dict[str, Array]:
         errors['surge'] = sim[:, R_U] - m['u']
         errors['track'] = np.concatenate((sim[:, R_NORTH] - m['north'],
                                           sim[:, R_EAST] - m['east']))
+    if servo_replay is not None:
+        errors['servo'] = servo_replay - m['servo']
     return errors
 
 
@@ -235,6 +320,15 @@ class ParameterEstimate:
     identifiable: bool
     reason: str = ''
     note: str = ''  # a strong correlation of an identifiable parameter
+
+    @property
+    def section(self) -> str:
+        return 'servo' if self.key.startswith('servo.') else 'model'
+
+    @property
+    def name(self) -> str:
+        """The key within its section."""
+        return self.key.split('.', 1)[1] if self.section == 'servo' else self.key
 
     @property
     def estimate(self) -> float | None:
@@ -284,32 +378,70 @@ class FitProblem:
     """The model of a set of parameter values, and the residuals of the prepared segments."""
 
     def __init__(self, prepared: Sequence[PreparedSegment], params: Sequence[FitParameter],
-                 model_doc: Mapping[str, Any], servo: ServoParams, thrust_model: str,
-                 dt_s: float) -> None:
+                 resolved: Mapping[str, Any], thrust_model: str, dt_s: float) -> None:
         self.prepared = list(prepared)
         self.params = list(params)
-        self.model_doc = dict(model_doc)
-        self.servo = servo
+        self.model_doc = dict(resolved['model'])
+        self.servo_doc = dict(resolved['servo'])
         self.thrust_model = thrust_model
         self.dt_s = dt_s
         self.evaluations = 0
         # called before each evaluation (a stop request raises from it)
         self.before_evaluation: Callable[[], None] | None = None
+        self.fits_servo = any(p.section == 'servo' for p in self.params)
+        self.servo_delay_s = 0.0
+        self.servo_offset_rad = 0.0
+        if self.fits_servo and self.prepared:
+            self.calibrate_servo([p.initial for p in self.params])
 
-    def model(self, values: Sequence[float]) -> PlantModel:
-        doc = copy.deepcopy(self.model_doc)
+    def parts(self, values: Sequence[float]) -> tuple[PlantModel, ServoParams]:
+        model_doc = copy.deepcopy(self.model_doc)
+        servo_doc = dict(self.servo_doc)
         for param, value in zip(self.params, values, strict=True):
-            doc[param.key] = float(value)
-        return build_plant_model(vehicle_from_model(doc), self.servo, self.thrust_model,
-                                 prescribed_servo=True)
+            (servo_doc if param.section == 'servo' else model_doc)[param.name] = float(value)
+        servo = servo_from_section(servo_doc)
+        return build_plant_model(vehicle_from_model(model_doc), servo, self.thrust_model,
+                                 prescribed_servo=True), servo
+
+    def calibrate_servo(self, values: Sequence[float]) -> None:
+        """Set the transport delay (s) from setpoint to measured angle (the bridge, the serial
+        line, the telemetry's sampling; on a grid of DELAY_STEP_S up to MAX_DELAY_S) and the
+        pot's offset from the arm (rad) that fit best at ``values``."""
+        _, servo = self.parts(values)
+
+        def errors(delay: float, offset: float) -> Array:
+            return np.concatenate([replay_servo_alone(servo, p, delay, offset)
+                                   - p.measured['servo'] for p in self.prepared])
+
+        offset = 0.0
+        for _ in range(2):  # the offset moves the replay's start a little: twice is enough
+            delays = np.arange(0.0, MAX_DELAY_S + 1e-9, DELAY_STEP_S)
+            costs = []
+            for delay in delays:
+                e = errors(float(delay), offset)
+                e = e - np.nanmean(e)
+                costs.append(float(np.nansum(e**2)))
+            delay = float(delays[int(np.argmin(costs))])
+            offset -= float(np.nanmean(errors(delay, offset)))
+        self.servo_delay_s, self.servo_offset_rad = delay, offset
 
     def replays(self, values: Sequence[float]) -> list[Array]:
-        model = self.model(values)
+        model, _ = self.parts(values)
         return [replay_segment(model, p, substeps(p.tick_s, self.dt_s)) for p in self.prepared]
 
+    def servo_replays(self, values: Sequence[float]) -> list[Array] | None:
+        if not self.fits_servo:
+            return None
+        _, servo = self.parts(values)
+        return [replay_servo_alone(servo, p, self.servo_delay_s, self.servo_offset_rad)
+                for p in self.prepared]
+
     def errors(self, values: Sequence[float]) -> list[dict[str, Array]]:
-        return [signal_errors(p, r) for p, r in zip(self.prepared, self.replays(values),
-                                                    strict=True)]
+        replays = self.servo_replays(values)
+        servo: list[Array | None] = (list(replays) if replays is not None
+                                     else [None] * len(self.prepared))
+        return [signal_errors(p, r, sr) for p, r, sr in zip(self.prepared, self.replays(values),
+                                                            servo, strict=True)]
 
     def residuals(self, values: Array) -> Array:
         self.evaluations += 1

@@ -60,6 +60,11 @@ class Recording:
     table: Array = field(repr=False)
     has_pose: bool  # odom recorded: position and surge are compared too
     servo_topic: str
+    # the servo's own streams at their own stamps (s from the grid's start), for a servo fit:
+    # the setpoint (tail/servo_setpoint, else tail/state's) and the arm angle as the pot
+    # measured it (tail/servo_measured, vehicle and HIL; else tail/state's)
+    setpoint_series: tuple[Array, Array] = field(repr=False)
+    servo_series: tuple[Array, Array] = field(repr=False)
     setpoint_topic: str | None
     problems: tuple[str, ...]
 
@@ -151,8 +156,20 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
     roles = {role.key: role for role in ROLES}
     servo = run.series.get('state') or run.series['measured']
     setpoint = pick_topic(recorded, roles['setpoint'])
+    def stream(keys: tuple[str, ...], column: str) -> tuple[Array, Array]:
+        for key in keys:
+            series = run.series.get(key)
+            if series is not None and column in series.values:
+                values = series.values[column].copy()
+                with np.errstate(invalid='ignore'):
+                    ok = np.abs(values) <= PLAUSIBLE['servo_rad']
+                return (series.stamps_ns[ok] - run.start_ns) / 1e9, values[ok]
+        return np.zeros(0), np.zeros(0)
+
     return Recording(
         path=Path(path), namespace=namespace or '/', tick_s=1.0 / run.tick_hz, table=table,
         has_pose='odom' in run.series, servo_topic=servo.topic,
+        setpoint_series=stream(('setpoint', 'state'), 'servo_cmd_rad'),
+        servo_series=stream(('measured', 'state'), 'servo_rad'),
         setpoint_topic=setpoint.name if setpoint else None, problems=tuple(problems),
     )

@@ -32,9 +32,14 @@ def _rms_keys(rms: dict[str, float]) -> dict[str, float | None]:
 
 
 def fit_document(result: FitResult, recordings: Sequence[Recording],
-                 segments: Sequence[Segment], provenance: dict[str, Any]) -> dict[str, Any]:
-    """fit.yaml as data: ``model:`` (the identifiable estimates only) and ``fit:``."""
-    model = {p.key: _round(p.value) for p in result.parameters if p.identifiable}
+                 segments: Sequence[Segment], provenance: dict[str, Any],
+                 servo_calibration: tuple[float, float] | None = None) -> dict[str, Any]:
+    """fit.yaml as data: ``model:`` (the identifiable estimates only), ``servo:`` (the same,
+    when servo gains were fitted) and ``fit:``."""
+    model = {p.name: _round(p.value) for p in result.parameters
+             if p.identifiable and p.section == 'model'}
+    servo = {p.name: _round(p.value) for p in result.parameters
+             if p.identifiable and p.section == 'servo'}
     parameters: dict[str, Any] = {}
     for p in result.parameters:
         low, high = p.ci95
@@ -62,9 +67,17 @@ def fit_document(result: FitResult, recordings: Sequence[Recording],
         per_segment.append({'segment': _index_of(segments, seg),
                             'bag': recordings[seg.bag].name, 'kind': seg.kind,
                             **_rms_keys(seg_result.rms_fitted)})
+    sections: dict[str, Any] = {'model': model}
+    if any(p.section == 'servo' for p in result.parameters):
+        sections['servo'] = servo
+    extra: dict[str, Any] = {}
+    if servo_calibration is not None:  # found with the servo gains, not fitted with them
+        extra['servo_delay_s'] = _round(servo_calibration[0])
+        extra['servo_pot_offset_deg'] = _round(math.degrees(servo_calibration[1]))
     return {
-        'model': model,
+        **sections,
         'fit': {
+            **extra,
             'parameters': parameters,
             'correlation': correlation,
             'residual_rms': {

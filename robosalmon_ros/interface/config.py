@@ -219,17 +219,17 @@ def scenario_from_mapping(data: Any) -> Scenario:
     return parse_scenario(resolve_scenario(data, load_defaults()), load_identified())
 
 
-# what a model file holds: a model section in the scenario schema (robosalmon fit), maybe a
-# controller section designed on it (robosalmon identify --model), and how each was made (fit:,
-# identify:), which is not read here
-MODEL_FILE_KEYS = ('model', 'controller', 'fit', 'identify')
-OVERLAY_SECTIONS = ('model', 'controller')
+# what a model file holds: a model section in the scenario schema (robosalmon fit), maybe the
+# servo's fitted gains (servo:), a controller section designed on it (robosalmon identify
+# --model), and how each was made (fit:, identify:), which is not read here
+MODEL_FILE_KEYS = ('model', 'servo', 'controller', 'fit', 'identify')
+OVERLAY_SECTIONS = ('model', 'servo', 'controller')
 
 
 def load_model_overlay(path: Path) -> dict[str, Any]:
     """The sections a model file (``--model FILE``) overlays: ``model`` (a mapping, always
-    there) and ``controller`` (when the file has one), each checked key by key as a scenario's
-    sections are.
+    there), ``servo`` and ``controller`` (when the file has them), each checked key by key as a
+    scenario's sections are.
 
     Raises:
         ScenarioError: no such file, not YAML, no model mapping, another top-level key, or a
@@ -246,8 +246,9 @@ def load_model_overlay(path: Path) -> dict[str, Any]:
         raise ScenarioError('', f'{path}: {extra[0]}: a model file holds '
                             f'{", ".join(k + ":" for k in MODEL_FILE_KEYS)} only')
     overlay = {key: data[key] for key in OVERLAY_SECTIONS if key in data}
-    if not isinstance(overlay.get('controller', {}), dict):
-        raise ScenarioError('', f'{path}: controller: expected a mapping')
+    for section in OVERLAY_SECTIONS[1:]:
+        if not isinstance(overlay.get(section, {}), dict):
+            raise ScenarioError('', f'{path}: {section}: expected a mapping')
     try:  # key by key, and across keys (a steering model given whole or not at all)
         parse_scenario(resolve_scenario(overlay, load_defaults()), load_identified())
     except ScenarioError as exc:

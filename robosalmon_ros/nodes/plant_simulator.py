@@ -25,7 +25,6 @@ from std_srvs.srv import Trigger
 from robosalmon_ros.board.bridge import GLITCH_RATE_FACTOR
 from robosalmon_ros.core.current import MAX_CURRENT_SPEED_M_S
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.plant import (
     PlantState,
     build_plant_model,
@@ -36,9 +35,10 @@ from robosalmon_ros.core.plant import (
     substeps,
     with_measured_servo,
 )
-from robosalmon_ros.core.servo import ServoParams
+from robosalmon_ros.core.scenario import SERVO_GAIN_KEYS, servo_from_section, vehicle_from_model
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.parameters import from_ros_value
 from robosalmon_ros.runtime.node import (
     MAX_TICKS_AHEAD,
     Diagnostics,
@@ -71,14 +71,12 @@ class PlantSimulator(Node):
         self.table = ParamTable(self, 'plant_simulator', on_change=self.on_params)
         p = self.table.values()
         self.clock_every_ticks = int(p['clock_every_ticks'])
-        servo = ServoParams(profile=p['servo.profile'])
         try:
-            vehicle = VehicleParams(
-                eta_t=p['model.eta_t'], k_d=p['model.k_d'],
-                inertial_recoil=p['model.inertial_recoil'],
-                tendon_bias_rad=math.radians(p['model.tendon_bias_deg']),
-                buoyancy_ratio=p['model.buoyancy_ratio'],
-            )
+            servo = servo_from_section({'profile': p['servo.profile'], **{
+                gain: from_ros_value(f'servo.{gain}', p[f'servo.{gain}'])
+                for gain in SERVO_GAIN_KEYS}})
+            vehicle = vehicle_from_model({key: p[f'model.{key}'] for key in (
+                'eta_t', 'k_d', 'inertial_recoil', 'tendon_bias_deg', 'buoyancy_ratio')})
             self.tick_s = 1.0 / p['tick_hz']
             self.n_sub = substeps(self.tick_s, p['dt_s'])
             check_servo_step(servo, p['dt_s'])
