@@ -31,6 +31,7 @@ setup(
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
         (f'share/{PACKAGE}/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
         (f'share/{PACKAGE}/config/studies', sorted(glob('config/studies/*.yaml'))),
+        (f'share/{PACKAGE}/config/models', sorted(glob('config/models/*.yaml'))),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.py'))),
     ],
     install_requires=['setuptools'],

@@ -74,14 +74,11 @@ SIGNALS: dict[str, tuple[str, float, float]] = {
 }
 
 
-@dataclass(frozen=True)
-class FitParameter:
-    """A scenario key the fit varies, with the schema's range as its bounds: a key of the
-    ``model:`` section (named as it is there: ``eta_t``) or a servo gain (``servo.kp``)."""
+class FittedKey:
+    """What a fitted key names: a key of the ``model:`` section (``eta_t``) or a servo gain
+    (``servo.kp``)."""
 
     key: str
-    spec: Spec
-    initial: float
 
     @property
     def section(self) -> str:
@@ -91,6 +88,16 @@ class FitParameter:
     def name(self) -> str:
         """The key within its section."""
         return self.key.split('.', 1)[1] if self.section == 'servo' else self.key
+
+
+@dataclass(frozen=True)
+class FitParameter(FittedKey):
+    """A scenario key the fit varies, with the schema's range as its bounds: a key of the
+    ``model:`` section (named as it is there: ``eta_t``) or a servo gain (``servo.kp``)."""
+
+    key: str
+    spec: Spec
+    initial: float
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -308,7 +315,7 @@ def weighted_residuals(errors: Mapping[str, Array]) -> Array:
 
 
 @dataclass(frozen=True)
-class ParameterEstimate:
+class ParameterEstimate(FittedKey):
     """A fitted parameter: its estimate (None when unidentifiable), 95 % interval, standard
     deviation, and why it is not identifiable."""
 
@@ -320,15 +327,6 @@ class ParameterEstimate:
     identifiable: bool
     reason: str = ''
     note: str = ''  # a strong correlation of an identifiable parameter
-
-    @property
-    def section(self) -> str:
-        return 'servo' if self.key.startswith('servo.') else 'model'
-
-    @property
-    def name(self) -> str:
-        """The key within its section."""
-        return self.key.split('.', 1)[1] if self.section == 'servo' else self.key
 
     @property
     def estimate(self) -> float | None:

@@ -4,9 +4,10 @@ time windows in a YAML file.
 Automatic cuts: a jump of the heading reference (or, open loop, of the commanded offset) starts
 a heading-step segment of up to ``STEP_WINDOW_S``; the rest is cut into pieces of at most
 ``MAX_SEGMENT_S``, each called straight (the tail's centre line, the servo angle averaged over a
-beat, stays within ``STRAIGHT_OFFSET_DEG`` of zero), turn (a steady offset) or mission (an
-offset that moves). A segment shorter than ``MIN_SEGMENT_S``, or with the servo at its limit for
-more than ``SATURATED_FRACTION`` of it, is kept in the list but not used, with the reason.
+beat, stays within ``STRAIGHT_OFFSET_DEG`` of zero, or steady with the heading held: a bias
+trimmed), turn (a steady offset that turns the fish) or mission (an offset that moves). A
+segment shorter than ``MIN_SEGMENT_S``, or with the servo at its limit for more than
+``SATURATED_FRACTION`` of it, is kept in the list but not used, with the reason.
 """
 
 import itertools
@@ -29,6 +30,7 @@ MAX_SEGMENT_S = 15.0
 STEP_WINDOW_S = 15.0
 STEP_MIN_DEG = 1.0  # a jump of the reference (or the commanded offset) larger than this
 STRAIGHT_OFFSET_DEG = 1.5
+STRAIGHT_RATE_DEG_S = 1.0  # a mean yaw rate below this holds the heading
 STEADY_OFFSET_STD_DEG = 1.5
 SATURATION_MARGIN_DEG = 0.5  # this close to the arm's limit counts as saturated
 SATURATED_FRACTION = 0.05
@@ -110,13 +112,17 @@ def step_starts(rec: Recording) -> list[int]:
     return starts
 
 
-def _label(offset: Array) -> str:
+def _label(offset: Array, yaw_rate: Array) -> str:
+    """straight (a steady offset that holds the heading: near zero, or trimming a bias), turn
+    (a steady offset that turns the fish) or mission (an offset that moves)."""
     ok = offset[np.isfinite(offset)]
-    if ok.size == 0:
+    rate = yaw_rate[np.isfinite(yaw_rate)]
+    if ok.size == 0 or float(np.std(ok)) > math.radians(STEADY_OFFSET_STD_DEG):
         return 'mission'
-    if float(np.std(ok)) > math.radians(STEADY_OFFSET_STD_DEG):
-        return 'mission'
-    return 'straight' if abs(float(np.mean(ok))) < math.radians(STRAIGHT_OFFSET_DEG) else 'turn'
+    turning = rate.size and abs(float(np.mean(rate))) >= math.radians(STRAIGHT_RATE_DEG_S)
+    if abs(float(np.mean(ok))) < math.radians(STRAIGHT_OFFSET_DEG) or not turning:
+        return 'straight'
+    return 'turn'
 
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -175,7 +181,7 @@ def auto_segments(rec: Recording, bag: int, limit_rad: float) -> list[Segment]:
             pieces = math.ceil((stop - start) / max_len)
             bounds = np.linspace(start, stop, pieces + 1).round().astype(int)
             for a, b in itertools.pairwise(bounds):
-                add(_label(offset[a:b]), int(a), int(b), run_stop)
+                add(_label(offset[a:b], rec.column('r_rad_s')[a:b]), int(a), int(b), run_stop)
     return segments
 
 
