@@ -97,11 +97,12 @@ def main() -> None:
         print(run('fit', str(tmp / 'square_noisy'), '--out', str(tmp / 'fit'), env=env))
         fit_yaml = tmp / 'fit' / 'fit.yaml'
         fitted = yaml.safe_load(fit_yaml.read_text())
-        # two segments of the report, as the report draws them
+        # two segments of the report, as it draws them
         page = (tmp / 'fit' / 'report.html').read_text()
         images = [part.split('"', 1)[0] for part in page.split('base64,')[1:]]
-        for index, image in zip((1, 4), (images[1], images[4]), strict=True):
-            (out / f'segment_{index}.png').write_bytes(base64.b64decode(image))
+        # the start from rest (what separates eta_T from k_D) and the first heading step
+        for index in (0, 3):
+            (out / f'segment_{index}.png').write_bytes(base64.b64decode(images[index]))
 
         # the held-out manoeuvre, open loop, from its first sample
         rec = load_recording(tmp / 'held_out_noisy')
