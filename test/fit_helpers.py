@@ -85,3 +85,36 @@ def _perturbed(name: str, type_name: str, data: bytes, rng: np.random.Generator,
         return wire.encode_joint_state(j.stamp_ns, j.name, position, j.velocity, j.effort,
                                        j.frame_id)
     return data
+
+
+def imu_only_copy(source: Path, target: Path) -> Path:
+    """``source`` with odom replaced by imu/data (its orientation and angular rate, as the
+    vehicle's PIC gives them): a bag with the heading but no position or surge."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu
+
+    bag = open_bag(source)
+    writer = BagWriter(target)
+    infos = {}
+    for name, t in bag.topics.items():
+        if t.type == 'nav_msgs/msg/Odometry':
+            imu_name = name[:-len('odom')] + 'imu/data'
+            infos[name] = writer.add_topic(imu_name, 'sensor_msgs/msg/Imu', t.offered_qos_profiles)
+        else:
+            infos[name] = writer.add_topic(name, t.type, t.offered_qos_profiles, t.type_hash,
+                                           t.definition or None)
+    for msg in bag.messages():
+        data = msg.data
+        if bag.topics[msg.topic].type == 'nav_msgs/msg/Odometry':
+            o = wire.decode_odometry(data)
+            imu = Imu()
+            imu.header.stamp.sec, imu.header.stamp.nanosec = divmod(o.stamp_ns, 1_000_000_000)
+            imu.header.frame_id = 'base_link'
+            (imu.orientation.x, imu.orientation.y, imu.orientation.z,
+             imu.orientation.w) = o.orientation
+            (imu.angular_velocity.x, imu.angular_velocity.y,
+             imu.angular_velocity.z) = o.angular
+            data = serialize_message(imu)
+        writer.write(infos[msg.topic], msg.log_time_ns, msg.publish_time_ns, data)
+    writer.close()
+    return target

@@ -382,3 +382,18 @@ def test_the_servo_of_a_hil_bag_is_fitted_and_its_residuals_reported(tmp_path: P
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / 'sim' / 'summary.json').read_text())
     assert summary['provenance']['parameters']['servo']['kp'] == doc['servo']['kp']
+
+
+def test_a_bag_with_the_heading_from_the_imu_alone_gives_the_tendon_bias(
+        bags: dict[str, Path], tmp_path: Path) -> None:
+    """No odom: heading and yaw rate from imu/data, each segment's surge from a run-in over
+    the recording before it; the bias is still found."""
+    from fit_helpers import imu_only_copy
+
+    bag = imu_only_copy(bags['square_clean'], tmp_path / 'imu')
+    done = robosalmon(tmp_path, 'fit', str(bag), '--params', 'tendon_bias_deg', '--out',
+                      str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
+    assert abs(doc['model']['tendon_bias_deg'] - TRUTH['tendon_bias_deg']) <= 0.3, doc['fit']
+    assert set(doc['fit']['residual_rms']['per_signal']) == {'yaw_rate_deg_s', 'heading_deg'}

@@ -41,6 +41,7 @@ STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a headi
 # a gap longer than this between two stamps of the grid's stream splits it: the run is its
 # busiest part, and a stamp far off (a clock jump, a damaged message) is an outlier
 OUTLIER_GAP_NS = 600 * NS_PER_S
+TWICE_FRACTION = 0.01  # of a stream's stamps recorded twice, beyond which it is named
 MAX_ROWS = 1_000_000  # the table's bound (5.5 h at 50 Hz): memory stays below a few hundred MB
 
 
@@ -176,7 +177,9 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
                         's); the messages are taken in stamp order')
     order = np.argsort(raw, kind='stable')
     twice = int(np.count_nonzero(np.diff(raw[order]) == 0))
-    if twice:
+    # a stream may say something twice in a tick (guidance's status on a change); many
+    # repeats are a clock that went back, or two writers
+    if twice > max(1, TWICE_FRACTION * raw.size):
         problems.append(f'{topic.name}: {twice} stamps recorded twice (a clock that went back, '
                         'or two publishers); the last of each is used')
     stamp_arr = np.array(stamps, dtype=np.int64)[order]
