@@ -1,9 +1,11 @@
-"""``robosalmon fit BAG... [--params KEYS] [--segments auto|FILE] [--namespace NS] [--out DIR]``:
-fit model parameters to recorded runs; writes DIR/fit.yaml (a model file) and DIR/report.html.
+"""``robosalmon fit BAG... [--params KEYS] [--segments auto|FILE] [--namespace NS] [--model FILE]
+[--out DIR] [--overwrite]``: fit model parameters to recorded runs; writes DIR/fit.yaml (a model
+file) and DIR/report.html.
 
 Exit codes: 0 fitted; 1 no usable segment (or the fit failed); 2 bad input (a bag without the
 needed topics, an unknown key, a malformed segments file, a non-empty --out); 130/143 on
-SIGINT/SIGTERM (nothing is written: a fit cut short is no estimate).
+SIGINT/SIGTERM before the outputs are in place (nothing is written: a fit cut short is no
+estimate; a signal after that changes nothing).
 """
 
 import argparse
@@ -33,9 +35,6 @@ if TYPE_CHECKING:
     from robosalmon_ros.fit.estimate import FitParameter
     from robosalmon_ros.fit.recording import Recording
 
-FIT_OUTPUTS = ('fit.yaml', 'report.html')
-
-
 class FitInterruptedError(Exception):
     """A stop signal came during the fit."""
 
@@ -57,16 +56,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     code = _fit(args, stop)
-    # a stop signal wins over whatever the fit got to (nothing is written after it)
+    if code == EXIT_OK:  # the outputs are in place: a signal after that changes nothing
+        return code
+    # a stop signal wins over whatever else the fit got to (it wrote nothing)
     return stop.exit_code if stop.exit_code is not None else code
 
 
 def _fit(args: argparse.Namespace, stop: StopFlag) -> int:
     from robosalmon_ros.core.errors import ScenarioError
     from robosalmon_ros.core.scenario import Scenario
-    from robosalmon_ros.fit.estimate import (
-        fit_parameters,
-    )
+    from robosalmon_ros.fit.estimate import fit_parameters
     from robosalmon_ros.fit.recording import FitInputError, load_recording
     from robosalmon_ros.interface.config import load_scenario
 

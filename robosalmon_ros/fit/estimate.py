@@ -167,6 +167,16 @@ def smoothed_at(values: Array, i: int, seconds: float, tick_s: float) -> float:
     return float(_smooth(window, seconds, tick_s)[half])
 
 
+def _bridged(values: Array) -> Array:
+    """NaN gaps bridged linearly (so that smoothing beside a gap does not pull the samples
+    towards zero; the segments leave the gaps themselves out)."""
+    ok = np.isfinite(values)
+    if ok.all() or not ok.any():
+        return np.nan_to_num(values)
+    index = np.arange(values.size)
+    return np.interp(index, index[ok], values[ok])
+
+
 @dataclass(frozen=True)
 class PreparedSegment:
     """A segment's inputs and measurements, ready to replay."""
@@ -194,7 +204,7 @@ class PreparedSegment:
 def prepare(rec: Recording, seg: Segment) -> PreparedSegment:
     """Smooth the inputs of one segment and pick its compared samples."""
     sl = slice(seg.start, seg.stop)
-    servo_all = _smooth(np.nan_to_num(rec.column('servo_rad')), SERVO_SMOOTH_S, rec.tick_s)
+    servo_all = _smooth(_bridged(rec.column('servo_rad')), SERVO_SMOOTH_S, rec.tick_s)
     current_all = np.nan_to_num(np.stack([rec.column(c) for c in CURRENT_COLUMNS], axis=1))
     x0 = np.zeros(k.N_STATE)
     for j, name in enumerate(STATE_COLUMNS):
