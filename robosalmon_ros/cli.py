@@ -225,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument('bags', nargs='+', metavar='BAG', help='bags of this project (folders or '
                      '.mcap files): vehicle, HIL or simulator')
     fit.add_argument('--params', default='eta_t,k_d,tendon_bias_deg', metavar='KEYS',
-                     help="comma-separated keys of the scenario's model: section (default: "
+                     help="comma-separated keys of the scenario's model: section, or the "
+                     'servo gains servo.kp, servo.kd, servo.ki (default: '
                      'eta_t,k_d,tendon_bias_deg)')
     fit.add_argument('--segments', default='auto', metavar='auto|FILE',
                      help='auto (straight swims, turns, heading steps found in the signals) or '
@@ -234,7 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
                      '(default: the one they hold)')
     fit.add_argument('--model', metavar='FILE', help='start from a model file (an earlier '
                      'fit.yaml): its model: and servo: keys over the defaults')
-    fit.add_argument('--out', help='output directory (default: runs/fit-<time>-<pid>)')
+    fit.add_argument('--out', metavar='DIR',
+                     help='output directory (default: runs/fit-<time>-<pid>)')
     fit.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     fit.set_defaults(func=command('fit', 'cmd_fit'))
     ident = sub.add_parser(
