@@ -397,3 +397,17 @@ def test_a_bag_with_the_heading_from_the_imu_alone_gives_the_tendon_bias(
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
     assert abs(doc['model']['tendon_bias_deg'] - TRUTH['tendon_bias_deg']) <= 0.3, doc['fit']
     assert set(doc['fit']['residual_rms']['per_signal']) == {'yaw_rate_deg_s', 'heading_deg'}
+
+
+def test_a_fit_started_from_a_model_file_keeps_the_keys_it_did_not_fit(
+        bags: dict[str, Path], tmp_path: Path) -> None:
+    start = tmp_path / 'start.yaml'
+    start.write_text('model: {buoyancy_ratio: 1.0, tendon_bias_deg: -3.0}\n')
+    done = robosalmon(tmp_path, 'fit', str(bags['held_out']), '--params', 'tendon_bias_deg',
+                      '--model', str(start), '--out', str(tmp_path / 'fit'))
+    assert done.returncode == 0, done.stderr
+    doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
+    assert doc['model']['buoyancy_ratio'] == 1.0  # assumed by the estimate: carried
+    assert doc['fit']['parameters']['tendon_bias_deg']['initial'] == -3.0
+    assert abs(doc['model']['tendon_bias_deg'] - TRUTH['tendon_bias_deg']) <= 0.3
+    assert doc['fit']['provenance']['model_file'] == str(start)

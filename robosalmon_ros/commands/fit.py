@@ -129,6 +129,7 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
     from robosalmon_ros.fit.recording import FitInputError
     from robosalmon_ros.fit.report import fit_document, write_fit_yaml, write_report_html
     from robosalmon_ros.fit.segments import auto_segments, file_segments
+    from robosalmon_ros.interface.config import load_model_overlay
 
     problems: list[str] = []
     for rec in recordings:
@@ -183,9 +184,10 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
                       args.command_line,
                       {'wall_time_s': wall, 'namespace': namespace, 'model_file': args.model,
                        'segments_file': None if args.segments == 'auto' else args.segments})
+    start = load_model_overlay(Path(args.model)) if args.model else None
     document = fit_document(result, recordings, segments, prov,
                             (problem.servo_delay_s, problem.servo_offset_rad)
-                            if problem.fits_servo else None)
+                            if problem.fits_servo else None, start)
     partials: list[tuple[Path, Path]] = []
     try:
         for name, write in (

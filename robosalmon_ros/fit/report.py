@@ -33,13 +33,19 @@ def _rms_keys(rms: dict[str, float]) -> dict[str, float | None]:
 
 def fit_document(result: FitResult, recordings: Sequence[Recording],
                  segments: Sequence[Segment], provenance: dict[str, Any],
-                 servo_calibration: tuple[float, float] | None = None) -> dict[str, Any]:
-    """fit.yaml as data: ``model:`` (the identifiable estimates only), ``servo:`` (the same,
-    when servo gains were fitted) and ``fit:``."""
-    model = {p.name: _round(p.value) for p in result.parameters
-             if p.identifiable and p.section == 'model'}
-    servo = {p.name: _round(p.value) for p in result.parameters
-             if p.identifiable and p.section == 'servo'}
+                 servo_calibration: tuple[float, float] | None = None,
+                 start: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """fit.yaml as data: ``model:`` (the identifiable estimates), ``servo:`` (the same, when
+    servo gains were fitted) and ``fit:``. ``start`` (the ``--model`` file's sections) adds the
+    keys the fit started from and did not fit: they are what the estimates assume."""
+    fitted = {p.key for p in result.parameters}
+    start = start or {}
+    model = {k: v for k, v in start.get('model', {}).items() if k not in fitted}
+    servo = {k: v for k, v in start.get('servo', {}).items() if f'servo.{k}' not in fitted}
+    model.update({p.name: _round(p.value) for p in result.parameters
+                  if p.identifiable and p.section == 'model'})
+    servo.update({p.name: _round(p.value) for p in result.parameters
+                  if p.identifiable and p.section == 'servo'})
     parameters: dict[str, Any] = {}
     for p in result.parameters:
         low, high = p.ci95
@@ -68,7 +74,7 @@ def fit_document(result: FitResult, recordings: Sequence[Recording],
                             'bag': recordings[seg.bag].name, 'kind': seg.kind,
                             **_rms_keys(seg_result.rms_fitted)})
     sections: dict[str, Any] = {'model': model}
-    if any(p.section == 'servo' for p in result.parameters):
+    if servo or any(p.section == 'servo' for p in result.parameters):
         sections['servo'] = servo
     extra: dict[str, Any] = {}
     if servo_calibration is not None:  # found with the servo gains, not fitted with them
@@ -103,7 +109,8 @@ def fit_document(result: FitResult, recordings: Sequence[Recording],
 
 def write_fit_yaml(path: Path, document: dict[str, Any]) -> None:
     header = ('# A model file written by `robosalmon fit`: model: holds the identifiable fitted '
-              "values\n# (robosalmon sim/mission --model, a study's base_model:); fit: says how "
+              "values (and the\n# keys of the --model file it started from that it did not fit), "
+              "for robosalmon sim/mission\n# --model and a study's base_model:; fit: says how "
               'they were found.\n')
     path.write_text(header + yaml.safe_dump(json_safe(document), sort_keys=False, width=99,
                                             default_flow_style=None), encoding='utf-8')
