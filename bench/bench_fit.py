@@ -59,7 +59,7 @@ def record(tmp: Path) -> Path:
 
 def one_round(bag: Path, scenario: Path, tmp: Path) -> dict[str, float]:
     from robosalmon_ros.core.runner import run_scenario
-    from robosalmon_ros.fit.estimate import FitProblem, fit, fit_parameters, prepare
+    from robosalmon_ros.fit.estimate import FitProblem, fit, fit_parameters, prepare_segments
     from robosalmon_ros.fit.recording import load_recording
     from robosalmon_ros.fit.segments import auto_segments
     from robosalmon_ros.interface.config import load_scenario, scenario_from_mapping
@@ -74,7 +74,7 @@ def one_round(bag: Path, scenario: Path, tmp: Path) -> dict[str, float]:
     segments = [s for s in auto_segments(rec, 0, base.vehicle.max_servo_angle_rad) if s.used]
     params = fit_parameters(list(TRUTH), base.resolved)
     started = time.perf_counter()
-    problem = FitProblem([prepare(rec, s) for s in segments], params, base.resolved,
+    problem = FitProblem(prepare_segments([rec], segments), params, base.resolved,
                          base.thrust_model, base.dt_s)
     result = fit(problem)
     fit_s = time.perf_counter() - started

@@ -125,7 +125,7 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
               namespace: str | None) -> int:
     from robosalmon_ros.bag.run_output import provenance
     from robosalmon_ros.core.errors import ScenarioError
-    from robosalmon_ros.fit.estimate import FitProblem, diverging_segments, fit, prepare
+    from robosalmon_ros.fit.estimate import FitProblem, diverging_segments, fit, prepare_segments
     from robosalmon_ros.fit.recording import FitInputError
     from robosalmon_ros.fit.report import fit_document, write_fit_yaml, write_report_html
     from robosalmon_ros.fit.segments import auto_segments, file_segments
@@ -153,8 +153,8 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
             _say(f'fitting the servo needs its setpoint (tail/servo_setpoint or tail/state); '
                  f'{", ".join(no_setpoint)} has none')
             return EXIT_BAD_INPUT
-    problem = FitProblem([prepare(recordings[s.bag], s) for s in segments if s.used], params,
-                         base.resolved, base.thrust_model, base.dt_s)
+    problem = FitProblem(prepare_segments(recordings, [s for s in segments if s.used]),
+                         params, base.resolved, base.thrust_model, base.dt_s)
     segments = diverging_segments(problem, segments)
     for i, seg in enumerate(segments):
         if not seg.used:

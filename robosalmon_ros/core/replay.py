@@ -22,6 +22,7 @@ Array = NDArray[np.float64]
 # the columns of a replay (state at each sample): NED position (m), yaw (rad), body velocity
 REPLAY_COLUMNS = ('north_m', 'east_m', 'yaw_rad', 'u_m_s', 'v_m_s', 'r_rad_s')
 R_NORTH, R_EAST, R_YAW, R_U, R_V, R_R = range(6)
+STATE_OF_COLUMN = (0, 1, 5, 6, 7, 11)  # each column's index in the kernel's state
 
 
 @jit
@@ -33,7 +34,7 @@ def replay_ticks(x: Array, p: Array, tab: Array, servo_rad: Array, current_ned: 
     n = servo_rad.size
     dt = tick_s / n_sub
     for j in range(6):
-        out[0, j] = x[(0, 1, 5, 6, 7, 11)[j]]
+        out[0, j] = x[STATE_OF_COLUMN[j]]
     for i in range(n - 1):
         rate = (servo_rad[i + 1] - servo_rad[i]) / tick_s
         x[k.S_BETA] = servo_rad[i]
@@ -49,7 +50,7 @@ def replay_ticks(x: Array, p: Array, tab: Array, servo_rad: Array, current_ned: 
                     out[row, j] = math.nan
             return i + 1
         for j in range(6):
-            out[i + 1, j] = x[(0, 1, 5, 6, 7, 11)[j]]
+            out[i + 1, j] = x[STATE_OF_COLUMN[j]]
     return n
 
 

@@ -131,7 +131,7 @@ def fit_parameters(keys: Sequence[str], resolved: Mapping[str, Any]) -> list[Fit
         if any(p.key == key for p in out):
             raise FitInputError(f'--params: {key} given twice')
         if key.startswith('servo.'):
-            initial = servo.gains[('kp', 'kd', 'ki').index(key[6:])]
+            initial = servo.gains[list(SERVO_GAIN_KEYS).index(key[6:])]  # (K_p, K_d, K_i)
         else:
             initial = float(resolved['model'][key])
         out.append(FitParameter(key, spec, float(initial)))
@@ -201,11 +201,33 @@ class PreparedSegment:
     servo_rate_rad_s: float = 0.0
 
 
-def prepare(rec: Recording, seg: Segment) -> PreparedSegment:
-    """Smooth the inputs of one segment and pick its compared samples."""
-    sl = slice(seg.start, seg.stop)
+def recording_inputs(rec: Recording) -> tuple[Array, Array]:
+    """The replay's inputs over the whole recording: the smoothed servo angle (rad) and the
+    current (NED, m/s; none recorded: still water)."""
     servo_all = _smooth(_bridged(rec.column('servo_rad')), SERVO_SMOOTH_S, rec.tick_s)
     current_all = np.nan_to_num(np.stack([rec.column(c) for c in CURRENT_COLUMNS], axis=1))
+    return servo_all, current_all
+
+
+def prepare_segments(recordings: Sequence[Recording], segments: Sequence[Segment]
+                     ) -> list[PreparedSegment]:
+    """:func:`prepare` of each segment, in order, each recording's inputs smoothed once."""
+    inputs: dict[int, tuple[Array, Array]] = {}
+    prepared = []
+    for seg in segments:
+        rec = recordings[seg.bag]
+        if seg.bag not in inputs:
+            inputs[seg.bag] = recording_inputs(rec)
+        prepared.append(prepare(rec, seg, inputs[seg.bag]))
+    return prepared
+
+
+def prepare(rec: Recording, seg: Segment, inputs: tuple[Array, Array] | None = None
+            ) -> PreparedSegment:
+    """Smooth the inputs of one segment and pick its compared samples (``inputs``: the
+    recording's :func:`recording_inputs`, when already made)."""
+    sl = slice(seg.start, seg.stop)
+    servo_all, current_all = inputs if inputs is not None else recording_inputs(rec)
     x0 = np.zeros(k.N_STATE)
     for j, name in enumerate(STATE_COLUMNS):
         x0[j] = smoothed_at(rec.column(name), seg.start, STATE_SMOOTH_S, rec.tick_s)
@@ -399,6 +421,7 @@ class FitProblem:
         self.fits_servo = any(p.section == 'servo' for p in self.params)
         self.servo_delay_s = 0.0
         self.servo_offset_rad = 0.0
+        self._residual_size: int | None = None  # known after the first evaluation
         if self.fits_servo and self.prepared:
             self.calibrate_servo([p.initial for p in self.params])
 
@@ -421,16 +444,17 @@ class FitProblem:
             return np.concatenate([replay_servo_alone(servo, p, delay, offset)
                                    - p.measured['servo'] for p in self.prepared])
 
-        offset = 0.0
+        delays = np.arange(0.0, MAX_DELAY_S + 1e-9, DELAY_STEP_S)
+        offset = delay = 0.0
         for _ in range(2):  # the offset moves the replay's start a little: twice is enough
-            delays = np.arange(0.0, MAX_DELAY_S + 1e-9, DELAY_STEP_S)
-            costs = []
-            for delay in delays:
-                e = errors(float(delay), offset)
-                e = e - np.nanmean(e)
-                costs.append(float(np.nansum(e**2)))
-            delay = float(delays[int(np.argmin(costs))])
-            offset -= float(np.nanmean(errors(delay, offset)))
+            costs, means = [], []
+            for candidate in delays:
+                e = errors(float(candidate), offset)
+                means.append(float(np.nanmean(e)))
+                costs.append(float(np.nansum((e - means[-1])**2)))
+            best = int(np.argmin(costs))
+            delay = float(delays[best])
+            offset -= means[best]
         self.servo_delay_s, self.servo_offset_rad = delay, offset
 
     def replays(self, values: Sequence[float]) -> list[Array]:
@@ -444,12 +468,17 @@ class FitProblem:
         return [replay_servo_alone(servo, p, self.servo_delay_s, self.servo_offset_rad)
                 for p in self.prepared]
 
-    def errors(self, values: Sequence[float]) -> list[dict[str, Array]]:
-        replays = self.servo_replays(values)
-        servo: list[Array | None] = (list(replays) if replays is not None
+    def evaluate(self, values: Sequence[float]) -> tuple[list[Array], list[dict[str, Array]]]:
+        """The body replays and the signal errors of every segment at ``values``."""
+        replays = self.replays(values)
+        servo_replays = self.servo_replays(values)
+        servo: list[Array | None] = (list(servo_replays) if servo_replays is not None
                                      else [None] * len(self.prepared))
-        return [signal_errors(p, r, sr) for p, r, sr in zip(self.prepared, self.replays(values),
-                                                            servo, strict=True)]
+        return replays, [signal_errors(p, r, sr)
+                         for p, r, sr in zip(self.prepared, replays, servo, strict=True)]
+
+    def errors(self, values: Sequence[float]) -> list[dict[str, Array]]:
+        return self.evaluate(values)[1]
 
     def residuals(self, values: Array) -> Array:
         self.evaluations += 1
@@ -458,10 +487,13 @@ class FitProblem:
         try:
             errors = self.errors([float(v) for v in values])
         except ParameterError:  # values the vehicle refuses: as bad as a diverged replay
-            n = sum(weighted_residuals(e).size for e in self.errors(
-                [p.initial for p in self.params]))
-            return np.full(n, DIVERGED_RESIDUAL)
-        return np.concatenate([weighted_residuals(e) for e in errors])
+            if self._residual_size is None:
+                self._residual_size = sum(weighted_residuals(e).size for e in self.errors(
+                    [p.initial for p in self.params]))
+            return np.full(self._residual_size, DIVERGED_RESIDUAL)
+        residual = np.concatenate([weighted_residuals(e) for e in errors])
+        self._residual_size = residual.size
+        return residual
 
 
 def diverging_segments(problem: FitProblem, segments: Sequence[Segment]) -> list[Segment]:
@@ -534,13 +566,13 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
     x0 = np.array([p.initial for p in params])
     lows = np.array([p.bounds[0] for p in params])
     highs = np.array([p.bounds[1] for p in params])
-    initial_errors = problem.errors(list(x0))
+    initial_replays, initial_errors = problem.evaluate(list(x0))
     x_start = np.clip(x0, lows, highs)
     log(f'fitting {", ".join(p.key for p in params)} on {len(problem.prepared)} segments')
     sol = least_squares(problem.residuals, x_start, bounds=(lows, highs), x_scale='jac',
                         diff_step=1e-3, max_nfev=MAX_EVALUATIONS)
     values = [float(v) for v in sol.x]
-    fitted_errors = problem.errors(values)
+    fitted_replays, fitted_errors = problem.evaluate(values)
     residual = np.asarray(sol.fun)
     sizes = [weighted_residuals(e).size for e in fitted_errors]
     jac = np.asarray(sol.jac, dtype=np.float64)
@@ -566,8 +598,6 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
             key=param.key, unit=param.spec.unit, initial=param.initial, value=values[i],
             std=float(std[i]), identifiable=not reason, reason=reason,
             note='' if reason else note))
-    initial_replays = problem.replays(list(x0))
-    fitted_replays = problem.replays(values)
     segments = [
         SegmentResult(p, ri, rf, rms_by_signal([ei]), rms_by_signal([ef]))
         for p, ri, rf, ei, ef in zip(problem.prepared, initial_replays, fitted_replays,

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.bag.reader import open_bag
-from robosalmon_ros.bag.report import ROLES, load_run, pick_topic
+from robosalmon_ros.bag.report import ROLES, in_namespace, load_run, pick_topic
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.angles import ssa_array
 from robosalmon_ros.core.runner import COLUMN
@@ -151,11 +151,11 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
                             f'{found}{damage}')
     yaw = COLUMN['yaw_rad']
     table[:, yaw] = _unwrapped(table[:, yaw])
-    recorded = {n: t for n, t in bag.topics.items()
-                if namespace is None or n.startswith(namespace.rstrip('/') + '/')}
+    recorded = {n: t for n, t in bag.topics.items() if in_namespace(n, namespace)}
     roles = {role.key: role for role in ROLES}
     servo = run.series.get('state') or run.series['measured']
     setpoint = pick_topic(recorded, roles['setpoint'])
+
     def stream(keys: tuple[str, ...], column: str) -> tuple[Array, Array]:
         for key in keys:
             series = run.series.get(key)

@@ -24,6 +24,7 @@ from robosalmon_ros.core.current import CURRENT_MODELS
 from robosalmon_ros.core.errors import ScenarioError
 from robosalmon_ros.core.guidance import LAWS
 from robosalmon_ros.core.plant import THRUST_MODELS
+from robosalmon_ros.core.scenario import SERVO_GAIN_KEYS
 from robosalmon_ros.core.servo import SERVO_PROFILES
 from robosalmon_ros.interface.schema import Spec, absolute_namespace
 
@@ -218,7 +219,7 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         _own('servo_stale_ms', _num('HIL: a servo measurement older than this is reported',
                                     'ms', 1.0, 10000.0)),
         _mirror('servo.profile', read_only=True),
-        *(_mirror(f'servo.{gain}', read_only=True) for gain in ('kp', 'kd', 'ki')),
+        *(_mirror(f'servo.{gain}', read_only=True) for gain in SERVO_GAIN_KEYS),
         _mirror('model.eta_t', read_only=True),
         _mirror('model.k_d', read_only=True),
         _mirror('model.thrust', read_only=True),
@@ -430,10 +431,14 @@ def node_defaults(node: str, defaults: Mapping[str, Any]) -> dict[str, Any]:
     return {p.name: values[p.name] for p in NODES[node]}
 
 
-def from_ros_value(key: str, value: Any) -> Any:
-    """A node parameter's ROS value as the scenario key ``key`` holds it (a nullable's -1.0:
-    None)."""
-    return SCENARIO[key].from_ros(key, value)
+def scenario_section(node: str, values: Mapping[str, Any], section: str) -> dict[str, Any]:
+    """The keys of the scenario section ``section`` (``model``, ``controller.steering``) that
+    ``node`` mirrors, from its parameter values (ROS form), as the section holds them (a
+    nullable's -1.0: None), named within the section."""
+    prefix = f'{section}.'
+    return {p.scenario[len(prefix):]: SCENARIO[p.scenario].from_ros(p.scenario, values[p.name])
+            for p in NODES[node]
+            if p.scenario is not None and p.column is None and p.scenario.startswith(prefix)}
 
 
 def scenario_parameters(node: str, resolved: Mapping[str, Any]) -> dict[str, Any]:

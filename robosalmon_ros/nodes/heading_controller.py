@@ -32,7 +32,7 @@ from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
-from robosalmon_ros.interface.parameters import STEERING_KEYS, from_ros_value
+from robosalmon_ros.interface.parameters import scenario_section
 from robosalmon_ros.runtime.node import (
     Diagnostics,
     Outbox,
@@ -60,8 +60,8 @@ class HeadingController(Node):
         try:
             values = self.table.values()
             self.identified = steering_model(
-                {name: from_ros_value(f'controller.steering.{name}', values[f'steering.{name}'])
-                 for name in STEERING_KEYS}, load_identified())
+                scenario_section('heading_controller', values, 'controller.steering'),
+                load_identified())
             self.config = self.make_config(values)
         except RoboSalmonError as exc:
             raise StartupError(str(exc)) from None

@@ -35,10 +35,10 @@ from robosalmon_ros.core.plant import (
     substeps,
     with_measured_servo,
 )
-from robosalmon_ros.core.scenario import SERVO_GAIN_KEYS, servo_from_section, vehicle_from_model
+from robosalmon_ros.core.scenario import servo_from_section, vehicle_from_model
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.interface.parameters import from_ros_value
+from robosalmon_ros.interface.parameters import scenario_section
 from robosalmon_ros.runtime.node import (
     MAX_TICKS_AHEAD,
     Diagnostics,
@@ -72,11 +72,8 @@ class PlantSimulator(Node):
         p = self.table.values()
         self.clock_every_ticks = int(p['clock_every_ticks'])
         try:
-            servo = servo_from_section({'profile': p['servo.profile'], **{
-                gain: from_ros_value(f'servo.{gain}', p[f'servo.{gain}'])
-                for gain in SERVO_GAIN_KEYS}})
-            vehicle = vehicle_from_model({key: p[f'model.{key}'] for key in (
-                'eta_t', 'k_d', 'inertial_recoil', 'tendon_bias_deg', 'buoyancy_ratio')})
+            servo = servo_from_section(scenario_section('plant_simulator', p, 'servo'))
+            vehicle = vehicle_from_model(scenario_section('plant_simulator', p, 'model'))
             self.tick_s = 1.0 / p['tick_hz']
             self.n_sub = substeps(self.tick_s, p['dt_s'])
             check_servo_step(servo, p['dt_s'])
