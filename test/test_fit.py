@@ -117,6 +117,21 @@ def test_the_fitted_model_predicts_a_held_out_open_loop_manoeuvre(
     assert fitted_rms <= 0.25 * default, (fitted_rms, default)
 
 
+def test_the_fit_sees_a_parameter_that_passes_through_zero(bags: dict[str, Path]) -> None:
+    """A relative difference step vanishes at zero: the fit, started at -3 deg, stepped onto 0,
+    saw no slope there and called the bias insensitive (seen in CI)."""
+    held_out = load_recording(bags['held_out'])
+    base = scenario_from_mapping({'model': {'tendon_bias_deg': -3.0}})
+    seg = Segment(0, 'mission', 0, held_out.n, 0.0, float(held_out.t_s[-1]))
+    params = fit_parameters(['tendon_bias_deg'], base.resolved)
+    problem = FitProblem([prepare(held_out, seg)], params, base.resolved,
+                         base.thrust_model, base.dt_s)
+    at_zero = problem.jacobian(np.array([0.0]))[:, 0]
+    at_start = problem.jacobian(np.array([-3.0]))[:, 0]
+    # the slope at zero is of the size of the slope nearby, not nothing
+    assert np.linalg.norm(at_zero) > 0.2 * np.linalg.norm(at_start) > 0.0
+
+
 def test_sim_swims_with_the_fitted_model(fitted: dict[str, Any], tmp_path: Path) -> None:
     fit_yaml = str(fitted['dir'] / 'fit.yaml')
     done = robosalmon(tmp_path, 'sim', str(REPO / 'config/scenarios/straight_f1p0_a20.yaml'),

@@ -64,6 +64,7 @@ MAX_CONDITION = 1e10  # of the scaled J^T J: beyond it, the problem is rank-defi
 MAX_CORRELATION = 0.95  # beyond it an unidentifiable parameter's partner is named
 DIVERGED_RESIDUAL = 1e3  # a replay that left the finite numbers, in signal scales
 MAX_EVALUATIONS = 200
+DIFF_STEP = 1e-3  # the Jacobian's step, relative to a parameter's size (see fit_jacobian)
 # (unit, scale in SI, SI -> unit shown): each residual is divided by its scale
 SIGNALS: dict[str, tuple[str, float, float]] = {
     'surge': ('m/s', 0.01, 1.0),
@@ -422,6 +423,7 @@ class FitProblem:
         self.servo_delay_s = 0.0
         self.servo_offset_rad = 0.0
         self._residual_size: int | None = None  # known after the first evaluation
+        self._last: tuple[tuple[float, ...], Array] | None = None  # the last residuals
         if self.fits_servo and self.prepared:
             self.calibrate_servo([p.initial for p in self.params])
 
@@ -493,7 +495,31 @@ class FitProblem:
             return np.full(self._residual_size, DIVERGED_RESIDUAL)
         residual = np.concatenate([weighted_residuals(e) for e in errors])
         self._residual_size = residual.size
+        self._last = (tuple(float(v) for v in values), residual)
         return residual
+
+    def jacobian(self, values: Array) -> Array:
+        """Forward differences of the residuals, each parameter's step DIFF_STEP times its
+        size: its value, but never less than its typical size (1 % of its range, or its initial
+        value). A purely relative step (scipy's ``diff_step``) shrinks to nothing at zero, and
+        a parameter that crosses zero (``tendon_bias_deg``) then looks insensitive there and the
+        fit stops on it."""
+        x = np.asarray(values, dtype=np.float64)
+        last = self._last
+        f0 = last[1] if last is not None and last[0] == tuple(float(v) for v in x) \
+            else self.residuals(x)
+        jac = np.empty((f0.size, x.size))
+        for i, param in enumerate(self.params):
+            low, high = param.bounds
+            span = high - low
+            typical = 0.01 * span if math.isfinite(span) else max(abs(param.initial), 1.0)
+            step = DIFF_STEP * max(abs(float(x[i])), typical)
+            if x[i] + step > high:  # step back from an upper bound
+                step = -step
+            moved = x.copy()
+            moved[i] += step
+            jac[:, i] = (self.residuals(moved) - f0) / step
+        return jac
 
 
 def diverging_segments(problem: FitProblem, segments: Sequence[Segment]) -> list[Segment]:
@@ -569,8 +595,8 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
     initial_replays, initial_errors = problem.evaluate(list(x0))
     x_start = np.clip(x0, lows, highs)
     log(f'fitting {", ".join(p.key for p in params)} on {len(problem.prepared)} segments')
-    sol = least_squares(problem.residuals, x_start, bounds=(lows, highs), x_scale='jac',
-                        diff_step=1e-3, max_nfev=MAX_EVALUATIONS)
+    sol = least_squares(problem.residuals, x_start, jac=problem.jacobian,
+                        bounds=(lows, highs), x_scale='jac', max_nfev=MAX_EVALUATIONS)
     values = [float(v) for v in sol.x]
     fitted_replays, fitted_errors = problem.evaluate(values)
     residual = np.asarray(sol.fun)
