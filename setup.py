@@ -18,6 +18,7 @@ CONSOLE_SCRIPTS = [
     'current_disturbance = robosalmon_ros.nodes.current_disturbance:main',
     'mcap_recorder = robosalmon_ros.nodes.mcap_recorder:main',
     'mcap_replayer = robosalmon_ros.nodes.mcap_replayer:main',
+    'foxglove_bridge = robosalmon_ros.nodes.foxglove_bridge:main',
     'hardware_bridge = robosalmon_ros.nodes.hardware_bridge:main',
 ]
 
@@ -32,6 +33,8 @@ setup(
         (f'share/{PACKAGE}/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
         (f'share/{PACKAGE}/config/studies', sorted(glob('config/studies/*.yaml'))),
         (f'share/{PACKAGE}/config/models', sorted(glob('config/models/*.yaml'))),
+        (f'share/{PACKAGE}/config/foxglove', sorted(glob('config/foxglove/*.json'))),
+        (f'share/{PACKAGE}/urdf', sorted(glob('urdf/*.urdf'))),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.py'))),
     ],
     install_requires=['setuptools'],

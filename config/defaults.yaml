@@ -124,3 +124,9 @@ nodes:
     loop: false
     wait_for_subscribers_s: 10.0
     exit_when_done: true
+  foxglove_bridge:
+    host: 127.0.0.1         # loopback: only this machine sees the fish (0.0.0.0: every host)
+    port: 8765              # 0: any free port (the log names it)
+    namespaces: []          # empty: the bridge's own
+    max_rate_hz: 30.0       # per channel, wall time: a viewer never slows a lock-step graph
+    discovery_period_s: 1.0

@@ -33,6 +33,7 @@
       east_m: 0.0
       yaw_deg: 0.0
       u_m_s: 0.0
+    acceptance_radius_m: 1.7
     use_sim_time: false
 /**/current_disturbance:
   ros__parameters:

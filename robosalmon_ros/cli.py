@@ -52,15 +52,23 @@ def count(text: str) -> int:
     return value
 
 
-def domain_id(text: str) -> int:
-    """A ROS domain id from the command line (0..232, what Fast DDS's ports allow)."""
+def _integer_in(text: str, low: int, high: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
-    if not 0 <= value <= 232:
-        raise argparse.ArgumentTypeError(f'{value} is outside 0..232')
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f'{value} is outside {low}..{high}')
     return value
+
+
+def domain_id(text: str) -> int:
+    """A ROS domain id from the command line (0..232, what Fast DDS's ports allow)."""
+    return _integer_in(text, 0, 232)
+
+
+def tcp_port(text: str) -> int:
+    return _integer_in(text, 1, 65535)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,6 +98,14 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('--pololu-port', help="--hil: the Pololu board's serial port")
     mission.add_argument('--pic-port', help="--hil: the PIC's serial port")
     mission.add_argument('--calibration-file', help='--hil: servo_calibration.yaml')
+    mission.add_argument('--foxglove', action='store_true',
+                         help='start the live view with the graph: a Foxglove WebSocket server '
+                         '(foxglove_bridge) on 127.0.0.1')
+    mission.add_argument('--foxglove-port', type=tcp_port, default=None, metavar='N',
+                         help='--foxglove: its port (default 8765)')
+    mission.add_argument('--realtime', action='store_true',
+                         help='run the graph on the wall clock (lock-step off): watch the '
+                         'simulation at 1x')
     mission.set_defaults(func=command('mission', 'cmd_mission'))
     record = sub.add_parser('record', help='record topics to an MCAP bag (mcap_recorder)')
     record.add_argument('--out', help='bag folder to create (default: runs/record-<time>/bag)')

@@ -10,8 +10,8 @@ from robosalmon_ros.interface.topics import SERVICES, TOPICS
 PACKAGE = Path(__file__).resolve().parent.parent / 'robosalmon_ros'
 REGISTRY = PACKAGE / 'interface' / 'topics.py'
 # layers, lowest first (architecture.md §1); a module imports only its own layer or lower ones
-LAYERS = [('core',), ('board', 'interface'), ('runtime',), ('hardware', 'bag', 'study', 'fit'),
-          ('nodes',), ('commands',), ('cli',)]
+LAYERS = [('core',), ('board', 'interface'), ('runtime',),
+          ('hardware', 'bag', 'study', 'fit', 'live'), ('nodes',), ('commands',), ('cli',)]
 ENDPOINTS = {'create_publisher', 'create_subscription', 'create_client', 'create_service',
              'count_publishers', 'count_subscribers', 'get_publishers_info_by_topic',
              'get_subscriptions_info_by_topic', 'ActionServer', 'ActionClient'}

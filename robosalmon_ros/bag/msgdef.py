@@ -39,7 +39,8 @@ def share_dirs() -> list[Path]:
 
 @cache
 def msg_text(type_name: str) -> str:
-    """The ``.msg`` text of ``pkg/msg/Type`` (or ``pkg/Type``)."""
+    """The ``.msg`` text of ``pkg/msg/Type`` (or ``pkg/Type``); of ``pkg/srv/Name``, the
+    ``.srv`` text (request, ``---``, response)."""
     parts = type_name.split('/')
     if len(parts) == 2:
         parts = [parts[0], 'msg', parts[1]]
@@ -47,10 +48,10 @@ def msg_text(type_name: str) -> str:
         raise MessageDefinitionError(f'{type_name!r} is not a pkg/msg/Type name')
     pkg, kind, name = parts
     for share in share_dirs():
-        path = share / pkg / kind / f'{name}.msg'
+        path = share / pkg / kind / f'{name}.{kind}'
         if path.is_file():
             return path.read_text()
-    raise MessageDefinitionError(f'no {pkg}/{kind}/{name}.msg under {share_dirs()}')
+    raise MessageDefinitionError(f'no {pkg}/{kind}/{name}.{kind} under {share_dirs()}')
 
 
 def fields(text: str) -> list[tuple[str, str]]:

@@ -1,4 +1,5 @@
-"""``robosalmon mission --hil``: a mission with the real servo in the loop.
+"""``robosalmon mission --hil``: a mission with the real servo in the loop; and ``mission
+--realtime``, the same wall-clock graph with the plant's own servo model and no board.
 
 The graph runs in real time (``lockstep: false``, wall clock): ``tail_servo_driver`` sends its
 setpoints to ``hardware_bridge`` (mode ``hil``), which drives the servo through the Pololu board
@@ -31,7 +32,13 @@ from robosalmon_ros.core.runner import MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.interface.graph import (
+    LIVE_VIEW,
+    NODES,
+    live_view_args,
+    node_parameters,
+    write_params_file,
+)
 from robosalmon_ros.runtime.node import advertise, make_executor, ns_stamp, subscribe, unmatched
 from robosalmon_ros.runtime.signals import StopFlag
 from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
@@ -99,32 +106,43 @@ def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
     return params
 
 
-def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
+def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                     domain_id: int | None = None, progress: ProgressCallback | None = None,
-                    startup_timeout_s: float = 60.0, stop: StopFlag | None = None
-                    ) -> MissionOutcome:
+                    startup_timeout_s: float = 60.0, stop: StopFlag | None = None,
+                    live_view_port: int | None = None) -> MissionOutcome:
     """Run the mission against the real (or emulated) board; outputs from the recorded bag.
     ``stop`` (set by a signal) ends it early: the servo goes back to neutral as the bridge
-    stops, and the run so far is collected (end reason 'interrupted')."""
+    stops, and the run so far is collected (end reason 'interrupted').
+
+    ``ports`` None: no board, the plant's own servo model, on the wall clock (``mission
+    --realtime``). ``live_view_port``: the Foxglove bridge runs with the graph."""
     stop = stop or StopFlag()
-    problem = hil_input_problem(ports)
+    problem = hil_input_problem(ports) if ports is not None else None
     if problem is not None:  # nothing started: the bridge would only exit 2 on it
         return MissionOutcome(result=hil_result(scenario, out_dir / 'bag'), failure=problem,
                               exit_codes={})
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
-    write_params_file(params_file, hil_parameters(scenario), use_sim_time=False)
+    params = hil_parameters(scenario) if ports is not None else {
+        name: dict(values) for name, values in node_parameters(
+            scenario, start='auto', lockstep=False).items()}
+    write_params_file(params_file, params, use_sim_time=False)
     env = use_ros_environment(domain_id, out_dir / 'log')
     ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
                 f'__ns:={scenario.namespace}']
-    extra = {
-        RECORDER: ['-p', f'output:={out_dir / "bag"}'],
-        BRIDGE: ['-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
-                 '-p', f'pic_port:={ports.pic_port}', '-p', f'pololu_baud:={ports.pololu_baud}',
-                 '-p', f'pic_baud:={ports.pic_baud}'],
-    }
-    if ports.calibration_file:  # (an empty override does not parse)
-        extra[BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
+    extra = {RECORDER: ['-p', f'output:={out_dir / "bag"}']}
+    names = [*NODES, RECORDER]
+    if ports is not None:
+        names.insert(0, BRIDGE)
+        extra[BRIDGE] = ['-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
+                         '-p', f'pic_port:={ports.pic_port}',
+                         '-p', f'pololu_baud:={ports.pololu_baud}',
+                         '-p', f'pic_baud:={ports.pic_baud}']
+        if ports.calibration_file:  # (an empty override does not parse)
+            extra[BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
+    if live_view_port is not None:
+        names.append(LIVE_VIEW)
+        extra[LIVE_VIEW] = live_view_args(scenario, live_view_port, lockstep=False)
     context = rclpy.Context()
     rclpy.init(args=['robosalmon_hil'], context=context)
     executor = make_executor(context)
@@ -161,10 +179,12 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
     children = Supervisor(out_dir, env, ros_args)
     marks = {'begin': time.monotonic()}
     try:
-        for name in (BRIDGE, *NODES, RECORDER):
+        for name in names:
             children.start(name, extra.get(name, []))
         deadline = time.monotonic() + startup_timeout_s
         links = ((topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
+        if ports is None:
+            watch.board_present = True  # no board to wait for
         while (unmatched(node, links) or not watch.board_present) and not stop.stop:
             executor.spin_once(timeout_sec=0.05)
             dead = children.problem()
@@ -175,7 +195,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts,
                 break
             if time.monotonic() > deadline:
                 watch.failure = (f'the board is absent ({ports.pic_port} sends no telemetry)'
-                                 if not watch.board_present else
+                                 if ports is not None and not watch.board_present else
                                  f'the graph did not come up within {startup_timeout_s:.0f} s')
                 break
         # the mission starts with the servo in the loop

@@ -49,7 +49,14 @@ from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import columns as c
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.interface.graph import NODES, node_parameters, write_params_file
+from robosalmon_ros.interface.graph import (
+    DEFAULT_LIVE_VIEW_PORT,
+    LIVE_VIEW,
+    NODES,
+    live_view_args,
+    node_parameters,
+    write_params_file,
+)
 from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.runtime.node import (
     SpinSlices,
@@ -324,10 +331,11 @@ def run_mission(
     scenario: Scenario, out_dir: Path, single_process: bool = False,
     domain_id: int | None = None, progress: ProgressCallback | None = None,
     startup_timeout_s: float = 60.0, silence_timeout_s: float = 20.0,
-    stop: StopFlag | None = None,
+    stop: StopFlag | None = None, live_view_port: int | None = None,
 ) -> MissionOutcome:
     """Run a mission on the node graph; returns the collected run and how it ended. ``stop``
-    (set by a signal) ends the run after the ticks collected so far: end reason 'interrupted'."""
+    (set by a signal) ends the run after the ticks collected so far: end reason 'interrupted'.
+    ``live_view_port``: start the Foxglove bridge too, on that port."""
     stop = stop or StopFlag()
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
@@ -357,6 +365,9 @@ def run_mission(
             monitor.subscribe_streams()
             for name in (*NODES, RECORDER) if scenario.record else NODES:
                 children.start(name, recorder_args if name == RECORDER else ())
+            monitor.child_check = children.problem
+        if live_view_port is not None:
+            children.start(LIVE_VIEW, live_view_args(scenario, live_view_port, lockstep=True))
             monitor.child_check = children.problem
         monitor.publish_waypoints()
         gc.freeze()  # as in spin_nodes
@@ -448,7 +459,8 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
-    """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--domain-id N]:
+    """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--domain-id N]
+    [--hil ...] [--realtime] [--foxglove [--foxglove-port N]]:
     exit 0, or 1 (failed), 2 (bad input), 130/143 (SIGINT/SIGTERM, after writing the ticks
     run)."""
     stop = StopFlag()
@@ -471,9 +483,22 @@ def cmd_mission(args: argparse.Namespace) -> int:
     if problem:
         print(f'robosalmon mission: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.foxglove_port is not None and not args.foxglove:
+        print('robosalmon mission: --foxglove-port needs --foxglove', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.single_process and (args.hil or args.realtime):
+        print('robosalmon mission: --single-process runs the lock-step graph only (not with '
+              '--hil or --realtime)', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    live_port = (args.foxglove_port or DEFAULT_LIVE_VIEW_PORT) if args.foxglove else None
     progress = Progress(path.stem)
     wall = time.monotonic()
-    if args.hil:
+    if args.realtime and not args.hil:
+        from robosalmon_ros.commands.hil import run_hil_mission
+
+        outcome = run_hil_mission(scenario, out, None, domain_id=args.domain_id,
+                                  progress=progress, stop=stop, live_view_port=live_port)
+    elif args.hil:
         from robosalmon_ros.commands.hil import HilPorts, hil_input_problem, run_hil_mission
 
         if not (args.pololu_port and args.pic_port):
@@ -487,11 +512,12 @@ def cmd_mission(args: argparse.Namespace) -> int:
             print(f'robosalmon mission: {problem}', file=sys.stderr)
             return EXIT_BAD_INPUT
         outcome = run_hil_mission(scenario, out, ports, domain_id=args.domain_id,
-                                  progress=progress, stop=stop)
+                                  progress=progress, stop=stop, live_view_port=live_port)
     else:
         try:
             outcome = run_mission(scenario, out, single_process=args.single_process,
-                                  domain_id=args.domain_id, progress=progress, stop=stop)
+                                  domain_id=args.domain_id, progress=progress, stop=stop,
+                                  live_view_port=live_port)
         except OSError as exc:  # the run folder: a full disk, a folder that went away
             progress.close()
             print(f'robosalmon mission: cannot write to {exc.filename or out}: '
@@ -510,8 +536,9 @@ def cmd_mission(args: argparse.Namespace) -> int:
         summary = write_run_outputs(
             outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
             {'scenario_file': str(path), 'model_file': args.model, 'wall_time_s': wall,
-             'graph': 'hil' if args.hil else (
+             'graph': 'hil' if args.hil else 'realtime' if args.realtime else (
                 'single_process' if args.single_process else 'processes'),
+             'live_view_port': live_port,
              'failure': outcome.failure, 'node_exit_codes': outcome.exit_codes,
              'notes': outcome.notes, 'interrupted_by': stop.signal_name or None,
              'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},

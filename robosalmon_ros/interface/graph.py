@@ -53,6 +53,20 @@ def node_parameters(sc: Scenario, start: str | None = None, lockstep: bool = Tru
     return params
 
 
+LIVE_VIEW = 'foxglove_bridge'
+DEFAULT_LIVE_VIEW_PORT = 8765
+
+
+def live_view_args(sc: Scenario, port: int | None, lockstep: bool) -> list[str]:
+    """The ROS arguments of the live view (``mission --foxglove``): its port, the mission's
+    acceptance radius and, in lock-step, the graph's sim time (its log times are then the
+    recording's)."""
+    radius = float(sc.resolved['guidance']['acceptance_radius_m'])
+    return ['-p', f'port:={DEFAULT_LIVE_VIEW_PORT if port is None else port}',
+            '-p', f'acceptance_radius_m:={radius!r}',
+            '-p', f'use_sim_time:={str(lockstep).lower()}']
+
+
 def params_document(params: Mapping[str, Mapping[str, Any]], use_sim_time: bool = True
                     ) -> dict[str, Any]:
     """The ROS params-file structure: ``/**/<node>: {ros__parameters: {...}}``.

@@ -193,6 +193,9 @@ def _column(key: str, column: str) -> NodeParameter:
 
 
 TICK_HZ = _mirror('tick_hz', read_only=True)
+# the vehicle's nodes draw the acceptance circles of the mission (markers)
+ACCEPTANCE_RADIUS = _mirror('acceptance_radius_m', 'guidance.acceptance_radius_m',
+                            read_only=True)
 LOCKSTEP = _own('lockstep', Spec('bool', "lock-step on the plant's ticks (simulation) "
                                  'instead of the wall clock (tank, HIL)'), read_only=True)
 
@@ -230,6 +233,7 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         _mirror('initial.east_m', read_only=True),
         _mirror('initial.yaw_deg', read_only=True),
         _mirror('initial.u_m_s', read_only=True),
+        ACCEPTANCE_RADIUS,
     ),
     'current_disturbance': (
         TICK_HZ,
@@ -297,6 +301,7 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
                                       'one)'), read_only=True),
         _own('poll_period_ms', _num('how often presence and the watchdog are checked', 'ms',
                                     1.0, 100.0), read_only=True),
+        ACCEPTANCE_RADIUS,
     ),
     'mcap_recorder': (
         _own('output', Spec('string', 'bag folder to create (must not exist or be empty)'),
@@ -324,6 +329,20 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
                                             0.0, 3600.0), read_only=True),
         _own('exit_when_done', Spec('bool', 'exit after the last message (unless loop)'),
              read_only=True),
+    ),
+    'foxglove_bridge': (
+        _own('host', Spec('string', 'address the Foxglove WebSocket server listens on'),
+             read_only=True),
+        _own('port', Spec('integer', 'its TCP port (0: any free one)', '', 0, 65535),
+             read_only=True),
+        _own('namespaces', Spec('string_array', 'the vehicles shown: every topic in these '
+                                "namespaces (empty: the bridge's own), and /diagnostics"),
+             read_only=True),
+        _own('max_rate_hz', _num('the most messages a channel sends a second (wall time; the '
+                                 'latest one)', 'Hz', 1.0, 1000.0), read_only=True),
+        _own('discovery_period_s', _num('how often new topics are looked for', 's', 0.05, 60.0),
+             read_only=True),
+        ACCEPTANCE_RADIUS,
     ),
 }
 # the simulated graph that `robosalmon mission` starts, in its start order

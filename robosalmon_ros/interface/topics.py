@@ -40,6 +40,17 @@ REQUEST_QOS = QoSProfile(
 )
 # follow_waypoints goals accepted and not yet finished (each new one preempts the last)
 GOALS_QUEUED_MAX = 10
+# robot_description: latched, as robot_state_publisher offers it
+LATCHED_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+)
+# what only a viewer reads (tail/joint_states, markers): keep-last, so a slow viewer loses old
+# samples instead of holding the writer (a keep-last writer never waits for a reader)
+VIEW_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST, depth=10,
+)
 # every node reports at 1 Hz and at once on a change: a reader keeps a burst of them
 DIAGNOSTICS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100,
@@ -122,10 +133,17 @@ IMU = Topic('imu/data', 'sensor_msgs/msg/Imu', STREAM_QOS, 'heading sensor of th
 CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS, 'sim time, from the plant')
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS,
                     'one status per node, 1 Hz and on a change of level')
+ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String', LATCHED_QOS,
+                          "the fish's URDF (urdf/robosalmon.urdf); latched")
+JOINT_STATES = Topic('tail/joint_states', 'sensor_msgs/msg/JointState', VIEW_QOS,
+                     "the URDF's 10 tail joints (rad), for robot_state_publisher; only while "
+                     'read')
+MARKERS = Topic('markers', 'visualization_msgs/msg/MarkerArray', VIEW_QOS,
+                'waypoints, acceptance circles and the track (map); only while read')
 
 TOPICS = (ODOM, SERVO_SETPOINT, SERVO_MEASURED, TAIL_STATE, TAIL_WRENCH, TAIL_COMMAND, CURRENT,
           HEADING_REFERENCE, GUIDANCE_STATUS, CONTROLLER_STATE, WAYPOINTS, IMU, CLOCK,
-          DIAGNOSTICS)
+          DIAGNOSTICS, ROBOT_DESCRIPTION, JOINT_STATES, MARKERS)
 BY_NAME = {t.name: t for t in TOPICS}
 
 
@@ -162,6 +180,23 @@ HARDWARE_ENABLE = Service('hardware/enable', 'std_srvs/srv/SetBool', 'servo powe
 FOLLOW_WAYPOINTS = Service('follow_waypoints', 'robosalmon_msgs/action/FollowWaypoints',
                            'a mission as an action, with feedback')
 SERVICES = (SIM_START, HARDWARE_ENABLE, FOLLOW_WAYPOINTS)
+
+
+@dataclass(frozen=True)
+class LiveChannel:
+    """A channel of the live view that is no ROS topic: the Foxglove bridge makes it
+    (foxglove schema ``schema_name``, protobuf), named ``<namespace>/<name>``."""
+
+    name: str
+    schema_name: str
+    description: str
+
+
+TRANSFORMS = LiveChannel('transforms', 'foxglove.FrameTransforms',
+                         'map -> <vehicle>/base_link -> the 10 tail links -> <vehicle>/fin')
+SCENE = LiveChannel('scene', 'foxglove.SceneUpdate',
+                    'hull, tail links, waypoints with acceptance circles, the track')
+LIVE_CHANNELS = (TRANSFORMS, SCENE)
 
 
 def qualified(namespace: str, name: str) -> str:

@@ -31,10 +31,14 @@ from robosalmon_ros.board.bridge import BridgeConfig, BridgeCore, BridgeError
 from robosalmon_ros.board.pic_telemetry import TelemetryParser
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.params import VehicleParams
+from robosalmon_ros.core.servo import ServoParams
+from robosalmon_ros.core.tail import joint_angles_rad, tail_geometry
 from robosalmon_ros.hardware.serial_port import SerialPort
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.config import load_calibration
+from robosalmon_ros.interface.robot import joint_names, urdf_text
 from robosalmon_ros.runtime.node import (
     ClosingNode,
     Diagnostics,
@@ -44,6 +48,7 @@ from robosalmon_ros.runtime.node import (
     subscribe,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.view import VehicleView
 
 SENSOR_FRAME = 'base_link'
 UNKNOWN_VARIANCE = 1e6  # rad^2: roll and pitch are not measured
@@ -79,6 +84,14 @@ class HardwareBridge(ClosingNode):
         subscribe(self, topics.SERVO_SETPOINT, self.on_setpoint,
                                  raw=True)
         self.create_service(SetBool, topics.HARDWARE_ENABLE.name, self.on_enable)
+        # on the vehicle this node shows the tail to RViz; in HIL the plant does
+        self.view: VehicleView | None = None
+        if self.mode == 'hardware':
+            self.vehicle = VehicleParams()
+            self.tail = tail_geometry(self.vehicle)
+            self.view = VehicleView(self, urdf_text(self.vehicle, ServoParams()),
+                                    joint_names(self.vehicle), p['acceptance_radius_m'],
+                                    lockstep=False)
         if self.mode == 'absent':
             self.diag.set(1, 'mode absent: no board is driven', board_present=False)
             # no port to poll; only the passing warnings (a bad setpoint) have to clear
@@ -177,6 +190,9 @@ class HardwareBridge(ClosingNode):
             for s in servo:
                 stamp = self.ros_stamp('servo', ros_now - (steady_now - s.stamp_ns))
                 self.measured_pub.publish(m.joint_state_bytes(s.angle_rad, s.rate_rad_s, stamp))
+                if self.view is not None:  # no position on the vehicle: no track
+                    joints, _ = joint_angles_rad(self.tail, s.angle_rad)
+                    self.view.update(stamp, math.nan, math.nan, tuple(joints))
             for h in heading:
                 stamp = self.ros_stamp('imu', ros_now - (steady_now - h.stamp_ns))
                 self.imu_pub.publish(imu_message(h.yaw_rad, h.yaw_rate_rad_s, stamp))

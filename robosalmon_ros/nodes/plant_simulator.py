@@ -39,6 +39,7 @@ from robosalmon_ros.core.scenario import servo_from_section, vehicle_from_model
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.parameters import scenario_section
+from robosalmon_ros.interface.robot import joint_names, urdf_text
 from robosalmon_ros.runtime.node import (
     MAX_TICKS_AHEAD,
     Diagnostics,
@@ -54,6 +55,7 @@ from robosalmon_ros.runtime.node import (
     wall_seconds,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.view import VehicleView
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
 # real time: a late timer callback makes up at most this many missed ticks (a longer stall is
@@ -124,6 +126,8 @@ class PlantSimulator(Node):
         if self.hil:
             subscribe(self, topics.SERVO_MEASURED, self.on_measured, raw=True)
         self.create_service(Trigger, topics.SIM_START.name, self.on_start)
+        self.view = VehicleView(self, urdf_text(vehicle, servo), joint_names(vehicle),
+                                p['acceptance_radius_m'], self.lockstep)
         self.diag = Diagnostics(self)
         self.diag.set(0, 'waiting for peers before tick 0', tick=0)
         # every output goes through it: a reader that does not take its messages holds the
@@ -356,6 +360,7 @@ class PlantSimulator(Node):
         start ``state`` with its inputs."""
         out = plant_outputs(self.model, state, setpoint, current, self.hil_rate_rad_s)
         self.outbox.publish(self.state_pub, m.tail_state_bytes(state.x, out, setpoint, stamp))
+        self.view.update(stamp, float(state.x[0]), float(state.x[1]), out.joint_angles_rad)
         if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
             self.outbox.publish(self.wrench_pub, m.wrench_message(out, ns_stamp(stamp)))
 
@@ -391,6 +396,8 @@ class PlantSimulator(Node):
 
     # ---- real time ------------------------------------------------------------------------------
     def realtime_tick(self) -> None:
+        if not self.started:  # (the HIL checks below may set a warning over it)
+            self.diag.set(0, 'running in real time')
         self.started = True
         stamp = self.get_clock().now().nanoseconds
         if self.hil:

@@ -1,0 +1,457 @@
+"""The live view: a Foxglove WebSocket server (foxglove-sdk, subprotocol ``foxglove.sdk.v1``)
+on the ROS graph of one or more vehicles.
+
+* Every topic of the namespaces shown, and ``/diagnostics``, is a channel under its fully
+  qualified ROS name with its ``ros2msg`` schema; topics that appear later are picked up every
+  ``discovery_period_s``. The bridge subscribes to a topic only while a client subscribes to
+  its channel, raw, and forwards the CDR bytes as they are.
+* A lock-step graph runs many times faster than real time: a stream channel sends the latest
+  message at most ``max_rate_hz`` a second (wall time). The bridge's own subscriptions are
+  best effort and keep-last, so a viewer never holds a lock-step writer (a reliable keep-all
+  reader that falls behind would). ``/diagnostics`` (one node's status per message) and the
+  latched topics go out as they come.
+* ``<ns>/transforms`` and ``<ns>/scene`` (live/scene.py), from ``odom``, ``tail/state`` and
+  ``waypoints``, while a client subscribes to them.
+* Client publish: ``<ns>/waypoints`` only (``nav_msgs/msg/Path``, CDR), republished on the ROS
+  topic; guidance judges the path as any other. Anything else a client advertises or sends is
+  refused with a log line and a status to the clients. A service ``<ns>/sim/start`` calls the
+  plant's.
+
+The server's callbacks come on its own threads; they only queue work, which :meth:`pump` (a
+timer on the node's executor, at ``max_rate_hz``) does, so every ROS call stays on one thread.
+The SDK itself drops a client whose frame exceeds 16 MiB, answers a malformed message with an
+error status (the client stays), and drops the oldest data for a client that reads too slowly.
+"""
+
+import contextlib
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+import foxglove
+from foxglove import Channel, Schema
+from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+from foxglove.websocket import (
+    Capability,
+    MessageSchema,
+    ServerListener,
+    Service,
+    ServiceRequest,
+    ServiceSchema,
+    StatusLevel,
+)
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+from robosalmon_ros.bag.msgdef import MessageDefinitionError, message_definition, msg_text
+from robosalmon_ros.core.params import VehicleParams
+from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.view import ViewState
+from robosalmon_ros.live.scene import scene, transforms
+from robosalmon_ros.runtime.node import steady_clock
+
+SERVICE_TIMEOUT_S = 5.0
+PATH_TYPES = ('nav_msgs/msg/Path', 'nav_msgs/Path')
+# a viewer's reader: never holds a writer, keeps only what it would send next
+VIEWER_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST,
+                        depth=1)
+# as the latched topics offer it (a volatile reader would miss the one sample)
+LATCHED_READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                                history=HistoryPolicy.KEEP_LAST, depth=1)
+EXCLUDED = ('/parameter_events', '/rosout')
+
+
+def _unused(_data: bytes) -> None:
+    """The callback of a subscription that is taken from, never spun."""
+
+
+def latest(subscription: Any) -> bytes | None:
+    """The newest message a polled subscription holds (its reader keeps the last one), or
+    None when nothing came since the last take."""
+    data = None
+    with subscription.handle:
+        while (taken := subscription.handle.take_message(subscription.msg_type, True)
+               ) is not None:
+            data = taken[0]
+    return data
+
+
+def reader_qos(name: str) -> QoSProfile:
+    """The QoS the bridge reads a topic with (see the module docstring)."""
+    topic = topics.registry_topic(name)
+    if topic is not None and topic.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+        return LATCHED_READER_QOS
+    if topic is topics.DIAGNOSTICS:
+        return topics.DIAGNOSTICS_QOS  # (keep-last writers: a reliable reader holds none)
+    return VIEWER_QOS
+
+
+def throttled(name: str) -> bool:
+    """Whether a channel sends only its latest message at the bridge's rate."""
+    topic = topics.registry_topic(name)
+    return not (topic is topics.DIAGNOSTICS or (
+        topic is not None and topic.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL))
+
+
+def shown(name: str, namespaces: tuple[str, ...]) -> bool:
+    """Whether a topic is a channel: in one of the namespaces (not hidden), or /diagnostics."""
+    if name == topics.DIAGNOSTICS.name:
+        return True
+    if name in EXCLUDED or any(part.startswith('_') for part in name.split('/')):
+        return False
+    return any(name.startswith(ns.rstrip('/') + '/') for ns in namespaces)
+
+
+def srv_schemas(type_name: str) -> tuple[str, str]:
+    """The request and response ``ros2msg`` texts of a service (``pkg/srv/Name``)."""
+    text = msg_text(type_name)
+    request, _, response = text.partition('\n---')
+    return request.strip(), response.strip()
+
+
+@dataclass
+class ForwardedTopic:
+    """A ROS topic shown as a channel."""
+
+    name: str
+    type_name: str
+    channel: Channel
+    throttled: bool
+    clients: set[int] = field(default_factory=set)
+    subscription: Any = None
+    sent_at: float = -math.inf
+
+
+@dataclass
+class VehicleChannels:
+    """The transforms and scene of one vehicle (namespace), and what they are drawn from."""
+
+    namespace: str
+    transforms: Any
+    scene: Any
+    view: ViewState
+    clients: set[tuple[int, int]] = field(default_factory=set)  # (client, channel id)
+    tail_joints: tuple[float, ...] | None = None
+    subscriptions: list[Any] = field(default_factory=list)  # odom, tail/state (taken)
+    path_subscription: Any = None
+    sent_at: float = -math.inf
+    scene_sent_at: float = -math.inf
+
+
+@dataclass(frozen=True)
+class ClientTopic:
+    """A channel a client advertised."""
+
+    topic: str
+    encoding: str
+    schema_name: str
+    accepted: str  # the namespace whose waypoints it commands, or '' (refused)
+    reason: str  # why it is refused
+
+
+class LiveBridge:
+    """The server and its ROS side (see the module docstring)."""
+
+    def __init__(self, node: Node, host: str, port: int, namespaces: tuple[str, ...],
+                 max_rate_hz: float, discovery_period_s: float, acceptance_radius_m: float,
+                 log: Callable[[str], None], warn: Callable[[str], None]) -> None:
+        self.node = node
+        self.namespaces = namespaces
+        self.period_s = 1.0 / max_rate_hz
+        self.log, self.warn = log, warn
+        self.vehicle = VehicleParams()
+        self.work: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        # the stream topics are read here, a node no executor spins: the bridge takes the
+        # latest message at its rate instead of running a callback for every one
+        self.reader = Node(f'{node.get_name()}_reader', namespace=node.get_namespace(),
+                           context=node.context, start_parameter_services=False,
+                           enable_rosout=False)
+        self.context = foxglove.Context()
+        self.forwarded: dict[str, ForwardedTopic] = {}
+        self.by_channel: dict[int, ForwardedTopic] = {}
+        self.unshown: set[str] = set()  # topics whose type has no definition here
+        self.client_topics: dict[tuple[int, int], ClientTopic] = {}
+        self.refused = 0
+        self.told: set[tuple[int, int]] = set()  # client channels told they are refused
+        self.path_pubs: dict[str, Any] = {}
+        self.start_clients: dict[str, Any] = {}
+        self.clients: set[int] = set()
+        self.vehicles: dict[int, VehicleChannels] = {}
+        for ns in namespaces:
+            vehicle = VehicleChannels(
+                ns, FrameTransformsChannel(topics.qualified(ns, topics.TRANSFORMS.name),
+                                           context=self.context),
+                SceneUpdateChannel(topics.qualified(ns, topics.SCENE.name),
+                                   context=self.context),
+                ViewState(acceptance_radius_m))
+            self.vehicles[vehicle.transforms.id()] = vehicle
+            self.vehicles[vehicle.scene.id()] = vehicle
+        request, response = srv_schemas(topics.SIM_START.type_name)
+        schema = ServiceSchema(
+            topics.SIM_START.type_name,
+            request=MessageSchema(encoding='cdr', schema=Schema(
+                name=f'{topics.SIM_START.type_name}_Request', encoding='ros2msg',
+                data=request.encode())),
+            response=MessageSchema(encoding='cdr', schema=Schema(
+                name=f'{topics.SIM_START.type_name}_Response', encoding='ros2msg',
+                data=response.encode())))
+        services = [Service(topics.qualified(ns, topics.SIM_START.name), schema=schema,
+                            handler=self.service_handler(ns)) for ns in namespaces]
+        self.server = foxglove.start_server(
+            name='robosalmon', host=host, port=port, context=self.context,
+            capabilities=[Capability.ClientPublish, Capability.Services, Capability.Time],
+            supported_encodings=['cdr'], server_listener=cast(ServerListener, self),
+            services=services)
+        self.port = self.server.port
+        node.create_timer(self.period_s, self.pump, clock=steady_clock())
+        node.create_timer(discovery_period_s, self.discover, clock=steady_clock())
+        self.discover()
+
+    # ---- the server's callbacks (its threads): queue the work ----------------------------
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        client_id, channel_id = int(client.id), int(channel.id)
+        self.work.put(lambda: self.subscribed(client_id, channel_id, True))
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        client_id, channel_id = int(client.id), int(channel.id)
+        self.work.put(lambda: self.subscribed(client_id, channel_id, False))
+
+    def on_client_advertise(self, client: Any, channel: Any) -> None:
+        key = (int(client.id), int(channel.id))
+        advertised = (str(channel.topic), str(channel.encoding), str(channel.schema_name))
+        self.work.put(lambda: self.client_advertised(key, *advertised))
+
+    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
+        key = (int(client.id), int(client_channel_id))
+        self.work.put(lambda: self.forget_client_topic(key))
+
+    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
+        key = (int(client.id), int(client_channel_id))
+        payload = bytes(data)
+        self.work.put(lambda: self.client_message(key, payload))
+
+    def service_handler(self, namespace: str) -> Callable[[ServiceRequest], bytes]:
+        def call(_request: ServiceRequest) -> bytes:
+            done = threading.Event()
+            answer: list[bytes | str] = []
+            self.work.put(lambda: self.call_start(namespace, answer, done))
+            if not done.wait(SERVICE_TIMEOUT_S) or not answer:
+                raise RuntimeError(f'{topics.qualified(namespace, topics.SIM_START.name)} did '
+                                   f'not answer within {SERVICE_TIMEOUT_S:g} s')
+            if isinstance(answer[0], str):
+                raise RuntimeError(answer[0])
+            return answer[0]
+        return call
+
+    # ---- the node's thread -----------------------------------------------------------------
+    def discover(self) -> None:
+        for name, types in self.node.get_topic_names_and_types():
+            if (name in self.forwarded or name in self.unshown
+                    or not shown(name, self.namespaces) or len(types) != 1):
+                continue
+            if self.node.count_publishers(name) == 0:
+                continue
+            type_name = types[0]
+            try:
+                schema = message_definition(type_name)
+            except (MessageDefinitionError, OSError, ValueError) as exc:
+                self.warn(f'{name}: not shown, no message definition of {type_name} ({exc})')
+                self.unshown.add(name)
+                continue
+            channel = Channel(name, schema=Schema(name=type_name, encoding='ros2msg',
+                                                  data=schema.encode()),
+                              message_encoding='cdr', context=self.context)
+            topic = ForwardedTopic(name, type_name, channel, throttled(name))
+            self.forwarded[name] = topic
+            self.by_channel[channel.id()] = topic
+
+    def subscribed(self, client_id: int, channel_id: int, on: bool) -> None:
+        vehicle = self.vehicles.get(channel_id)
+        if vehicle is not None:
+            (vehicle.clients.add if on else vehicle.clients.discard)((client_id, channel_id))
+            self.follow_vehicle(vehicle)
+            return
+        topic = self.by_channel.get(channel_id)
+        if topic is None:
+            return
+        (topic.clients.add if on else topic.clients.discard)(client_id)
+        if topic.clients and topic.subscription is None:
+            qos = reader_qos(topic.name)
+            if topic.throttled:  # taken at the bridge's rate: no callback per message
+                topic.subscription = self.reader.create_subscription(
+                    topics.interface_class(topic.type_name), topic.name, _unused, qos, raw=True)
+            else:
+                topic.subscription = self.node.create_subscription(
+                    topics.interface_class(topic.type_name), topic.name, self.forwarder(topic),
+                    qos, raw=True)
+        elif not topic.clients and topic.subscription is not None:
+            owner = self.reader if topic.throttled else self.node
+            owner.destroy_subscription(topic.subscription)
+            topic.subscription = None
+
+    def forwarder(self, topic: ForwardedTopic) -> Callable[[bytes], None]:
+        def forward(data: bytes) -> None:
+            topic.channel.log(data, log_time=self.node.get_clock().now().nanoseconds)
+        return forward
+
+    def follow_vehicle(self, vehicle: VehicleChannels) -> None:
+        """Read odom, tail/state and waypoints of a vehicle while its scene is watched."""
+        if vehicle.clients and not vehicle.subscriptions:
+            ns = vehicle.namespace
+
+            def on_path(data: bytes) -> None:
+                try:
+                    vehicle.view.set_path(deserialize_message(
+                        data, topics.WAYPOINTS.msg_type))
+                except Exception:
+                    return
+            for topic in (topics.ODOM, topics.TAIL_STATE):
+                name = topics.qualified(ns, topic.name)
+                vehicle.subscriptions.append(self.reader.create_subscription(
+                    topic.msg_type, name, _unused, reader_qos(name), raw=True))
+            name = topics.qualified(ns, topics.WAYPOINTS.name)
+            vehicle.path_subscription = self.node.create_subscription(
+                topics.WAYPOINTS.msg_type, name, on_path, reader_qos(name), raw=True)
+        elif not vehicle.clients and vehicle.subscriptions:
+            for sub in vehicle.subscriptions:
+                self.reader.destroy_subscription(sub)
+            vehicle.subscriptions.clear()
+            self.node.destroy_subscription(vehicle.path_subscription)
+            vehicle.path_subscription = None
+
+    def client_advertised(self, key: tuple[int, int], topic: str, encoding: str,
+                          schema_name: str) -> None:
+        """Note a client's channel. Viewers advertise the topics of their publish tools at
+        connection (the 3D panel's /clicked_point): that alone is no offence, so the refusal
+        is said when a message comes."""
+        name = topic if topic.startswith('/') else topics.qualified(self.namespaces[0], topic)
+        accepted = next((ns for ns in self.namespaces
+                         if name == topics.qualified(ns, topics.WAYPOINTS.name)), '')
+        reason = ''
+        if accepted and (encoding != 'cdr' or schema_name not in PATH_TYPES):
+            reason = (f'{topic} must be nav_msgs/msg/Path in cdr, not {schema_name or "?"} in '
+                      f'{encoding or "?"}')
+            accepted = ''
+        elif not accepted:
+            reason = (f'publishing on {topic!r} is refused: clients may publish only on '
+                      + ', '.join(topics.qualified(ns, topics.WAYPOINTS.name)
+                                  for ns in self.namespaces))
+        self.client_topics[key] = ClientTopic(topic, encoding, schema_name, accepted, reason)
+        if reason:
+            self.log(f'client {key[0]} advertised {topic} ({schema_name}): {reason}')
+
+    def forget_client_topic(self, key: tuple[int, int]) -> None:
+        self.client_topics.pop(key, None)
+
+    def client_message(self, key: tuple[int, int], data: bytes) -> None:
+        advertised = self.client_topics.get(key)
+        if advertised is None:
+            return  # the SDK already refused a channel the client never advertised
+        if not advertised.accepted:
+            self.refused += 1
+            if key not in self.told:  # once per channel: a client may send 50 a second
+                self.told.add(key)
+                self.refuse(f'client {key[0]}: {advertised.reason}')
+            return
+        try:
+            path = deserialize_message(data, topics.WAYPOINTS.msg_type)
+        except Exception as exc:  # rclpy raises bare errors on bad CDR
+            self.refused += 1
+            self.refuse(f'client {key[0]}: a message on {advertised.topic} is no '
+                        f'nav_msgs/msg/Path ({str(exc)[:80] or type(exc).__name__})')
+            return
+        ns = advertised.accepted
+        pub = self.path_pubs.get(ns)
+        if pub is None:
+            pub = self.node.create_publisher(topics.WAYPOINTS.msg_type,
+                                             topics.qualified(ns, topics.WAYPOINTS.name),
+                                             topics.WAYPOINTS.qos)
+            self.path_pubs[ns] = pub
+        pub.publish(path)
+        self.log(f'client {key[0]}: a path of {len(path.poses)} poses sent on '
+                 f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
+
+    def refuse(self, message: str) -> None:
+        self.warn(message)
+        self.server.publish_status(message, StatusLevel.Warning)
+
+    def call_start(self, namespace: str, answer: list[bytes | str],
+                   done: threading.Event) -> None:
+        name = topics.qualified(namespace, topics.SIM_START.name)
+        client = self.start_clients.get(namespace)
+        if client is None:
+            client = self.node.create_client(topics.SIM_START.srv_type, name)
+            self.start_clients[namespace] = client
+        if not client.service_is_ready():
+            answer.append(f'no service {name}: is the plant running?')
+            done.set()
+            return
+        future = client.call_async(topics.SIM_START.srv_type.Request())
+
+        def finished(f: Any) -> None:
+            result = f.result()
+            answer.append(serialize_message(result) if result is not None
+                          else f'{name} failed')
+            done.set()
+        future.add_done_callback(finished)
+
+    def pump(self) -> None:
+        """The queued work, then the latest of each throttled channel and the scenes."""
+        while True:
+            try:
+                self.work.get_nowait()()
+            except queue.Empty:
+                break
+        now = time.monotonic()
+        stamp = self.node.get_clock().now().nanoseconds
+        for topic in self.forwarded.values():
+            if (topic.throttled and topic.subscription is not None
+                    and now - topic.sent_at >= self.period_s * 0.999):
+                data = latest(topic.subscription)
+                if data is not None:
+                    topic.sent_at = now
+                    topic.channel.log(data, log_time=stamp)
+        self.server.broadcast_time(stamp)
+        for vehicle in {id(v): v for v in self.vehicles.values()}.values():
+            self.draw(vehicle, stamp, now)
+
+    def draw(self, vehicle: VehicleChannels, stamp: int, now: float) -> None:
+        if not vehicle.subscriptions:
+            return
+        odom_sub, tail_sub = vehicle.subscriptions
+        data = latest(odom_sub)
+        if data is None:
+            return  # nothing new
+        tail = latest(tail_sub)
+        if tail is not None:
+            with contextlib.suppress(wire.WireError):
+                values = wire.decode_tail_state(tail).values
+                vehicle.tail_joints = tuple(values[5:5 + self.vehicle.joint_count])
+        try:
+            odom = wire.decode_odometry(data)
+        except wire.WireError:
+            return
+        if not all(map(math.isfinite, (*odom.position, *odom.orientation))):
+            return  # (the plant's own status names a diverged state)
+        vehicle.view.add_position(odom.position[0], odom.position[1])
+        joints = vehicle.tail_joints or (0.0,) * self.vehicle.joint_count
+        vehicle.transforms.log(transforms(self.vehicle, vehicle.namespace, odom.stamp_ns,
+                                          odom.position, odom.orientation, joints),
+                               log_time=stamp)
+        if now - vehicle.scene_sent_at >= 0.5 or vehicle.view.changed:
+            vehicle.scene_sent_at = now
+            vehicle.view.changed = False
+            vehicle.scene.log(scene(self.vehicle, vehicle.namespace, odom.stamp_ns,
+                                    vehicle.view), log_time=stamp)
+
+    def stop(self) -> None:
+        self.server.stop()
+        self.reader.destroy_node()
+
