@@ -6,6 +6,7 @@ import itertools
 import json
 import math
 import os
+import socket
 import subprocess
 import time
 from collections.abc import Iterator
@@ -398,12 +399,15 @@ def test_a_hil_mission_swims_with_the_emulated_servo(tmp_path: Path) -> None:
         assert board.stdout is not None
         lines = [board.stdout.readline().strip(), board.stdout.readline().strip()]
         assert lines == [f'pololu: {tmp_path / "p" / "pololu"}', f'pic: {tmp_path / "p" / "pic"}']
+        with socket.socket() as s:  # the live view comes along (issue 17)
+            s.bind(('127.0.0.1', 0))
+            port = s.getsockname()[1]
         done = subprocess.run(
             [str(robosalmon), 'mission', str(mission), '--hil', '--out', str(tmp_path / 'run'),
              '--pololu-port', str(tmp_path / 'p' / 'pololu'),
              '--pic-port', str(tmp_path / 'p' / 'pic'), '--domain-id',
-             os.environ['ROS_DOMAIN_ID']], env=ros_env(tmp_path), capture_output=True,
-            text=True, timeout=300, check=False)
+             os.environ['ROS_DOMAIN_ID'], '--foxglove', '--foxglove-port', str(port)],
+            env=ros_env(tmp_path), capture_output=True, text=True, timeout=300, check=False)
     finally:
         board.send_signal(2)
         board.wait(timeout=30)
@@ -411,6 +415,8 @@ def test_a_hil_mission_swims_with_the_emulated_servo(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mission_completed'] and summary['waypoints_reached'] == 1
     assert summary['provenance']['graph'] == 'hil'
+    assert summary['provenance']['live_view_port'] == port
+    assert summary['provenance']['node_exit_codes']['foxglove_bridge'] == 0
     assert summary['servo_energy_j'] is None  # the real servo's electrics are not measured
     core = run_scenario(load_scenario(mission))
     assert core.mission_time_s is not None

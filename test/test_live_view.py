@@ -281,20 +281,58 @@ def test_the_shipped_layout_reads_only_topics_the_graph_has() -> None:
 
 
 # ---- mission --realtime ----------------------------------------------------------------------
-def test_mission_realtime_runs_on_the_wall_clock(tmp_path: Path) -> None:
+def test_mission_realtime_runs_on_the_wall_clock_with_the_live_view(tmp_path: Path) -> None:
     scenario = tmp_path / 'straight.yaml'
-    scenario.write_text(yaml.safe_dump({'duration_s': 4.0, 'controller': {'type': 'none'}}))
+    scenario.write_text(yaml.safe_dump({'duration_s': 6.0, 'controller': {'type': 'none'}}))
+    port = free_port()
     began = time.monotonic()
-    done = subprocess.run(
+    proc = subprocess.Popen(
         [str(ROBOSALMON), 'mission', str(scenario), '--realtime', '--out', str(tmp_path / 'run'),
-         '--domain-id', os.environ['ROS_DOMAIN_ID']],
-        env=ros_env(tmp_path), capture_output=True, text=True, timeout=300, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert time.monotonic() - began >= 4.0  # 4 s of swimming took 4 s
+         '--domain-id', os.environ['ROS_DOMAIN_ID'], '--foxglove', '--foxglove-port', str(port)],
+        env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        with FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60) as client:
+            tf = name(topics.TRANSFORMS)
+            client.until(lambda: tf in client.channels, 30, 'the transforms channel')
+            client.subscribe(tf)
+            client.until(lambda: client.received(tf), 30, 'a transform')
+            first = client.decode_protobuf(tf, client.received(tf)[0][1]).transforms[0]
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert time.monotonic() - began >= 6.0  # 6 s of swimming took 6 s
+    # real time: the stamps are the wall clock's, not a sim time from 0
+    assert abs(first.timestamp.seconds - time.time()) < 120
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['provenance']['graph'] == 'realtime'
+    assert summary['provenance']['node_exit_codes']['foxglove_bridge'] == 0
     rows = (tmp_path / 'run' / 'trajectory.csv').read_text().splitlines()
     assert len(rows) > 50  # the recorded run, at the output rate
+
+
+def test_one_bridge_shows_several_fish(tmp_path: Path) -> None:
+    """namespaces: each fish its own transforms, scene and sim/start; no graph needed."""
+    from graph_helpers import BIN
+
+    port = free_port()
+    bridge = subprocess.Popen(
+        [str(BIN / 'foxglove_bridge'), '--ros-args', '-p', f'port:={port}',
+         '-p', 'namespaces:=[/fish1, fish2]'], env=ros_env(tmp_path),
+        stdout=(tmp_path / 'bridge.log').open('wb'), stderr=subprocess.STDOUT)
+    try:
+        with FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60) as client:
+            want = {f'/fish{i}/{c.name}' for i in (1, 2) for c in topics.LIVE_CHANNELS}
+            client.until(lambda: want <= set(client.channels), 30, 'both fish')
+            assert {'/fish1/sim/start', '/fish2/sim/start'} <= set(client.services)
+            call = client.call('/fish2/sim/start', b'\x00\x01\x00\x00\x00')
+            client.until(lambda: call in client.failures, 20, 'the failure')
+            assert 'is the plant running' in client.failures[call]  # no plant: said, not hung
+    finally:
+        bridge.send_signal(signal.SIGINT)
+        code = bridge.wait(30)
+    assert code == 0, (tmp_path / 'bridge.log').read_text()
 
 
 def test_mission_foxglove_port_needs_foxglove(tmp_path: Path) -> None:
