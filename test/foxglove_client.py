@@ -20,6 +20,15 @@ OP_CLIENT_MESSAGE = 1
 OP_SERVICE_REQUEST = 2
 
 
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 just now."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])
+
+
 def typestore_of(type_name: str, schema: str) -> Any:
     """A rosbags typestore of a ros2msg definition (the type, then ``MSG: pkg/Type``
     sections), nothing else in it: what the client knows comes from the server."""

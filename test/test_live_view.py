@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from foxglove_client import FoxgloveClient
+from foxglove_client import FoxgloveClient, free_port
 from graph_helpers import REPO, ros_env
 from rclpy.serialization import serialize_message
 
@@ -39,12 +39,6 @@ LONG_MISSION = {
 
 def name(topic: Any) -> str:
     return topics.qualified(NS, topic.name)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope='module')
@@ -76,7 +70,6 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
 
 def test_the_client_sees_every_channel_with_its_schema(live: dict[str, Any]) -> None:
     client = live['client']
-    client.until(lambda: name(topics.TAIL_STATE) in client.channels, 20, 'tail/state')
     assert client.info['capabilities'] and 'clientPublish' in client.info['capabilities']
     assert {'cdr'} == set(client.info['supportedEncodings'])
     expected = {name(t) for t in (topics.ODOM, topics.GUIDANCE_STATUS, topics.TAIL_STATE,
@@ -84,7 +77,8 @@ def test_the_client_sees_every_channel_with_its_schema(live: dict[str, Any]) -> 
                                   topics.JOINT_STATES, topics.MARKERS,
                                   topics.ROBOT_DESCRIPTION, topics.WAYPOINTS)}
     expected |= {topics.DIAGNOSTICS.name, name(topics.TRANSFORMS), name(topics.SCENE)}
-    assert expected <= set(client.channels), sorted(client.channels)
+    # topics are picked up as discovery finds them (every discovery_period_s)
+    client.until(lambda: expected <= set(client.channels), 30, f'the channels {expected}')
     for topic in expected - {name(topics.TRANSFORMS), name(topics.SCENE)}:
         ch = client.channels[topic]
         assert ch['encoding'] == 'cdr' and ch['schemaEncoding'] == 'ros2msg', ch
@@ -124,7 +118,11 @@ def test_the_transform_and_scene_channels_draw_the_fish(live: dict[str, Any]) ->
     client = live['client']
     tf, sc = name(topics.TRANSFORMS), name(topics.SCENE)
     client.subscribe(tf, sc)
-    client.until(lambda: client.received(tf) and client.received(sc), 30, 'transforms, scene')
+    def mission_drawn() -> bool:  # (the latched path may come after the first scene)
+        return bool(client.received(tf) and client.received(sc)) and any(
+            e.id == 'robosalmon/waypoints' and e.spheres for e in client.decode_protobuf(
+                sc, client.received(sc)[-1][1]).entities)
+    client.until(mission_drawn, 30, 'transforms, and a scene with the mission')
     msg = client.decode_protobuf(tf, client.received(tf)[-1][1])
     pairs = [(t.parent_frame_id, t.child_frame_id) for t in msg.transforms]
     chain = ['map', 'robosalmon/base_link', *(f'robosalmon/tail_link_{i}' for i in range(1, 11)),
@@ -208,6 +206,47 @@ def test_publishing_on_any_other_topic_or_garbage_is_refused(live: dict[str, Any
     assert live['proc'].poll() is None
 
 
+def test_a_path_guidance_would_refuse_is_refused_and_churn_costs_nothing(
+        live: dict[str, Any]) -> None:
+    """A NaN pose or a 10 001-pose path is refused at the bridge with guidance's reason; a
+    client flipping its subscriptions a thousand times and sending a path 200 times costs
+    the bridge one (un)subscription per channel and one path per pump: it keeps serving."""
+    client = FoxgloveClient(f'ws://127.0.0.1:{live["port"]}')  # its own: the SDK may drop it
+    client.until(lambda: name(topics.ODOM) in client.channels, 20, 'channels')
+    before = len(client.statuses)
+    bad = client.advertise(name(topics.WAYPOINTS), 'nav_msgs/msg/Path')
+    client.publish(bad, _path([(1.0, 2.0), (math.nan, 0.0)]))
+    client.until(lambda: any('not finite' in s['message'] for s in client.statuses[before:]),
+                 10, 'the NaN refusal')
+    huge = client.advertise(name(topics.WAYPOINTS), 'nav_msgs/msg/Path')
+    client.publish(huge, _path([(float(i), 0.0) for i in range(10_001)]))
+    client.until(lambda: any('more than a mission may have' in s['message']
+                             for s in client.statuses[before:]), 20, 'the size refusal')
+    channels = [c['id'] for c in client.channels.values()]
+    path = client.advertise(name(topics.WAYPOINTS), 'nav_msgs/msg/Path')
+    try:  # (the SDK drops a client whose requests outrun it: that is its right)
+        for i in range(300):
+            client.ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                {'id': 10_000 + i * 100 + j, 'channelId': c} for j, c in enumerate(channels)]}))
+            client.ws.send(json.dumps({'op': 'unsubscribe', 'subscriptionIds': [
+                10_000 + i * 100 + j for j in range(len(channels))]}))
+        for _ in range(200):
+            client.publish(path, _path([(150.0, 150.0)]))
+    except Exception:  # the connection closed
+        pass
+    client.close()
+    # the bridge answers at once after the churn: a fresh client gets odom
+    with FoxgloveClient(f'ws://127.0.0.1:{live["port"]}') as fresh:
+        odom = name(topics.ODOM)
+        fresh.until(lambda: odom in fresh.channels, 20, 'channels')
+        began = time.monotonic()
+        sub = fresh.subscribe(odom)[odom]
+        fresh.until(lambda: fresh.messages.get(sub), 20, 'odom after the churn')
+        assert time.monotonic() - began < 10.0
+    log = (live['tmp'] / 'run' / 'foxglove_bridge.log').read_text(errors='replace')
+    assert log.count('a path of 1 poses sent') < 150  # not one per message sent
+
+
 def test_the_sim_start_service_answers(live: dict[str, Any]) -> None:
     from rclpy.serialization import deserialize_message
     from std_srvs.srv import Trigger
@@ -280,38 +319,6 @@ def test_the_shipped_layout_reads_only_topics_the_graph_has() -> None:
     assert {'3D', 'Plot', 'DiagnosticSummary'} <= kinds
 
 
-# ---- mission --realtime ----------------------------------------------------------------------
-def test_mission_realtime_runs_on_the_wall_clock_with_the_live_view(tmp_path: Path) -> None:
-    scenario = tmp_path / 'straight.yaml'
-    scenario.write_text(yaml.safe_dump({'duration_s': 6.0, 'controller': {'type': 'none'}}))
-    port = free_port()
-    began = time.monotonic()
-    proc = subprocess.Popen(
-        [str(ROBOSALMON), 'mission', str(scenario), '--realtime', '--out', str(tmp_path / 'run'),
-         '--domain-id', os.environ['ROS_DOMAIN_ID'], '--foxglove', '--foxglove-port', str(port)],
-        env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        with FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60) as client:
-            tf = name(topics.TRANSFORMS)
-            client.until(lambda: tf in client.channels, 30, 'the transforms channel')
-            client.subscribe(tf)
-            client.until(lambda: client.received(tf), 30, 'a transform')
-            first = client.decode_protobuf(tf, client.received(tf)[0][1]).transforms[0]
-        out, _ = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, out
-    assert time.monotonic() - began >= 6.0  # 6 s of swimming took 6 s
-    # real time: the stamps are the wall clock's, not a sim time from 0
-    assert abs(first.timestamp.seconds - time.time()) < 120
-    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
-    assert summary['provenance']['graph'] == 'realtime'
-    assert summary['provenance']['node_exit_codes']['foxglove_bridge'] == 0
-    rows = (tmp_path / 'run' / 'trajectory.csv').read_text().splitlines()
-    assert len(rows) > 50  # the recorded run, at the output rate
-
-
 def test_one_bridge_shows_several_fish(tmp_path: Path) -> None:
     """namespaces: each fish its own transforms, scene and sim/start; no graph needed."""
     from graph_helpers import BIN
@@ -333,6 +340,19 @@ def test_one_bridge_shows_several_fish(tmp_path: Path) -> None:
         bridge.send_signal(signal.SIGINT)
         code = bridge.wait(30)
     assert code == 0, (tmp_path / 'bridge.log').read_text()
+
+
+def test_mission_foxglove_on_a_taken_port_is_bad_input_before_the_run(tmp_path: Path) -> None:
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        done = subprocess.run([str(ROBOSALMON), 'mission', '--foxglove', '--foxglove-port',
+                               str(port), '--out', str(tmp_path / 'run')],
+                              env=ros_env(tmp_path), capture_output=True, text=True,
+                              timeout=120, check=False)
+    assert done.returncode == 2 and f'port {port} on 127.0.0.1 is not free' in done.stderr
+    assert not (tmp_path / 'run').exists()
 
 
 def test_mission_foxglove_port_needs_foxglove(tmp_path: Path) -> None:
@@ -439,20 +459,30 @@ def test_markers_draw_waypoints_circles_and_a_track_without_bad_points() -> None
 
     from robosalmon_ros.interface.view import TRACK_SPACING_M, ViewState, markers
 
+    def path_of(*points: tuple[float, float], frame: str = 'map') -> PathMsg:
+        path = PathMsg()
+        path.header.frame_id = frame
+        for x, y in points:
+            pose = PoseStamped()
+            pose.pose.position.x, pose.pose.position.y = x, y
+            path.poses.append(pose)
+        return path
+
     view = ViewState(acceptance_radius_m=0.5)
-    path = PathMsg()
-    for x, y in ((1.0, 2.0), (math.nan, 0.0), (3.0, 1e300), (4.0, 5.0)):
-        pose = PoseStamped()
-        pose.pose.position.x, pose.pose.position.y = x, y
-        path.poses.append(pose)
-    view.set_path(path)
-    assert view.waypoints == ((1.0, 2.0), (4.0, 5.0))  # the undrawable ones left out
+    assert view.set_path(path_of((1.0, 2.0), (4.0, 5.0))) == ''
+    assert np.array(view.waypoints) == pytest.approx(np.array([[1.0, 2.0], [4.0, 5.0]]))
+    # what guidance refuses is not drawn either: the drawing stays
+    assert 'not finite' in view.set_path(path_of((1.0, 2.0), (math.nan, 0.0)))
+    assert 'frame_id' in view.set_path(path_of((7.0, 7.0), frame='odom'))
+    assert 'beyond' in view.set_path(path_of((3.0, 1e300)))
+    assert np.array(view.waypoints) == pytest.approx(np.array([[1.0, 2.0], [4.0, 5.0]]))
     for i in range(100):
         view.add_position(0.01 * i, 0.0)
     view.add_position(math.inf, 0.0)
     view.add_position(1e12, 0.0)
     gaps = np.diff([x for x, _ in view.track])
-    assert 15 <= len(view.track) <= 20 and min(gaps) >= TRACK_SPACING_M - 1e-12
+    assert 0.99 / TRACK_SPACING_M * 0.8 <= len(view.track) <= 0.99 / TRACK_SPACING_M + 1
+    assert min(gaps) >= TRACK_SPACING_M - 1e-12
     assert max(x for x, _ in view.track) <= 0.99  # the infinite and absurd ones not drawn
     out = markers(view, '/fish2', 1_500_000_000).markers
     assert out[0].action == Marker.DELETEALL

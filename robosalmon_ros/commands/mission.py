@@ -458,6 +458,18 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]
     return nodes
 
 
+def port_problem(port: int) -> str | None:
+    """Why the live view could not listen on 127.0.0.1:``port`` (None when it can)."""
+    import socket
+
+    with socket.socket() as probe:
+        try:
+            probe.bind(('127.0.0.1', port))
+        except OSError as exc:
+            return f'port {port} on 127.0.0.1 is not free ({exc.strerror or exc})'
+    return None
+
+
 def cmd_mission(args: argparse.Namespace) -> int:
     """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--domain-id N]
     [--hil ...] [--realtime] [--foxglove [--foxglove-port N]]:
@@ -478,11 +490,6 @@ def cmd_mission(args: argparse.Namespace) -> int:
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         print('robosalmon mission: --domain-id must lie in 0..101', file=sys.stderr)
         return EXIT_BAD_INPUT
-    out = Path(args.out) if args.out else default_run_dir('mission')
-    problem = out_dir_problem(out, overwrite=args.overwrite)
-    if problem:
-        print(f'robosalmon mission: {problem}', file=sys.stderr)
-        return EXIT_BAD_INPUT
     if args.foxglove_port is not None and not args.foxglove:
         print('robosalmon mission: --foxglove-port needs --foxglove', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -491,6 +498,16 @@ def cmd_mission(args: argparse.Namespace) -> int:
               '--hil or --realtime)', file=sys.stderr)
         return EXIT_BAD_INPUT
     live_port = (args.foxglove_port or DEFAULT_LIVE_VIEW_PORT) if args.foxglove else None
+    if live_port is not None:  # said now, not after a run without its live view
+        problem = port_problem(live_port)
+        if problem:
+            print(f'robosalmon mission: --foxglove: {problem}', file=sys.stderr)
+            return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else default_run_dir('mission')
+    problem = out_dir_problem(out, overwrite=args.overwrite)
+    if problem:
+        print(f'robosalmon mission: {problem}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     progress = Progress(path.stem)
     wall = time.monotonic()
     if args.realtime and not args.hil:

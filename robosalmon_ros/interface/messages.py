@@ -123,8 +123,14 @@ def waypoints_from_path(msg: Path) -> tuple[Waypoint, ...]:
     """NED waypoints from a nav_msgs/Path in ``map`` (ENU); z and orientation are ignored.
 
     Raises:
-        GuidanceError: wrong frame id (header or pose), or a non-finite coordinate.
+        GuidanceError: wrong frame id (header or pose), a non-finite coordinate, or more
+            poses than a mission file may hold (MAX_RECORDS).
     """
+    from robosalmon_ros.interface.parameters import MAX_RECORDS
+
+    if len(msg.poses) > MAX_RECORDS:
+        raise GuidanceError(f'the path has {len(msg.poses)} poses, more than a mission may '
+                            f'have ({MAX_RECORDS})')
     if msg.header.frame_id != WORLD_FRAME:
         raise GuidanceError(f'path frame_id is {msg.header.frame_id!r}, expected {WORLD_FRAME!r}')
     out = []

@@ -10,12 +10,17 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from robosalmon_ros.core.errors import GuidanceError
+from robosalmon_ros.core.frames import ned_to_enu_position
 from robosalmon_ros.interface import wire
-from robosalmon_ros.interface.messages import WORLD_FRAME
+from robosalmon_ros.interface.messages import WORLD_FRAME, waypoints_from_path
 
-TRACK_SPACING_M = 0.05  # a track point every this far
-TRACK_POINTS_MAX = 20_000  # the oldest go first beyond this (1 km at the spacing)
+TRACK_SPACING_M = 0.1  # a track point every this far
+TRACK_POINTS_MAX = 5_000  # the oldest go first beyond this (500 m at the spacing)
 CIRCLE_SEGMENTS = 48
+CIRCLES_MAX = 100  # acceptance circles drawn (of the first waypoints)
+WAYPOINTS_MAX = 1_000  # waypoints drawn (a path may hold 10 000: drawing them all every
+# half second would cost the plant's executor its speed)
 MAX_COORDINATE_M = 1e6  # as the scenario's waypoint range: beyond it, a point is not drawn
 
 
@@ -42,13 +47,21 @@ class ViewState:
         self.track.append((x_m, y_m))
         self.changed = True
 
-    def set_path(self, msg: Any) -> None:
-        """The waypoints of a nav_msgs/Path (its poses' x, y in map); the points a viewer
-        cannot draw (non-finite or absurd) are left out."""
-        points = tuple((float(p.pose.position.x), float(p.pose.position.y)) for p in msg.poses)
-        self.waypoints = tuple(p for p in points if all(
-            math.isfinite(v) and abs(v) < MAX_COORDINATE_M for v in p))
+    def set_path(self, msg: Any) -> str:
+        """Draw the waypoints of a nav_msgs/Path, when guidance would take it (the same check,
+        messages.waypoints_from_path) and every point is within MAX_COORDINATE_M; the first
+        WAYPOINTS_MAX of them. Returns why a path is not drawn ('' when it is); the drawing
+        then stays as it was."""
+        try:
+            waypoints = waypoints_from_path(msg)
+        except GuidanceError as exc:
+            return str(exc)
+        points = tuple(ned_to_enu_position(w.north_m, w.east_m, 0.0)[:2] for w in waypoints)
+        if not all(abs(v) < MAX_COORDINATE_M for p in points for v in p):
+            return f'a waypoint lies beyond {MAX_COORDINATE_M:g} m'
+        self.waypoints = points[:WAYPOINTS_MAX]
         self.changed = True
+        return ''
 
 
 def circle(x_m: float, y_m: float, radius_m: float) -> list[tuple[float, float]]:
@@ -100,7 +113,7 @@ def markers(view: ViewState, namespace: str, stamp_ns: int) -> Any:
     if view.waypoints:
         items.append(marker('waypoints', 0, Marker.SPHERE_LIST, (1.0, 0.8, 0.1, 1.0), 0.15,
                             list(view.waypoints)))
-    for i, (x, y) in enumerate(view.waypoints):
+    for i, (x, y) in enumerate(view.waypoints[:CIRCLES_MAX]):
         items.append(marker('acceptance', i, Marker.LINE_STRIP, (1.0, 0.8, 0.1, 0.6), 0.02,
                             circle(x, y, view.acceptance_radius_m)))
     if len(view.track) >= 2:

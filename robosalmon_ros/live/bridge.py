@@ -49,13 +49,17 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 
 from robosalmon_ros.bag.msgdef import MessageDefinitionError, message_definition, msg_text
+from robosalmon_ros.core.errors import GuidanceError
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.messages import waypoints_from_path
 from robosalmon_ros.interface.view import ViewState
 from robosalmon_ros.live.scene import scene, transforms
 from robosalmon_ros.runtime.node import steady_clock
 
 SERVICE_TIMEOUT_S = 5.0
+SERVICE_WAIT_S = 3.0  # a sim/start call waits this long for the plant's service to appear
+TOLD_MAX = 10_000
 PATH_TYPES = ('nav_msgs/msg/Path', 'nav_msgs/Path')
 # a viewer's reader: never holds a writer, keeps only what it would send next
 VIEWER_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -167,7 +171,14 @@ class LiveBridge:
         self.period_s = 1.0 / max_rate_hz
         self.log, self.warn = log, warn
         self.vehicle = VehicleParams()
-        self.work: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self.lock = threading.Lock()  # what the server's threads note for pump()
+        self.watchers: dict[int, set[int]] = {}  # channel id -> the clients subscribed
+        self.changed_channels: set[int] = set()
+        self.paths: dict[tuple[int, int], bytes] = {}  # (client, channel) -> its last message
+        # sim/start calls: (namespace, answer, done, give up at); the SDK bounds them
+        self.calls: queue.SimpleQueue[tuple[str, list[bytes | str], threading.Event, float]] = (
+            queue.SimpleQueue())
+        self.waiting_calls: list[tuple[str, list[bytes | str], threading.Event, float]] = []
         # the stream topics are read here, a node no executor spins: the bridge takes the
         # latest message at its rate instead of running a callback for every one
         self.reader = Node(f'{node.get_name()}_reader', namespace=node.get_namespace(),
@@ -181,8 +192,9 @@ class LiveBridge:
         self.refused = 0
         self.told: set[tuple[int, int]] = set()  # client channels told they are refused
         self.path_pubs: dict[str, Any] = {}
-        self.start_clients: dict[str, Any] = {}
-        self.clients: set[int] = set()
+        # made now: a client made at the first call has not discovered the service yet
+        self.start_clients: dict[str, Any] = {ns: node.create_client(topics.SIM_START.srv_type,
+            topics.qualified(ns, topics.SIM_START.name)) for ns in namespaces}
         self.vehicles: dict[int, VehicleChannels] = {}
         for ns in namespaces:
             vehicle = VehicleChannels(
@@ -214,34 +226,45 @@ class LiveBridge:
         node.create_timer(discovery_period_s, self.discover, clock=steady_clock())
         self.discover()
 
-    # ---- the server's callbacks (its threads): queue the work ----------------------------
+    # ---- the server's callbacks (its threads) ------------------------------------------------
+    # They only note what changed, under the lock; pump() acts on the net change. A client
+    # that subscribes and unsubscribes a thousand times, or sends a path a thousand times,
+    # costs one (un)subscription per channel and one path per pump: nothing queues up.
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        client_id, channel_id = int(client.id), int(channel.id)
-        self.work.put(lambda: self.subscribed(client_id, channel_id, True))
+        self.note_subscription(int(client.id), int(channel.id), True)
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        client_id, channel_id = int(client.id), int(channel.id)
-        self.work.put(lambda: self.subscribed(client_id, channel_id, False))
+        self.note_subscription(int(client.id), int(channel.id), False)
+
+    def note_subscription(self, client_id: int, channel_id: int, on: bool) -> None:
+        with self.lock:
+            watchers = self.watchers.setdefault(channel_id, set())
+            (watchers.add if on else watchers.discard)(client_id)
+            self.changed_channels.add(channel_id)
 
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         key = (int(client.id), int(channel.id))
-        advertised = (str(channel.topic), str(channel.encoding), str(channel.schema_name))
-        self.work.put(lambda: self.client_advertised(key, *advertised))
+        topic = self.judge(key, str(channel.topic), str(channel.encoding),
+                           str(channel.schema_name))
+        with self.lock:
+            self.client_topics[key] = topic
 
     def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
         key = (int(client.id), int(client_channel_id))
-        self.work.put(lambda: self.forget_client_topic(key))
+        with self.lock:
+            self.client_topics.pop(key, None)
+            self.told.discard(key)
+            self.paths.pop(key, None)
 
     def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
-        key = (int(client.id), int(client_channel_id))
-        payload = bytes(data)
-        self.work.put(lambda: self.client_message(key, payload))
+        with self.lock:  # the latest of each client channel (a path replaces the last)
+            self.paths[(int(client.id), int(client_channel_id))] = bytes(data)
 
     def service_handler(self, namespace: str) -> Callable[[ServiceRequest], bytes]:
         def call(_request: ServiceRequest) -> bytes:
             done = threading.Event()
             answer: list[bytes | str] = []
-            self.work.put(lambda: self.call_start(namespace, answer, done))
+            self.calls.put((namespace, answer, done, time.monotonic() + SERVICE_WAIT_S))
             if not done.wait(SERVICE_TIMEOUT_S) or not answer:
                 raise RuntimeError(f'{topics.qualified(namespace, topics.SIM_START.name)} did '
                                    f'not answer within {SERVICE_TIMEOUT_S:g} s')
@@ -272,16 +295,18 @@ class LiveBridge:
             self.forwarded[name] = topic
             self.by_channel[channel.id()] = topic
 
-    def subscribed(self, client_id: int, channel_id: int, on: bool) -> None:
+    def follow(self, channel_id: int, watchers: set[int]) -> None:
+        """Read what a channel needs while any client watches it."""
         vehicle = self.vehicles.get(channel_id)
         if vehicle is not None:
-            (vehicle.clients.add if on else vehicle.clients.discard)((client_id, channel_id))
+            vehicle.clients = {(c, channel_id) for c in watchers} | {
+                key for key in vehicle.clients if key[1] != channel_id}
             self.follow_vehicle(vehicle)
             return
         topic = self.by_channel.get(channel_id)
         if topic is None:
             return
-        (topic.clients.add if on else topic.clients.discard)(client_id)
+        topic.clients = set(watchers)
         if topic.clients and topic.subscription is None:
             qos = reader_qos(topic.name)
             if topic.throttled:  # taken at the bridge's rate: no callback per message
@@ -326,11 +351,11 @@ class LiveBridge:
             self.node.destroy_subscription(vehicle.path_subscription)
             vehicle.path_subscription = None
 
-    def client_advertised(self, key: tuple[int, int], topic: str, encoding: str,
-                          schema_name: str) -> None:
-        """Note a client's channel. Viewers advertise the topics of their publish tools at
-        connection (the 3D panel's /clicked_point): that alone is no offence, so the refusal
-        is said when a message comes."""
+    def judge(self, key: tuple[int, int], topic: str, encoding: str, schema_name: str
+              ) -> ClientTopic:
+        """A client's channel, accepted or not. Viewers advertise the topics of their publish
+        tools at connection (the 3D panel's /clicked_point): that alone is no offence, so the
+        refusal is said when a message comes."""
         name = topic if topic.startswith('/') else topics.qualified(self.namespaces[0], topic)
         accepted = next((ns for ns in self.namespaces
                          if name == topics.qualified(ns, topics.WAYPOINTS.name)), '')
@@ -343,29 +368,31 @@ class LiveBridge:
             reason = (f'publishing on {topic!r} is refused: clients may publish only on '
                       + ', '.join(topics.qualified(ns, topics.WAYPOINTS.name)
                                   for ns in self.namespaces))
-        self.client_topics[key] = ClientTopic(topic, encoding, schema_name, accepted, reason)
         if reason:
             self.log(f'client {key[0]} advertised {topic} ({schema_name}): {reason}')
+        return ClientTopic(topic, encoding, schema_name, accepted, reason)
 
-    def forget_client_topic(self, key: tuple[int, int]) -> None:
-        self.client_topics.pop(key, None)
-
-    def client_message(self, key: tuple[int, int], data: bytes) -> None:
-        advertised = self.client_topics.get(key)
+    def client_message(self, key: tuple[int, int], advertised: ClientTopic | None,
+                       data: bytes) -> None:
         if advertised is None:
             return  # the SDK already refused a channel the client never advertised
         if not advertised.accepted:
             self.refused += 1
-            if key not in self.told:  # once per channel: a client may send 50 a second
-                self.told.add(key)
-                self.refuse(f'client {key[0]}: {advertised.reason}')
+            self.refuse_once(key, f'client {key[0]}: {advertised.reason}')
             return
         try:
             path = deserialize_message(data, topics.WAYPOINTS.msg_type)
         except Exception as exc:  # rclpy raises bare errors on bad CDR
             self.refused += 1
-            self.refuse(f'client {key[0]}: a message on {advertised.topic} is no '
-                        f'nav_msgs/msg/Path ({str(exc)[:80] or type(exc).__name__})')
+            self.refuse_once(key, f'client {key[0]}: a message on {advertised.topic} is no '
+                             f'nav_msgs/msg/Path ({str(exc)[:80] or type(exc).__name__})')
+            return
+        try:  # guidance's own check, said to the client that sent it
+            waypoints_from_path(path)
+        except GuidanceError as exc:
+            self.refused += 1
+            self.refuse_once(key, f'client {key[0]}: the path on {advertised.topic} is '
+                             f'refused: {exc}')
             return
         ns = advertised.accepted
         pub = self.path_pubs.get(ns)
@@ -378,46 +405,72 @@ class LiveBridge:
         self.log(f'client {key[0]}: a path of {len(path.poses)} poses sent on '
                  f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
 
+    def refuse_once(self, key: tuple[int, int], message: str) -> None:
+        """Say a refusal once per client channel (a client may send 50 a second)."""
+        if key in self.told:
+            return
+        if len(self.told) > TOLD_MAX:  # clients that vanish leave their keys behind
+            self.told.clear()
+        self.told.add(key)
+        self.refuse(message)
+
     def refuse(self, message: str) -> None:
         self.warn(message)
         self.server.publish_status(message, StatusLevel.Warning)
 
-    def call_start(self, namespace: str, answer: list[bytes | str],
-                   done: threading.Event) -> None:
-        name = topics.qualified(namespace, topics.SIM_START.name)
-        client = self.start_clients.get(namespace)
-        if client is None:
-            client = self.node.create_client(topics.SIM_START.srv_type, name)
-            self.start_clients[namespace] = client
-        if not client.service_is_ready():
-            answer.append(f'no service {name}: is the plant running?')
-            done.set()
-            return
-        future = client.call_async(topics.SIM_START.srv_type.Request())
-
-        def finished(f: Any) -> None:
-            result = f.result()
-            answer.append(serialize_message(result) if result is not None
-                          else f'{name} failed')
-            done.set()
-        future.add_done_callback(finished)
-
-    def pump(self) -> None:
-        """The queued work, then the latest of each throttled channel and the scenes."""
+    def start_calls(self) -> None:
+        """Forward the sim/start calls whose service is there; fail those that waited
+        SERVICE_WAIT_S for it."""
         while True:
             try:
-                self.work.get_nowait()()
+                self.waiting_calls.append(self.calls.get_nowait())
             except queue.Empty:
                 break
+        still = []
+        for call in self.waiting_calls:
+            namespace, answer, done, give_up_at = call
+            client = self.start_clients[namespace]
+            name = topics.qualified(namespace, topics.SIM_START.name)
+            if not client.service_is_ready():
+                if time.monotonic() < give_up_at:
+                    still.append(call)
+                else:
+                    answer.append(f'no service {name}: is the plant running?')
+                    done.set()
+                continue
+            future = client.call_async(topics.SIM_START.srv_type.Request())
+
+            def finished(f: Any, answer: list[bytes | str] = answer,
+                         done: threading.Event = done, name: str = name) -> None:
+                result = f.result()
+                answer.append(serialize_message(result) if result is not None
+                              else f'{name} failed')
+                done.set()
+            future.add_done_callback(finished)
+        self.waiting_calls = still
+
+    def pump(self) -> None:
+        """What the clients asked for since the last pump, then the latest of each throttled
+        channel and the scenes."""
+        with self.lock:
+            changed = {c: set(self.watchers.get(c, ())) for c in self.changed_channels}
+            self.changed_channels.clear()
+            paths, self.paths = self.paths, {}
+            advertised = {key: self.client_topics.get(key) for key in paths}
+        for channel_id, watchers in changed.items():
+            self.follow(channel_id, watchers)
+        for key, data in paths.items():
+            self.client_message(key, advertised[key], data)
+        self.start_calls()
         now = time.monotonic()
         stamp = self.node.get_clock().now().nanoseconds
         for topic in self.forwarded.values():
             if (topic.throttled and topic.subscription is not None
                     and now - topic.sent_at >= self.period_s * 0.999):
-                data = latest(topic.subscription)
-                if data is not None:
+                taken = latest(topic.subscription)
+                if taken is not None:
                     topic.sent_at = now
-                    topic.channel.log(data, log_time=stamp)
+                    topic.channel.log(taken, log_time=stamp)
         self.server.broadcast_time(stamp)
         for vehicle in {id(v): v for v in self.vehicles.values()}.values():
             self.draw(vehicle, stamp, now)

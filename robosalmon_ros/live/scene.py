@@ -36,7 +36,7 @@ from robosalmon_ros.interface.robot import (
     LINK_HEIGHT_M,
     chain,
 )
-from robosalmon_ros.interface.view import ViewState, circle
+from robosalmon_ros.interface.view import CIRCLES_MAX, ViewState, circle
 
 HULL = Color(r=0.55, g=0.6, b=0.65, a=0.55)
 TAIL = Color(r=0.8, g=0.45, b=0.3, a=1.0)
@@ -124,7 +124,7 @@ def scene(vehicle: VehicleParams, namespace: str, stamp_ns: int, view: ViewState
                                  size=Vector3(x=0.15, y=0.15, z=0.15), color=WAYPOINT)
                  for x, y in view.waypoints],
         lines=[_line(circle(x, y, view.acceptance_radius_m), WAYPOINT, 0.02)
-               for x, y in view.waypoints])
+               for x, y in view.waypoints[:CIRCLES_MAX]])
     track = SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id=f'{name}/track',
                         lines=[_line(list(view.track), TRACK, 0.03)] if len(view.track) > 1
                         else [])

@@ -35,9 +35,10 @@ class FoxgloveBridge(ClosingNode):
                 p['discovery_period_s'], p['acceptance_radius_m'], self.say, self.warn)
         except RuntimeError as exc:  # the SDK's: the port taken, an address not ours
             raise StartupError(f'cannot serve on {p["host"]}:{p["port"]}: {exc}') from None
-        logger.info(f'Foxglove live view on ws://{p["host"]}:{self.bridge.port} '
+        host = f'[{p["host"]}]' if ':' in p['host'] else p['host']  # an IPv6 address
+        logger.info(f'Foxglove live view on ws://{host}:{self.bridge.port} '
                     f'({", ".join(namespaces)})')
-        self.diag.set(0, f'serving ws://{p["host"]}:{self.bridge.port}', port=self.bridge.port)
+        self.diag.set(0, f'serving ws://{host}:{self.bridge.port}', port=self.bridge.port)
         self.create_timer(1.0, self.report)
 
     def say(self, message: str) -> None:
