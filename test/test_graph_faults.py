@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from graph_helpers import BIN, ROBOSALMON, ros_env
+from graph_helpers import BIN, REPO, ROBOSALMON, ros_env
 from test_signals import start_mission, wait_for_progress
 
 INTRUDER = """
@@ -53,12 +53,22 @@ def test_a_reader_that_never_takes_its_messages_is_named_and_the_plant_lives(
     echo = None
     try:
         wait_for_progress(proc, stderr, 120.0)
+        # a reader that does not take is a live process (a stuck callback): its DDS threads
+        # still announce it. A stopped one announces nothing, and after the lease (20 s) the
+        # graph forgets it and the writer goes on, before the history filled and the stall
+        # was reported on a slow run: give the stopped echo a lease that outlasts the test
+        profile = tmp_path / 'long_lease.xml'
+        profile.write_text((REPO / 'config' / 'fastdds.xml').read_text().replace(
+            '<leaseAnnouncement>', '<leaseDuration><sec>600</sec></leaseDuration>\n'
+            '            <leaseAnnouncement>'))
+        echo_env = {**ros_env(tmp_path), 'FASTDDS_DEFAULT_PROFILES_FILE': str(profile)}
         echo = subprocess.Popen(
             [str(ROBOSALMON), 'topic', 'echo', '/robosalmon/odom', '--domain-id',
-             os.environ['ROS_DOMAIN_ID']], env=ros_env(tmp_path), stdout=subprocess.PIPE,
+             os.environ['ROS_DOMAIN_ID']], env=echo_env, stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL)
         assert echo.stdout is not None
         echo.stdout.readline()  # it is matched and reading
+        time.sleep(2.0)  # and the graph knows its node's name (ros_discovery_info)
         echo.send_signal(signal.SIGSTOP)
         code, _, err = mission_result(proc, stderr, 180.0)
     finally:

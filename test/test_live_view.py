@@ -174,12 +174,13 @@ def test_a_path_published_by_the_client_becomes_the_mission(live: dict[str, Any]
     channel = client.advertise(name(topics.WAYPOINTS), 'nav_msgs/msg/Path')
     client.publish(channel, _path([(150.0, 150.0)]))
 
-    def one_waypoint() -> bool:
+    def following_it() -> bool:  # (QUEUED first: a path waits for the next tick)
         last = client.received(status)[-1:]
-        return bool(last) and client.decode(status, last[0][1]).waypoint_count == 1
-    client.until(one_waypoint, 30, 'guidance/status waypoint_count 1')
+        got = client.decode(status, last[0][1]) if last else None
+        return got is not None and got.waypoint_count == 1 and got.state == 1
+    client.until(following_it, 30, 'guidance/status ACTIVE with waypoint_count 1')
     got = client.decode(status, client.received(status)[-1][1])
-    assert got.state == 1 and got.active_index == 0  # active, on the new path
+    assert got.active_index == 0 and got.distance_m > 1.0  # on the new path
 
 
 def test_publishing_on_any_other_topic_or_garbage_is_refused(live: dict[str, Any]) -> None:

@@ -458,7 +458,15 @@ class LiveBridge:
             paths, self.paths = self.paths, {}
             advertised = {key: self.client_topics.get(key) for key in paths}
         for channel_id, watchers in changed.items():
-            self.follow(channel_id, watchers)
+            try:
+                self.follow(channel_id, watchers)
+            except Exception as exc:  # a type that has no Python module here, an rcl error
+                topic = self.by_channel.pop(channel_id, None)
+                if topic is not None:
+                    self.forwarded.pop(topic.name, None)
+                    self.unshown.add(topic.name)
+                    topic.channel.close()
+                self.warn(f'channel {channel_id}: cannot read it ({exc}); not shown')
         for key, data in paths.items():
             self.client_message(key, advertised[key], data)
         self.start_calls()
