@@ -46,6 +46,7 @@ def test_mission_realtime_runs_on_the_wall_clock_with_the_live_view(tmp_path: Pa
     assert abs(first.timestamp.seconds - time.time()) < 120
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['provenance']['graph'] == 'realtime'
+    assert summary['servo_energy_j'] > 0.0  # the simulated servo's, unlike HIL's real one
     assert summary['provenance']['node_exit_codes']['foxglove_bridge'] == 0
     rows = (tmp_path / 'run' / 'trajectory.csv').read_text().splitlines()
     assert len(rows) > 50  # the recorded run, at the output rate

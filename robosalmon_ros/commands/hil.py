@@ -229,7 +229,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     marks['stopped'] = time.monotonic()
-    result = hil_result(scenario, out_dir / 'bag')
+    result = hil_result(scenario, out_dir / 'bag', measured_servo=ports is not None)
     marks['collected'] = time.monotonic()
     start = marks.get('start', marks['end'])
     timing = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,
@@ -246,8 +246,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                           notes=notes)
 
 
-def hil_result(scenario: Scenario, bag: Path) -> RunResult:
-    """The run as robosalmon sim would give it, from the bag (the scenario's own keys)."""
+def hil_result(scenario: Scenario, bag: Path, measured_servo: bool = True) -> RunResult:
+    """The run as robosalmon sim would give it, from the bag (the scenario's own keys).
+    ``measured_servo``: the real servo's (HIL), whose electrics nothing measures; without it
+    (``--realtime``) the plant's simulated servo reports them."""
     from robosalmon_ros.core.runner import COLUMNS
 
     try:
@@ -257,9 +259,9 @@ def hil_result(scenario: Scenario, bag: Path) -> RunResult:
     if len(run.table) == 0:
         return RunResult(scenario, run.table, 'failed', False, None, 0, None)
     result = run_result(run, scenario)
-    # the real servo's electrics are not measured: no energy, current or voltage
-    for name in ('servo_energy_j', 'servo_current_a', 'servo_voltage_v'):
-        run.table[:, COLUMNS.index(name)] = np.nan
+    if measured_servo:  # the real servo's electrics are not measured: no energy, current, volts
+        for name in ('servo_energy_j', 'servo_current_a', 'servo_voltage_v'):
+            run.table[:, COLUMNS.index(name)] = np.nan
     return RunResult(
         scenario=scenario, log=run.table,
         end_reason=result.end_reason if result.mission_completed else 'duration',
