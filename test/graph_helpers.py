@@ -7,10 +7,14 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+
+if TYPE_CHECKING:
+    from robosalmon_ros.hardware.fake_board import FakeBoard
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = REPO / 'install' / 'robosalmon_ros' / 'lib' / 'robosalmon_ros'
@@ -89,3 +93,27 @@ def spin_until(executor: SingleThreadedExecutor, predicate: Callable[[], bool],
             return True
         executor.spin_once(timeout_sec=0.02)
     return predicate()
+
+
+@contextmanager
+def board_and_bridge(tmp: Path, namespace: str, *params: str
+                     ) -> Iterator[tuple['FakeBoard', subprocess.Popen[bytes]]]:
+    """The board emulator on real pseudo-terminals and a hardware_bridge on them (``params``:
+    its ``-p`` values); the bridge must exit 0 when it is stopped."""
+    from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
+
+    board = FakeBoard(BoardModel(heading=True), tmp / 'ports')
+    board.start()
+    args = [str(BIN / 'hardware_bridge'), '--ros-args', '-r', f'__ns:={namespace}',
+            '-p', f'pololu_port:={tmp / "ports" / "pololu"}',
+            '-p', f'pic_port:={tmp / "ports" / "pic"}']
+    for p in params:
+        args += ['-p', p]
+    bridge = subprocess.Popen(args, env=ros_env(tmp), stdout=(tmp / 'bridge.log').open('wb'),
+                              stderr=subprocess.STDOUT)
+    try:
+        yield board, bridge
+    finally:
+        code = stop({'bridge': bridge})['bridge']
+        board.stop()
+        assert code == 0, (tmp / 'bridge.log').read_text()

@@ -9,13 +9,11 @@ import os
 import socket
 import subprocess
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from graph_helpers import BIN, REPO, ros_env, ros_node, spin_until, stop
+from graph_helpers import BIN, REPO, board_and_bridge, ros_env, ros_node, spin_until, stop
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
@@ -33,26 +31,6 @@ from robosalmon_ros.interface.topics import STREAM_QOS
 
 NS = '/hw'
 CAL = load_calibration()
-
-
-@contextmanager
-def board_and_bridge(tmp: Path, *params: str) -> Iterator[tuple[FakeBoard, subprocess.Popen[
-        bytes]]]:
-    board = FakeBoard(BoardModel(heading=True), tmp / 'ports')
-    board.start()
-    args = [str(BIN / 'hardware_bridge'), '--ros-args', '-r', f'__ns:={NS}',
-            '-p', f'pololu_port:={tmp / "ports" / "pololu"}',
-            '-p', f'pic_port:={tmp / "ports" / "pic"}']
-    for p in params:
-        args += ['-p', p]
-    bridge = subprocess.Popen(args, env=ros_env(tmp), stdout=(tmp / 'bridge.log').open('wb'),
-                              stderr=subprocess.STDOUT)
-    try:
-        yield board, bridge
-    finally:
-        code = stop({'bridge': bridge})['bridge']
-        board.stop()
-        assert code == 0, (tmp / 'bridge.log').read_text()
 
 
 class Probe:
@@ -92,7 +70,7 @@ def absolute_pulses(board: FakeBoard, since: float) -> list[float]:
 
 
 def test_setpoints_drive_the_servo_within_the_calibrated_limits(tmp_path: Path) -> None:
-    with board_and_bridge(tmp_path, 'watchdog_ms:=300.0') as (board, _), \
+    with board_and_bridge(tmp_path, NS, 'watchdog_ms:=300.0') as (board, _), \
             ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: bool(probe.measured), 30.0), 'no telemetry'
@@ -129,7 +107,7 @@ def test_setpoints_drive_the_servo_within_the_calibrated_limits(tmp_path: Path) 
 def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path) -> None:
     # presence is not under test: a long time-out keeps a loaded machine's telemetry gap (the
     # emulator shares this process) from flapping it
-    with board_and_bridge(tmp_path, 'watchdog_ms:=300.0', 'presence_timeout_ms:=1000.0') as (
+    with board_and_bridge(tmp_path, NS, 'watchdog_ms:=300.0', 'presence_timeout_ms:=1000.0') as (
             board, _), ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: bool(probe.measured), 30.0)
@@ -176,7 +154,7 @@ def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path
 
 
 def test_a_board_lost_mid_run_is_an_error_at_once_and_comes_back(tmp_path: Path) -> None:
-    with board_and_bridge(tmp_path) as (board, _), ros_node('probe', NS) as (node, executor):
+    with board_and_bridge(tmp_path, NS) as (board, _), ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: bool(probe.measured), 30.0)
         assert spin_until(executor, lambda: probe.level_since(0.0, DiagnosticStatus.OK)
@@ -350,7 +328,7 @@ def test_heading_hold_runs_on_the_imu_when_nothing_publishes_odom(tmp_path: Path
     """heading_controller with heading_source imu, fed by the bridge from HEADING frames (the
     emulator's sensor reads 30 deg): it holds the first heading, and turns either way for a
     reference on either side."""
-    with board_and_bridge(tmp_path) as _, ros_node('probe', NS) as (node, executor):
+    with board_and_bridge(tmp_path, NS) as _, ros_node('probe', NS) as (node, executor):
         controller = subprocess.Popen(
             [str(BIN / 'heading_controller'), '--ros-args', '-r', f'__ns:={NS}',
              '-p', 'heading_source:=imu', '-p', 'lockstep:=false'], env=ros_env(tmp_path),
@@ -435,7 +413,7 @@ def test_garbage_on_the_telemetry_line_is_counted_and_survived(tmp_path: Path) -
 
     from robosalmon_ros.board import pic_telemetry as pic
 
-    with board_and_bridge(tmp_path) as (board, bridge), \
+    with board_and_bridge(tmp_path, NS) as (board, bridge), \
             ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: len(probe.measured) > 20, 30.0)
@@ -504,7 +482,7 @@ def test_a_pot_glitch_is_never_published_and_its_warning_clears(tmp_path: Path) 
 
     low, high = CAL.travel_angles_rad()
     bound = BridgeConfig().glitch_rate_rad_s
-    with board_and_bridge(tmp_path) as (board, bridge), \
+    with board_and_bridge(tmp_path, NS) as (board, bridge), \
             ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: len(probe.measured) > 20, 30.0)

@@ -367,55 +367,41 @@ def test_mission_foxglove_port_needs_foxglove(tmp_path: Path) -> None:
 def test_hardware_bridge_shows_the_measured_tail_to_rviz(tmp_path: Path) -> None:
     """On the vehicle: robot_description (latched) and tail/joint_states from the pot, only
     once somebody reads them."""
-    from graph_helpers import BIN, ros_node, spin_until, stop
+    from graph_helpers import board_and_bridge, ros_node, spin_until
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from robosalmon_ros.core.tail import joint_angles_rad
-    from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
     from robosalmon_ros.interface import messages as m
 
     ns = '/vehicle'
-    board = FakeBoard(BoardModel(), tmp_path / 'ports')
-    board.start()
-    bridge = subprocess.Popen(
-        [str(BIN / 'hardware_bridge'), '--ros-args', '-r', f'__ns:={ns}',
-         '-p', f'pololu_port:={tmp_path / "ports" / "pololu"}',
-         '-p', f'pic_port:={tmp_path / "ports" / "pic"}'],
-        env=ros_env(tmp_path), stdout=(tmp_path / 'bridge.log').open('wb'),
-        stderr=subprocess.STDOUT)
-    try:
-        with ros_node('rviz_probe', ns) as (node, executor):
-            got: dict[str, list[Any]] = {'description': [], 'joints': [], 'measured': []}
-            node.create_subscription(String, topics.ROBOT_DESCRIPTION.name,
-                                     got['description'].append, topics.ROBOT_DESCRIPTION.qos)
-            node.create_subscription(JointState, topics.SERVO_MEASURED.name,
-                                     got['measured'].append, topics.SERVO_MEASURED.qos)
-            setpoint = node.create_publisher(JointState, topics.SERVO_SETPOINT.name,
-                                             topics.SERVO_SETPOINT.qos)
-            assert spin_until(executor, lambda: bool(got['description'] and got['measured']),
-                              30.0), (tmp_path / 'bridge.log').read_text()
-            assert got['description'][0].data == urdf_text(VehicleParams(), ServoParams())
-            node.create_subscription(JointState, topics.JOINT_STATES.name,
-                                     got['joints'].append, QoSProfile(depth=10))
-            target = math.radians(25.0)
+    with board_and_bridge(tmp_path, ns), ros_node('rviz_probe', ns) as (node, executor):
+        got: dict[str, list[Any]] = {'description': [], 'joints': [], 'measured': []}
+        node.create_subscription(String, topics.ROBOT_DESCRIPTION.name,
+                                 got['description'].append, topics.ROBOT_DESCRIPTION.qos)
+        node.create_subscription(JointState, topics.SERVO_MEASURED.name,
+                                 got['measured'].append, topics.SERVO_MEASURED.qos)
+        setpoint = node.create_publisher(JointState, topics.SERVO_SETPOINT.name,
+                                         topics.SERVO_SETPOINT.qos)
+        assert spin_until(executor, lambda: bool(got['description'] and got['measured']),
+                          30.0), (tmp_path / 'bridge.log').read_text()
+        assert got['description'][0].data == urdf_text(VehicleParams(), ServoParams())
+        node.create_subscription(JointState, topics.JOINT_STATES.name,
+                                 got['joints'].append, QoSProfile(depth=10))
+        target = math.radians(25.0)
 
-            def held() -> bool:
-                setpoint.publish(m.joint_state_bytes(target, 0.0, time.time_ns()))
-                return bool(got['joints']) and abs(got['measured'][-1].position[0]
-                                                   - target) < math.radians(3.0)
-            assert spin_until(executor, held, 20.0)
-            spin_until(executor, lambda: False, 0.5)
-            last = got['joints'][-1]
-            assert tuple(last.name) == joint_names(VehicleParams())
-            expected, _ = joint_angles_rad(tail_geometry(VehicleParams()),
-                                           got['measured'][-1].position[0])
-            assert list(last.position) == pytest.approx(expected, abs=math.radians(0.5))
-    finally:
-        code = stop({'bridge': bridge})['bridge']
-        board.stop()
-    assert code == 0, (tmp_path / 'bridge.log').read_text()
+        def held() -> bool:
+            setpoint.publish(m.joint_state_bytes(target, 0.0, time.time_ns()))
+            return bool(got['joints']) and abs(got['measured'][-1].position[0]
+                                               - target) < math.radians(3.0)
+        assert spin_until(executor, held, 20.0)
+        spin_until(executor, lambda: False, 0.5)
+        last = got['joints'][-1]
+        assert tuple(last.name) == joint_names(VehicleParams())
+        expected, _ = joint_angles_rad(tail_geometry(VehicleParams()),
+                                       got['measured'][-1].position[0])
+        assert list(last.position) == pytest.approx(expected, abs=math.radians(0.5))
 
 
 # ---- the scene's geometry, pure ---------------------------------------------------------------

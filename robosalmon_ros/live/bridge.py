@@ -145,7 +145,6 @@ class VehicleChannels:
     tail_joints: tuple[float, ...] | None = None
     subscriptions: list[Any] = field(default_factory=list)  # odom, tail/state (taken)
     path_subscription: Any = None
-    sent_at: float = -math.inf
     scene_sent_at: float = -math.inf
 
 
@@ -195,7 +194,8 @@ class LiveBridge:
         # made now: a client made at the first call has not discovered the service yet
         self.start_clients: dict[str, Any] = {ns: node.create_client(topics.SIM_START.srv_type,
             topics.qualified(ns, topics.SIM_START.name)) for ns in namespaces}
-        self.vehicles: dict[int, VehicleChannels] = {}
+        self.vehicles: dict[int, VehicleChannels] = {}  # by its transforms' and scene's ids
+        self.vehicle_list: list[VehicleChannels] = []
         for ns in namespaces:
             vehicle = VehicleChannels(
                 ns, FrameTransformsChannel(topics.qualified(ns, topics.TRANSFORMS.name),
@@ -205,6 +205,7 @@ class LiveBridge:
                 ViewState(acceptance_radius_m))
             self.vehicles[vehicle.transforms.id()] = vehicle
             self.vehicles[vehicle.scene.id()] = vehicle
+            self.vehicle_list.append(vehicle)
         request, response = srv_schemas(topics.SIM_START.type_name)
         schema = ServiceSchema(
             topics.SIM_START.type_name,
@@ -377,20 +378,17 @@ class LiveBridge:
         if advertised is None:
             return  # the SDK already refused a channel the client never advertised
         if not advertised.accepted:
-            self.refused += 1
             self.refuse_once(key, f'client {key[0]}: {advertised.reason}')
             return
         try:
             path = deserialize_message(data, topics.WAYPOINTS.msg_type)
         except Exception as exc:  # rclpy raises bare errors on bad CDR
-            self.refused += 1
             self.refuse_once(key, f'client {key[0]}: a message on {advertised.topic} is no '
                              f'nav_msgs/msg/Path ({str(exc)[:80] or type(exc).__name__})')
             return
         try:  # guidance's own check, said to the client that sent it
             waypoints_from_path(path)
         except GuidanceError as exc:
-            self.refused += 1
             self.refuse_once(key, f'client {key[0]}: the path on {advertised.topic} is '
                              f'refused: {exc}')
             return
@@ -406,7 +404,9 @@ class LiveBridge:
                  f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
 
     def refuse_once(self, key: tuple[int, int], message: str) -> None:
-        """Say a refusal once per client channel (a client may send 50 a second)."""
+        """Count a refused message; say it once per client channel (a client may send 50 a
+        second)."""
+        self.refused += 1
         if key in self.told:
             return
         if len(self.told) > TOLD_MAX:  # clients that vanish leave their keys behind
@@ -480,7 +480,7 @@ class LiveBridge:
                     topic.sent_at = now
                     topic.channel.log(taken, log_time=stamp)
         self.server.broadcast_time(stamp)
-        for vehicle in {id(v): v for v in self.vehicles.values()}.values():
+        for vehicle in self.vehicle_list:
             self.draw(vehicle, stamp, now)
 
     def draw(self, vehicle: VehicleChannels, stamp: int, now: float) -> None:
