@@ -12,6 +12,7 @@ VERSION = '0.1.0'  # keep equal to <version> in package.xml (test/test_install.p
 CONSOLE_SCRIPTS = [
     'robosalmon = robosalmon_ros.cli:main',
     'plant_simulator = robosalmon_ros.nodes.plant_simulator:main',
+    'world_clock = robosalmon_ros.nodes.world_clock:main',
     'tail_servo_driver = robosalmon_ros.nodes.tail_servo_driver:main',
     'heading_controller = robosalmon_ros.nodes.heading_controller:main',
     'los_guidance = robosalmon_ros.nodes.los_guidance:main',

@@ -81,10 +81,15 @@ nodes:
     start: on_request       # on_request: tick 0 waits for sim/start (robosalmon start); auto
     stall_timeout_s: 5.0    # wall-clock wait for a tick input before a stall is reported
     clock_every_ticks: 25   # /clock every 0.5 s of sim time at 50 Hz: each one wakes every node
+    time_master: own        # own | world (a world_clock node drives several plants)
     use_current: true
     min_odom_subscribers: 3
     servo_source: model     # model | measured (HIL)
     servo_stale_ms: 200.0
+  world_clock:
+    vehicles: []            # the plants' namespaces, e.g. ['/fish1', '/fish2']
+    stall_timeout_s: 5.0
+    clock_every_ticks: 25
   current_disturbance:
     lockstep: true
   los_guidance:
@@ -112,6 +117,7 @@ nodes:
   mcap_recorder:
     output: bag
     topics: []              # empty: every topic
+    namespaces: []          # empty: every vehicle (else these, with /clock, /diagnostics)
     discovery_period_s: 0.5
     flush_period_s: 1.0
   mcap_replayer:
@@ -119,6 +125,7 @@ nodes:
     rate: 1.0
     start_offset_s: 0.0
     topics: []              # empty: every topic
+    namespaces: []          # empty: every vehicle (else these, with /clock, /diagnostics)
     remap: []
     clock: false
     loop: false

@@ -12,6 +12,7 @@
     start: on_request
     stall_timeout_s: 5.0
     clock_every_ticks: 25
+    time_master: own
     use_current: true
     min_odom_subscribers: 3
     servo_source: model

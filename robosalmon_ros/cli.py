@@ -71,6 +71,20 @@ def tcp_port(text: str) -> int:
     return _integer_in(text, 1, 65535)
 
 
+def vehicle_namespace(text: str) -> str:
+    """A vehicle's namespace from the command line (``fish1`` or ``/fish1``), made absolute."""
+    from robosalmon_ros.core.errors import ScenarioError
+    from robosalmon_ros.interface.schema import absolute_namespace
+
+    try:
+        ns = absolute_namespace('--namespace', text)
+    except ScenarioError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix('--namespace: ')) from None
+    if ns == '/':
+        raise argparse.ArgumentTypeError('an empty namespace names no vehicle')
+    return ns
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='robosalmon', description='RoboSalmon biomimetic AUV: simulation and tools.'
@@ -112,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument('--topics', nargs='+', metavar='TOPIC', help='topics (default: all)')
     record.add_argument('--use-sim-time', action='store_true',
                         help='log times from /clock (recording a simulation)')
+    record.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
+                        help="one vehicle's topics (and /clock, /diagnostics); default: all")
     record.add_argument('--domain-id', type=domain_id, help='ROS domain')
     record.set_defaults(func=command('bag_tools', 'cmd_record'))
     replay = sub.add_parser('replay', help='play a bag onto the graph (mcap_replayer)')
@@ -125,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument('--loop', action='store_true', help='play again and again')
     replay.add_argument('--wait', type=float, default=10.0, metavar='S',
                         help='longest wait for subscribers (default 10 s)')
+    replay.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
+                        help="play one vehicle's topics (and /clock, /diagnostics)")
     replay.add_argument('--domain-id', type=domain_id, help='ROS domain')
     replay.set_defaults(func=command('bag_tools', 'cmd_replay'))
     recover_p = sub.add_parser('recover', help='a finalized, indexed copy of a killed bag')
@@ -135,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument('bag', help='bag folder or .mcap file')
     report.add_argument('--out', help='output folder (default: BAG_report)')
     report.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    report.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
+                        help='the vehicle to report (needed when the bag holds several)')
     report.set_defaults(func=command('bag_tools', 'cmd_report'))
     check = sub.add_parser('replay-check',
                            help='replay regression: guidance and controller against a bag')
@@ -143,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--rate', type=float, default=5.0, help='replay rate (default 5)')
     check.add_argument('--out', help='output folder (default: BAG_replay_check)')
     check.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    check.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
+                       help='the vehicle to check (needed when the bag holds several)')
     check.add_argument('--domain-id', type=domain_id, help='ROS domain')
     check.set_defaults(func=command('bag_tools', 'cmd_replay_check'))
     fake = sub.add_parser('fake-board', help='the board emulator (Pololu + PIC on two PTYs)')

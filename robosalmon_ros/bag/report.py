@@ -15,7 +15,7 @@ table ends one second after its last waypoint, where ``robosalmon mission`` ends
 import base64
 import html
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -136,6 +136,7 @@ class BagRun:
     start_ns: int = 0
     table: Array = field(default_factory=lambda: np.zeros((0, len(COLUMNS))))
     extra: dict[str, Array] = field(default_factory=dict)
+    namespace: str | None = None  # the vehicle's (None: the bag names none)
 
     def has(self, *keys: str) -> bool:
         return all(k in self.series for k in keys)
@@ -189,13 +190,16 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
     return Series(topic.name, stamp_arr, values)
 
 
-def read_waypoints(bag: Bag, problems: list[str]) -> list[tuple[float, float]]:
-    """The last valid non-empty waypoints path in the bag, NED (north, east): read as
-    los_guidance reads it, so a path guidance rejected (a wrong frame, NaN) is not drawn."""
+def read_waypoints(bag: Bag, problems: list[str], names: set[str] | None = None
+                   ) -> list[tuple[float, float]]:
+    """The last valid non-empty waypoints path in the bag (among topics ``names``, when
+    given), NED (north, east): read as los_guidance reads it, so a path guidance rejected (a
+    wrong frame, NaN) is not drawn."""
     from robosalmon_ros.interface.messages import waypoints_from_path
 
     paths = [t for t in bag.topics.values()
-             if t.type == topics.WAYPOINTS.type_name and t.name.endswith(topics.WAYPOINTS.name)]
+             if t.type == topics.WAYPOINTS.type_name and t.name.endswith(topics.WAYPOINTS.name)
+             and (names is None or t.name in names)]
     found: list[tuple[float, float]] = []
     for topic in paths:
         for msg in bag.messages([topic.name]):
@@ -221,12 +225,68 @@ def in_namespace(name: str, namespace: str | None) -> bool:
     return name.startswith(namespace.rstrip('/') + '/')
 
 
+# the topics that make a namespace a vehicle's: its state (simulated, or the real fish's sensors)
+VEHICLE_TOPICS = (topics.ODOM.name, topics.IMU.name, topics.SERVO_MEASURED.name)
+
+
+def namespaces_with(names: Iterable[str], suffix: str) -> list[str]:
+    """The namespaces of the topics in ``names`` that end in ``/suffix``."""
+    tail = '/' + suffix
+    return sorted({name[:-len(tail)] or '/' for name in names if name.endswith(tail)})
+
+
+def vehicles_in(names: Iterable[str]) -> list[str]:
+    """The vehicles' namespaces among topic ``names``: those with odom, else imu/data, else
+    tail/servo_measured."""
+    names = list(names)
+    for suffix in VEHICLE_TOPICS:
+        found = namespaces_with(names, suffix)
+        if found:
+            return found
+    return []
+
+
+def vehicle_scope(names: Iterable[str], namespace: str | None, where: str) -> str | None:
+    """The one vehicle a tool reads of a bag (or a graph) whose topics are ``names``: the
+    ``namespace`` given, or the only vehicle there is (None: no vehicle found).
+
+    Raises:
+        BagError: several vehicles and no ``namespace`` (the message lists them), or a
+            ``namespace`` that is none of them.
+    """
+    vehicles = vehicles_in(names)
+    if namespace is None:
+        if len(vehicles) > 1:
+            raise BagError(f'{where}: holds several vehicles ({", ".join(vehicles)}): give '
+                           '--namespace')
+        return vehicles[0] if vehicles else None
+    namespace = '/' + namespace.strip('/')
+    if vehicles and namespace not in vehicles:
+        raise BagError(f'{where}: no vehicle {namespace}; it holds {", ".join(vehicles)}')
+    return namespace
+
+
+def vehicle_topics(names: Iterable[str], namespace: str | None) -> list[str]:
+    """The names of ``namespace``'s vehicle (None: all): under it, and not under another
+    vehicle nested in it (``/fleet`` and ``/fleet/fish1``)."""
+    names = list(names)
+    if namespace is None:
+        return names
+    nested = [v for v in vehicles_in(names) if v != namespace and in_namespace(v, namespace)]
+    return [n for n in names if in_namespace(n, namespace)
+            and not any(in_namespace(n, v) for v in nested)]
+
+
 def load_run(path: Path, namespace: str | None = None) -> BagRun:
-    """Open and decode a bag (only the topics of ``namespace``, when given); raises BagError
-    when it cannot be read at all."""
+    """Open and decode a bag: its one vehicle, or ``namespace``'s; raises BagError when it
+    cannot be read at all, or holds several vehicles and no ``namespace`` is given (a report
+    never mixes vehicles)."""
     bag = open_bag(path)
     run = BagRun(bag, problems=list(bag.problems))
-    recorded = {name: t for name, t in bag.topics.items() if in_namespace(name, namespace)}
+    namespace = vehicle_scope(bag.topics, namespace, str(bag.path))
+    run.namespace = namespace
+    own = set(vehicle_topics(bag.topics, namespace))
+    recorded = {name: t for name, t in bag.topics.items() if name in own}
     for role in ROLES:
         topic = pick_topic(recorded, role)
         if topic is None:
@@ -234,7 +294,7 @@ def load_run(path: Path, namespace: str | None = None) -> BagRun:
         series = decode_series(bag, topic, role, run.problems)
         if series is not None:
             run.series[role.key] = series
-    run.waypoints_ned = read_waypoints(bag, run.problems)
+    run.waypoints_ned = read_waypoints(bag, run.problems, own)
     # odom gives the tick in simulation; otherwise the fastest stream sets the grid
     streams = [run.series[k] for k in BASE_ORDER if k in run.series]
     timed = [s for s in streams if s.period_ns > 0]
@@ -516,12 +576,15 @@ class Report:
     plots: tuple[str, ...]
     rows: int
     problems: tuple[str, ...]
+    namespace: str | None = None
 
 
-def write_report(bag_path: Path, out: Path, command_line: list[str]) -> Report:
-    """Everything ``robosalmon report`` writes into ``out``; raises BagError for a bag that
-    cannot be read at all, ReportError when the report cannot be written."""
-    run = load_run(bag_path)
+def write_report(bag_path: Path, out: Path, command_line: list[str],
+                 namespace: str | None = None) -> Report:
+    """Everything ``robosalmon report`` writes into ``out`` of the bag's one vehicle (or
+    ``namespace``'s); raises BagError for a bag that cannot be read at all or holds several
+    vehicles and no ``namespace``, ReportError when the report cannot be written."""
+    run = load_run(bag_path, namespace)
     try:
         return _write_report(run, bag_path, out, command_line)
     except OSError as exc:  # a full disk, an unwritable folder
@@ -541,8 +604,10 @@ def _write_report(run: BagRun, bag_path: Path, out: Path, command_line: list[str
         summary, result = summarize_run(run)
         write_csv(out / 'trajectory.csv', result.output_rows)
         plots = write_plots(out, run)
-    prov = provenance({}, command_line, {'bag': str(bag_path), 'problems': run.problems,
+    prov = provenance({}, command_line, {'bag': str(bag_path), 'namespace': run.namespace,
+                                         'problems': run.problems,
                                          'bag_messages': run.bag.message_count})
     write_summary(out / 'summary.json', summary, prov)
     write_html(out / 'report.html', run, summary, plots)
-    return Report(out, summary, tuple(plots), len(run.table), tuple(run.problems))
+    return Report(out, summary, tuple(plots), len(run.table), tuple(run.problems),
+                  run.namespace)

@@ -128,27 +128,31 @@ def note_off_scale(ax: Any, count: int) -> None:
 
 
 def draw_track(ax: Any, east_m: Any, north_m: Any, start_ne: tuple[float, float],
-               waypoints_ne: Sequence[tuple[float, float]], radius_m: float | None) -> None:
+               waypoints_ne: Sequence[tuple[float, float]], radius_m: float | None,
+               vehicle: str = '', color: str | None = None) -> None:
     """The track, the legs from ``start_ne`` through the waypoints (north, east), the
     waypoints and, with ``radius_m``, their acceptance circles: one artist each, so many
-    waypoints draw as fast as a few (one patch per circle takes minutes for 10^5)."""
+    waypoints draw as fast as a few (one patch per circle takes minutes for 10^5).
+    ``vehicle`` names them in the legend and ``color`` draws them (several fish on one plot)."""
     from matplotlib.collections import EllipseCollection
 
-    ax.plot(plottable(east_m), plottable(north_m), lw=1.0, label='track')
+    prefix = f'{vehicle} ' if vehicle else ''
+    mark = color or 'C3'
+    ax.plot(plottable(east_m), plottable(north_m), lw=1.0, label=f'{prefix}track', color=color)
     hidden = off_scale(east_m, north_m)
     if waypoints_ne:
         north = np.array([start_ne[0]] + [w[0] for w in waypoints_ne], dtype=np.float64)
         east = np.array([start_ne[1]] + [w[1] for w in waypoints_ne], dtype=np.float64)
         hidden += off_scale(north, east)
         north, east = plottable(north), plottable(east)
-        ax.plot(east, north, 'k--', lw=0.8, label='legs')
-        ax.plot(east[1:], north[1:], 'o', color='C3', label='waypoints')
+        ax.plot(east, north, '--', color=color or 'k', lw=0.8, label=f'{prefix}legs')
+        ax.plot(east[1:], north[1:], 'o', color=mark, label=f'{prefix}waypoints')
         shown = np.isfinite(east[1:]) & np.isfinite(north[1:])
         if radius_m is not None and math.isfinite(radius_m) and 0 < radius_m <= PLOT_LIMIT:
             ax.add_collection(EllipseCollection(
                 2 * radius_m, 2 * radius_m, 0.0, units='xy',
                 offsets=np.column_stack((east[1:][shown], north[1:][shown])),
-                offset_transform=ax.transData, facecolors='none', edgecolors='C3',
+                offset_transform=ax.transData, facecolors='none', edgecolors=mark,
                 linestyles=':'))
     note_off_scale(ax, hidden)
     ax.set_xlabel('east (m)')
@@ -207,6 +211,35 @@ def write_plot(path: Path, result: RunResult, title: str) -> None:
     ax.set_ylabel('angle (deg)')
     ax.legend(loc='best', fontsize=8)
     ax.set_title('tail')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def write_world_plot(path: Path, results: Sequence[tuple[str, RunResult]], title: str) -> None:
+    """plot.png of several fish: every track with its waypoints on one map, and the headings."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(14, 6))
+    for i, (name, result) in enumerate(results):
+        log = result.log
+        sc = result.scenario
+        color = f'C{i % 10}'
+        draw_track(axes[0], log[:, COLUMN['east_m']], log[:, COLUMN['north_m']],
+                   (sc.initial_north_m, sc.initial_east_m),
+                   [(w.north_m, w.east_m) for w in sc.waypoints],
+                   sc.guidance.acceptance_radius_m, vehicle=name, color=color)
+        with np.errstate(invalid='ignore', over='ignore'):
+            yaw = np.degrees(np.unwrap(log[:, COLUMN['yaw_rad']]))
+        plot_lines(axes[1], log[:, COLUMN['t_s']], [(yaw, name, {'lw': 0.8, 'color': color})])
+    axes[1].set_xlabel('t (s)')
+    axes[1].set_ylabel('heading (deg, NED, unwrapped)')
+    axes[1].legend(loc='best', fontsize=8)
+    axes[1].set_title('heading')
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)

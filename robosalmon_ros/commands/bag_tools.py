@@ -58,6 +58,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         params.append(f'topics:={_yaml_list(args.topics)}')
     if args.use_sim_time:
         params.append('use_sim_time:=true')
+    if args.namespace:
+        params.append(f'namespaces:={_yaml_list([args.namespace])}')
     print(f'recording to {out} (Ctrl-C stops and finalizes the bag)', file=sys.stderr)
     code = _node_command('mcap_recorder', params, args.domain_id)
     return EXIT_BAD_INPUT if code == 2 else code
@@ -76,6 +78,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         params.append(f'topics:={_yaml_list(args.topics)}')
     if args.remap:
         params.append(f'remap:={_yaml_list(args.remap)}')
+    if args.namespace:
+        params.append(f'namespaces:={_yaml_list([args.namespace])}')
     return _node_command('mcap_replayer', params, args.domain_id)
 
 
@@ -109,7 +113,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f'robosalmon report: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        report = write_report(source, out, args.command_line)
+        report = write_report(source, out, args.command_line, args.namespace)
     except ReportError as exc:  # the bag was fine; its report did not fit (README Exit codes)
         print(f'robosalmon report: {exc}', file=sys.stderr)
         return EXIT_FAILED
@@ -118,7 +122,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     for problem in report.problems:
         print(f'  {problem}', file=sys.stderr)
-    print(f'{source}: {report.rows} rows, plots: {", ".join(report.plots) or "none"}')
+    vehicle = f' ({report.namespace})' if report.namespace else ''
+    print(f'{source}{vehicle}: {report.rows} rows, plots: {", ".join(report.plots) or "none"}')
     print_values(report.summary, (
         'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
         'cross_track_max_m', 'mean_surge_m_s', 'servo_energy_j'))
@@ -143,7 +148,8 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
         print(f'robosalmon replay-check: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        result = run_replay_check(source, params, out, args.rate, args.domain_id)
+        result = run_replay_check(source, params, out, args.rate, args.domain_id,
+                                  namespace=args.namespace)
     except BagError as exc:
         print(f'robosalmon replay-check: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT

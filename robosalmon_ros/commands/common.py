@@ -28,8 +28,10 @@ EXIT_BAD_INPUT = 2
 # these and nothing else
 RUN_OUTPUTS = ('trajectory.csv', 'summary.json', 'plot.png', 'node_params.yaml', '*.log', 'log',
                'bag')
+# several fish: the world's own files beside a folder per vehicle (each with RUN_OUTPUTS)
+WORLD_OUTPUTS = ('world.json',)
 REPORT_OUTPUTS = ('*.png', 'summary.json', 'trajectory.csv', 'report.html')
-REPLAY_CHECK_OUTPUTS = ('replay_check.json', '*.log', 'log')
+REPLAY_CHECK_OUTPUTS = ('replay_check.json', 'node_params.yaml', '*.log', 'log')
 
 
 def model_file_arg(value: str | None) -> Path | None:
@@ -154,6 +156,59 @@ def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[s
 
         write_plot(out / 'plot.png', result, title)
     return summary
+
+
+def world_outputs(names: Sequence[str]) -> tuple[str, ...]:
+    """What a run of several fish writes into its --out folder (``names``: the vehicles')."""
+    return (*RUN_OUTPUTS, *WORLD_OUTPUTS, *names)
+
+
+def write_world_outputs(results: Sequence['RunResult'], names: Sequence[str], out: Path,
+                        title: str, extra: dict[str, object], command_line: list[str],
+                        ends: Sequence[str | None] = (), plot: bool = True
+                        ) -> list[dict[str, object]]:
+    """Each vehicle's outputs in ``out/<name>/`` (trajectory.csv, summary.json, plot.png, and
+    scenario.yaml: its merged scenario, which ``robosalmon sim`` runs alone), the combined
+    plot.png and world.json (each vehicle's end; ``ends``: a failure per vehicle, or None).
+
+    Raises:
+        OutputError: a file could not be written.
+    """
+    import json
+
+    from robosalmon_ros.bag.run_output import json_safe, provenance, write_world_plot
+    from robosalmon_ros.interface.config import document_yaml
+
+    summaries = []
+    vehicles = []
+    try:
+        for i, (name, result) in enumerate(zip(names, results, strict=True)):
+            folder = out / name
+            folder.mkdir(parents=True, exist_ok=True)
+            failure = ends[i] if i < len(ends) else None
+            summary = _write_run_outputs(
+                result, folder, f'{title}: {result.scenario.namespace}',
+                {**extra, 'vehicle': result.scenario.namespace, 'failure': failure},
+                command_line, plot)
+            (folder / 'scenario.yaml').write_text(document_yaml(dict(result.scenario.resolved)))
+            summaries.append(summary)
+            vehicles.append({
+                'namespace': result.scenario.namespace, 'folder': name,
+                **{key: summary.get(key) for key in (
+                    'end_reason', 'end_time_s', 'mission_completed', 'mission_time_s',
+                    'waypoints_reached', 'cross_track_mean_m', 'servo_energy_j')},
+                'failure': failure})
+        if plot:
+            write_world_plot(out / 'plot.png', list(zip(names, results, strict=True)), title)
+        first = results[0].scenario.resolved
+        world = {'vehicles': vehicles, 'provenance': provenance(
+            {key: first[key] for key in ('duration_s', 'dt_s', 'tick_hz', 'current')},
+            command_line, extra)}
+        (out / 'world.json').write_text(json.dumps(json_safe(world), indent=2) + '\n')
+    except OSError as exc:
+        where = exc.filename or out
+        raise OutputError(f'cannot write the outputs ({where}): {exc.strerror or exc}') from None
+    return summaries
 
 
 def print_summary(label: str, summary: dict[str, object], wall: float, out: Path) -> None:

@@ -92,6 +92,9 @@ PIECES = tuple(key for key, _, _ in STREAMS)
 ProgressCallback = Callable[[float, float, int, int], None]
 # wall seconds between the checks of the spin loops' conditions
 SLICE_S = 0.05
+# the world clock's status on /diagnostics (several fish): its ERROR ends every fish's run
+WORLD_CLOCK_STATUS = '/world_clock'
+
 
 
 @dataclass
@@ -109,8 +112,13 @@ class MissionMonitor(Node):
     """The mission command's own node: publishes the waypoints, collects every tick."""
 
     def __init__(self, scenario: Scenario, progress: ProgressCallback | None,
-                 silence_timeout_s: float, context: rclpy.Context) -> None:
-        super().__init__('robosalmon_mission', context=context)
+                 silence_timeout_s: float, context: rclpy.Context,
+                 in_namespace: bool = False, slices: SpinSlices | None = None) -> None:
+        """``in_namespace``: the node runs in the scenario's namespace (several fish share the
+        process; one fish's namespace is the context's remap); ``slices``: spin slices shared
+        with the other fish's monitors."""
+        super().__init__('robosalmon_mission', context=context,
+                         namespace=scenario.namespace if in_namespace else None)
         self.sc = scenario
         self.graph_ns = scenario.namespace.rstrip('/')
         self.progress = progress
@@ -134,7 +142,7 @@ class MissionMonitor(Node):
         self.tapped = False
         subscribe(self, topics.DIAGNOSTICS, self.on_diagnostics)
         self.watch = self.create_timer(0.2, self.check_silence, clock=steady_clock())
-        self.slices = SpinSlices(self, SLICE_S)
+        self.slices = slices or SpinSlices(self, SLICE_S)
         self.child_check: Callable[[], str | None] | None = None
         self.dead_node: str | None = None
         self.ready_since: float | None = None
@@ -233,7 +241,7 @@ class MissionMonitor(Node):
         self.store('status', tick_of(status.stamp_ns, self.tick_len_ns), status)
 
     def store(self, key: str, k: int, item: object) -> None:
-        if k < self.next_tick:
+        if k < self.next_tick or self.out.done:  # (several fish: the others swim on)
             return
         self.pieces.setdefault(k, {})[key] = item
         self.assemble()
@@ -294,8 +302,9 @@ class MissionMonitor(Node):
         """An ERROR of a node of this graph (``<namespace>/<node>``) ends the run: the plant
         stalled or diverged, a message that cannot go out, a second publisher."""
         for status in msg.status:
-            if status.level == DiagnosticStatus.ERROR and status.name.rpartition('/')[0] == (
-                    self.graph_ns):
+            if status.level == DiagnosticStatus.ERROR and (
+                    status.name.rpartition('/')[0] == self.graph_ns
+                    or status.name == WORLD_CLOCK_STATUS):
                 failure = f'{status.name}: {status.message}'
                 if self.dead_node:
                     failure += f' ({self.dead_node})'
@@ -403,13 +412,31 @@ def run_mission(
             monitor.destroy_node()
         rclpy.try_shutdown(context=context)
     marks['stopped'] = time.monotonic()
+    result, failure, notes = collected_run(scenario, monitor, stop)
+    marks['collected'] = time.monotonic()
+    timing_s = phase_times(marks)
+    recording = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
+    if failure is None and recording:
+        failure = f'recording failed: {recording[0]}'
+    if failure is None:
+        failure = children.unclean(codes)
+    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s,
+                          notes=[*notes, *children.notes()])
+
+
+def phase_times(marks: dict[str, float]) -> dict[str, float]:
+    """Wall seconds of a run's phases, from the marks begin, start, end, stopped, collected."""
+    start = marks.get('start', marks['end'])
+    return {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,
+            'shutdown_s': marks['stopped'] - marks['end'],
+            'collect_s': marks['collected'] - marks['stopped']}
+
+
+def collected_run(scenario: Scenario, monitor: 'MissionMonitor | None', stop: StopFlag
+                  ) -> tuple[RunResult, str | None, list[str]]:
+    """The run one monitor collected: the result, its failure and notes."""
     collected = monitor.out if monitor is not None else Collected(failure='no monitor')
     rows = [monitor.row(k, got) for k, got in collected.raw_rows] if monitor else []
-    marks['collected'] = time.monotonic()
-    start = marks.get('start', marks['end'])
-    timing_s = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,
-                'shutdown_s': marks['stopped'] - marks['end'],
-                'collect_s': marks['collected'] - marks['stopped']}
     table = np.array(rows) if rows else np.zeros((0, len(COLUMNS)))
     done_tick = collected.completed_tick
     reached = 0
@@ -425,17 +452,11 @@ def run_mission(
         waypoints_reached=reached,
         final_state=None,
     )
-    failure = collected.failure
+    notes = list(collected.notes)
     if interrupted:
-        collected.notes.append(f'interrupted by {stop.signal_name or "a stop request"} after '
-                               f'{len(rows)} ticks')
-    recording = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
-    if failure is None and recording:
-        failure = f'recording failed: {recording[0]}'
-    if failure is None:
-        failure = children.unclean(codes)
-    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing_s,
-                          notes=[*collected.notes, *children.notes()])
+        notes.append(f'interrupted by {stop.signal_name or "a stop request"} after '
+                     f'{len(rows)} ticks')
+    return result, collected.failure, notes
 
 
 def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]:
@@ -479,9 +500,13 @@ def cmd_mission(args: argparse.Namespace) -> int:
     stop.install()
     from robosalmon_ros.commands.mission import run_mission
     from robosalmon_ros.core.errors import RoboSalmonError
-    from robosalmon_ros.interface.config import config_dir, load_scenario
+    from robosalmon_ros.interface.config import config_dir, is_world, load_scenario
 
     path = Path(args.file) if args.file else config_dir() / 'scenarios' / 'square_mission.yaml'
+    if is_world(path):
+        from robosalmon_ros.commands.fleet import cmd_world_mission
+
+        return cmd_world_mission(args, path, stop)
     try:
         scenario = load_scenario(path, model_file_arg(args.model))
     except RoboSalmonError as exc:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.bag.reader import Bag, open_bag
+from robosalmon_ros.bag.report import vehicle_scope
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.topics import qualified
@@ -83,14 +84,50 @@ class CheckResult:
             t.matched == t.recorded and t.max_abs_diff <= self.tolerance for t in self.topics)
 
 
-def recorded_namespace(bag: Bag) -> str:
-    """The namespace of the bag's odom topic ('/robosalmon' for '/robosalmon/odom')."""
+def recorded_namespace(bag: Bag, namespace: str | None = None) -> str:
+    """The vehicle to check: ``namespace``, or the bag's one vehicle with odom ('/robosalmon'
+    for '/robosalmon/odom').
+
+    Raises:
+        BagError: no odom to replay; several vehicles and no ``namespace`` (they are listed),
+            or a ``namespace`` that is none of them.
+    """
     tail = '/' + topics.ODOM.name
-    odom = [t for t in bag.topics.values()
+    odom = [t.name for t in bag.topics.values()
             if t.type == topics.ODOM.type_name and t.name.endswith(tail)]
     if not odom:
         raise ReplayCheckError(f'{bag.path} has no odom topic to replay')
-    return max(odom, key=lambda t: t.count).name[:-len(tail)] or '/'
+    vehicle = vehicle_scope(odom, namespace, str(bag.path))
+    if vehicle is None or qualified(vehicle, topics.ODOM.name) not in bag.topics:
+        raise ReplayCheckError(f'{bag.path}: no odom of {vehicle}')
+    return vehicle
+
+
+def vehicle_params(params_file: Path, ns: str, out_dir: Path) -> Path:
+    """The params file the checked nodes take: ``params_file`` itself, or, for a run of several
+    fish (keys ``/fish1/los_guidance``), the vehicle's own keys as ``/**/<node>`` in
+    ``out_dir``.
+
+    Raises:
+        ReplayCheckError: a params file of several fish without this vehicle's keys.
+    """
+    import yaml
+
+    try:
+        doc = yaml.safe_load(params_file.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ReplayCheckError(f'{params_file}: cannot read it ({exc})') from None
+    if not isinstance(doc, dict) or any(str(key).startswith('/**') for key in doc):
+        return params_file
+    prefix = ns.rstrip('/') + '/'
+    own = {f'/**/{key[len(prefix):]}': value for key, value in doc.items()
+           if str(key).startswith(prefix) and '/' not in str(key)[len(prefix):]}
+    if not own:
+        raise ReplayCheckError(f'{params_file}: no parameters of {ns} (it has '
+                               f'{", ".join(sorted(map(str, doc)))})')
+    path = out_dir / 'node_params.yaml'
+    path.write_text(yaml.safe_dump(own, sort_keys=False))
+    return path
 
 
 def recorded_outputs(bag: Bag, ns: str) -> dict[str, dict[int, tuple[float, ...]]]:
@@ -151,8 +188,9 @@ def graph_ready(node: 'Node') -> bool:
 
 def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: float,
                      domain_id: int | None, timeout_s: float = 600.0,
-                     tolerance: float = 1e-9) -> CheckResult:
-    """Run the regression; the nodes' logs go to ``out_dir``."""
+                     tolerance: float = 1e-9, namespace: str | None = None) -> CheckResult:
+    """Run the regression on the bag's vehicle (``namespace``'s, when the bag holds several);
+    the nodes' logs go to ``out_dir``."""
     import rclpy
     from rclpy.node import Node
 
@@ -160,7 +198,7 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     from robosalmon_ros.runtime.supervisor import Supervisor, use_ros_environment
 
     bag = open_bag(bag_path)
-    ns = recorded_namespace(bag)
+    ns = recorded_namespace(bag, namespace)
     recorded = recorded_outputs(bag, ns)
     odom_name = qualified(ns, topics.ODOM.name)
     stamps = []
@@ -194,6 +232,7 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
         node.create_subscription(topic.msg_type, qualified(CHECK_NS, topic.name),
                                  collector(topic.name), topic.qos, raw=True)
     executor.add_node(node)
+    params_file = vehicle_params(params_file, ns, out_dir)
     children = Supervisor(out_dir, env, ['--ros-args', '--params-file', str(params_file),
                                          '-r', f'__ns:={CHECK_NS}', '-p', 'use_sim_time:=true'])
     try:

@@ -279,3 +279,41 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
         initial_yaw_rad=math.radians(init['yaw_deg']), initial_u_m_s=init['u_m_s'],
         namespace=namespace, record=doc['record'], resolved=doc,
     )
+
+
+@dataclass(frozen=True)
+class World:
+    """Several vehicles in one world (a mission file's ``vehicles:``): one time (tick_hz, dt_s,
+    duration_s) and one current for all, each vehicle its own merged scenario. The vehicles do
+    not touch: each swims as its own scenario would alone."""
+
+    vehicles: tuple[Scenario, ...]
+
+    def __post_init__(self) -> None:
+        if not self.vehicles:
+            raise ScenarioError('vehicles', 'name at least one vehicle')
+        names = [vehicle_name(v.namespace) for v in self.vehicles]
+        for i, name in enumerate(names):
+            if not name:
+                raise ScenarioError(f'vehicles[{i}].namespace',
+                                    'each vehicle needs a namespace of its own, not /')
+            if name in names[:i]:
+                raise ScenarioError(f'vehicles[{i}].namespace', f'{self.vehicles[i].namespace} '
+                                    f'gives the output folder {name!r} of vehicle '
+                                    f'{names.index(name)} again')
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Each vehicle's output folder name (:func:`vehicle_name`)."""
+        return tuple(vehicle_name(v.namespace) for v in self.vehicles)
+
+    @property
+    def first(self) -> Scenario:
+        """The world's time and current are any vehicle's: the first's."""
+        return self.vehicles[0]
+
+
+def vehicle_name(namespace: str) -> str:
+    """A vehicle's output folder: its namespace without the leading '/', '/' written as '_'
+    (``/fleet/fish1`` -> ``fleet_fish1``)."""
+    return namespace.strip('/').replace('/', '_')

@@ -16,7 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robosalmon_ros.bag.reader import open_bag
-from robosalmon_ros.bag.report import ROLES, in_namespace, load_run, pick_topic
+from robosalmon_ros.bag.report import (
+    ROLES,
+    load_run,
+    pick_topic,
+    vehicle_scope,
+    vehicle_topics,
+)
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.angles import ssa_array
 from robosalmon_ros.core.runner import COLUMN
@@ -84,12 +90,6 @@ class Recording:
         return self.path.name if self.path.name not in ('', 'bag') else str(self.path)
 
 
-def namespaces_with(names: list[str], suffix: str) -> list[str]:
-    """The namespaces of the topics in ``names`` that end in ``/suffix``."""
-    tail = '/' + suffix
-    return sorted({name[:-len(tail)] or '/' for name in names if name.endswith(tail)})
-
-
 def _unwrapped(yaw: Array) -> Array:
     """Yaw made continuous across +-pi (NaN gaps keep their place; each stretch restarts)."""
     out = yaw.copy()
@@ -115,14 +115,10 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
         bag = open_bag(path)
     except BagError as exc:
         raise FitInputError(f'{path}: {exc}') from None
-    names = sorted(bag.topics)
-    if namespace is None:
-        vehicles = namespaces_with(names, topics.ODOM.name) or namespaces_with(
-            names, topics.IMU.name)
-        if len(vehicles) > 1:
-            raise FitInputError(f'{path}: holds several vehicles ({", ".join(vehicles)}): give '
-                                '--namespace')
-        namespace = vehicles[0] if vehicles else None
+    try:
+        namespace = vehicle_scope(bag.topics, namespace, str(path))
+    except BagError as exc:
+        raise FitInputError(str(exc)) from None
     try:
         run = load_run(path, namespace)
     except BagError as exc:
@@ -151,7 +147,8 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
                             f'{found}{damage}')
     yaw = COLUMN['yaw_rad']
     table[:, yaw] = _unwrapped(table[:, yaw])
-    recorded = {n: t for n, t in bag.topics.items() if in_namespace(n, namespace)}
+    own = set(vehicle_topics(bag.topics, namespace))
+    recorded = {n: t for n, t in bag.topics.items() if n in own}
     roles = {role.key: role for role in ROLES}
     servo = run.series.get('state') or run.series['measured']
     setpoint = pick_topic(recorded, roles['setpoint'])

@@ -16,8 +16,14 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from robosalmon_ros.core.errors import ScenarioError
-from robosalmon_ros.core.scenario import IdentifiedModel, Scenario, parse_scenario
-from robosalmon_ros.interface.parameters import resolve_scenario
+from robosalmon_ros.core.scenario import IdentifiedModel, Scenario, World, parse_scenario
+from robosalmon_ros.interface.parameters import (
+    MAX_VEHICLES,
+    VEHICLE_KEYS,
+    VEHICLES_KEY,
+    resolve_scenario,
+)
+from robosalmon_ros.interface.schema import absolute_namespace
 
 if TYPE_CHECKING:
     from robosalmon_ros.board.servo_calibration import ServoCalibration
@@ -284,16 +290,97 @@ def with_model_file(doc: Any, model_file: Path) -> Any:
 def load_scenario(path: Path | None, model_file: Path | None = None) -> Scenario:
     """Parse a scenario file over the defaults (None: the defaults alone); ``model_file``'s
     model section, when given, overlays the scenario's (its keys win)."""
-    data: Any = None
-    if path is not None:
-        if not path.is_file():
-            raise ScenarioError('', f'{path}: no such file')
-        data = load_yaml(path)
-        if data is not None and not isinstance(data, dict):
-            raise ScenarioError('', f'{path}: the top level must be a mapping')
+    data = None if path is None else read_scenario_file(path)
+    if isinstance(data, dict) and VEHICLES_KEY in data:
+        raise ScenarioError(VEHICLES_KEY, f'{path}: several vehicles: this command runs one '
+                            '(robosalmon sim and robosalmon mission run them all)')
     if model_file is not None:
         data = with_model_file(data, model_file)
     return scenario_from_mapping(data)
+
+
+def read_scenario_file(path: Path) -> Any:
+    """A scenario or mission file as plain data (None: empty)."""
+    if not path.is_file():
+        raise ScenarioError('', f'{path}: no such file')
+    data = load_yaml(path)
+    if data is not None and not isinstance(data, dict):
+        raise ScenarioError('', f'{path}: the top level must be a mapping')
+    return data
+
+
+def is_world(path: Path | None) -> bool:
+    """True when the file at ``path`` has ``vehicles:`` (several fish); False for a file that
+    cannot be read (its loader says why)."""
+    if path is None:
+        return False
+    try:
+        data = read_scenario_file(path)
+    except ScenarioError:
+        return False
+    return isinstance(data, dict) and VEHICLES_KEY in data
+
+
+def vehicle_documents(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each vehicle's own scenario document from a mission file with ``vehicles:``: the file's
+    keys with the vehicle's over them (its sections merged key by key, its waypoints instead of
+    the file's) and its namespace.
+
+    Raises:
+        ScenarioError: no vehicle list, an item that is no mapping or has no namespace, a key
+            a vehicle may not set (time and the current are the world's), a top-level
+            namespace.
+    """
+    vehicles = data[VEHICLES_KEY]
+    if not isinstance(vehicles, list) or not vehicles:
+        raise ScenarioError(VEHICLES_KEY, 'expected a list of vehicles, each with a namespace')
+    if len(vehicles) > MAX_VEHICLES:
+        raise ScenarioError(VEHICLES_KEY, f'{len(vehicles)} vehicles: at most {MAX_VEHICLES}')
+    if 'namespace' in data:
+        raise ScenarioError('namespace', f'each of the {VEHICLES_KEY} names its own namespace')
+    shared = {key: value for key, value in data.items() if key != VEHICLES_KEY}
+    docs = []
+    for i, vehicle in enumerate(vehicles):
+        where = f'{VEHICLES_KEY}[{i}]'
+        if not isinstance(vehicle, dict):
+            raise ScenarioError(where, f'expected a mapping, got {type(vehicle).__name__}')
+        if 'namespace' not in vehicle:
+            raise ScenarioError(f'{where}.namespace', 'missing: each vehicle names its namespace')
+        for key in vehicle:
+            if key not in VEHICLE_KEYS:
+                raise ScenarioError(f'{where}.{key}', 'a vehicle may set only '
+                                    f'{", ".join(VEHICLE_KEYS)}; time and the current are '
+                                    "the world's")
+        if not isinstance(vehicle['namespace'], str):
+            raise ScenarioError(f'{where}.namespace', 'expected a string')
+        doc = dict(shared)
+        for key, value in vehicle.items():
+            doc[key] = (_overlaid(doc.get(key), value) if isinstance(value, dict)
+                        and isinstance(doc.get(key), dict) else value)
+        doc['namespace'] = absolute_namespace(f'{where}.namespace', vehicle['namespace'])
+        docs.append(doc)
+    return docs
+
+
+def load_world(path: Path, model_file: Path | None = None) -> World:
+    """A mission file with ``vehicles:``, each vehicle's merged scenario parsed over the
+    defaults (``model_file`` over each, as :func:`load_scenario` does).
+
+    Raises:
+        ScenarioError: naming the vehicle (``vehicles[1]``) and the key at fault.
+    """
+    data = read_scenario_file(path)
+    if not isinstance(data, dict) or VEHICLES_KEY not in data:
+        raise ScenarioError(VEHICLES_KEY, f'{path}: no {VEHICLES_KEY}: list')
+    scenarios = []
+    for i, doc in enumerate(vehicle_documents(data)):
+        if model_file is not None:
+            doc = with_model_file(doc, model_file)
+        try:
+            scenarios.append(scenario_from_mapping(doc))
+        except ScenarioError as exc:
+            raise ScenarioError(f'{VEHICLES_KEY}[{i}] ({doc["namespace"]})', str(exc)) from None
+    return World(tuple(scenarios))
 
 
 def load_calibration(path: Path | None = None) -> 'ServoCalibration':

@@ -33,6 +33,12 @@ MAX_DURATION_S = 86_400.0
 MAX_RECORDS = 10_000
 # the graph-only top-level keys, which `robosalmon sim` accepts and ignores
 GRAPH_ONLY = ('namespace', 'record')
+# a mission file's vehicles: each item names its namespace and may set these top-level keys of
+# its own (nested sections merged over the file's); time and the current are the world's
+VEHICLES_KEY = 'vehicles'
+VEHICLE_KEYS = ('namespace', 'controller', 'guidance', 'initial', 'waypoints', 'gait', 'model',
+                'servo')
+MAX_VEHICLES = 32
 # the section of defaults.yaml with the defaults of the node-only parameters (not a scenario key)
 NODES_SECTION = 'nodes'
 STEERING_KEYS = ('nomoto_k', 'nomoto_t_s', 'speed_m_s', 'a_matrix', 'b_vector', 'e_vector')
@@ -196,6 +202,14 @@ TICK_HZ = _mirror('tick_hz', read_only=True)
 # the vehicle's nodes draw the acceptance circles of the mission (markers)
 ACCEPTANCE_RADIUS = _mirror('acceptance_radius_m', 'guidance.acceptance_radius_m',
                             read_only=True)
+STALL_TIMEOUT = _own('stall_timeout_s', _num('wall-clock wait for a tick input before a stall is '
+                                            'reported', 's', 0.1, 3600.0))
+CLOCK_EVERY_TICKS = _own('clock_every_ticks', Spec('integer', 'publish /clock every this many '
+                                                   'ticks', '', 1, 1000))
+# record or play one vehicle's topics (several fish in one world)
+VEHICLE_NAMESPACES = _own('namespaces', Spec(
+    'string_array', "only the topics of these namespaces, and the world's /clock, /diagnostics "
+    'and /world/tick (empty: every topic)'), read_only=True)
 LOCKSTEP = _own('lockstep', Spec('bool', "lock-step on the plant's ticks (simulation) "
                                  'instead of the wall clock (tank, HIL)'), read_only=True)
 
@@ -206,10 +220,12 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         LOCKSTEP,
         _own('start', _choice('start tick 0 on sim/start (on_request) or as soon as the peers '
                               'match (auto)', ('on_request', 'auto')), read_only=True),
-        _own('stall_timeout_s', _num('wall-clock wait for a tick input before a stall is '
-                                     'reported', 's', 0.1, 3600.0)),
-        _own('clock_every_ticks', Spec('integer', 'publish /clock every this many ticks', '',
-                                       1, 1000)),
+        STALL_TIMEOUT,
+        CLOCK_EVERY_TICKS,
+        _own('time_master', _choice('own: the plant publishes /clock and keeps its own pace; '
+                                    'world: a world_clock node grants each tick (several fish '
+                                    'in one world, lock-step only)', ('own', 'world')),
+             read_only=True),
         _own('use_current', Spec('bool', 'wait for env/current each tick (a current node '
                                  'runs)'), read_only=True),
         _own('min_odom_subscribers', Spec(
@@ -234,6 +250,14 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         _mirror('initial.yaw_deg', read_only=True),
         _mirror('initial.u_m_s', read_only=True),
         ACCEPTANCE_RADIUS,
+    ),
+    'world_clock': (
+        TICK_HZ,
+        _own('vehicles', Spec('string_array', 'namespaces of the plants it drives (each with '
+                              'time_master world); tick k + 1 starts when all have run tick k'),
+             read_only=True),
+        STALL_TIMEOUT,
+        CLOCK_EVERY_TICKS,
     ),
     'current_disturbance': (
         TICK_HZ,
@@ -308,6 +332,7 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
              read_only=True),
         _own('topics', Spec('string_array', 'topics to record (relative names resolve in the '
                             'namespace); empty: all'), read_only=True),
+        VEHICLE_NAMESPACES,
         _own('discovery_period_s', _num('how often new topics are looked for', 's', 0.05, 60.0),
              read_only=True),
         _own('flush_period_s', _num('a chunk is closed and flushed at least this often', 's',
@@ -321,6 +346,7 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
                                     0.0, 1e9), read_only=True),
         _own('topics', Spec('string_array', 'topics to play (as recorded); empty: all'),
              read_only=True),
+        VEHICLE_NAMESPACES,
         _own('remap', Spec('string_array', 'topic renames /old:=/new (a name or a namespace '
                            'prefix)'), read_only=True),
         _own('clock', Spec('bool', 'publish /clock from the log times'), read_only=True),

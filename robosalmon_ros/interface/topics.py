@@ -10,17 +10,21 @@ import importlib
 import os
 import re
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# waypoints: a late guidance node still gets the mission
-WAYPOINTS_QOS = QoSProfile(
+# latched: a reader that comes late still gets the last message (waypoints: a late guidance
+# node still gets the mission; robot_description, as robot_state_publisher offers it; the world
+# clock's grants and the plants' ready ticks)
+LATCHED_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST, depth=1,
 )
+WAYPOINTS_QOS = LATCHED_QOS
 # odom, tail/*, guidance/*, env/current: reliable and keep-all, so nothing on its way to a file is
 # dropped (a slow reader back-pressures the writer instead)
 STREAM_QOS = QoSProfile(
@@ -40,11 +44,6 @@ REQUEST_QOS = QoSProfile(
 )
 # follow_waypoints goals accepted and not yet finished (each new one preempts the last)
 GOALS_QUEUED_MAX = 10
-# robot_description: latched, as robot_state_publisher offers it
-LATCHED_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-)
 # what only a viewer reads (tail/joint_states, markers): keep-last, so a slow viewer loses old
 # samples instead of holding the writer (a keep-last writer never waits for a reader)
 VIEW_QOS = QoSProfile(
@@ -130,7 +129,15 @@ CONTROLLER_STATE = Topic('controller/state', 'robosalmon_msgs/msg/ControllerStat
 WAYPOINTS = Topic('waypoints', 'nav_msgs/msg/Path', WAYPOINTS_QOS,
                   'the mission (map, ENU); latched')
 IMU = Topic('imu/data', 'sensor_msgs/msg/Imu', STREAM_QOS, 'heading sensor of the PIC')
-CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS, 'sim time, from the plant')
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS,
+              'sim time, from the plant (or the world clock, for several fish)')
+# several fish in lock-step (plant parameter time_master: world): each plant says when it is
+# ready to start a tick, and the world clock grants a tick once every plant is ready for it
+WORLD_TICK = Topic('/world/tick', 'rosgraph_msgs/msg/Clock', LATCHED_QOS,
+                   "the world clock's grant: the plants (time_master world) start this tick")
+TICK_READY = Topic('sim/ready', 'rosgraph_msgs/msg/Clock', LATCHED_QOS,
+                   'the plant has integrated up to this tick and waits for its grant (time_master '
+                   'world)')
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS,
                     'one status per node, 1 Hz and on a change of level')
 ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String', LATCHED_QOS,
@@ -143,7 +150,7 @@ MARKERS = Topic('markers', 'visualization_msgs/msg/MarkerArray', VIEW_QOS,
 
 TOPICS = (ODOM, SERVO_SETPOINT, SERVO_MEASURED, TAIL_STATE, TAIL_WRENCH, TAIL_COMMAND, CURRENT,
           HEADING_REFERENCE, GUIDANCE_STATUS, CONTROLLER_STATE, WAYPOINTS, IMU, CLOCK,
-          DIAGNOSTICS, ROBOT_DESCRIPTION, JOINT_STATES, MARKERS)
+          DIAGNOSTICS, ROBOT_DESCRIPTION, JOINT_STATES, MARKERS, WORLD_TICK, TICK_READY)
 BY_NAME = {t.name: t for t in TOPICS}
 
 
@@ -157,8 +164,21 @@ def registry_topic(resolved: str) -> Topic | None:
     return None
 
 
-# one publisher each in a graph (architecture.md §3): the lock-step streams and /clock
-SINGLE_WRITER = tuple(t for t in TOPICS if t.qos is STREAM_QOS or t is CLOCK)
+# the world's topics: one for every vehicle (a tool that takes one vehicle's topics keeps these)
+WORLD_TOPICS = (CLOCK, DIAGNOSTICS, WORLD_TICK)
+
+
+def in_namespaces(name: str, namespaces: Sequence[str]) -> bool:
+    """True when topic ``name`` is of one of ``namespaces`` or of the world (/clock,
+    /diagnostics, /world/tick); every topic is, for no ``namespaces``."""
+    if not namespaces or name in {t.name for t in WORLD_TOPICS}:
+        return True
+    return any(name.startswith(ns.rstrip('/') + '/') for ns in namespaces)
+
+
+# one publisher each in a graph (architecture.md §3): the lock-step streams and the clocks
+SINGLE_WRITER = tuple(t for t in TOPICS
+                      if t.qos is STREAM_QOS or t in (CLOCK, WORLD_TICK, TICK_READY))
 
 
 @dataclass(frozen=True)

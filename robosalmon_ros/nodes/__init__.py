@@ -18,7 +18,7 @@ from pathlib import Path
 EARLY_STOP: list[int] = []
 EXECUTABLES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
                'tail_servo_driver', 'hardware_bridge', 'mcap_recorder', 'mcap_replayer',
-               'foxglove_bridge')
+               'foxglove_bridge', 'world_clock')
 
 
 # runtime/supervisor.py PARENT_PID_ENV (not imported from there: this runs before any heavy

@@ -28,6 +28,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from robosalmon_ros.bag.msgdef import MessageDefinitionError, starts_with_header
 from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
 from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.schema import absolute_namespace
 from robosalmon_ros.runtime.node import (
     ClosingNode,
     Diagnostics,
@@ -107,6 +108,8 @@ class McapRecorder(ClosingNode):
         p = self.table.values()
         wanted = [t for t in p['topics'] if t]
         self.wanted = {self.resolve_topic_name(t) for t in wanted} if wanted else None
+        # one vehicle's topics (several fish in one domain), with the world's
+        self.namespaces = [absolute_namespace('namespaces', ns) for ns in p['namespaces'] if ns]
         self.diag = Diagnostics(self, hardware_id='robosalmon_recorder')
         try:
             self.bag = BagWriter(self.resolve_path(p['output']),
@@ -136,6 +139,8 @@ class McapRecorder(ClosingNode):
             if self.wanted is not None and topic not in self.wanted:
                 continue
             if self.wanted is None and (topic in EXCLUDED or '/_' in topic):
+                continue
+            if not topics.in_namespaces(topic, self.namespaces):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             seen = self.first_seen.setdefault(topic, time.monotonic())

@@ -41,6 +41,7 @@ from robosalmon_ros.bag.reader import Bag, BagMessage, open_bag
 from robosalmon_ros.bag.types import UnknownTypeError, topic_class
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.interface import topics
+from robosalmon_ros.interface.schema import absolute_namespace
 from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.runtime.node import (
     ClosingNode,
@@ -79,6 +80,11 @@ class McapReplayer(ClosingNode):
         for problem in self.bag.problems:
             self.note(problem)
         chosen, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
+        namespaces = [absolute_namespace('namespaces', ns) for ns in p['namespaces'] if ns]
+        chosen = [t for t in chosen if topics.in_namespaces(t.name, namespaces)]
+        if namespaces and not any(t.name not in {w.name for w in topics.WORLD_TOPICS}
+                                  for t in chosen):
+            raise StartupError(f'the bag holds no topic of {", ".join(namespaces)}')
         for name in missing:
             self.note(f'topic {name} is not in the bag')
         self.pubs: dict[str, Publisher[Any]] = {}

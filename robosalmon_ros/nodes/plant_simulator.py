@@ -7,6 +7,10 @@ and publishes ``tail/state`` and ``tail/wrench`` for tick k. Before
 tick 0 it waits until its inputs have publishers and its outputs subscribers, and with
 ``start: on_request`` for the ``sim/start`` service. A tick that waits longer than
 ``stall_timeout_s`` (wall clock) is reported on /diagnostics naming the silent inputs.
+With ``time_master: world`` (several fish in one world) the plant publishes no ``/clock``: it
+says on ``sim/ready`` which tick it is ready to start and starts it when ``/world/tick`` (the
+world_clock node) grants it, so that every plant's tick k runs before any plant's tick k + 1.
+With ``time_master: own`` tick 0 waits while another node publishes ``/clock``.
 Real time (``lockstep: false``): a wall-clock timer with the latest inputs. Hardware in the loop
 (``servo_source: measured``, real time only): the arm is where ``tail/servo_measured`` (the
 hardware bridge's pot) says, moving at its measured rate over the tick; a measurement older than
@@ -89,6 +93,10 @@ class PlantSimulator(Node):
         if self.hil and p['lockstep']:
             raise StartupError('servo_source measured (HIL) needs lockstep false: the real '
                                'servo runs in real time')
+        self.world = p['time_master'] == 'world'
+        if self.world and not p['lockstep']:
+            raise StartupError('time_master world needs lockstep true: the world clock grants '
+                               'lock-step ticks')
         self.model = build_plant_model(vehicle, servo, p['model.thrust'],
                                        prescribed_servo=self.hil)
         self.state = initial_state(
@@ -117,7 +125,13 @@ class PlantSimulator(Node):
         self.odom_pub = advertise(self, topics.ODOM)
         self.state_pub = advertise(self, topics.TAIL_STATE)
         self.wrench_pub = advertise(self, topics.TAIL_WRENCH)
-        self.clock_pub = advertise(self, topics.CLOCK)
+        # several fish: the world clock publishes the one /clock
+        self.clock_pub = None if self.world else advertise(self, topics.CLOCK)
+        self.granted = -1  # the last tick the world clock granted
+        self.waiting_grant = False
+        if self.world:
+            self.ready_pub = advertise(self, topics.TICK_READY)
+            self.grant_sub = subscribe(self, topics.WORLD_TICK, self.on_grant, raw=True)
         # the tick's messages travel serialized (see nodes/wire.py)
         self.setpoint_sub = subscribe(self, topics.SERVO_SETPOINT, self.on_setpoint, raw=True)
         self.current_sub = subscribe(self, topics.CURRENT, self.on_current, raw=True)
@@ -149,6 +163,8 @@ class PlantSimulator(Node):
 
     # ---- lock-step ------------------------------------------------------------------------------
     def silent_inputs(self) -> list[str]:
+        if self.waiting_grant:  # tick k has not started: its inputs cannot have come
+            return [f'{topics.WORLD_TICK.name} (the world clock)']
         names = []
         if self.k not in self.setpoints:
             names.append(topics.SERVO_SETPOINT.name)
@@ -169,9 +185,21 @@ class PlantSimulator(Node):
         inputs = [(topics.SERVO_SETPOINT.name, self.setpoint_sub)]
         if self.use_current:
             inputs.append((topics.CURRENT.name, self.current_sub))
+        if self.world:
+            inputs.append((topics.WORLD_TICK.name, self.grant_sub))
+            if self.ready_pub.get_subscription_count() < 1:
+                missing.append(f'{topics.TICK_READY.name} (no world clock matched)')
         for topic, sub in inputs:
             if sub.get_publisher_count() < 1:
                 missing.append(f'{topic} (no matched publisher)')
+        if not self.world:
+            rivals = sorted(f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+                            for info in self.get_publishers_info_by_topic(topics.CLOCK.name)
+                            if (info.node_name, info.node_namespace)
+                            != (self.get_name(), self.get_namespace()))
+            if rivals:  # two clocks would interleave: several fish share one world clock
+                missing.append(f'{topics.CLOCK.name} is published by {", ".join(rivals)} too '
+                               '(several fish: time_master world and a world_clock node)')
         readers = self.odom_readers()
         if readers is None:
             missing.append("odom (the plant's own writer is not in the graph yet)")
@@ -227,13 +255,35 @@ class PlantSimulator(Node):
         return response
 
     def publish_tick(self) -> None:
-        """odom (and /clock) of tick k, then advance if its inputs are already here."""
-        self.publish_odom()
+        """Start tick k, then advance if its inputs are already here."""
+        self.start_tick()
         self.try_advance()
+
+    def start_tick(self) -> None:
+        """odom (and /clock) of tick k; with a world clock, once it grants tick k."""
+        if self.world and self.granted < self.k:
+            self.waiting_grant = True
+            self.waiting_since = wall_seconds()
+            self.outbox.publish(self.ready_pub,
+                                Clock(clock=ns_stamp(self.k * self.tick_len_ns)))
+            return
+        self.publish_odom()
+
+    def on_grant(self, data: bytes) -> None:
+        stamp = self.diag.decoded(wire.stamp_of, data, topics.WORLD_TICK.name)
+        if stamp is None:
+            return
+        self.granted = max(self.granted, tick_of(stamp, self.tick_len_ns))
+        if self.waiting_grant and self.granted >= self.k:
+            self.waiting_grant = False
+            if self.diag.message.startswith('waiting for the world clock'):
+                self.diag.set(0, 'running')
+            self.publish_odom()
+            self.try_advance()
 
     def publish_odom(self) -> None:
         stamp = self.k * self.tick_len_ns
-        if self.k % self.clock_every_ticks == 0:
+        if self.clock_pub is not None and self.k % self.clock_every_ticks == 0:
             self.outbox.publish(self.clock_pub, Clock(clock=ns_stamp(stamp)))
         self.outbox.publish(self.odom_pub, m.odometry_bytes(self.state.x, stamp))
         self.waiting_since = wall_seconds()
@@ -327,7 +377,7 @@ class PlantSimulator(Node):
             before = self.state
             if not self.integrate(setpoint, current):
                 return
-            self.publish_odom()
+            self.start_tick()
             self.report(before, setpoint, current, (self.k - 1) * self.tick_len_ns)
             if self.stalled:
                 self.stalled = False
@@ -372,6 +422,12 @@ class PlantSimulator(Node):
         silent = self.silent_inputs()
         waited = wall_seconds() - self.waiting_since
         since_resent = wall_seconds() - self.resent_at
+        if self.waiting_grant:
+            # another fish is late: the world clock names it (ERROR); this plant only waits
+            if waited > self.table.value('stall_timeout_s') and self.diag.level == b'\x00':
+                self.diag.set(1, f'waiting for the world clock to grant tick {self.k} for '
+                                 f'{waited:.1f} s (another fish is late?)')
+            return
         # stalled or not: a node started late still gets tick 0
         if silent and self.k == 0 and min(waited, since_resent) > TICK0_RESEND_S:
             self.resend_tick0(silent, waited)
@@ -415,7 +471,8 @@ class PlantSimulator(Node):
         self.outbox.publish(self.odom_pub, m.odometry_bytes(self.state.x, stamp))
         self.report(self.state, self.latest_setpoint, self.latest_current, stamp)
         self.integrate(self.latest_setpoint, self.latest_current)
-        self.outbox.publish(self.clock_pub, Clock(clock=ns_stamp(stamp)))
+        if self.clock_pub is not None:
+            self.outbox.publish(self.clock_pub, Clock(clock=ns_stamp(stamp)))
 
     def apply_measured_servo(self, now_ns: int) -> None:
         """HIL: the arm where the real servo is; without a fresh measurement the arm holds

@@ -29,7 +29,7 @@ DDS_PROFILE = 'fastdds.xml'
 RECORDER = 'mcap_recorder'
 # the nodes whose messages start a tick: stopped (and waited for) before the others, or the
 # graph runs on for as long as they take to stop (a loaded host: seconds of sim time)
-TICK_SOURCES = ('plant_simulator', 'mcap_replayer')
+TICK_SOURCES = ('plant_simulator', 'mcap_replayer', 'world_clock')
 # wall time the recorder gets, after the graph stopped, for the messages still queued for it
 RECORDER_DRAIN_S = 0.3
 # wall seconds a node that did not stop gets to write its stacks before SIGKILL
@@ -111,17 +111,24 @@ class Supervisor:
         self.last = tuple(last)
         self.first = tuple(first)
         self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self.kinds: dict[str, str] = {}  # child name -> its node executable
 
     def log(self, name: str) -> Path:
         return self.out_dir / f'{name}.log'
 
     def start(self, name: str, extra: Sequence[str] = (), args: Sequence[str] | None = None,
-              command: Sequence[str] | None = None) -> subprocess.Popen[bytes]:
-        """Start node ``name``'s executable with the command's ROS arguments (or ``args``) and
-        ``extra`` (or exactly ``command``); its output goes to its log."""
+              command: Sequence[str] | None = None, node: str | None = None
+              ) -> subprocess.Popen[bytes]:
+        """Start node ``name``'s executable (``node``'s, when the child has a name of its own:
+        ``fish1/plant_simulator``, logged in the vehicle's folder) with the command's ROS
+        arguments (or ``args``) and ``extra`` (or exactly ``command``); its output goes to its
+        log."""
+        node = node or name
         if command is None:
-            command = [*executable(name), *(self.ros_args if args is None else args), *extra]
+            command = [*executable(node), *(self.ros_args if args is None else args), *extra]
         env = {**self.env, PARENT_PID_ENV: str(os.getpid())}
+        self.log(name).parent.mkdir(parents=True, exist_ok=True)
+        self.kinds[name] = node
         with self.log(name).open('wb') as log_file:
             proc = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log_file,
                                     stderr=subprocess.STDOUT, process_group=0)
@@ -144,10 +151,11 @@ class Supervisor:
         the exit codes (None: killed). The ``first`` nodes stop before the others, the
         ``last`` ones after them."""
         codes: dict[str, int | None] = {}
-        first = {k: v for k, v in self.children.items() if k in self.first}
+        kind = self.kinds
+        first = {k: v for k, v in self.children.items() if kind[k] in self.first}
         middle = {k: v for k, v in self.children.items()
-                  if k not in self.first and k not in self.last}
-        then = {k: v for k, v in self.children.items() if k in self.last}
+                  if kind[k] not in self.first and kind[k] not in self.last}
+        then = {k: v for k, v in self.children.items() if kind[k] in self.last}
         for group in (first, middle, then):
             if group is then and then and (first or middle):
                 time.sleep(RECORDER_DRAIN_S)

@@ -1,0 +1,128 @@
+"""world_clock: the one time master of several simulated fish in lock-step.
+
+Each plant of ``vehicles`` runs with ``time_master: world``: it publishes ``<ns>/sim/ready``
+(stamped with the tick it has integrated up to) and starts that tick (its ``odom``) only once
+``/world/tick`` grants it. The world clock grants tick k when every plant is ready for tick k,
+so every vehicle's tick k runs before any vehicle's tick k + 1, and it alone publishes
+``/clock`` (every ``clock_every_ticks``). Its stamps are sim time; it reads no clock but the wall
+clock of its stall check: a plant not ready ``stall_timeout_s`` after the others is an ERROR
+naming it.
+"""
+
+import dataclasses
+from typing import Any
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.schema import absolute_namespace
+from robosalmon_ros.runtime.node import (
+    MAX_TICKS_AHEAD,
+    Diagnostics,
+    Outbox,
+    advertise,
+    ns_stamp,
+    run_node,
+    steady_clock,
+    subscribe,
+    tick_ns,
+    tick_of,
+    wall_seconds,
+)
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+
+
+class WorldClock(Node):
+    """Grants the ticks of several plants (``time_master: world``) in lock-step."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('world_clock', **kwargs)
+        self.table = ParamTable(self, 'world_clock')
+        p = self.table.values()
+        # (a name that is no namespace: a ScenarioError, said as a start-up error by run_node)
+        vehicles = [absolute_namespace('vehicles', str(ns)) for ns in p['vehicles']]
+        if '/' in vehicles:
+            raise StartupError('vehicles: each plant runs in a namespace of its own, not /')
+        if not vehicles:
+            raise StartupError("vehicles: name the plants' namespaces (e.g. "
+                               "\"['/fish1', '/fish2']\")")
+        if len(set(vehicles)) != len(vehicles):
+            raise StartupError(f'vehicles: a namespace is named twice ({", ".join(vehicles)})')
+        self.vehicles = vehicles
+        self.tick_len_ns = tick_ns(p['tick_hz'])
+        self.clock_every_ticks = int(p['clock_every_ticks'])
+        self.ready: dict[str, int] = {}  # namespace -> the tick its plant is ready to start
+        self.granted = -1
+        self.granted_at = wall_seconds()
+        self.stalled = False
+        self.clock_pub = advertise(self, topics.CLOCK)
+        self.tick_pub = advertise(self, topics.WORLD_TICK)
+        for ns in vehicles:
+            ready = dataclasses.replace(topics.TICK_READY,
+                                        name=f'{ns.rstrip("/")}/{topics.TICK_READY.name}')
+            subscribe(self, ready, self.ready_sink(ns), raw=True)
+        self.diag = Diagnostics(self)
+        self.outbox = Outbox(self, self.diag, True,
+                             stall_s=lambda: self.table.value('stall_timeout_s'))
+        self.diag.set(0, f'waiting for {len(vehicles)} plants to be ready for tick 0: '
+                         f'{", ".join(vehicles)}', tick=0)
+        self.create_timer(0.1, self.check_stall, clock=steady_clock())
+
+    def ready_sink(self, ns: str) -> Any:
+        def on_ready(data: bytes) -> None:
+            stamp = self.diag.decoded(wire.stamp_of, data, f'{ns}/{topics.TICK_READY.name}')
+            if stamp is None:
+                return
+            k = tick_of(stamp, self.tick_len_ns)
+            if k > self.granted + 1 + MAX_TICKS_AHEAD or k < 0:
+                self.diag.ignored(f'ignored {ns} ready for tick {k}: tick {self.granted + 1} '
+                                  'is the next')
+                return
+            # a plant started again says tick 0 again: it is behind, and the world waits
+            self.ready[ns] = k
+            self.grant()
+        return on_ready
+
+    def grant(self) -> None:
+        if len(self.ready) < len(self.vehicles):
+            return
+        k = min(self.ready.values())
+        if k <= self.granted:
+            return
+        first = self.granted < 0
+        self.granted = k
+        self.granted_at = wall_seconds()
+        stamp = k * self.tick_len_ns
+        if k % self.clock_every_ticks == 0:
+            self.outbox.publish(self.clock_pub, Clock(clock=ns_stamp(stamp)))
+        self.outbox.publish(self.tick_pub, Clock(clock=ns_stamp(stamp)))
+        self.diag.update(tick=k, sim_time_s=stamp * 1e-9)
+        if first or self.stalled:
+            self.stalled = False
+            self.diag.set(0, f'running {len(self.vehicles)} plants in lock-step')
+            if first:
+                self.get_logger().info(f'every plant is ready: granting tick {k}')
+
+    def behind(self) -> list[str]:
+        """The plants not yet ready for the next tick."""
+        return [ns for ns in self.vehicles if self.ready.get(ns, -1) <= self.granted]
+
+    def check_stall(self) -> None:
+        if self.granted < 0 or self.stalled:  # before tick 0 the plants wait for sim/start
+            return
+        late = self.behind()
+        waited = wall_seconds() - self.granted_at
+        if late and waited > self.table.value('stall_timeout_s'):
+            self.stalled = True
+            self.diag.set(2, f'stalled at tick {self.granted + 1}: no {topics.TICK_READY.name} '
+                             f'from {", ".join(late)} for {waited:.1f} s',
+                          stalled_vehicles=','.join(late))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(WorldClock, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
