@@ -97,12 +97,14 @@ nodes:
   heading_controller:
     lockstep: true
     heading_source: odom    # odom | imu
+    input_timeout_s: 0.5    # real time: no heading this long -> offset 0, ERROR
   tail_servo_driver:
     lockstep: true
     max_angle_deg: 45.0
     max_amplitude_deg: 30.0
     max_frequency_hz: 2.0
     max_rate_rad_s: 5.74    # HS-5645MG no-load speed
+    command_timeout_s: 0.5  # real time: no tail/command this long -> neutral, ERROR
   hardware_bridge:
     mode: hardware          # hardware | hil | absent
     pololu_port: /dev/ttyUSB0

@@ -92,6 +92,7 @@
     gait:
       frequency_hz: 1.0
       amplitude_deg: 20.0
+    input_timeout_s: 0.5
     heading_source: odom
     use_sim_time: true
 /**/tail_servo_driver:
@@ -103,4 +104,5 @@
     max_amplitude_deg: 30.0
     max_frequency_hz: 2.0
     max_rate_rad_s: 5.74
+    command_timeout_s: 0.5
     use_sim_time: true

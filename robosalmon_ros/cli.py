@@ -10,12 +10,14 @@ writing what they have.
 import argparse
 import importlib
 import os
+import re
 import signal
 import sys
 from collections.abc import Callable, Sequence
 
 OVERWRITE_HELP = ("replace an earlier run's outputs in --out (without it, a non-empty --out is "
                   'refused)')
+MAX_PEERS = 64
 MODEL_HELP = ("a model file (robosalmon fit's fit.yaml, or any YAML with a model: section): its "
               "model keys overlay the scenario's")
 
@@ -71,6 +73,31 @@ def tcp_port(text: str) -> int:
     return _integer_in(text, 1, 65535)
 
 
+def peer_list(text: str) -> tuple[str, ...]:
+    """--peers HOST,...: the hosts DDS reaches by unicast (ROS_STATIC_PEERS)."""
+    hosts = tuple(h.strip() for h in text.split(',') if h.strip())
+    if not hosts:
+        raise argparse.ArgumentTypeError('name at least one host')
+    for host in hosts:
+        if not re.fullmatch(r'[A-Za-z0-9.:_-]{1,253}', host):
+            raise argparse.ArgumentTypeError(f'{host!r} is not a host name or address')
+    if len(hosts) > MAX_PEERS:
+        raise argparse.ArgumentTypeError(f'{len(hosts)} peers: at most {MAX_PEERS}')
+    return hosts
+
+
+def ros_options(parser: argparse.ArgumentParser, domain_help: str) -> None:
+    """The options of a command that joins the graph: its ROS domain, and how far DDS looks
+    for peers (README "Two hosts")."""
+    parser.add_argument('--domain-id', type=domain_id, help=domain_help)
+    parser.add_argument('--discovery', choices=('localhost', 'subnet'), default=None,
+                        help='localhost (default): DDS held to 127.0.0.1; subnet: every '
+                        'interface, UDP only (config/fastdds_network.xml), multicast discovery')
+    parser.add_argument('--peers', type=peer_list, metavar='HOST,...',
+                        help='hosts reached by unicast discovery (ROS_STATIC_PEERS), for '
+                        'networks without multicast; implies leaving loopback')
+
+
 def vehicle_namespace(text: str) -> str:
     """A vehicle's namespace from the command line (``fish1`` or ``/fish1``), made absolute."""
     from robosalmon_ros.core.errors import ScenarioError
@@ -105,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('--model', metavar='FILE', help=MODEL_HELP)
     mission.add_argument('--single-process', action='store_true',
                          help='compose all nodes in one process and executor')
-    mission.add_argument('--domain-id', type=domain_id, help='ROS domain of this run')
+    ros_options(mission, 'ROS domain of this run')
     mission.add_argument('--hil', action='store_true',
                          help='hardware in the loop: the real servo through hardware_bridge '
                          '(real time)')
@@ -120,7 +147,26 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('--realtime', action='store_true',
                          help='run the graph on the wall clock (lock-step off): watch the '
                          'simulation at 1x')
+    mission.add_argument('--remote-vehicle', action='store_true',
+                         help="--hil: the shore's half; the board, controller and driver run on "
+                         'the vehicle (robosalmon vehicle), over DDS')
     mission.set_defaults(func=command('mission', 'cmd_mission'))
+    vehicle = sub.add_parser('vehicle', help="the vehicle computer's half: hardware_bridge, "
+                             'heading_controller and tail_servo_driver in real time')
+    vehicle.add_argument('file', nargs='?', help='a scenario: its controller and gait; with '
+                         'heading_steps or an offset_schedule, the tank manoeuvre to run and '
+                         'record')
+    vehicle.add_argument('--pololu-port', required=True, help="the Pololu board's serial port")
+    vehicle.add_argument('--pic-port', required=True, help="the PIC's serial port")
+    vehicle.add_argument('--calibration-file', help='servo_calibration.yaml')
+    vehicle.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
+                         help="the vehicle's namespace (default: the file's, /robosalmon)")
+    vehicle.add_argument('--model', metavar='FILE', help=MODEL_HELP)
+    vehicle.add_argument('--out', help='folder of its logs and bag (default: '
+                         'runs/vehicle-<time>-<pid>)')
+    vehicle.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    ros_options(vehicle, 'ROS domain (the same on both hosts)')
+    vehicle.set_defaults(func=command('vehicle', 'cmd_vehicle'))
     record = sub.add_parser('record', help='record topics to an MCAP bag (mcap_recorder)')
     record.add_argument('--out', help='bag folder to create (default: runs/record-<time>/bag)')
     record.add_argument('--topics', nargs='+', metavar='TOPIC', help='topics (default: all)')
@@ -128,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='log times from /clock (recording a simulation)')
     record.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
                         help="one vehicle's topics (and /clock, /diagnostics); default: all")
-    record.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    ros_options(record, 'ROS domain')
     record.set_defaults(func=command('bag_tools', 'cmd_record'))
     replay = sub.add_parser('replay', help='play a bag onto the graph (mcap_replayer)')
     replay.add_argument('bag', help='bag folder or .mcap file')
@@ -143,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='longest wait for subscribers (default 10 s)')
     replay.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
                         help="play one vehicle's topics (and /clock, /diagnostics)")
-    replay.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    ros_options(replay, 'ROS domain')
     replay.set_defaults(func=command('bag_tools', 'cmd_replay'))
     recover_p = sub.add_parser('recover', help='a finalized, indexed copy of a killed bag')
     recover_p.add_argument('bag', help='bag folder or .mcap file')
@@ -165,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     check.add_argument('--namespace', type=vehicle_namespace, metavar='NS',
                        help='the vehicle to check (needed when the bag holds several)')
-    check.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    ros_options(check, 'ROS domain')
     check.set_defaults(func=command('bag_tools', 'cmd_replay_check'))
     fake = sub.add_parser('fake-board', help='the board emulator (Pololu + PIC on two PTYs)')
     fake.add_argument('--link-dir', help='also make DIR/pololu and DIR/pic symlinks')
@@ -204,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     for action in (pset, pget, plist):
         action.add_argument('--timeout', type=seconds, default=10.0,
                             help='seconds to find the node')
-        action.add_argument('--domain-id', type=domain_id, help='ROS domain')
+        ros_options(action, 'ROS domain')
     pset.set_defaults(func=command('graph_tools', 'cmd_param'))
     pget.set_defaults(func=command('graph_tools', 'cmd_param_get'))
     plist.set_defaults(func=command('graph_tools', 'cmd_param_list'))
@@ -212,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     start.add_argument('--namespace', default='/robosalmon', help='the graph (default '
                        '/robosalmon; relative names are made absolute)')
     start.add_argument('--timeout', type=seconds, default=10.0, help='seconds to find the plant')
-    start.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    ros_options(start, 'ROS domain')
     start.set_defaults(func=command('graph_tools', 'cmd_start'))
     wps = sub.add_parser('waypoints', help='send a mission to los_guidance (latched)')
     wps.add_argument('file', nargs='?', help='a mission file (its waypoints:) or a YAML list '
@@ -223,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     wps.add_argument('--namespace', default='/robosalmon', help='the graph (default /robosalmon)')
     wps.add_argument('--timeout', type=seconds, default=10.0,
                      help='seconds to wait for guidance (default 10)')
-    wps.add_argument('--domain-id', type=domain_id, help='ROS domain')
+    ros_options(wps, 'ROS domain')
     wps.set_defaults(func=command('graph_tools', 'cmd_waypoints'))
     topic = sub.add_parser('topic', help='list, echo or measure the rate of topics')
     topic_sub = topic.add_subparsers(dest='topic_command', required=True, metavar='ACTION')
@@ -241,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     for action in (tlist, techo, thz):
         action.add_argument('--wait', type=seconds, default=2.0,
                             help='seconds of discovery before giving up (default 2)')
-        action.add_argument('--domain-id', type=domain_id, help='ROS domain')
+        ros_options(action, 'ROS domain')
     tlist.set_defaults(func=command('graph_tools', 'cmd_topic_list'))
     techo.set_defaults(func=command('graph_tools', 'cmd_topic_echo'))
     thz.set_defaults(func=command('graph_tools', 'cmd_topic_hz'))
@@ -301,6 +347,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         words.insert(1, 'set')
     args = parser.parse_args(words)
     args.command_line = ['robosalmon', *words]
+    if getattr(args, 'discovery', None) or getattr(args, 'peers', None):
+        from robosalmon_ros.runtime.supervisor import use_discovery
+
+        # this process's environment: the command's own node and every node it starts
+        use_discovery(os.environ, args.discovery or 'localhost', args.peers or ())
+    rmw = os.environ.get('RMW_IMPLEMENTATION', '')
+    if rmw not in ('', 'rmw_fastrtps_cpp') and hasattr(args, 'discovery'):
+        print(f'robosalmon: RMW_IMPLEMENTATION={rmw}: these ROS 2 wheels carry rmw_fastrtps_cpp '
+              'only (unset it, or set rmw_fastrtps_cpp)', file=sys.stderr)
+        return 2
     # a command installs its own stop handlers (runtime/signals.py); a caller in this process
     # (a test, a notebook) gets its own back
     saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}

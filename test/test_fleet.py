@@ -108,11 +108,19 @@ def test_a_key_a_vehicle_may_not_set_is_exit_2_naming_it(tmp_path: Path, vehicle
     with pytest.raises(ScenarioError) as caught:
         load_world(path)
     assert str(caught.value).startswith(key), caught.value
-    for command in ('sim', 'mission'):
-        done = run(command, str(path), '--out', str(tmp_path / command), tmp=tmp_path)
-        assert done.returncode == 2, done.stderr
-        assert key in done.stderr and 'Traceback' not in done.stderr
-        assert not (tmp_path / command).exists() or not any((tmp_path / command).iterdir())
+
+
+@pytest.mark.parametrize('command', ['sim', 'mission'])
+def test_the_commands_refuse_a_bad_vehicle_before_anything_runs(tmp_path: Path,
+                                                                command: str) -> None:
+    doc = {**TWO_FISH, 'vehicles': [{'namespace': 'fish1'},
+                                    {'namespace': 'fish2', 'duration_s': 5.0}]}
+    path = write(tmp_path / 'bad.yaml', doc)
+    done = run(command, str(path), '--out', str(tmp_path / command), tmp=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert 'vehicles[1].duration_s: a vehicle may set only namespace' in done.stderr
+    assert 'Traceback' not in done.stderr
+    assert not (tmp_path / command).exists() or not any((tmp_path / command).iterdir())
 
 
 def test_world_level_mistakes_are_exit_2(tmp_path: Path) -> None:

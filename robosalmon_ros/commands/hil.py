@@ -44,6 +44,8 @@ from robosalmon_ros.runtime.signals import StopFlag
 from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
 
 BRIDGE = 'hardware_bridge'
+# what runs on the vehicle computer when the shore runs the rest (mission --remote-vehicle)
+VEHICLE_SIDE = (BRIDGE, 'heading_controller', 'tail_servo_driver')
 SILENCE_S = 10.0  # no guidance/status this long (wall): a node is stuck
 STATUS_GRACE_S = 5.0  # the first status may take this long after the waypoints
 # the bridge's ERROR (the board lost) this long ends the mission; a shorter gap (a loaded
@@ -109,13 +111,17 @@ def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
 def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                     domain_id: int | None = None, progress: ProgressCallback | None = None,
                     startup_timeout_s: float = 60.0, stop: StopFlag | None = None,
-                    live_view_port: int | None = None) -> MissionOutcome:
+                    live_view_port: int | None = None, remote_vehicle: bool = False
+                    ) -> MissionOutcome:
     """Run the mission against the real (or emulated) board; outputs from the recorded bag.
     ``stop`` (set by a signal) ends it early: the servo goes back to neutral as the bridge
     stops, and the run so far is collected (end reason 'interrupted').
 
     ``ports`` None: no board, the plant's own servo model, on the wall clock (``mission
-    --realtime``). ``live_view_port``: the Foxglove bridge runs with the graph."""
+    --realtime``). ``live_view_port``: the Foxglove bridge runs with the graph.
+    ``remote_vehicle``: the shore's half (``mission --hil --remote-vehicle``): the plant with the
+    measured servo, the current, guidance and the recorder here; the bridge, controller and
+    driver run on the vehicle (``robosalmon vehicle``), reached over DDS, and are waited for."""
     stop = stop or StopFlag()
     problem = hil_input_problem(ports) if ports is not None else None
     if problem is not None:  # nothing started: the bridge would only exit 2 on it
@@ -123,7 +129,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                               exit_codes={})
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
-    params = hil_parameters(scenario) if ports is not None else {
+    measured = ports is not None or remote_vehicle
+    params = hil_parameters(scenario) if measured else {
         name: dict(values) for name, values in node_parameters(
             scenario, start='auto', lockstep=False).items()}
     write_params_file(params_file, params, use_sim_time=False)
@@ -132,7 +139,9 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                 f'__ns:={scenario.namespace}']
     extra = {RECORDER: ['-p', f'output:={out_dir / "bag"}']}
     names = [*NODES, RECORDER]
-    if ports is not None:
+    if remote_vehicle:
+        names = [name for name in names if name not in VEHICLE_SIDE]
+    elif ports is not None:
         names.insert(0, BRIDGE)
         extra[BRIDGE] = ['-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
                          '-p', f'pic_port:={ports.pic_port}',
@@ -182,8 +191,12 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         for name in names:
             children.start(name, extra.get(name, []))
         deadline = time.monotonic() + startup_timeout_s
-        links = ((topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
-        if ports is None:
+        links: tuple[tuple[str, int, int], ...] = (
+            (topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
+        if remote_vehicle:  # the vehicle's nodes, over the network
+            links += ((topics.SERVO_MEASURED.name, 1, 1), (topics.TAIL_COMMAND.name, 1, 1),
+                      (topics.SERVO_SETPOINT.name, 1, 1), (topics.ODOM.name, 1, 2))
+        elif ports is None:
             watch.board_present = True  # no board to wait for
         while (unmatched(node, links) or not watch.board_present) and not stop.stop:
             executor.spin_once(timeout_sec=0.05)
@@ -194,9 +207,15 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                 watch.failure = f'{dead}: {line}' if line else dead
                 break
             if time.monotonic() > deadline:
-                watch.failure = (f'the board is absent ({ports.pic_port} sends no telemetry)'
-                                 if ports is not None and not watch.board_present else
-                                 f'the graph did not come up within {startup_timeout_s:.0f} s')
+                waiting = ', '.join(unmatched(node, links))
+                watch.failure = (
+                    f'the board is absent ({ports.pic_port} sends no telemetry)'
+                    if ports is not None and not watch.board_present else
+                    f'the vehicle did not come up within {startup_timeout_s:.0f} s (waiting for '
+                    f'{waiting or "its hardware_bridge to report the board"}): is robosalmon '
+                    'vehicle running, with the same --domain-id and --discovery subnet or '
+                    '--peers on both hosts?' if remote_vehicle else
+                    f'the graph did not come up within {startup_timeout_s:.0f} s')
                 break
         # the mission starts with the servo in the loop
         if scenario.waypoints and watch.failure is None and not stop.stop:
@@ -229,7 +248,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     marks['stopped'] = time.monotonic()
-    result = hil_result(scenario, out_dir / 'bag', measured_servo=ports is not None)
+    result = hil_result(scenario, out_dir / 'bag', measured_servo=measured)
     marks['collected'] = time.monotonic()
     start = marks.get('start', marks['end'])
     timing = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,

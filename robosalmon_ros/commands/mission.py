@@ -518,6 +518,9 @@ def cmd_mission(args: argparse.Namespace) -> int:
     if args.foxglove_port is not None and not args.foxglove:
         print('robosalmon mission: --foxglove-port needs --foxglove', file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.remote_vehicle and not args.hil:
+        print('robosalmon mission: --remote-vehicle needs --hil', file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.single_process and (args.hil or args.realtime):
         print('robosalmon mission: --single-process runs the lock-step graph only (not with '
               '--hil or --realtime)', file=sys.stderr)
@@ -540,6 +543,16 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
         outcome = run_hil_mission(scenario, out, None, domain_id=args.domain_id,
                                   progress=progress, stop=stop, live_view_port=live_port)
+    elif args.hil and args.remote_vehicle:
+        from robosalmon_ros.commands.hil import run_hil_mission
+
+        if args.pololu_port or args.pic_port or args.calibration_file:
+            print('robosalmon mission: --remote-vehicle: the board is on the vehicle (give '
+                  'its ports to robosalmon vehicle)', file=sys.stderr)
+            return EXIT_BAD_INPUT
+        outcome = run_hil_mission(scenario, out, None, domain_id=args.domain_id,
+                                  progress=progress, stop=stop, live_view_port=live_port,
+                                  remote_vehicle=True)
     elif args.hil:
         from robosalmon_ros.commands.hil import HilPorts, hil_input_problem, run_hil_mission
 
@@ -578,7 +591,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
         summary = write_run_outputs(
             outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',
             {'scenario_file': str(path), 'model_file': args.model, 'wall_time_s': wall,
-             'graph': 'hil' if args.hil else 'realtime' if args.realtime else (
+             'graph': ('hil_remote_vehicle' if args.remote_vehicle else 'hil') if args.hil
+             else 'realtime' if args.realtime else (
                 'single_process' if args.single_process else 'processes'),
              'live_view_port': live_port,
              'failure': outcome.failure, 'node_exit_codes': outcome.exit_codes,

@@ -288,6 +288,9 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
             'max_offset_deg', 'filter_tau_s', 'transfer_tau_s')),
         _mirror('gait.frequency_hz'),
         _mirror('gait.amplitude_deg'),
+        _own('input_timeout_s', _num('real time: no heading measurement (odom or imu/data) '
+                                     'this long (wall clock): offset 0 and an ERROR, until it '
+                                     'comes back', 's', 0.05, 60.0), read_only=True),
         _own('heading_source', _choice('the heading measurement: odom (simulation, navigation) '
                                        'or imu (imu/data from the hardware bridge; real time '
                                        'only)', ('odom', 'imu')), read_only=True),
@@ -303,6 +306,10 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         _own('max_frequency_hz', _num('tail-beat frequency limit', 'Hz', 0.0, 5.0)),
         _own('max_rate_rad_s', _num('setpoint rate limit (servo no-load speed)', 'rad/s',
                                     0.1, 20.0)),
+        _own('command_timeout_s', _num('real time: no tail/command this long (wall clock): the '
+                                       'tail goes to neutral (no beat, no offset) and an ERROR, '
+                                       'until commands come back', 's', 0.05, 60.0),
+             read_only=True),
     ),
     'hardware_bridge': (
         _own('mode', _choice('hardware: drive the board; hil: the same, the plant swims with '

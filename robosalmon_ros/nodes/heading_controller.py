@@ -6,10 +6,13 @@ gait's frequency and amplitude and the offset. ``controller`` and every gain can
 run time; the change takes effect at the next tick and the switch is bumpless. Bad input (NaN in
 odom or the reference) holds the last offset and is reported on /diagnostics. On the vehicle
 (``heading_source: imu``, real time) the heading comes from ``imu/data`` instead of ``odom``,
-one step per tick, holding the first heading seen until a reference arrives.
+one step per tick, holding the first heading seen until a reference arrives. In real time no
+heading measurement for ``input_timeout_s`` (a link to the shore that was cut, a sensor that
+stopped) commands offset 0 at the tick rate, with an ERROR, until the heading comes back.
 """
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -41,6 +44,7 @@ from robosalmon_ros.runtime.node import (
     advertise,
     ns_stamp,
     run_node,
+    steady_clock,
     subscribe,
     tick_ns,
     tick_of,
@@ -94,7 +98,13 @@ class HeadingController(Node):
         self.diag = Diagnostics(self)
         self.answers.outbox = Outbox(self, self.diag, self.lockstep)
         source = topics.ODOM.name if self.heading_source == 'odom' else topics.IMU.name
+        self.source = source
         self.diag.set(0, f'waiting for {source}', controller=self.config.controller)
+        self.input_timeout_s = float(self.table.value('input_timeout_s'))
+        self.last_input_wall: float | None = None
+        self.input_lost = False
+        if not self.lockstep:
+            self.create_timer(self.dt, self.check_input, clock=steady_clock())
 
     # ---- parameters -----------------------------------------------------------------------------
     def make_config(self, p: dict[str, Any]) -> ControllerConfig:
@@ -226,6 +236,21 @@ class HeadingController(Node):
             del self.refs[old]
         self.compute(odom, ref)
 
+    def check_input(self) -> None:
+        """Real time, each tick: no heading for input_timeout_s commands offset 0."""
+        last = self.last_input_wall
+        if last is None or time.monotonic() - last <= self.input_timeout_s:
+            return
+        if not self.input_lost:
+            self.input_lost = True
+            self.diag.set(2, f'no {self.source} for {self.input_timeout_s:g} s: commanding '
+                             'offset 0 until it comes back')
+        self.last_offset = 0.0
+        frequency, amplitude = self.gait
+        stamp = self.get_clock().now().nanoseconds
+        self.answers.send(stamp, self.pub,
+                          wire.encode_tail_command(stamp, frequency, amplitude, 0.0))
+
     # ---- the step -------------------------------------------------------------------------------
     def compute(self, odom: tuple[int, m.Measurement | None], ref: wire.Stamped | None
                 ) -> None:
@@ -235,6 +260,11 @@ class HeadingController(Node):
             self.config, self.pending = self.pending, None
             self.diag.update(controller=self.config.controller)
         odom_stamp, meas = odom
+        if not self.lockstep:
+            self.last_input_wall = time.monotonic()
+            if self.input_lost:
+                self.input_lost = False
+                self.diag.set(0, 'running')
         t_s = self.run_time.seconds(odom_stamp)
         cfg = self.config
         offset = self.last_offset

@@ -67,6 +67,7 @@ ODOM_TYPE = 'nav_msgs/msg/Odometry'
 CATCH_UP_TICKS_MAX = 50
 # wall seconds between sendings of odom(0) while tick 0's inputs are missing
 TICK0_RESEND_S = 1.0
+CLOCK_RIVAL = 'is published by'  # what tick 0 waits for while another node has /clock
 
 
 class PlantSimulator(Node):
@@ -182,6 +183,14 @@ class PlantSimulator(Node):
         and the hold in check_barrier gives their ends time to match.
         """
         missing = []
+        if not self.world:  # first: a long status is cut short at its end
+            rivals = sorted(f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+                            for info in self.get_publishers_info_by_topic(topics.CLOCK.name)
+                            if (info.node_name, info.node_namespace)
+                            != (self.get_name(), self.get_namespace()))
+            if rivals:  # two clocks would interleave: several fish share one world clock
+                missing.append(f'{topics.CLOCK.name} {CLOCK_RIVAL} {", ".join(rivals)} too '
+                               '(several fish: time_master world and a world_clock node)')
         inputs = [(topics.SERVO_SETPOINT.name, self.setpoint_sub)]
         if self.use_current:
             inputs.append((topics.CURRENT.name, self.current_sub))
@@ -192,14 +201,6 @@ class PlantSimulator(Node):
         for topic, sub in inputs:
             if sub.get_publisher_count() < 1:
                 missing.append(f'{topic} (no matched publisher)')
-        if not self.world:
-            rivals = sorted(f'{info.node_namespace.rstrip("/")}/{info.node_name}'
-                            for info in self.get_publishers_info_by_topic(topics.CLOCK.name)
-                            if (info.node_name, info.node_namespace)
-                            != (self.get_name(), self.get_namespace()))
-            if rivals:  # two clocks would interleave: several fish share one world clock
-                missing.append(f'{topics.CLOCK.name} is published by {", ".join(rivals)} too '
-                               '(several fish: time_master world and a world_clock node)')
         readers = self.odom_readers()
         if readers is None:
             missing.append("odom (the plant's own writer is not in the graph yet)")
@@ -233,7 +234,8 @@ class PlantSimulator(Node):
         else:
             waiting = 'peers matched' + ('' if self.start_requested else '; waiting for sim/start')
         if waiting != self.diag.message:
-            self.diag.set(0, waiting, tick=0)
+            # another clock is somebody's mistake (a second fish of its own time): a WARN
+            self.diag.set(1 if any(CLOCK_RIVAL in m for m in missing) else 0, waiting, tick=0)
         if missing or not self.start_requested:
             self.matched_since = None
             return

@@ -1,13 +1,16 @@
 """tail_servo_driver: tail-beat generator from ``tail/command`` to ``tail/servo_setpoint``.
 
 Lock-step: one setpoint per command, stamped like it. Real time: a wall-clock timer at the servo
-frame rate with the latest command. A command with NaN or infinite fields is ignored (the last
+frame rate with the latest command; no command for ``command_timeout_s`` (a controller that
+died, a link that was cut) takes the tail to neutral (no beat, no offset, rate-limited) with an
+ERROR, until commands come back. A command with NaN or infinite fields is ignored (the last
 good one is kept) and reported on /diagnostics: a passing WARN (Diagnostics.ignored) that clears
 at the next good command, or PASSING_HOLD_S after the last bad one when none follows. Setpoints
 never leave +-max_angle_deg.
 """
 
 import math
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -28,6 +31,8 @@ from robosalmon_ros.runtime.node import (
 )
 from robosalmon_ros.runtime.parameters import ParamTable
 
+NEUTRAL = CoreCommand(0.0, 0.0, 0.0)  # no beat, no offset: the servo at its centre
+
 
 class TailServoDriver(Node):
     """Tail-beat generator with angle, offset and rate limits."""
@@ -47,6 +52,9 @@ class TailServoDriver(Node):
         self.diag.set(0, 'waiting for tail/command')
         self.lockstep = bool(self.table.value('lockstep'))
         self.answers.outbox = Outbox(self, self.diag, self.lockstep)
+        self.command_timeout_s = float(self.table.value('command_timeout_s'))
+        self.last_command_wall: float | None = None
+        self.timed_out = False
         if not self.lockstep:
             self.create_timer(self.dt, self.realtime_tick, clock=steady_clock())
 
@@ -83,6 +91,8 @@ class TailServoDriver(Node):
                 self.emit(msg.stamp_ns)
             return
         self.command = command
+        self.last_command_wall = time.monotonic()
+        self.timed_out = False
         if self.diag.message != 'running':
             self.diag.set(0, 'running')
         if self.lockstep:
@@ -96,6 +106,13 @@ class TailServoDriver(Node):
         self.diag.update(setpoint_rad=setpoint)
 
     def realtime_tick(self) -> None:
+        last = self.last_command_wall
+        if (last is not None and not self.timed_out
+                and time.monotonic() - last > self.command_timeout_s):
+            self.timed_out = True
+            self.command = NEUTRAL
+            self.diag.set(2, f'no {topics.TAIL_COMMAND.name} for {self.command_timeout_s:g} s: '
+                             'the tail goes to neutral')
         self.emit(self.get_clock().now().nanoseconds)
 
 

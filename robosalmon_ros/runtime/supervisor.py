@@ -26,6 +26,8 @@ from robosalmon_ros.interface.config import config_dir
 
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
+# two hosts (vehicle and shore): UDP on every interface, no shared memory
+NETWORK_DDS_PROFILE = 'fastdds_network.xml'
 RECORDER = 'mcap_recorder'
 # the nodes whose messages start a tick: stopped (and waited for) before the others, or the
 # graph runs on for as long as they take to stop (a loaded host: seconds of sim time)
@@ -41,7 +43,7 @@ TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
 # the supervising process's PID, for the node to watch (nodes/__init__.py reads the same name)
 PARENT_PID_ENV = 'ROBOSALMON_PARENT_PID'
 IN_PROCESS_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
-                   'FASTDDS_DEFAULT_PROFILES_FILE')
+                   'FASTDDS_DEFAULT_PROFILES_FILE', 'ROS_STATIC_PEERS')
 
 
 def executable(name: str) -> list[str]:
@@ -53,13 +55,40 @@ def executable(name: str) -> list[str]:
     return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
 
 
-def dds_profile() -> Path | None:
-    """The shipped Fast DDS profile (config/fastdds.xml: every socket on 127.0.0.1)."""
+def dds_profile(name: str = DDS_PROFILE) -> Path | None:
+    """A shipped Fast DDS profile: config/fastdds.xml (every socket on 127.0.0.1) by default."""
     try:
-        path = config_dir() / DDS_PROFILE
+        path = config_dir() / name
     except FileNotFoundError:
         return None
     return path if path.is_file() else None
+
+
+def _is_profile(env: MutableMapping[str, str], profile: Path | None) -> bool:
+    try:
+        return profile is not None and Path(env['FASTDDS_DEFAULT_PROFILES_FILE']).resolve() \
+            == profile.resolve()
+    except (KeyError, OSError):
+        return False
+
+
+def use_discovery(env: MutableMapping[str, str], discovery: str, peers: Sequence[str]) -> None:
+    """How far DDS looks for peers (``--discovery``, ``--peers``), in ``env``: ``localhost``
+    leaves the loopback default (:func:`hold_to_loopback`); ``subnet`` or any ``peers`` take
+    the shipped network profile (config/fastdds_network.xml: UDP on every interface, no shared
+    memory), unless the user named a profile of their own, with the SUBNET range (multicast
+    discovery) and the peers as ROS_STATIC_PEERS (unicast discovery, where multicast does not
+    pass)."""
+    if discovery == 'localhost' and not peers:
+        return
+    network = dds_profile(NETWORK_DDS_PROFILE)
+    own = env.get('FASTDDS_DEFAULT_PROFILES_FILE') and not _is_profile(env, dds_profile())
+    if network is not None and not own:
+        env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(network)
+    # rmw's LOCALHOST range adds Fast DDS's built-in transports; OFF ignores the static peers
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+    if peers:
+        env['ROS_STATIC_PEERS'] = ';'.join(peers)
 
 
 def hold_to_loopback(env: MutableMapping[str, str]) -> None:
@@ -72,22 +101,19 @@ def hold_to_loopback(env: MutableMapping[str, str]) -> None:
         return
     if not env.get('FASTDDS_DEFAULT_PROFILES_FILE'):
         env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(profile)
-    try:
-        ours = Path(env['FASTDDS_DEFAULT_PROFILES_FILE']).resolve() == profile.resolve()
-    except OSError:
-        ours = False
-    if ours:
+    if _is_profile(env, profile):
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
 
 
 def ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
-    """DDS held to loopback on one domain, logs in the run folder."""
+    """DDS held to loopback (unless the command was told otherwise: :func:`use_discovery`) on
+    one domain, logs in the run folder. RMW_IMPLEMENTATION is kept: the command line refused
+    any but rmw_fastrtps_cpp, the only one these wheels carry."""
     env = dict(os.environ)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     env.setdefault('ROS_LOG_DIR', str(log_dir))
     hold_to_loopback(env)
-    env.pop('RMW_IMPLEMENTATION', None)
     return env
 
 

@@ -1,0 +1,150 @@
+"""One world clock for several fish (issue 18): every vehicle's tick k before any vehicle's
+tick k + 1, a stalled vehicle named, and hand-started plants that never publish two /clocks.
+(A module of its own: its graphs must not share a ROS domain with test_fleet's.)"""
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from graph_helpers import ROBOSALMON, ros_env, ros_node, spin_until, start_node, stop
+from test_fleet import TWO_FISH, write
+
+from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.runtime.node import tick_ns
+
+
+def child_pid(pattern: str) -> int | None:
+    found = subprocess.run(['pgrep', '-f', pattern], capture_output=True, text=True,
+                           check=False).stdout.split()
+    return int(found[0]) if found else None
+
+
+def test_every_fish_runs_tick_k_before_any_runs_k_plus_1_and_a_stall_is_named(
+        tmp_path: Path) -> None:
+    doc = {**TWO_FISH, 'duration_s': 300.0, 'vehicles': [
+        {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
+        for i, vehicle in enumerate(TWO_FISH['vehicles'])]}
+    out = tmp_path / 'run'
+    seen: list[tuple[str, int]] = []
+    tick = tick_ns(50.0)
+    with ros_node('order_probe', '/') as (node, executor):
+        for ns in ('/fish1', '/fleet/fish2'):
+            node.create_subscription(
+                topics.ODOM.msg_type, f'{ns}/odom',
+                lambda data, ns=ns: seen.append((ns, round(wire.stamp_of(data) / tick))),
+                topics.ODOM.qos, raw=True)
+        mission = subprocess.Popen(
+            [str(ROBOSALMON), 'mission', str(write(tmp_path / 'w.yaml', doc)), '--out',
+             str(out)], env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            text=True)
+        try:
+            assert spin_until(executor, lambda: len(seen) > 600, 180.0), seen[-5:]
+            driver = child_pid('tail_servo_driver.*__ns:=/fleet/fish2')
+            assert driver is not None
+            os.kill(driver, signal.SIGKILL)
+            _, stderr = mission.communicate(timeout=120)
+        finally:
+            if mission.poll() is None:
+                mission.kill()
+                mission.wait()
+    # the probe saw each fish's odom in its own order; across fish never two ticks apart
+    latest: dict[str, int] = {}
+    for ns, k in seen:
+        latest[ns] = max(latest.get(ns, -1), k)
+        if len(latest) == 2:
+            assert max(latest.values()) - min(latest.values()) <= 1, (latest, ns, k)
+    assert min(latest.values()) > 200
+    assert mission.returncode == 1, stderr
+    assert 'FAILED' in stderr and '/fleet/fish2' in stderr, stderr
+    assert 'no sim/ready from /fleet/fish2' in stderr or (
+        'fleet_fish2/tail_servo_driver exited' in stderr), stderr
+    assert 'Traceback' not in stderr
+
+
+def statuses(node: object, executor: object, names: set[str], timeout_s: float
+             ) -> dict[str, str]:
+    """The latest message of each status in ``names`` on /diagnostics."""
+    got: dict[str, str] = {}
+
+    def take(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name in names:
+                got[status.name] = status.message
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', take,  # type: ignore[attr-defined]
+                             topics.DIAGNOSTICS.qos)
+    spin_until(executor, lambda: len(got) == len(names), timeout_s)  # type: ignore[arg-type]
+    return got
+
+
+def test_hand_started_plants_of_their_own_time_never_run_two_clocks(tmp_path: Path) -> None:
+    for ns in ('fish1', 'fish2'):
+        (tmp_path / ns).mkdir()
+    procs = {ns: start_node('plant_simulator', ns, tmp_path / ns.strip('/'), '-p',
+                            'start:=auto') for ns in ('/fish1', '/fish2')}
+    try:
+        with ros_node('clock_probe', '/') as (node, executor):
+            names = {'/fish1/plant_simulator', '/fish2/plant_simulator'}
+            deadline = time.monotonic() + 60
+            got: dict[str, str] = {}
+            while time.monotonic() < deadline:
+                got = statuses(node, executor, names, 5.0)
+                # (the graph names a new publisher's node a moment after it shows the endpoint)
+                if len(got) == 2 and all(f'/clock is published by {other} too' in got[name]
+                                         for name, other in zip(sorted(names),
+                                                                sorted(names)[::-1],
+                                                                strict=True)):
+                    break
+            assert '/clock is published by /fish2/plant_simulator too' in got[
+                '/fish1/plant_simulator'], got
+            assert '/clock is published by /fish1/plant_simulator too' in got[
+                '/fish2/plant_simulator'], got
+            assert 'time_master world' in got['/fish1/plant_simulator']
+            # neither started: no odom of tick 0 went out
+            assert node.count_publishers('/clock') == 2
+    finally:
+        codes = stop(procs)
+    assert set(codes.values()) == {0}, codes
+
+
+@pytest.mark.parametrize('namespaces', [['fish1', 'fish2']])
+def test_hand_started_fish_share_one_world_clock(tmp_path: Path, namespaces: list[str]) -> None:
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    for ns in namespaces:
+        folder = tmp_path / ns
+        folder.mkdir()
+        for name in ('plant_simulator', 'current_disturbance', 'los_guidance',
+                     'heading_controller', 'tail_servo_driver'):
+            extra = ('-p', 'time_master:=world') if name == 'plant_simulator' else ()
+            procs[f'{ns}/{name}'] = start_node(name, f'/{ns}', folder, *extra)
+    vehicles = '[' + ','.join(f'/{ns}' for ns in namespaces) + ']'
+    procs['world_clock'] = start_node('world_clock', '/', tmp_path, '-p',
+                                      f'vehicles:={vehicles}')
+    ticks: dict[str, int] = {}
+    tick = tick_ns(50.0)
+    try:
+        with ros_node('world_probe', '/') as (node, executor):
+            for ns in namespaces:
+                node.create_subscription(
+                    topics.ODOM.msg_type, f'/{ns}/odom',
+                    lambda data, ns=ns: ticks.__setitem__(
+                        ns, round(wire.stamp_of(data) / tick)),
+                    topics.ODOM.qos, raw=True)
+            for ns in namespaces:  # as a user starts each fish
+                done = subprocess.run([str(ROBOSALMON), 'start', '--namespace', ns,
+                                       '--timeout', '60'], env=ros_env(tmp_path),
+                                      capture_output=True, text=True, timeout=120,
+                                      check=False)
+                assert done.returncode == 0, done.stdout + done.stderr
+            assert spin_until(executor, lambda: len(ticks) == 2 and min(ticks.values()) > 100,
+                              120.0), ticks
+            assert abs(ticks['fish1'] - ticks['fish2']) <= 2
+            clocks = node.get_publishers_info_by_topic('/clock')
+            assert [(i.node_namespace, i.node_name) for i in clocks] == [('/', 'world_clock')]
+    finally:
+        codes = stop(procs)
+    assert set(codes.values()) == {0}, codes
