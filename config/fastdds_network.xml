@@ -26,11 +26,12 @@
         <transport_id>udp_network</transport_id>
         <type>UDPv4</type>
         <!-- a static peer without a port is tried on the discovery unicast ports of
-             participant ids 0 .. maxInitialPeersRange - 1. Default 4, but every ROS process is
-             one participant and a host of this graph runs more than 4 of them: the 5th and
-             later would be found only if the other side reached them first. 32, as rmw's
-             LOCALHOST range uses; costs one small announcement per port per peer each
-             leaseAnnouncement period. -->
+             participant ids 0 .. maxInitialPeersRange - 1. Fast DDS's default is 4, but each
+             ROS process is one participant and a host of this graph runs more than 4: with
+             multicast blocked, the 5th and later processes of each host never matched (tried:
+             7 a host, the last two never found each other). 32, as rmw's LOCALHOST range;
+             costs, per peer and participant, one ~550-byte announcement to each port every
+             leaseAnnouncement period (~35 packets/s; 2/s without peers). -->
         <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
@@ -52,10 +53,11 @@
             </initialAnnouncements>
             <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
             <!-- how long a silent peer is kept before its nodes are dropped (Fast DDS's
-                 default, set here so the choice is visible): a radio link that drops out for a
-                 few seconds keeps its matches, reliable topics resend what was lost and the
-                 graph goes on as soon as the link is back, without a new discovery. 20 s of
-                 one-second announcements: a peer is dropped only after ~20 missed ones. -->
+                 default, set here so the choice is visible; do not shorten it): a link that
+                 drops out for a few seconds keeps its matches, reliable topics resend what is
+                 still in their history and the graph goes on within ~50 ms of the link's
+                 return. A longer outage drops the peer: rediscovery within ~1 s of the link's
+                 return, but service calls pending across it never get their reply. -->
             <leaseDuration><sec>20</sec></leaseDuration>
           </discovery_config>
         </builtin>

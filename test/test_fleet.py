@@ -283,9 +283,25 @@ def test_three_fish_swim_as_each_alone(tmp_path: Path) -> None:
         {'namespace': 'fish3', 'guidance': {'law': 'ilos'}, 'initial': {'north_m': -5.0},
          'gait': {'frequency_hz': 1.2}, 'waypoints': [{'north_m': -3.5, 'east_m': -0.5}]}]}
     path = write(tmp_path / 'three.yaml', three)
-    done = run('mission', str(path), '--out', str(tmp_path / 'run'), tmp=tmp_path,
-               timeout_s=400)
-    assert done.returncode == 0, done.stdout + done.stderr
+    from foxglove_client import FoxgloveClient, free_port
+
+    # with the live view: one bridge shows every vehicle
+    port = free_port()
+    mission = subprocess.Popen(
+        [str(ROBOSALMON), 'mission', str(path), '--out', str(tmp_path / 'run'), '--foxglove',
+         '--foxglove-port', str(port)], env=ros_env(tmp_path), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        with FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60) as client:
+            want = {f'{ns}/{leaf}' for ns in ('/fish1', '/fleet/fish2', '/fish3')
+                    for leaf in ('odom', 'scene', 'transforms')}
+            client.until(lambda: want <= set(client.channels), 60, 'every fish')
+        out, err = mission.communicate(timeout=400)
+    finally:
+        if mission.poll() is None:
+            mission.kill()
+            mission.wait()
+    assert mission.returncode == 0, out + err
     for i, name in enumerate(('fish1', 'fleet_fish2', 'fish3')):
         alone = write(tmp_path / f'{name}.yaml', merged_by_hand(three, i))
         sim = run('sim', str(alone), '--out', str(tmp_path / name), tmp=tmp_path)

@@ -163,3 +163,36 @@ def test_a_hil_mission_across_two_hosts_survives_a_cut_link(tmp_path: Path) -> N
     back = [r for r in seen if r.get('status') == '/robosalmon/heading_controller'
             and restored_at + 1.5 < float(r['t']) < ended_at - 5.0]
     assert back and all(int(r['level']) < 2 for r in back), back[:3]
+
+
+def test_static_peers_find_each_other_across_the_link(tmp_path: Path) -> None:
+    """--peers (ROS_STATIC_PEERS, unicast discovery), as where multicast does not pass: a
+    recorder on the vehicle is seen from the shore, and two processes on one host still find
+    each other."""
+    env = ros_env(tmp_path)
+    with two_hosts('rsp') as hosts:
+        vehicle, shore = hosts.exec_prefix('vehicle'), hosts.exec_prefix('shore')
+        to_shore = ['--peers', hosts.address('shore')]
+        to_vehicle = ['--peers', hosts.address('vehicle')]
+        recorder = subprocess.Popen(
+            [*vehicle, str(ROBOSALMON), 'record', '--out', str(tmp_path / 'bag'), *to_shore],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            before = hosts.packets('shore')
+            # (the recorder's status on /diagnostics, once a second)
+            seen = subprocess.run(
+                [*shore, str(ROBOSALMON), 'topic', 'echo', '/diagnostics', '--once',
+                 '--timeout', '30', '--wait', '20', *to_vehicle], env=env,
+                capture_output=True, text=True, timeout=90, check=False)
+            assert seen.returncode == 0, seen.stdout + seen.stderr
+            assert 'mcap_recorder' in seen.stdout
+            local = subprocess.run(
+                [*vehicle, str(ROBOSALMON), 'topic', 'echo', '/diagnostics', '--once',
+                 '--timeout', '30', '--wait', '20', *to_shore], env=env,
+                capture_output=True, text=True, timeout=90, check=False)
+            assert local.returncode == 0, local.stdout + local.stderr
+            after = hosts.packets('shore')
+            assert after[1] - before[1] > 20, (before, after)
+        finally:
+            recorder.send_signal(signal.SIGINT)
+            assert recorder.wait(timeout=30) == 0, recorder.stderr.read()

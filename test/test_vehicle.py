@@ -1,0 +1,89 @@
+"""`robosalmon vehicle` (issue 18): the vehicle computer's half of the graph, on the board
+emulator's pseudo-terminals. With a file of heading steps it runs the tank manoeuvre on the
+PIC's heading and records the bag that `robosalmon fit` takes."""
+
+import math
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from graph_helpers import REPO, ROBOSALMON, ros_env
+
+from robosalmon_ros.bag.reader import open_bag
+from robosalmon_ros.interface import wire
+
+TANK = REPO / 'config' / 'scenarios' / 'tank_heading_step.yaml'
+
+
+@pytest.fixture()
+def board(tmp_path: Path) -> Path:
+    links = tmp_path / 'board'
+    proc = subprocess.Popen([str(ROBOSALMON), 'fake-board', '--link-dir', str(links),
+                             '--heading', '--yaw-deg', '30'], env=ros_env(tmp_path),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while not (links / 'pic').exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    yield links
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+
+
+def test_the_tank_manoeuvre_runs_on_the_vehicle_and_is_recorded_for_the_fit(
+        board: Path, tmp_path: Path) -> None:
+    out = tmp_path / 'tank'
+    done = subprocess.run(
+        [str(ROBOSALMON), 'vehicle', str(TANK), '--pololu-port', str(board / 'pololu'),
+         '--pic-port', str(board / 'pic'), '--out', str(out)], env=ros_env(tmp_path),
+        capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f'robosalmon fit {out / "bag"}' in done.stdout
+    bag = open_bag(out / 'bag')
+    counts = {name: t.count for name, t in bag.topics.items()}
+    for topic in ('imu/data', 'tail/servo_measured', 'tail/command', 'tail/servo_setpoint',
+                  'guidance/heading_reference'):
+        assert counts.get(f'/robosalmon/{topic}', 0) > 20, counts
+    # the vehicle's own namespace only (and the world's topics)
+    assert all(name.startswith('/robosalmon/') or name in ('/diagnostics', '/clock')
+               for name in counts), counts
+    # the step of the file (20 deg NED at t = 3 s) as the reference, ENU on the wire
+    refs = [wire.decode_heading_reference(m.data) for m in
+            bag.messages(['/robosalmon/guidance/heading_reference'])]
+    assert refs and all(math.isclose(r.values[0], math.radians(90.0 - 20.0), abs_tol=1e-9)
+                        for r in refs)
+    first_ref = refs[0].stamp_ns
+    # before the step the controller holds the heading it found (30 deg): offset ~0; after it,
+    # the 10 deg error makes it steer
+    commands = [wire.decode_tail_command(m.data) for m in
+                bag.messages(['/robosalmon/tail/command'])]
+    after = [abs(c.values[2]) for c in commands if c.stamp_ns > first_ref + 500_000_000]
+    assert after and max(after) > math.radians(1.0), max(after or [0.0])
+    # the fit reads it: heading and servo found (exit 2 would name what is missing)
+    fit = subprocess.run([str(ROBOSALMON), 'fit', str(out / 'bag'), '--out',
+                          str(tmp_path / 'fit')], env=ros_env(tmp_path), capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert fit.returncode in (0, 1), fit.stdout + fit.stderr
+    assert 'Traceback' not in fit.stderr and 'not recorded' not in fit.stderr
+
+
+def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
+    world = tmp_path / 'world.yaml'
+    world.write_text('vehicles: [{namespace: a}, {namespace: b}]\n')
+    for args, says in (
+            ([], 'the following arguments are required: --pololu-port, --pic-port'),
+            ([str(world), '--pololu-port', 'x', '--pic-port', 'y'], 'several vehicles'),
+            (['--pololu-port', 'x', '--pic-port', 'y', '--namespace', '9x'],
+             'is not a ROS namespace'),
+            (['--pololu-port', 'x', '--pic-port', 'y', '--peers', ' , '], 'at least one host'),
+            (['--pololu-port', 'x', '--pic-port', 'y', '--calibration-file', str(world)],
+             'servo calibration')):
+        done = subprocess.run([str(ROBOSALMON), 'vehicle', *args], env=ros_env(tmp_path),
+                              capture_output=True, text=True, timeout=60, check=False)
+        assert done.returncode == 2, (args, done.stderr)
+        assert says in done.stderr and 'Traceback' not in done.stderr, done.stderr
+    env = {**ros_env(tmp_path), 'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
+    done = subprocess.run([str(ROBOSALMON), 'topic', 'list'], env=env, capture_output=True,
+                          text=True, timeout=60, check=False)
+    assert done.returncode == 2 and 'rmw_fastrtps_cpp only' in done.stderr
