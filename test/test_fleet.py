@@ -164,7 +164,7 @@ def test_every_shipped_world_runs_in_sim_with_a_folder_per_vehicle(path: Path,
         assert listing['vehicles'][i]['mission_completed'] is True
         # the vehicle alone, from a scenario written by hand, swims the same track
         alone = run('sim', str(write(tmp_path / f'{name}.yaml', merged_by_hand(doc, i))),
-                    '--out', str(tmp_path / f'{name}_alone'), tmp=tmp_path)
+                    '--out', str(tmp_path / f'{name}_alone'), '--no-plot', tmp=tmp_path)
         assert alone.returncode == 0, alone.stderr
         assert_same_track(table(folder / 'trajectory.csv'),
                           table(tmp_path / f'{name}_alone' / 'trajectory.csv'))
@@ -325,3 +325,20 @@ def test_a_vehicle_that_times_out_is_named_and_the_others_end_on_time(tmp_path: 
     # fish1 stops where it would alone (a second after its last waypoint), fish2 at the time-out
     assert early['t_s'][-1] == pytest.approx(fish1['mission_time_s'] + 1.0, abs=0.11)
     assert late['t_s'][-1] == pytest.approx(8.0)
+
+
+@pytest.mark.parametrize('path', MISSIONS, ids=lambda p: p.stem)
+def test_every_shipped_world_runs_on_the_graph_cut_short(path: Path, tmp_path: Path) -> None:
+    doc = {**yaml.safe_load(path.read_text()), 'duration_s': 2.0}
+    short = write(tmp_path / path.name, doc)
+    world = load_world(short)
+    sim = run('sim', str(short), '--out', str(tmp_path / 'sim'), '--no-plot', tmp=tmp_path)
+    assert sim.returncode == 0, sim.stderr
+    done = run('mission', str(short), '--out', str(tmp_path / 'mission'), tmp=tmp_path)
+    # every vehicle has waypoints, so 2 s is a time-out for each, and each is named
+    assert done.returncode == 1, done.stderr
+    assert ('timed out before the last waypoint: '
+            + ', '.join(sc.namespace for sc in world.vehicles)) in done.stderr
+    for name in world.names:
+        assert_same_track(table(tmp_path / 'mission' / name / 'trajectory.csv'),
+                          table(tmp_path / 'sim' / name / 'trajectory.csv'))
