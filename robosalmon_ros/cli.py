@@ -12,6 +12,7 @@ import importlib
 import os
 import re
 import signal
+import socket
 import sys
 from collections.abc import Callable, Sequence
 
@@ -78,11 +79,17 @@ def peer_list(text: str) -> tuple[str, ...]:
     hosts = tuple(h.strip() for h in text.split(',') if h.strip())
     if not hosts:
         raise argparse.ArgumentTypeError('name at least one host')
-    for host in hosts:
-        if not re.fullmatch(r'[A-Za-z0-9.:_-]{1,253}', host):
-            raise argparse.ArgumentTypeError(f'{host!r} is not a host name or address')
     if len(hosts) > MAX_PEERS:
         raise argparse.ArgumentTypeError(f'{len(hosts)} peers: at most {MAX_PEERS}')
+    for host in hosts:
+        # IPv4 (the UDPv4 transport) by name or address; no port (Fast DDS tries the domain's)
+        if not re.fullmatch(r'[A-Za-z0-9._-]{1,253}', host):
+            raise argparse.ArgumentTypeError(f'{host!r} is not an IPv4 host name or address '
+                                             '(no port, no IPv6)')
+        try:
+            socket.getaddrinfo(host, None, socket.AF_INET)
+        except (OSError, UnicodeError) as exc:  # what Fast DDS would fail on at start-up
+            raise argparse.ArgumentTypeError(f'cannot resolve {host!r}: {exc}') from None
     return hosts
 
 
@@ -99,12 +106,14 @@ def ros_options(parser: argparse.ArgumentParser, domain_help: str) -> None:
 
 
 def vehicle_namespace(text: str) -> str:
-    """A vehicle's namespace from the command line (``fish1`` or ``/fish1``), made absolute."""
+    """A vehicle's namespace from the command line (``fish1``, ``/fish1`` or ``/fish1/``),
+    made absolute."""
     from robosalmon_ros.core.errors import ScenarioError
     from robosalmon_ros.interface.schema import absolute_namespace
 
     try:
-        ns = absolute_namespace('--namespace', text)
+        ns = absolute_namespace('--namespace', text[:-1] if text.endswith('/') and
+                                len(text) > 1 else text)
     except ScenarioError as exc:
         raise argparse.ArgumentTypeError(str(exc).removeprefix('--namespace: ')) from None
     if ns == '/':
@@ -364,6 +373,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # rclpy's RCLError (not imported here: sim loads no rclpy)
+        if type(exc).__name__ != 'RCLError':
+            raise
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f'robosalmon: ROS 2 refused: {first}', file=sys.stderr)
+        return 1
     except BrokenPipeError:
         # the reader of our output went away (`| head`): no traceback; stdout goes nowhere now,
         # so that the interpreter's own flush at exit does not fail again

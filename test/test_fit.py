@@ -426,3 +426,14 @@ def test_a_fit_started_from_a_model_file_keeps_the_keys_it_did_not_fit(
     assert doc['fit']['parameters']['tendon_bias_deg']['initial'] == -3.0
     assert abs(doc['model']['tendon_bias_deg'] - TRUTH['tendon_bias_deg']) <= 0.3
     assert doc['fit']['provenance']['model_file'] == str(start)
+
+
+def test_a_real_time_tick_is_replayed_in_steps_no_longer_than_dt() -> None:
+    """A tank bag's tick is its fastest stream's measured rate (the PIC at 101 Hz: 0.0099 s),
+    which dt_s does not divide: the replay takes the fewest sub-steps no longer than dt_s (it
+    raised ParameterError, a traceback from robosalmon fit)."""
+    from robosalmon_ros.fit.estimate import replay_substeps
+
+    assert replay_substeps(0.02, 0.005) == 4
+    assert replay_substeps(1 / 101, 0.005) == 2
+    assert replay_substeps(0.0049, 0.005) == 1

@@ -131,7 +131,13 @@ def test_world_level_mistakes_are_exit_2(tmp_path: Path) -> None:
             ({**TWO_FISH, 'vehicles': [{'namespace': 'a_b'}, {'namespace': 'a/b'}]},
              "gives the output folder 'a_b'"),
             ({**TWO_FISH, 'vehicles': [{'namespace': f'f{i}'} for i in range(33)]},
-             'at most 32')):
+             'at most 32'),
+            ({**TWO_FISH, 'vehicles': [{'namespace': 'fish1'}, {'namespace': 'bag'}]},
+             "/bag would write into the world's own bag/ folder"),
+            # the file's own keys are checked even where every vehicle sets its own
+            ({**TWO_FISH, 'controller': 5, 'vehicles': [
+                {'namespace': 'a', 'controller': {'type': 'pid'}}]},
+             'controller: expected a mapping')):
         done = run('sim', str(write(tmp_path / 'bad.yaml', doc)), '--out',
                    str(tmp_path / 'out'), tmp=tmp_path)
         assert done.returncode == 2 and says in done.stderr, done.stderr
@@ -141,6 +147,15 @@ def test_world_level_mistakes_are_exit_2(tmp_path: Path) -> None:
     done = run('mission', str(tmp_path / 'w.yaml'), '--single-process', '--out',
                str(tmp_path / 'sp'), tmp=tmp_path)
     assert done.returncode == 2 and 'separate processes' in done.stderr
+    # the options of one fish are checked for a world too, before anything is written
+    for options, says in ((['--foxglove-port', '9000'], '--foxglove-port needs --foxglove'),
+                          (['--remote-vehicle'], '--remote-vehicle needs --hil'),
+                          (['--domain-id', '150'], '--domain-id must lie in 0..101'),
+                          (['--pic-port', '/dev/ttyS0'], 'need --hil')):
+        done = run('mission', str(tmp_path / 'w.yaml'), *options, '--out',
+                   str(tmp_path / 'opt'), tmp=tmp_path)
+        assert done.returncode == 2 and says in done.stderr, (options, done.stderr)
+        assert not (tmp_path / 'opt').exists()
 
 
 @pytest.mark.parametrize('path', MISSIONS, ids=lambda p: p.stem)
@@ -168,10 +183,14 @@ def test_every_shipped_world_runs_in_sim_with_a_folder_per_vehicle(path: Path,
         assert alone.returncode == 0, alone.stderr
         assert_same_track(table(folder / 'trajectory.csv'),
                           table(tmp_path / f'{name}_alone' / 'trajectory.csv'))
-    # --overwrite replaces the world's outputs, the vehicles' folders with them
+    # --overwrite replaces the world's outputs and in each vehicle's folder only the run's
+    mine = out / world.names[0] / 'notes.txt'
+    mine.write_text('a file of my own')
+    (out / 'mine').mkdir()
     again = run('sim', str(path), '--out', str(out), '--overwrite', '--no-plot', tmp=tmp_path)
     assert again.returncode == 0, again.stderr
-    assert not (out / 'plot.png').exists()
+    assert not (out / 'plot.png').exists() and not (out / world.names[0] / 'plot.png').exists()
+    assert mine.read_text() == 'a file of my own' and (out / 'mine').is_dir()
 
 
 # ---- the graph -----------------------------------------------------------------------------
@@ -273,6 +292,8 @@ def test_record_and_replay_take_one_vehicle(two_fish: Path, tmp_path: Path) -> N
     only2 = recorded(['--namespace', '/fleet/fish2'], [], 'fish2_bag')
     assert '/fleet/fish2/odom' in only2
     assert not any(t.startswith('/fish1/') for t in only2), only2
+    # the world's lock-step handshake is no data: a replay leaves it out
+    assert '/world/tick' not in only2 and '/fleet/fish2/sim/ready' not in only2, only2
     none = run('replay', str(two_fish / 'bag'), '--namespace', 'fish9', tmp=tmp_path)
     assert none.returncode != 0 and 'no topic of /fish9' in none.stdout + none.stderr
 
@@ -342,3 +363,17 @@ def test_every_shipped_world_runs_on_the_graph_cut_short(path: Path, tmp_path: P
     for name in world.names:
         assert_same_track(table(tmp_path / 'mission' / name / 'trajectory.csv'),
                           table(tmp_path / 'sim' / name / 'trajectory.csv'))
+
+
+def test_a_vehicle_nested_in_another_is_not_taken_with_it() -> None:
+    from robosalmon_ros.interface import topics
+
+    names = ['/a/odom', '/a/tail/state', '/a/b/odom', '/a/b/tail/state', '/a/c/extra',
+             '/clock', '/diagnostics', '/world/tick', '/other/odom']
+    assert topics.vehicles_in(names) == ['/a', '/a/b', '/other']
+    # /a/c is no vehicle (no odom): its topics are /a's
+    assert topics.of_vehicles(names, ['/a']) == {
+        '/a/odom', '/a/tail/state', '/a/c/extra', '/clock', '/diagnostics', '/world/tick'}
+    assert topics.of_vehicles(names, ['/a/b']) == {
+        '/a/b/odom', '/a/b/tail/state', '/clock', '/diagnostics', '/world/tick'}
+    assert topics.of_vehicles(names, []) == set(names)

@@ -148,3 +148,47 @@ def test_hand_started_fish_share_one_world_clock(tmp_path: Path, namespaces: lis
     finally:
         codes = stop(procs)
     assert set(codes.values()) == {0}, codes
+
+
+def test_a_stray_grant_never_lets_a_fish_run_ahead(tmp_path: Path) -> None:
+    """Somebody else's Clock on /world/tick (one far in the future, one before the run): the
+    plants take no grant but the world clock's, the fish stay in lock-step, and the second
+    granter is an ERROR that ends the mission, naming it."""
+    from rosgraph_msgs.msg import Clock
+
+    from robosalmon_ros.runtime.node import ns_stamp
+
+    doc = {**TWO_FISH, 'duration_s': 300.0, 'vehicles': [
+        {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
+        for i, vehicle in enumerate(TWO_FISH['vehicles'])]}
+    seen: list[tuple[str, int]] = []
+    tick = tick_ns(50.0)
+    with ros_node('stray_granter', '/') as (node, executor):
+        for ns in ('/fish1', '/fleet/fish2'):
+            node.create_subscription(
+                topics.ODOM.msg_type, f'{ns}/odom',
+                lambda data, ns=ns: seen.append((ns, round(wire.stamp_of(data) / tick))),
+                topics.ODOM.qos, raw=True)
+        mission = subprocess.Popen(
+            [str(ROBOSALMON), 'mission', str(write(tmp_path / 'w.yaml', doc)), '--out',
+             str(tmp_path / 'run')], env=ros_env(tmp_path), stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        try:
+            assert spin_until(executor, lambda: len(seen) > 200, 180.0), seen[-5:]
+            stray = node.create_publisher(Clock, topics.WORLD_TICK.name, topics.WORLD_TICK.qos)
+            for stamp_ns in (10**15, 10**15 + tick, 0, 10**15):
+                stray.publish(Clock(clock=ns_stamp(stamp_ns)))
+            spin_until(executor, lambda: mission.poll() is not None, 60.0)
+            _, stderr = mission.communicate(timeout=60)
+        finally:
+            if mission.poll() is None:
+                mission.kill()
+                mission.wait()
+    latest: dict[str, int] = {}
+    for ns, k in seen:
+        latest[ns] = max(latest.get(ns, -1), k)
+        if len(latest) == 2:
+            assert max(latest.values()) - min(latest.values()) <= 1, (latest, ns, k)
+    assert max(latest.values()) < 10**6  # nobody ran to the stray tick
+    assert mission.returncode == 1, stderr
+    assert 'nodes grant /world/tick' in stderr and '/stray_granter' in stderr, stderr

@@ -149,13 +149,13 @@ def test_a_hil_mission_across_two_hosts_survives_a_cut_link(tmp_path: Path) -> N
     # input_timeout_s (0.5 s) after the last odom, offset 0 until the link is back
     cut_offsets = [o for t, o in offsets if cut_at + 0.8 < t < restored_at - 0.1]
     assert cut_offsets and all(o == 0.0 for o in cut_offsets), cut_offsets[:10]
-    # the driver's centre line at neutral within 1 s: the mean over the cut's second beat
+    # and no beat: the driver's setpoints at neutral within 1 s of the cut, until it is back
     setpoints = np.array([float(r['setpoint']) for r in seen if 'setpoint' in r
-                          and cut_at + 1.0 < float(r['t']) < cut_at + 2.0])
+                          and cut_at + 1.0 < float(r['t']) < restored_at - 0.1])
     before_cut = np.array([float(r['setpoint']) for r in seen if 'setpoint' in r
                            and cut_at - 1.0 < float(r['t']) < cut_at])
-    assert setpoints.size > 20 and abs(float(setpoints.mean())) < 0.03, setpoints.mean()
-    assert abs(float(before_cut.mean())) > 2 * abs(float(setpoints.mean()))
+    assert setpoints.size > 20 and float(np.max(np.abs(setpoints))) < 1e-3, setpoints[:10]
+    assert float(np.ptp(before_cut)) > 0.1  # (it was beating)
     errors = [r for r in seen if r.get('status') == '/robosalmon/heading_controller'
               and r.get('level') == 2 and cut_at < float(r['t']) < restored_at + 1.0]
     assert errors and 'no odom for 0.5 s' in str(errors[0]['message']), errors

@@ -77,6 +77,13 @@ def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
             (['--pololu-port', 'x', '--pic-port', 'y', '--namespace', '9x'],
              'is not a ROS namespace'),
             (['--pololu-port', 'x', '--pic-port', 'y', '--peers', ' , '], 'at least one host'),
+            (['--pololu-port', 'x', '--pic-port', 'y', '--peers', 'nosuchhost.invalid'],
+             "cannot resolve 'nosuchhost.invalid'"),
+            (['--pololu-port', 'x', '--pic-port', 'y', '--peers', '10.0.0.1:7400'],
+             'no port, no IPv6'),
+            (['--pololu-port', '', '--pic-port', 'y'], 'an empty one names none'),
+            (['--pololu-port', 'x', '--pic-port', 'x'], 'are one port'),
+            (['--pololu-port', str(tmp_path), '--pic-port', 'y'], 'is not a serial device'),
             (['--pololu-port', 'x', '--pic-port', 'y', '--calibration-file', str(world)],
              'servo calibration')):
         done = subprocess.run([str(ROBOSALMON), 'vehicle', *args], env=ros_env(tmp_path),
@@ -87,3 +94,26 @@ def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
     done = subprocess.run([str(ROBOSALMON), 'topic', 'list'], env=env, capture_output=True,
                           text=True, timeout=60, check=False)
     assert done.returncode == 2 and 'rmw_fastrtps_cpp only' in done.stderr
+
+
+def test_a_board_that_sends_no_heading_runs_no_manoeuvre(tmp_path: Path) -> None:
+    """The emulator without --heading: no imu/data, so no manoeuvre to run and record (it used
+    to say 'recorded' over a bag the fit refuses)."""
+    links = tmp_path / 'board'
+    board = subprocess.Popen([str(ROBOSALMON), 'fake-board', '--link-dir', str(links)],
+                             env=ros_env(tmp_path), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while not (links / 'pic').exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        done = subprocess.run(
+            [str(ROBOSALMON), 'vehicle', str(TANK), '--pololu-port', str(links / 'pololu'),
+             '--pic-port', str(links / 'pic'), '--out', str(tmp_path / 'tank')],
+            env=ros_env(tmp_path), capture_output=True, text=True, timeout=120, check=False)
+    finally:
+        board.send_signal(signal.SIGINT)
+        board.wait(timeout=30)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert 'no imu/data within 30 s' in done.stderr and 'recorded' not in done.stdout
+    assert 'Traceback' not in done.stderr

@@ -31,7 +31,11 @@ from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResul
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import columns as c
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.interface.topics import Topic
+from robosalmon_ros.interface.topics import (
+    Topic,
+    vehicle_topics,
+    vehicles_in,
+)
 
 Array = NDArray[np.float64]
 Decoder = Callable[[bytes], tuple[int, c.Columns]]
@@ -218,34 +222,6 @@ def read_waypoints(bag: Bag, problems: list[str], names: set[str] | None = None
     return found
 
 
-def in_namespace(name: str, namespace: str | None) -> bool:
-    """A topic of ``namespace`` (None: any); a namespace holds the names under it."""
-    if namespace is None:
-        return True
-    return name.startswith(namespace.rstrip('/') + '/')
-
-
-# the topics that make a namespace a vehicle's: its state (simulated, or the real fish's sensors)
-VEHICLE_TOPICS = (topics.ODOM.name, topics.IMU.name, topics.SERVO_MEASURED.name)
-
-
-def namespaces_with(names: Iterable[str], suffix: str) -> list[str]:
-    """The namespaces of the topics in ``names`` that end in ``/suffix``."""
-    tail = '/' + suffix
-    return sorted({name[:-len(tail)] or '/' for name in names if name.endswith(tail)})
-
-
-def vehicles_in(names: Iterable[str]) -> list[str]:
-    """The vehicles' namespaces among topic ``names``: those with odom, else imu/data, else
-    tail/servo_measured."""
-    names = list(names)
-    for suffix in VEHICLE_TOPICS:
-        found = namespaces_with(names, suffix)
-        if found:
-            return found
-    return []
-
-
 def vehicle_scope(names: Iterable[str], namespace: str | None, where: str) -> str | None:
     """The one vehicle a tool reads of a bag (or a graph) whose topics are ``names``: the
     ``namespace`` given, or the only vehicle there is (None: no vehicle found).
@@ -264,17 +240,6 @@ def vehicle_scope(names: Iterable[str], namespace: str | None, where: str) -> st
     if vehicles and namespace not in vehicles:
         raise BagError(f'{where}: no vehicle {namespace}; it holds {", ".join(vehicles)}')
     return namespace
-
-
-def vehicle_topics(names: Iterable[str], namespace: str | None) -> list[str]:
-    """The names of ``namespace``'s vehicle (None: all): under it, and not under another
-    vehicle nested in it (``/fleet`` and ``/fleet/fish1``)."""
-    names = list(names)
-    if namespace is None:
-        return names
-    nested = [v for v in vehicles_in(names) if v != namespace and in_namespace(v, namespace)]
-    return [n for n in names if in_namespace(n, namespace)
-            and not any(in_namespace(n, v) for v in nested)]
 
 
 def load_run(path: Path, namespace: str | None = None) -> BagRun:

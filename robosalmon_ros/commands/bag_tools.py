@@ -153,7 +153,8 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     except BagError as exc:
         print(f'robosalmon replay-check: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    document = {'bag': str(source), 'params_file': str(params), 'passed': result.passed,
+    document = {'bag': str(source), 'params_file': str(result.params_file or params),
+                'vehicle': result.vehicle, 'passed': result.passed,
                 'failure': result.failure, 'tolerance': result.tolerance,
                 'topics': {t.topic: t.as_dict() for t in result.topics}}
     try:
@@ -162,7 +163,7 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
         print(f'robosalmon replay-check: cannot write {out / "replay_check.json"}: '
               f'{exc.strerror or exc}', file=sys.stderr)
         return EXIT_FAILED
-    print(f'replay check of {source} (node parameters {params}):')
+    print(f'replay check of {source} (node parameters {result.params_file or params}):')
     for t in result.topics:
         print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '
               f'matched {t.matched:6d}  max |diff| {t.max_abs_diff:.3g}')

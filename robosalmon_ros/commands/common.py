@@ -28,8 +28,9 @@ EXIT_BAD_INPUT = 2
 # these and nothing else
 RUN_OUTPUTS = ('trajectory.csv', 'summary.json', 'plot.png', 'node_params.yaml', '*.log', 'log',
                'bag')
-# several fish: the world's own files beside a folder per vehicle (each with RUN_OUTPUTS)
+# several fish: the world's own files beside a folder per vehicle, and what each holds
 WORLD_OUTPUTS = ('world.json',)
+VEHICLE_OUTPUTS = ('trajectory.csv', 'summary.json', 'plot.png', 'scenario.yaml', '*.log')
 REPORT_OUTPUTS = ('*.png', 'summary.json', 'trajectory.csv', 'report.html')
 REPLAY_CHECK_OUTPUTS = ('replay_check.json', 'node_params.yaml', '*.log', 'log')
 
@@ -159,8 +160,11 @@ def _write_run_outputs(result: 'RunResult', out: Path, title: str, extra: dict[s
 
 
 def world_outputs(names: Sequence[str]) -> tuple[str, ...]:
-    """What a run of several fish writes into its --out folder (``names``: the vehicles')."""
-    return (*RUN_OUTPUTS, *WORLD_OUTPUTS, *names)
+    """What a run of several fish writes into its --out folder (``names``: the vehicles'):
+    its own files and, in each vehicle's folder, only what a run writes there (a user's file
+    in a folder that happens to bear a vehicle's name stays)."""
+    return (*RUN_OUTPUTS, *WORLD_OUTPUTS,
+            *(f'{name}/{pattern}' for name in names for pattern in VEHICLE_OUTPUTS))
 
 
 def write_world_outputs(results: Sequence['RunResult'], names: Sequence[str], out: Path,

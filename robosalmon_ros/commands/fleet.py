@@ -70,11 +70,13 @@ class WorldOutcome:
 
 
 class VehicleProgress:
-    """Progress of the slowest vehicle (the world's time is that of its last tick)."""
+    """The world's progress: the time of the vehicles still running (in lock-step they share
+    it; one whose run has ended stops reporting), and the waypoints reached by all."""
 
     def __init__(self, progress: ProgressCallback | None, count: int) -> None:
         self.progress = progress
         self.times = [0.0] * count
+        self.waypoints = [(0, 0)] * count  # (active index, waypoints) of each vehicle
 
     def of(self, index: int) -> ProgressCallback | None:
         if self.progress is None:
@@ -82,8 +84,11 @@ class VehicleProgress:
 
         def report(t_s: float, duration_s: float, active: int, n_waypoints: int) -> None:
             self.times[index] = t_s
-            if index == 0 and self.progress is not None:
-                self.progress(min(self.times), duration_s, active, n_waypoints)
+            self.waypoints[index] = (min(active, n_waypoints), n_waypoints)
+            if self.progress is not None:
+                self.progress(max(self.times), duration_s,
+                              sum(a for a, _ in self.waypoints),
+                              sum(n for _, n in self.waypoints))
         return report
 
 

@@ -187,6 +187,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
     path_pub = advertise(node, topics.WAYPOINTS)
     children = Supervisor(out_dir, env, ros_args)
     marks = {'begin': time.monotonic()}
+    came_up = False
     try:
         for name in names:
             children.start(name, extra.get(name, []))
@@ -218,7 +219,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                     f'the graph did not come up within {startup_timeout_s:.0f} s')
                 break
         # the mission starts with the servo in the loop
-        if scenario.waypoints and watch.failure is None and not stop.stop:
+        came_up = watch.failure is None and not stop.stop
+        if scenario.waypoints and came_up:
             path_pub.publish(m.path_from_waypoints(scenario.waypoints, ns_stamp(0)))
         watch.started = True
         watch.last_status_wall = time.monotonic() + STATUS_GRACE_S
@@ -248,7 +250,9 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     marks['stopped'] = time.monotonic()
-    result = hil_result(scenario, out_dir / 'bag', measured_servo=measured)
+    # a graph that never came up ran no mission: its plant's ticks are no run
+    result = hil_result(scenario, out_dir / 'bag' if came_up else out_dir / 'no_run',
+                        measured_servo=measured)
     marks['collected'] = time.monotonic()
     start = marks.get('start', marks['end'])
     timing = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,

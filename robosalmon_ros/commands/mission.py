@@ -491,6 +491,23 @@ def port_problem(port: int) -> str | None:
     return None
 
 
+def mission_args_problem(args: argparse.Namespace) -> str | None:
+    """What is wrong with the options of ``robosalmon mission`` taken together (None: they
+    go), for one fish and a world alike, before anything is read or written."""
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        return '--domain-id must lie in 0..101'
+    if args.foxglove_port is not None and not args.foxglove:
+        return '--foxglove-port needs --foxglove'
+    if args.remote_vehicle and not args.hil:
+        return '--remote-vehicle needs --hil'
+    if args.remote_vehicle and (args.pololu_port or args.pic_port or args.calibration_file):
+        return ('--remote-vehicle: the board is on the vehicle (give its ports to robosalmon '
+                'vehicle)')
+    if (args.pololu_port or args.pic_port or args.calibration_file) and not args.hil:
+        return '--pololu-port, --pic-port and --calibration-file need --hil'
+    return None
+
+
 def cmd_mission(args: argparse.Namespace) -> int:
     """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--domain-id N]
     [--hil ...] [--realtime] [--foxglove [--foxglove-port N]]:
@@ -503,6 +520,10 @@ def cmd_mission(args: argparse.Namespace) -> int:
     from robosalmon_ros.interface.config import config_dir, is_world, load_scenario
 
     path = Path(args.file) if args.file else config_dir() / 'scenarios' / 'square_mission.yaml'
+    problem = mission_args_problem(args)
+    if problem:
+        print(f'robosalmon mission: {problem}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     if is_world(path):
         from robosalmon_ros.commands.fleet import cmd_world_mission
 
@@ -511,15 +532,6 @@ def cmd_mission(args: argparse.Namespace) -> int:
         scenario = load_scenario(path, model_file_arg(args.model))
     except RoboSalmonError as exc:
         print(f'robosalmon mission: {exc}', file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
-        print('robosalmon mission: --domain-id must lie in 0..101', file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if args.foxglove_port is not None and not args.foxglove:
-        print('robosalmon mission: --foxglove-port needs --foxglove', file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if args.remote_vehicle and not args.hil:
-        print('robosalmon mission: --remote-vehicle needs --hil', file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.single_process and (args.hil or args.realtime):
         print('robosalmon mission: --single-process runs the lock-step graph only (not with '
@@ -546,10 +558,6 @@ def cmd_mission(args: argparse.Namespace) -> int:
     elif args.hil and args.remote_vehicle:
         from robosalmon_ros.commands.hil import run_hil_mission
 
-        if args.pololu_port or args.pic_port or args.calibration_file:
-            print('robosalmon mission: --remote-vehicle: the board is on the vehicle (give '
-                  'its ports to robosalmon vehicle)', file=sys.stderr)
-            return EXIT_BAD_INPUT
         outcome = run_hil_mission(scenario, out, None, domain_id=args.domain_id,
                                   progress=progress, stop=stop, live_view_port=live_port,
                                   remote_vehicle=True)

@@ -77,6 +77,8 @@ class CheckResult:
     tolerance: float
     topics: list[TopicComparison] = field(default_factory=list)
     failure: str | None = None
+    params_file: Path | None = None  # the one the nodes ran with (a world's: the vehicle's)
+    vehicle: str = ''  # the bag's vehicle checked
 
     @property
     def passed(self) -> bool:
@@ -233,6 +235,8 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
                                  collector(topic.name), topic.qos, raw=True)
     executor.add_node(node)
     params_file = vehicle_params(params_file, ns, out_dir)
+    result.params_file = params_file
+    result.vehicle = ns
     children = Supervisor(out_dir, env, ['--ros-args', '--params-file', str(params_file),
                                          '-r', f'__ns:={CHECK_NS}', '-p', 'use_sim_time:=true'])
     try:

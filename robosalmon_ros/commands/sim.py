@@ -92,10 +92,12 @@ def sim_world(args: argparse.Namespace, path: Path, stop: StopFlag) -> int:
         return EXIT_BAD_INPUT
     wall = time.monotonic()
     results: list[RunResult] = []
+    walls: list[float] = []
     for name, scenario in zip(world.names, world.vehicles, strict=True):
         if stop.stop:
             break
         progress = Progress(f'{path.stem}/{name}')
+        began = time.monotonic()
         try:
             results.append(run_scenario(scenario, progress=progress,
                                         should_stop=lambda: stop.stop))
@@ -104,6 +106,7 @@ def sim_world(args: argparse.Namespace, path: Path, stop: StopFlag) -> int:
             print(f'robosalmon sim: {scenario.namespace}: run failed: {exc}', file=sys.stderr)
             return EXIT_FAILED
         progress.close()
+        walls.append(time.monotonic() - began)
     wall = time.monotonic() - wall
     names = world.names[:len(results)]
     if not results:  # a signal before the first vehicle ran
@@ -117,8 +120,8 @@ def sim_world(args: argparse.Namespace, path: Path, stop: StopFlag) -> int:
     except OutputError as exc:
         print(f'robosalmon sim: {exc}', file=sys.stderr)
         return stop.exit_code or EXIT_FAILED
-    for name, summary in zip(names, summaries, strict=True):
-        print_summary(f'{path.stem}/{name}', summary, wall, out / name)
+    for name, summary, own_wall in zip(names, summaries, walls, strict=True):
+        print_summary(f'{path.stem}/{name}', summary, own_wall, out / name)
     if stop.exit_code is not None:
         print(f'robosalmon sim: interrupted by {stop.signal_name}; the outputs hold the '
               'ticks run', file=sys.stderr)

@@ -15,15 +15,22 @@ the vehicle's namespace, with the parameters of FILE (or the defaults).
   the wall clock. The vehicle's topics are recorded to ``DIR/bag`` for ``duration_s``: the bag
   ``robosalmon fit`` takes from the real fish.
 
-Exit 0 when stopped by a signal or when the manoeuvre has run; 1 when a node exits or the board
-is lost; 2 bad input.
+The manoeuvre's clock starts with the first ``imu/data`` (the PIC's heading): a board that sends
+no heading within IMU_WAIT_S is a failure, as is a manoeuvre the controller never answered.
+
+Exit 0 when stopped by a signal (the shore's half) or when the manoeuvre has run; 1 when a node
+exits, or the manoeuvre got no heading or no command; 2 bad input; 130/143 when a signal cuts
+the manoeuvre short (the bag keeps what ran).
 """
 
 import argparse
 import math
+import os
+import stat
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
@@ -37,6 +44,26 @@ from robosalmon_ros.runtime.signals import StopFlag
 
 BRIDGE = 'hardware_bridge'
 VEHICLE_NODES = (BRIDGE, 'heading_controller', 'tail_servo_driver')
+IMU_WAIT_S = 30.0  # wall seconds for the first heading of a manoeuvre
+
+
+def ports_problem(*ports: str) -> str | None:
+    """What is wrong with the serial ports given (None: usable, or not there yet: a board may
+    be plugged in later and the bridge says it is absent meanwhile)."""
+    if any(not p.strip() for p in ports):
+        return '--pololu-port and --pic-port name the serial ports (an empty one names none)'
+    if len(set(ports)) < len(ports):
+        return f'--pololu-port and --pic-port are one port ({ports[0]}): the board has two'
+    for port in ports:
+        try:
+            mode = os.stat(port).st_mode
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            return f'{port}: {exc.strerror or exc}'
+        if not stat.S_ISCHR(mode):
+            return f'{port} is not a serial device (a character device, e.g. /dev/ttyUSB0)'
+    return None
 
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
@@ -53,7 +80,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     from robosalmon_ros.interface import topics, wire
     from robosalmon_ros.interface.config import load_scenario
     from robosalmon_ros.interface.graph import node_parameters, write_params_file
-    from robosalmon_ros.runtime.node import advertise, make_executor
+    from robosalmon_ros.runtime.node import advertise, make_executor, subscribe
     from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
 
     say = 'robosalmon vehicle'
@@ -70,7 +97,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     manoeuvre = bool(scenario.heading_steps or scenario.offset_schedule)
     ports = HilPorts(args.pololu_port, args.pic_port,
                      calibration_file=args.calibration_file or '')
-    problem = hil_input_problem(ports)
+    problem = ports_problem(ports.pololu_port, ports.pic_port) or hil_input_problem(ports)
     if problem:
         print(f'{say}: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -98,8 +125,18 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     executor.add_node(node)
     # the tank's heading steps only: with the shore, guidance publishes the reference
     reference = advertise(node, topics.HEADING_REFERENCE) if scenario.heading_steps else None
+    seen = {'imu': 0, 'command': 0}
+
+    def counter(key: str) -> Any:
+        def count(_data: bytes) -> None:
+            seen[key] += 1
+        return count
+
+    subscribe(node, topics.IMU, counter('imu'), raw=True)
+    subscribe(node, topics.TAIL_COMMAND, counter('command'), raw=True)
     failure: str | None = None
-    began = time.monotonic()
+    waited_from = time.monotonic()
+    began: float | None = None if manoeuvre else waited_from
     try:
         for name in VEHICLE_NODES:
             children.start(name, bridge if name == BRIDGE else ())
@@ -107,10 +144,14 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
             children.start(RECORDER, args=[
                 '--ros-args', '-r', f'__ns:={scenario.namespace}', '-p',
                 f'output:={out / "bag"}', '-p', f'namespaces:=[{scenario.namespace}]'])
+        network = ('' if args.discovery or args.peers else
+                   '; DDS on loopback: give --discovery subnet or --peers for a shore on '
+                   'another host')
         print(f'{say}: {scenario.namespace} running ('
-              + (f'the manoeuvre of {path}, {scenario.duration_s:g} s, recorded to {out / "bag"}'
-                 if manoeuvre else 'waiting for the shore: robosalmon mission FILE --hil '
-                 '--remote-vehicle') + '); Ctrl-C stops it', file=sys.stderr, flush=True)
+              + (f'the manoeuvre of {path}, {scenario.duration_s:g} s from the first heading, '
+                 f'recorded to {out / "bag"}' if manoeuvre else
+                 f'waiting for the shore: robosalmon mission FILE --hil --remote-vehicle{network}')
+              + '); Ctrl-C stops it', file=sys.stderr, flush=True)
         last_ref = 0.0
         while not stop.stop:
             executor.spin_once(timeout_sec=0.02)
@@ -121,8 +162,21 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
                 failure = f'{dead}: {line}' if line else dead
                 break
             now = time.monotonic()
+            if began is None:  # the manoeuvre starts with the first heading
+                if seen['imu']:
+                    began = now
+                    print(f'{say}: first heading: the manoeuvre begins', file=sys.stderr,
+                          flush=True)
+                elif now - waited_from > IMU_WAIT_S:
+                    failure = (f'no {topics.IMU.name} within {IMU_WAIT_S:.0f} s: the PIC sends '
+                               'no heading (HEADING frames), so there is no manoeuvre to run')
+                    break
+                continue
             t_s = now - began
             if manoeuvre and t_s > scenario.duration_s:
+                if not seen['command']:
+                    failure = (f'no {topics.TAIL_COMMAND.name} in the whole manoeuvre: the '
+                               'controller did not answer the heading')
                 break
             # the heading steps as the reference, each tick (before the first: the heading
             # the controller holds)
@@ -144,6 +198,12 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if failure:
         print(f'{say}: FAILED: {failure}', file=sys.stderr)
         return EXIT_FAILED
+    if manoeuvre and stop.stop:
+        ran = 0.0 if began is None else time.monotonic() - began
+        print(f'{say}: interrupted by {stop.signal_name} after {ran:.1f} s of the '
+              f'{scenario.duration_s:g} s manoeuvre; {out / "bag"} holds what ran',
+              file=sys.stderr)
+        return stop.exit_code or EXIT_FAILED
     if manoeuvre:
         print(f'{say}: recorded {out / "bag"} (robosalmon fit {out / "bag"})')
     return EXIT_OK  # a signal is how the vehicle side ends

@@ -281,6 +281,10 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
     )
 
 
+# the folders a run of several fish writes beside the vehicles' (the bag, the ROS logs)
+WORLD_FOLDERS = ('bag', 'log')
+
+
 @dataclass(frozen=True)
 class World:
     """Several vehicles in one world (a mission file's ``vehicles:``): one time (tick_hz, dt_s,
@@ -297,6 +301,10 @@ class World:
             if not name:
                 raise ScenarioError(f'vehicles[{i}].namespace',
                                     'each vehicle needs a namespace of its own, not /')
+            if name in WORLD_FOLDERS:
+                raise ScenarioError(f'vehicles[{i}].namespace', f'{self.vehicles[i].namespace} '
+                                    f"would write into the world's own {name}/ folder: name "
+                                    'the vehicle otherwise')
             if name in names[:i]:
                 raise ScenarioError(f'vehicles[{i}].namespace', f'{self.vehicles[i].namespace} '
                                     f'gives the output folder {name!r} of vehicle '

@@ -310,6 +310,16 @@ def replay_servo_alone(servo: ServoParams, prep: PreparedSegment, delay_s: float
     return out
 
 
+def replay_substeps(tick_s: float, dt_s: float) -> int:
+    """RK4 sub-steps of a recorded tick: ``dt_s``'s when it divides the tick (a simulated run),
+    else the fewest whose step is no longer than ``dt_s`` (a real-time bag's tick is the
+    measured rate of its fastest stream, 0.0099 s for a PIC at 101 Hz)."""
+    try:
+        return substeps(tick_s, dt_s)
+    except ParameterError:
+        return max(1, math.ceil(tick_s / dt_s - 1e-9))
+
+
 def replay_segment(model: PlantModel, prep: PreparedSegment, n_sub: int) -> Array:
     """The replayed REPLAY_COLUMNS over the segment's samples."""
     x0 = prep.x0.copy()
@@ -461,7 +471,8 @@ class FitProblem:
 
     def replays(self, values: Sequence[float]) -> list[Array]:
         model, _ = self.parts(values)
-        return [replay_segment(model, p, substeps(p.tick_s, self.dt_s)) for p in self.prepared]
+        return [replay_segment(model, p, replay_substeps(p.tick_s, self.dt_s))
+                for p in self.prepared]
 
     def servo_replays(self, values: Sequence[float]) -> list[Array] | None:
         if not self.fits_servo:

@@ -21,7 +21,6 @@ from robosalmon_ros.bag.report import (
     load_run,
     pick_topic,
     vehicle_scope,
-    vehicle_topics,
 )
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.angles import ssa_array
@@ -147,7 +146,7 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
                             f'{found}{damage}')
     yaw = COLUMN['yaw_rad']
     table[:, yaw] = _unwrapped(table[:, yaw])
-    own = set(vehicle_topics(bag.topics, namespace))
+    own = set(topics.vehicle_topics(bag.topics, namespace))
     recorded = {n: t for n, t in bag.topics.items() if n in own}
     roles = {role.key: role for role in ROLES}
     servo = run.series.get('state') or run.series['measured']

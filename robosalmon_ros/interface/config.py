@@ -339,6 +339,8 @@ def vehicle_documents(data: dict[str, Any]) -> list[dict[str, Any]]:
     if 'namespace' in data:
         raise ScenarioError('namespace', f'each of the {VEHICLES_KEY} names its own namespace')
     shared = {key: value for key, value in data.items() if key != VEHICLES_KEY}
+    # the file's own keys are checked as they stand, also those every vehicle sets again
+    resolve_scenario(shared, load_defaults())
     docs = []
     for i, vehicle in enumerate(vehicles):
         where = f'{VEHICLES_KEY}[{i}]'

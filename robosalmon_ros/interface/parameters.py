@@ -289,8 +289,9 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         _mirror('gait.frequency_hz'),
         _mirror('gait.amplitude_deg'),
         _own('input_timeout_s', _num('real time: no heading measurement (odom or imu/data) '
-                                     'this long (wall clock): offset 0 and an ERROR, until it '
-                                     'comes back', 's', 0.05, 60.0), read_only=True),
+                                     'this long (wall clock): the tail to neutral (offset 0, no '
+                                     'beat) and an ERROR, until it comes back', 's', 0.05,
+                                     60.0), read_only=True),
         _own('heading_source', _choice('the heading measurement: odom (simulation, navigation) '
                                        'or imu (imu/data from the hardware bridge; real time '
                                        'only)', ('odom', 'imu')), read_only=True),

@@ -10,7 +10,7 @@ import importlib
 import os
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,8 +18,7 @@ from typing import Any
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # latched: a reader that comes late still gets the last message (waypoints: a late guidance
-# node still gets the mission; robot_description, as robot_state_publisher offers it; the world
-# clock's grants and the plants' ready ticks)
+# node still gets the mission; robot_description, as robot_state_publisher offers it)
 LATCHED_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -30,6 +29,13 @@ WAYPOINTS_QOS = LATCHED_QOS
 STREAM_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_ALL, depth=1000,
+)
+# the world clock's grants and the plants' ready ticks: latched (a plant matched late still
+# gets the last), and deep enough that a burst from a stray publisher cannot push the real
+# grant out of a reader's history before it is taken
+TICK_GATE_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST, depth=100,
 )
 CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -133,9 +139,9 @@ CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS,
               'sim time, from the plant (or the world clock, for several fish)')
 # several fish in lock-step (plant parameter time_master: world): each plant says when it is
 # ready to start a tick, and the world clock grants a tick once every plant is ready for it
-WORLD_TICK = Topic('/world/tick', 'rosgraph_msgs/msg/Clock', LATCHED_QOS,
+WORLD_TICK = Topic('/world/tick', 'rosgraph_msgs/msg/Clock', TICK_GATE_QOS,
                    "the world clock's grant: the plants (time_master world) start this tick")
-TICK_READY = Topic('sim/ready', 'rosgraph_msgs/msg/Clock', LATCHED_QOS,
+TICK_READY = Topic('sim/ready', 'rosgraph_msgs/msg/Clock', TICK_GATE_QOS,
                    'the plant has integrated up to this tick and waits for its grant (time_master '
                    'world)')
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS,
@@ -168,12 +174,58 @@ def registry_topic(resolved: str) -> Topic | None:
 WORLD_TOPICS = (CLOCK, DIAGNOSTICS, WORLD_TICK)
 
 
-def in_namespaces(name: str, namespaces: Sequence[str]) -> bool:
-    """True when topic ``name`` is of one of ``namespaces`` or of the world (/clock,
-    /diagnostics, /world/tick); every topic is, for no ``namespaces``."""
-    if not namespaces or name in {t.name for t in WORLD_TOPICS}:
+# the lock-step handshake of several fish: no data, and played into a running world they would
+# grant its ticks; a replay leaves them out unless they are asked for by name
+TICK_GATES = (WORLD_TICK, TICK_READY)
+# the topics that make a namespace a vehicle's: its state (simulated, or the real fish's sensors)
+VEHICLE_TOPICS = (ODOM, IMU, SERVO_MEASURED)
+
+
+def in_namespace(name: str, namespace: str | None) -> bool:
+    """A topic of ``namespace`` (None: any); a namespace holds the names under it."""
+    if namespace is None:
         return True
-    return any(name.startswith(ns.rstrip('/') + '/') for ns in namespaces)
+    return name.startswith(namespace.rstrip('/') + '/')
+
+
+def namespaces_with(names: Iterable[str], suffix: str) -> list[str]:
+    """The namespaces of the topics in ``names`` that end in ``/suffix``."""
+    tail = '/' + suffix
+    return sorted({name[:-len(tail)] or '/' for name in names if name.endswith(tail)})
+
+
+def vehicles_in(names: Iterable[str]) -> list[str]:
+    """The vehicles' namespaces among topic ``names``: those with odom, else imu/data, else
+    tail/servo_measured."""
+    names = list(names)
+    for topic in VEHICLE_TOPICS:
+        found = namespaces_with(names, topic.name)
+        if found:
+            return found
+    return []
+
+
+def vehicle_topics(names: Iterable[str], namespace: str | None) -> list[str]:
+    """The names of ``namespace``'s vehicle (None: all): under it, and not under another
+    vehicle nested in it (``/fleet`` and ``/fleet/fish1``)."""
+    names = list(names)
+    if namespace is None:
+        return names
+    nested = [v for v in vehicles_in(names) if v != namespace and in_namespace(v, namespace)]
+    return [n for n in names if in_namespace(n, namespace)
+            and not any(in_namespace(n, v) for v in nested)]
+
+
+def of_vehicles(names: Iterable[str], namespaces: Sequence[str]) -> set[str]:
+    """The names among ``names`` that are of the vehicles ``namespaces`` (not of a vehicle
+    nested in one) or of the world (/clock, /diagnostics, /world/tick); all of them for no
+    ``namespaces``."""
+    names = list(names)
+    if not namespaces:
+        return set(names)
+    world = {t.name for t in WORLD_TOPICS}
+    return {n for n in names if n in world}.union(
+        *(vehicle_topics(names, ns) for ns in namespaces))
 
 
 # one publisher each in a graph (architecture.md §3): the lock-step streams and the clocks

@@ -8,7 +8,8 @@ odom or the reference) holds the last offset and is reported on /diagnostics. On
 (``heading_source: imu``, real time) the heading comes from ``imu/data`` instead of ``odom``,
 one step per tick, holding the first heading seen until a reference arrives. In real time no
 heading measurement for ``input_timeout_s`` (a link to the shore that was cut, a sensor that
-stopped) commands offset 0 at the tick rate, with an ERROR, until the heading comes back.
+stopped) commands the tail to neutral (offset 0, and no beat: a fish that cannot steer stops
+rather than swim straight on) at the tick rate, with an ERROR, until the heading comes back.
 """
 
 import math
@@ -237,19 +238,18 @@ class HeadingController(Node):
         self.compute(odom, ref)
 
     def check_input(self) -> None:
-        """Real time, each tick: no heading for input_timeout_s commands offset 0."""
+        """Real time, each tick: no heading for input_timeout_s commands neutral (offset 0,
+        no beat)."""
         last = self.last_input_wall
         if last is None or time.monotonic() - last <= self.input_timeout_s:
             return
         if not self.input_lost:
             self.input_lost = True
             self.diag.set(2, f'no {self.source} for {self.input_timeout_s:g} s: commanding '
-                             'offset 0 until it comes back')
+                             'offset 0 and no beat until it comes back')
         self.last_offset = 0.0
-        frequency, amplitude = self.gait
         stamp = self.get_clock().now().nanoseconds
-        self.answers.send(stamp, self.pub,
-                          wire.encode_tail_command(stamp, frequency, amplitude, 0.0))
+        self.answers.send(stamp, self.pub, wire.encode_tail_command(stamp, 0.0, 0.0, 0.0))
 
     # ---- the step -------------------------------------------------------------------------------
     def compute(self, odom: tuple[int, m.Measurement | None], ref: wire.Stamped | None

@@ -133,14 +133,17 @@ class McapRecorder(ClosingNode):
     def discover(self) -> None:
         if self.failed:
             return
-        for topic, types in self.get_topic_names_and_types():
+        graph = self.get_topic_names_and_types()
+        # one vehicle's topics (not those of a vehicle nested in its namespace) and the world's
+        scope = topics.of_vehicles([name for name, _ in graph], self.namespaces)
+        for topic, types in graph:
             if topic in self.recording or not types:
                 continue
             if self.wanted is not None and topic not in self.wanted:
                 continue
             if self.wanted is None and (topic in EXCLUDED or '/_' in topic):
                 continue
-            if not topics.in_namespaces(topic, self.namespaces):
+            if topic not in scope:
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             seen = self.first_seen.setdefault(topic, time.monotonic())

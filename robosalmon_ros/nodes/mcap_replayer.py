@@ -81,7 +81,13 @@ class McapReplayer(ClosingNode):
             self.note(problem)
         chosen, missing = select_topics(self.bag, p['topics'], skip_clock=p['clock'])
         namespaces = [absolute_namespace('namespaces', ns) for ns in p['namespaces'] if ns]
-        chosen = [t for t in chosen if topics.in_namespaces(t.name, namespaces)]
+        scope = topics.of_vehicles(self.bag.topics, namespaces)
+        # the lock-step handshake of several fish is played only when named in topics
+        gates = {t.name for t in topics.TICK_GATES} | {
+            n for n in self.bag.topics if n.endswith('/' + topics.TICK_READY.name)}
+        asked = {w for w in p['topics'] if w}
+        chosen = [t for t in chosen if t.name in scope and (t.name not in gates
+                                                             or t.name in asked)]
         if namespaces and not any(t.name not in {w.name for w in topics.WORLD_TOPICS}
                                   for t in chosen):
             raise StartupError(f'the bag holds no topic of {", ".join(namespaces)}')

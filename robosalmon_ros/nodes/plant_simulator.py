@@ -46,6 +46,7 @@ from robosalmon_ros.interface.parameters import scenario_section
 from robosalmon_ros.interface.robot import joint_names, urdf_text
 from robosalmon_ros.runtime.node import (
     MAX_TICKS_AHEAD,
+    UNKNOWN_NODE,
     Diagnostics,
     Outbox,
     advertise,
@@ -154,6 +155,8 @@ class PlantSimulator(Node):
         if self.lockstep:
             self.barrier = self.create_timer(0.02, self.check_barrier, clock=wall)
             self.create_timer(0.1, self.check_stall, clock=wall)
+            if self.world:
+                self.create_timer(1.0, self.check_world, clock=wall)
         else:
             self.barrier = self.create_timer(self.tick_s, self.realtime_tick, clock=wall)
 
@@ -182,20 +185,26 @@ class PlantSimulator(Node):
         controller to driver) cannot be matched from here; they must at least be in the graph,
         and the hold in check_barrier gives their ends time to match.
         """
-        missing = []
+        missing: list[str] = []
         if not self.world:  # first: a long status is cut short at its end
-            rivals = sorted(f'{info.node_namespace.rstrip("/")}/{info.node_name}'
-                            for info in self.get_publishers_info_by_topic(topics.CLOCK.name)
-                            if (info.node_name, info.node_namespace)
-                            != (self.get_name(), self.get_namespace()))
-            if rivals:  # two clocks would interleave: several fish share one world clock
-                missing.append(f'{topics.CLOCK.name} {CLOCK_RIVAL} {", ".join(rivals)} too '
-                               '(several fish: time_master world and a world_clock node)')
+            infos = [info for info in self.get_publishers_info_by_topic(topics.CLOCK.name)
+                     if (info.node_name, info.node_namespace)
+                     != (self.get_name(), self.get_namespace())]
+            if infos:  # two clocks would interleave: several fish share one world clock
+                names = ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                                         for i in infos))
+                fish = any(i.node_name in ('plant_simulator', 'world_clock') for i in infos)
+                missing.append(f'{topics.CLOCK.name} {CLOCK_RIVAL} {names} too' + (
+                    ' (several fish: time_master world and a world_clock node)' if fish
+                    else ''))
         inputs = [(topics.SERVO_SETPOINT.name, self.setpoint_sub)]
         if self.use_current:
             inputs.append((topics.CURRENT.name, self.current_sub))
         if self.world:
             inputs.append((topics.WORLD_TICK.name, self.grant_sub))
+            rivals = self.grant_rivals()
+            if rivals:
+                missing.insert(0, rivals)
             if self.ready_pub.get_subscription_count() < 1:
                 missing.append(f'{topics.TICK_READY.name} (no world clock matched)')
         for topic, sub in inputs:
@@ -275,8 +284,19 @@ class PlantSimulator(Node):
         stamp = self.diag.decoded(wire.stamp_of, data, topics.WORLD_TICK.name)
         if stamp is None:
             return
-        self.granted = max(self.granted, tick_of(stamp, self.tick_len_ns))
-        if self.waiting_grant and self.granted >= self.k:
+        k = tick_of(stamp, self.tick_len_ns)
+        # the world clock grants the tick every plant waits for, and never one beyond: any
+        # other is a stray publisher's (or an old one again), and taking it would leave the
+        # lock-step
+        if k < self.k or k == self.granted:
+            return  # a grant it has had (a latched one again)
+        if k > self.k or not self.waiting_grant:
+            self.diag.ignored(f'ignored a {topics.WORLD_TICK.name} grant of tick {k}: this '
+                              f'plant is at tick {self.k}'
+                              + ('' if self.waiting_grant else ', not yet ready for it'))
+            return
+        self.granted = k
+        if self.waiting_grant:
             self.waiting_grant = False
             if self.diag.message.startswith('waiting for the world clock'):
                 self.diag.set(0, 'running')
@@ -415,6 +435,24 @@ class PlantSimulator(Node):
         self.view.update(stamp, float(state.x[0]), float(state.x[1]), out.joint_angles_rad)
         if self.wrench_pub.get_subscription_count() > 0:  # nobody in the default graph reads it
             self.outbox.publish(self.wrench_pub, m.wrench_message(out, ns_stamp(stamp)))
+
+    def grant_rivals(self) -> str:
+        """'' or what is wrong when more than one node grants the ticks."""
+        infos = self.get_publishers_info_by_topic(topics.WORLD_TICK.name)
+        # (a new endpoint's node is named a moment after it shows: said once it is)
+        if len(infos) < 2 or any(i.node_name == UNKNOWN_NODE for i in infos):
+            return ''
+        names = ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                                 for i in infos))
+        return (f'{len(infos)} nodes grant {topics.WORLD_TICK.name} ({names}): one world '
+                'clock keeps the fish in lock-step')
+
+    def check_world(self) -> None:
+        """Once a second, several fish: a second world clock is an ERROR at once (two
+        granters would let the fish run apart); it clears when one is left."""
+        rivals = self.grant_rivals()
+        if rivals != self.diag.overlays.get('world_clock', (b'', ''))[1]:
+            self.diag.overlay('world_clock', 2 if rivals else None, rivals)
 
     def check_stall(self) -> None:
         if not self.started or self.outbox.blocked:  # the outbox names what holds the tick

@@ -19,6 +19,7 @@ from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.schema import absolute_namespace
 from robosalmon_ros.runtime.node import (
     MAX_TICKS_AHEAD,
+    UNKNOWN_NODE,
     Diagnostics,
     Outbox,
     advertise,
@@ -67,7 +68,9 @@ class WorldClock(Node):
                              stall_s=lambda: self.table.value('stall_timeout_s'))
         self.diag.set(0, f'waiting for {len(vehicles)} plants to be ready for tick 0: '
                          f'{", ".join(vehicles)}', tick=0)
+        self.first_ready_at: float | None = None  # before tick 0: when a plant was first ready
         self.create_timer(0.1, self.check_stall, clock=steady_clock())
+        self.create_timer(1.0, self.check_rivals, clock=steady_clock())
 
     def ready_sink(self, ns: str) -> Any:
         def on_ready(data: bytes) -> None:
@@ -81,6 +84,8 @@ class WorldClock(Node):
                 return
             # a plant started again says tick 0 again: it is behind, and the world waits
             self.ready[ns] = k
+            if self.first_ready_at is None:
+                self.first_ready_at = wall_seconds()
             self.grant()
         return on_ready
 
@@ -108,12 +113,40 @@ class WorldClock(Node):
         """The plants not yet ready for the next tick."""
         return [ns for ns in self.vehicles if self.ready.get(ns, -1) <= self.granted]
 
+    def check_rivals(self) -> None:
+        """Another node granting ticks (a second world clock) would let the fish run apart: an
+        ERROR at once, naming it; it clears when it goes."""
+        infos = self.get_publishers_info_by_topic(topics.WORLD_TICK.name)
+        if any(i.node_name == UNKNOWN_NODE for i in infos):
+            return  # a new endpoint whose node the graph names a moment later
+        others = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos
+                        if (i.node_name, i.node_namespace)
+                        != (self.get_name(), self.get_namespace()))
+        text = (f'{topics.WORLD_TICK.name} is granted by {", ".join(others)} too: one world '
+                'clock keeps the fish in lock-step') if others else ''
+        if text != self.diag.overlays.get('rival', (b'', ''))[1]:
+            self.diag.overlay('rival', 2 if others else None, text)
+
     def check_stall(self) -> None:
-        if self.granted < 0 or self.stalled:  # before tick 0 the plants wait for sim/start
+        if self.stalled:
+            return
+        timeout = self.table.value('stall_timeout_s')
+        if self.granted < 0:
+            # before tick 0 each plant waits for its peers and sim/start: one much later than
+            # the first is named (the mission's start calls every plant at once)
+            if self.first_ready_at is None:
+                return
+            late = self.behind()
+            waited = wall_seconds() - self.first_ready_at
+            if late and waited > 2 * timeout:
+                self.stalled = True
+                self.diag.set(2, f'stalled before tick 0: {", ".join(late)} not ready '
+                                 f'{waited:.1f} s after the first plant',
+                              stalled_vehicles=','.join(late))
             return
         late = self.behind()
         waited = wall_seconds() - self.granted_at
-        if late and waited > self.table.value('stall_timeout_s'):
+        if late and waited > timeout:
             self.stalled = True
             self.diag.set(2, f'stalled at tick {self.granted + 1}: no {topics.TICK_READY.name} '
                              f'from {", ".join(late)} for {waited:.1f} s',

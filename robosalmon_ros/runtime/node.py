@@ -121,6 +121,9 @@ GRAPH_CHECK_S = 0.25
 # long: the endpoints of a node that was killed linger until its participant's lease ends (Fast
 # DDS: 20 s), and a node started again in that time must not look like a second plant
 SECOND_PUBLISHER_ERROR_S = 25.0
+# what the graph calls an endpoint's node until its node is discovered (a moment after the
+# endpoint): a status that names nodes waits for the name
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 # a WARN about one bad input (Diagnostics.ignored) clears this long after its last cause, when
 # no good input has cleared it sooner; the status then says what it said before
 PASSING_HOLD_S = 1.0
