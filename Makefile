@@ -156,7 +156,7 @@ TEST_ENV := $(CLEAN_ENV) -u RMW_IMPLEMENTATION \
 
 test: setup
 	@mkdir -p "$(CURDIR)/log/ros" "$(TEST_HOME)"
-	$(TEST_ENV) "$(VPY)" -m pytest -p no:cacheprovider -W ignore::DeprecationWarning -n 2 $(PYTEST_ARGS) test
+	$(TEST_ENV) "$(VPY)" -m pytest -p no:cacheprovider -W ignore::DeprecationWarning -n 2 --durations=25 $(PYTEST_ARGS) test
 
 # Both tools always run; the target fails if either reports a problem.
 lint: $(STAMPS)/pkg

@@ -285,7 +285,9 @@ def test_a_bag_of_two_vehicles_needs_a_namespace(bags: dict[str, Path], tmp_path
     assert done.returncode == 0, done.stderr
     done = robosalmon(tmp_path, 'fit', str(bag), '--namespace', '/nobody', '--out',
                       str(tmp_path / 'fit2'))
-    assert done.returncode == 2 and 'not recorded in /nobody' in done.stderr
+    # a vehicle the bag does not hold: said with the ones it holds
+    assert done.returncode == 2 and 'no vehicle /nobody; it holds /fish2, /robosalmon' in \
+        done.stderr, done.stderr
 
 
 def test_a_glitch_in_the_servo_angle_is_set_aside_and_named(bags: dict[str, Path],

@@ -19,7 +19,7 @@ from robosalmon_ros.interface.config import load_scenario, load_world
 MISSIONS = sorted((REPO / 'config' / 'missions').glob('*.yaml'))
 # the world of the graph tests: short, a Gauss-Markov current, two controllers and two laws
 TWO_FISH: dict[str, Any] = {
-    'duration_s': 12.0,
+    'duration_s': 10.0,
     'controller': {'type': 'pid'},
     'guidance': {'law': 'pursuit', 'acceptance_radius_m': 1.0},
     'current': {'model': 'gauss_markov', 'speed_m_s': 0.05, 'direction_deg': 90.0, 'mu': 0.05,
@@ -83,7 +83,7 @@ def test_each_vehicle_is_the_world_file_with_its_own_keys_merged(tmp_path: Path)
     assert (fish2.initial_east_m, fish2.initial_north_m) == (10.0, 0.0)
     assert [(w.north_m, w.east_m) for w in fish2.waypoints] == [(2.0, 10.5)]
     assert fish1.current == fish2.current  # the world's
-    assert fish1.duration_s == fish2.duration_s == 12.0
+    assert fish1.duration_s == fish2.duration_s == 10.0
 
 
 @pytest.mark.parametrize('vehicle, key', [
@@ -299,30 +299,14 @@ def test_record_and_replay_take_one_vehicle(two_fish: Path, tmp_path: Path) -> N
 
 
 def test_three_fish_swim_as_each_alone(tmp_path: Path) -> None:
-    three = {**TWO_FISH, 'duration_s': 10.0, 'vehicles': [
+    three = {**TWO_FISH, 'vehicles': [
         *TWO_FISH['vehicles'],
         {'namespace': 'fish3', 'guidance': {'law': 'ilos'}, 'initial': {'north_m': -5.0},
          'gait': {'frequency_hz': 1.2}, 'waypoints': [{'north_m': -3.5, 'east_m': -0.5}]}]}
     path = write(tmp_path / 'three.yaml', three)
-    from foxglove_client import FoxgloveClient, free_port
-
-    # with the live view: one bridge shows every vehicle
-    port = free_port()
-    mission = subprocess.Popen(
-        [str(ROBOSALMON), 'mission', str(path), '--out', str(tmp_path / 'run'), '--foxglove',
-         '--foxglove-port', str(port)], env=ros_env(tmp_path), stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True)
-    try:
-        with FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60) as client:
-            want = {f'{ns}/{leaf}' for ns in ('/fish1', '/fleet/fish2', '/fish3')
-                    for leaf in ('odom', 'scene', 'transforms')}
-            client.until(lambda: want <= set(client.channels), 60, 'every fish')
-        out, err = mission.communicate(timeout=400)
-    finally:
-        if mission.poll() is None:
-            mission.kill()
-            mission.wait()
-    assert mission.returncode == 0, out + err
+    done = run('mission', str(path), '--out', str(tmp_path / 'run'), tmp=tmp_path,
+               timeout_s=400)
+    assert done.returncode == 0, done.stdout + done.stderr
     for i, name in enumerate(('fish1', 'fleet_fish2', 'fish3')):
         alone = write(tmp_path / f'{name}.yaml', merged_by_hand(three, i))
         sim = run('sim', str(alone), '--out', str(tmp_path / name), tmp=tmp_path)

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -15,6 +16,36 @@ from test_fleet import TWO_FISH, write
 
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import tick_ns
+
+FISH = ('/fish1', '/fleet/fish2')
+
+
+def watch_odom(node: Any, seen: list[tuple[str, int, int]]) -> None:
+    """Record (namespace, tick, source timestamp) of every odom of both fish: the writer's
+    clock at the publish (one machine), so the order is the plants', not the deliveries'."""
+    tick = tick_ns(50.0)
+    for ns in FISH:
+        node.create_subscription(
+            topics.ODOM.msg_type, f'{ns}/odom',
+            lambda data, info, ns=ns: seen.append(
+                (ns, round(wire.stamp_of(data) / tick), int(info['source_timestamp']))),
+            topics.ODOM.qos, raw=True)
+
+
+def assert_lock_step(seen: list[tuple[str, int, int]], at_least: int) -> None:
+    """Every fish sent odom (k) before any fish sent odom (k + 1) (a resent tick 0 counts at its
+    last sending)."""
+    first: dict[int, dict[str, int]] = {}
+    last: dict[int, dict[str, int]] = {}
+    for ns, k, src in seen:
+        first.setdefault(k, {})[ns] = min(first.get(k, {}).get(ns, src), src)
+        last.setdefault(k, {})[ns] = max(last.get(k, {}).get(ns, src), src)
+    both = sorted(k for k in first if len(first[k]) == len(FISH))
+    assert len(both) > at_least, both[-3:]
+    for k in both:
+        if k + 1 in first and len(first[k + 1]) == len(FISH):
+            assert max(last[k].values()) < min(first[k + 1].values()), (k, last[k],
+                                                                        first[k + 1])
 
 
 def child_pid(pattern: str) -> int | None:
@@ -29,20 +60,24 @@ def test_every_fish_runs_tick_k_before_any_runs_k_plus_1_and_a_stall_is_named(
         {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
         for i, vehicle in enumerate(TWO_FISH['vehicles'])]}
     out = tmp_path / 'run'
-    seen: list[tuple[str, int]] = []
-    tick = tick_ns(50.0)
+    seen: list[tuple[str, int, int]] = []
+    from foxglove_client import FoxgloveClient, free_port
+
+    port = free_port()
     with ros_node('order_probe', '/') as (node, executor):
-        for ns in ('/fish1', '/fleet/fish2'):
-            node.create_subscription(
-                topics.ODOM.msg_type, f'{ns}/odom',
-                lambda data, ns=ns: seen.append((ns, round(wire.stamp_of(data) / tick))),
-                topics.ODOM.qos, raw=True)
+        watch_odom(node, seen)
+        # with the live view: one bridge shows every fish
         mission = subprocess.Popen(
             [str(ROBOSALMON), 'mission', str(write(tmp_path / 'w.yaml', doc)), '--out',
-             str(out)], env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True)
+             str(out), '--foxglove', '--foxglove-port', str(port)], env=ros_env(tmp_path),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             assert spin_until(executor, lambda: len(seen) > 600, 180.0), seen[-5:]
+            with FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60) as client:
+                want = {f'{ns}/{leaf}' for ns in FISH for leaf in ('odom', 'scene',
+                                                                  'transforms')}
+                client.until(lambda: want <= set(client.channels), 60, 'every fish')
+            executor.spin_once(timeout_sec=0.1)
             driver = child_pid('tail_servo_driver.*__ns:=/fleet/fish2')
             assert driver is not None
             os.kill(driver, signal.SIGKILL)
@@ -51,13 +86,7 @@ def test_every_fish_runs_tick_k_before_any_runs_k_plus_1_and_a_stall_is_named(
             if mission.poll() is None:
                 mission.kill()
                 mission.wait()
-    # the probe saw each fish's odom in its own order; across fish never two ticks apart
-    latest: dict[str, int] = {}
-    for ns, k in seen:
-        latest[ns] = max(latest.get(ns, -1), k)
-        if len(latest) == 2:
-            assert max(latest.values()) - min(latest.values()) <= 1, (latest, ns, k)
-    assert min(latest.values()) > 200
+    assert_lock_step(seen, 200)
     assert mission.returncode == 1, stderr
     assert 'FAILED' in stderr and '/fleet/fish2' in stderr, stderr
     assert 'no sim/ready from /fleet/fish2' in stderr or (
@@ -161,14 +190,10 @@ def test_a_stray_grant_never_lets_a_fish_run_ahead(tmp_path: Path) -> None:
     doc = {**TWO_FISH, 'duration_s': 300.0, 'vehicles': [
         {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
         for i, vehicle in enumerate(TWO_FISH['vehicles'])]}
-    seen: list[tuple[str, int]] = []
+    seen: list[tuple[str, int, int]] = []
     tick = tick_ns(50.0)
     with ros_node('stray_granter', '/') as (node, executor):
-        for ns in ('/fish1', '/fleet/fish2'):
-            node.create_subscription(
-                topics.ODOM.msg_type, f'{ns}/odom',
-                lambda data, ns=ns: seen.append((ns, round(wire.stamp_of(data) / tick))),
-                topics.ODOM.qos, raw=True)
+        watch_odom(node, seen)
         mission = subprocess.Popen(
             [str(ROBOSALMON), 'mission', str(write(tmp_path / 'w.yaml', doc)), '--out',
              str(tmp_path / 'run')], env=ros_env(tmp_path), stdout=subprocess.PIPE,
@@ -184,11 +209,7 @@ def test_a_stray_grant_never_lets_a_fish_run_ahead(tmp_path: Path) -> None:
             if mission.poll() is None:
                 mission.kill()
                 mission.wait()
-    latest: dict[str, int] = {}
-    for ns, k in seen:
-        latest[ns] = max(latest.get(ns, -1), k)
-        if len(latest) == 2:
-            assert max(latest.values()) - min(latest.values()) <= 1, (latest, ns, k)
-    assert max(latest.values()) < 10**6  # nobody ran to the stray tick
+    assert_lock_step(seen, 100)
+    assert max(k for _, k, _ in seen) < 10**6  # nobody ran to the stray tick
     assert mission.returncode == 1, stderr
     assert 'nodes grant /world/tick' in stderr and '/stray_granter' in stderr, stderr

@@ -115,5 +115,5 @@ def test_a_board_that_sends_no_heading_runs_no_manoeuvre(tmp_path: Path) -> None
         board.send_signal(signal.SIGINT)
         board.wait(timeout=30)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert 'no imu/data within 30 s' in done.stderr and 'recorded' not in done.stdout
+    assert 'no imu/data within 10 s' in done.stderr and 'recorded' not in done.stdout
     assert 'Traceback' not in done.stderr

@@ -138,7 +138,7 @@ def run_world_mission(
             namespaces = ','.join(sc.namespace for sc in world.vehicles)
             children.start(LIVE_VIEW, args=[
                 '--ros-args', '-p', f'namespaces:=[{namespaces}]',
-                *live_view_args(first, live_view_port or DEFAULT_LIVE_VIEW_PORT, True)[1:]])
+                *live_view_args(first, live_view_port, True)])
         for monitor in monitors:
             monitor.child_check = children.problem
             monitor.publish_waypoints()

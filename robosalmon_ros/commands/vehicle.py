@@ -44,7 +44,7 @@ from robosalmon_ros.runtime.signals import StopFlag
 
 BRIDGE = 'hardware_bridge'
 VEHICLE_NODES = (BRIDGE, 'heading_controller', 'tail_servo_driver')
-IMU_WAIT_S = 30.0  # wall seconds for the first heading of a manoeuvre
+IMU_WAIT_S = 10.0  # wall seconds for the first heading of a manoeuvre (the PIC sends 100/s)
 
 
 def ports_problem(*ports: str) -> str | None:
