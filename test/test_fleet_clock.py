@@ -212,4 +212,6 @@ def test_a_stray_grant_never_lets_a_fish_run_ahead(tmp_path: Path) -> None:
     assert_lock_step(seen, 100)
     assert max(k for _, k, _ in seen) < 10**6  # nobody ran to the stray tick
     assert mission.returncode == 1, stderr
-    assert 'nodes grant /world/tick' in stderr and '/stray_granter' in stderr, stderr
+    # the plants or the world clock say it first: both name the stray node
+    assert ('nodes grant /world/tick' in stderr or '/world/tick is granted by' in stderr) \
+        and '/stray_granter' in stderr, stderr
