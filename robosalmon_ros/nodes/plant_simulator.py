@@ -50,6 +50,7 @@ from robosalmon_ros.runtime.node import (
     Diagnostics,
     Outbox,
     advertise,
+    node_names,
     ns_stamp,
     run_node,
     steady_clock,
@@ -191,8 +192,7 @@ class PlantSimulator(Node):
                      if (info.node_name, info.node_namespace)
                      != (self.get_name(), self.get_namespace())]
             if infos:  # two clocks would interleave: several fish share one world clock
-                names = ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
-                                         for i in infos))
+                names = node_names(infos)
                 fish = any(i.node_name in ('plant_simulator', 'world_clock') for i in infos)
                 missing.append(f'{topics.CLOCK.name} {CLOCK_RIVAL} {names} too' + (
                     ' (several fish: time_master world and a world_clock node)' if fish
@@ -442,10 +442,8 @@ class PlantSimulator(Node):
         # (a new endpoint's node is named a moment after it shows: said once it is)
         if len(infos) < 2 or any(i.node_name == UNKNOWN_NODE for i in infos):
             return ''
-        names = ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
-                                 for i in infos))
-        return (f'{len(infos)} nodes grant {topics.WORLD_TICK.name} ({names}): one world '
-                'clock keeps the fish in lock-step')
+        return (f'{len(infos)} nodes grant {topics.WORLD_TICK.name} ({node_names(infos)}): '
+                'one world clock keeps the fish in lock-step')
 
     def check_world(self) -> None:
         """Once a second, several fish: a second world clock is an ERROR at once (two

@@ -23,6 +23,7 @@ from robosalmon_ros.runtime.node import (
     Diagnostics,
     Outbox,
     advertise,
+    node_names,
     ns_stamp,
     run_node,
     steady_clock,
@@ -119,10 +120,9 @@ class WorldClock(Node):
         infos = self.get_publishers_info_by_topic(topics.WORLD_TICK.name)
         if any(i.node_name == UNKNOWN_NODE for i in infos):
             return  # a new endpoint whose node the graph names a moment later
-        others = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos
-                        if (i.node_name, i.node_namespace)
-                        != (self.get_name(), self.get_namespace()))
-        text = (f'{topics.WORLD_TICK.name} is granted by {", ".join(others)} too: one world '
+        others = [i for i in infos if (i.node_name, i.node_namespace)
+                  != (self.get_name(), self.get_namespace())]
+        text = (f'{topics.WORLD_TICK.name} is granted by {node_names(others)} too: one world '
                 'clock keeps the fish in lock-step') if others else ''
         if text != self.diag.overlays.get('rival', (b'', ''))[1]:
             self.diag.overlay('rival', 2 if others else None, text)

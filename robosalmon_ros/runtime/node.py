@@ -129,7 +129,7 @@ UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 PASSING_HOLD_S = 1.0
 
 
-def _nodes(infos: Iterable[Any]) -> str:
+def node_names(infos: Iterable[Any]) -> str:
     """The nodes of endpoint infos, as /namespace/name."""
     return ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
 
@@ -267,13 +267,13 @@ class Diagnostics:
             if len(right) > 1 and name in self.single_writer:
                 since = self.multi_since.setdefault(name, now)
                 level = 2 if now - since > SECOND_PUBLISHER_ERROR_S else 1
-                problems.append((level, f'{name} has {len(right)} publishers ({_nodes(right)}); '
-                                        'a lock-step stream takes one'))
+                problems.append((level, f'{name} has {len(right)} publishers '
+                                        f'({node_names(right)}); a lock-step stream takes one'))
             else:
                 self.multi_since.pop(name, None)
             if wrong:
                 types = ', '.join(sorted({i.topic_type for i in wrong}))
-                problems.append((1, f'{name} has a publisher of {types} ({_nodes(wrong)}); '
+                problems.append((1, f'{name} has a publisher of {types} ({node_names(wrong)}); '
                                     f'the topic carries {expected}'))
         if problems:
             found = (bytes([max(level for level, _ in problems)]),
