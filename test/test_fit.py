@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from bag_helpers import chunk_messages
 from fit_helpers import noisy_copy
 from graph_helpers import REPO, ros_env
 
@@ -238,8 +239,12 @@ def test_a_damaged_bag_is_fitted_on_what_reads_and_the_damage_is_named(
         bags: dict[str, Path], tmp_path: Path) -> None:
     mcap = next(bags['square'].glob('*.mcap'))
     data = bytearray(mcap.read_bytes())
-    middle = len(data) // 2
-    data[middle:middle + 4096] = bytes(4096)  # a chunk in the middle overwritten
+    # the middle chunk's own bytes overwritten (the middle of the file may be a message index,
+    # which no reader needs: nothing to name then)
+    chunks = chunk_messages(mcap)
+    offset, length, _ = chunks[len(chunks) // 2]
+    middle = offset + length // 2
+    data[middle:middle + 4096] = bytes(4096)
     damaged = tmp_path / 'damaged.mcap'
     damaged.write_bytes(bytes(data))
     done = robosalmon(tmp_path, 'fit', str(damaged), '--out', str(tmp_path / 'fit'))

@@ -14,26 +14,28 @@ from robosalmon_ros.commands.common import (
 
 def cmd_fake_board(args: argparse.Namespace) -> int:
     """robosalmon fake-board [--link-dir DIR]: the board emulator on two pseudo-terminals."""
-    import signal
-    import threading
+    import time
 
     from robosalmon_ros.hardware.fake_board import BoardModel, FakeBoard
+    from robosalmon_ros.runtime.signals import StopFlag
 
     model = BoardModel(telemetry_hz=args.telemetry_hz, heading=args.heading,
                        yaw_deg=args.yaw_deg, yaw_rate_deg_s=args.yaw_rate_deg_s)
     board = FakeBoard(model, Path(args.link_dir) if args.link_dir else None)
-    # the handlers before the ports are announced: a SIGINT right after them is a clean stop
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda _s, _f: done.set())
+    # the handlers before the ports are announced: a SIGINT right after them is a clean stop.
+    # A flag, not a threading.Event: the handler runs between two bytecodes of the main thread,
+    # which may then hold the Event's own lock (its wait waking from a time-out, as after a
+    # SIGSTOP): set() there waited on that lock for ever
+    stop = StopFlag()
+    stop.install()
     board.start()
     link = Path(args.link_dir) if args.link_dir else None
     print(f'pololu: {link / "pololu" if link else board.pololu_path}')
     print(f'pic: {link / "pic" if link else board.pic_path}', flush=True)
-    # a timed wait: a signal the kernel hands to the emulator's thread (it may, e.g. on the
+    # a timed sleep: a signal the kernel hands to the emulator's thread (it may, e.g. on the
     # SIGINT right after a SIGCONT) runs its handler only once the main thread wakes
-    while not done.wait(0.2):
-        pass
+    while not stop.stop:
+        time.sleep(0.2)
     board.stop()
     print(f'fake-board: {len(board.log.commands)} Pololu commands, '
           f'{board.log.frames_sent} telemetry frames', file=sys.stderr)
