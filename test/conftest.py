@@ -4,6 +4,8 @@ xdist workers, nor with another pytest run or a mission someone runs on this mac
 import fcntl
 import os
 
+import pytest
+
 # gw0 starts its search at 40, gw1 at 41, ...; 40 without xdist. ROBOSALMON_TEST_DOMAIN_BASE
 # moves the start. A domain is taken with an exclusive lock on a file that this process holds
 # until it exits, so two pytest runs at once (a clean-clone check beside a local run) never
@@ -25,3 +27,13 @@ for _domain in [*range(_first, 230, 8), *range(_first % 8 + 8, _first, 8)]:
     break
 else:
     raise RuntimeError('no free ROS domain for the tests in 8..229 (all locked)')
+
+
+# The README's groups run for minutes each: started first, they go to the two workers in turn
+# (xdist hands out the front of the list round-robin), and the short tests fill in around
+# them. Started last, one of them kept a worker busy for minutes after the other ran out.
+LONG_FIRST = ('test_readme.py::test_every_readme_line_runs_as_shown[',)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    items.sort(key=lambda item: not any(part in item.nodeid for part in LONG_FIRST))

@@ -3,6 +3,7 @@ sim`` and ``robosalmon mission``, one world clock for every plant, and the bag t
 vehicle of a bag that holds several."""
 
 import json
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -330,6 +331,10 @@ def test_a_vehicle_that_times_out_is_named_and_the_others_end_on_time(tmp_path: 
     # fish1 stops where it would alone (a second after its last waypoint), fish2 at the time-out
     assert early['t_s'][-1] == pytest.approx(fish1['mission_time_s'] + 1.0, abs=0.11)
     assert late['t_s'][-1] == pytest.approx(8.0)
+    # the progress goes on past the first vehicle's end (it stopped there): a line a quarter
+    progress_s = [float(t) for t in re.findall(r'sim t = +([0-9.]+) / 8\.0 s', done.stderr)]
+    assert early['t_s'][-1] + 1.0 < max(progress_s, default=0.0), done.stderr
+    assert max(progress_s) == pytest.approx(8.0, abs=0.2)
 
 
 @pytest.mark.parametrize('path', MISSIONS, ids=lambda p: p.stem)

@@ -543,6 +543,15 @@ def test_a_hil_bridge_that_cannot_start_ends_the_start_up_at_once(tmp_path: Path
     assert outcome.failure is not None and 'hardware_bridge exited with code 2' in \
         outcome.failure and 'pololu_baud' in outcome.failure, outcome.failure
     assert time.monotonic() - began < 45.0  # not the 60 s wait for an absent board
+    # a start-up that failed ran no mission: its idle plant's ticks are no run to write
+    assert len(outcome.result.log) == 0
+    # the shore side with no vehicle on the network: the same, naming what it waited for
+    outcome = run_hil_mission(load_scenario(mission), tmp_path / 'shore', None,
+                              domain_id=int(os.environ['ROS_DOMAIN_ID']), startup_timeout_s=3.0,
+                              remote_vehicle=True)
+    assert outcome.failure is not None and 'the vehicle did not come up' in outcome.failure
+    assert 'servo_measured' in outcome.failure, outcome.failure
+    assert len(outcome.result.log) == 0
 
 
 def test_the_drivers_warning_clears_when_bad_commands_stop() -> None:

@@ -343,12 +343,17 @@ def test_one_bridge_shows_several_fish(tmp_path: Path) -> None:
     assert code == 0, (tmp_path / 'bridge.log').read_text()
 
 
-def test_mission_foxglove_on_a_taken_port_is_bad_input_before_the_run(tmp_path: Path) -> None:
+@pytest.mark.parametrize('mission', [[], [str(REPO / 'config' / 'missions' /
+                                              'two_fish_square.yaml')]],
+                         ids=['one fish', 'a world'])
+def test_mission_foxglove_on_a_taken_port_is_bad_input_before_the_run(
+        tmp_path: Path, mission: list[str]) -> None:
     with socket.socket() as taken:
         taken.bind(('127.0.0.1', 0))
         taken.listen()
         port = taken.getsockname()[1]
-        done = subprocess.run([str(ROBOSALMON), 'mission', '--foxglove', '--foxglove-port',
+        done = subprocess.run([str(ROBOSALMON), 'mission', *mission, '--foxglove',
+                               '--foxglove-port',
                                str(port), '--out', str(tmp_path / 'run')],
                               env=ros_env(tmp_path), capture_output=True, text=True,
                               timeout=120, check=False)

@@ -276,10 +276,10 @@ def test_every_node_takes_every_double_as_an_integer_literal(node: str, tmp_path
     try:
         out, _ = proc.communicate(timeout=4.0)
     except subprocess.TimeoutExpired:
+        # still running (or, on a loaded host, just now refusing: its start-up took 4 s)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
-        assert proc.returncode == 0, out
-    else:
+    if proc.returncode != 0:  # (a running node ends 0 on SIGINT)
         assert proc.returncode == 2, out
         assert '[ERROR] start-up failed:' in out, out
     assert 'Traceback' not in out, out

@@ -128,27 +128,67 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
     return failures
 
 
+RUN_PATH = re.compile(r'runs/readme/([^/\s]+)')
+
+
+def readme_chains() -> list[list[Block]]:
+    """The bash blocks to run, in groups that run in order in one scratch folder: a block that
+    names a path under runs/readme/ which an earlier block names too (its output, say) joins
+    that block's group. The groups are independent, so pytest-xdist spreads them over its
+    workers (one test of 7 minutes kept the other worker idle at the suite's end)."""
+    chains: list[tuple[set[str], list[Block]]] = []
+    for block in readme_blocks():
+        if block.info != 'bash' or block.not_run is not None:
+            continue
+        paths = {m.group(1) for c in block.commands for m in RUN_PATH.finditer(c)}
+        joined = [chain for chain in chains if chain[0] & paths]
+        if not joined:
+            chains.append((paths, [block]))
+            continue
+        first = joined[0]
+        for other in joined[1:]:  # a block that joins two groups merges them, in README order
+            first[0].update(other[0])
+            first[1].extend(other[1])
+            chains.remove(other)
+        first[0].update(paths)
+        first[1].append(block)
+        first[1].sort(key=lambda b: b.line)
+    return [blocks for _, blocks in chains]
+
+
+# what the lines wrote is there (each checked in the group whose block names it)
+WRITTEN = ('runs/readme/square/summary.json', 'runs/readme/report/report.html',
+           'runs/readme/recovered/metadata.yaml', 'runs/readme/recorded/metadata.yaml',
+           'runs/readme/hil/summary.json', 'runs/readme/servo_calibration.yaml',
+           'runs/readme/fleet/ilos/summary.json', 'runs/readme/fit/fit.yaml',
+           'runs/readme/study/results.csv', 'runs/readme/live/summary.json')
+
+
+def test_the_readme_runs_at_least_twenty_lines_and_says_why_it_skips_the_others() -> None:
+    ran = sum(len(b.commands) for chain in readme_chains() for b in chain)
+    assert ran >= 20, ran
+    skipped = [b for b in readme_blocks() if b.info == 'bash' and b.not_run is not None]
+    print('not run:', *[f'README line {b.line}: {b.not_run}' for b in skipped], sep='\n  ')
+    # every checked output is written by a block that runs
+    named = {m.group(0) for chain in readme_chains() for b in chain for c in b.commands
+             for m in RUN_PATH.finditer(c)}
+    for path in WRITTEN:
+        assert RUN_PATH.match(path) and RUN_PATH.match(path).group(0) in named, path
+
+
 @pytest.mark.timeout(1500)
-def test_every_readme_line_runs_as_shown(tmp_path: Path) -> None:
+@pytest.mark.parametrize('chain', readme_chains(),
+                         ids=lambda chain: f'line{chain[0].line}')
+def test_every_readme_line_runs_as_shown(chain: list[Block], tmp_path: Path) -> None:
     for name in ('config', 'install'):
         (tmp_path / name).symlink_to(REPO / name)
     env = ros_env(tmp_path)
     env['PATH'] = f'{REPO / ".venv" / "bin"}{os.pathsep}{env.get("PATH", "")}'
-    skipped = []
-    ran = 0
-    for block in readme_blocks():
-        if block.info != 'bash':
-            continue
-        if block.not_run is not None:
-            skipped.append(f'README line {block.line}: {block.not_run}')
-            continue
+    for block in chain:
         failures = _run_block(block, tmp_path, env)
         assert failures == [], f'README line {block.line}:\n' + '\n'.join(failures)
-        ran += len(block.commands)
-    print('not run:', *skipped, sep='\n  ')
-    assert ran >= 20, ran
-    # what the lines wrote is there
-    for path in ('runs/readme/square/summary.json', 'runs/readme/report/report.html',
-                 'runs/readme/recovered/metadata.yaml', 'runs/readme/recorded/metadata.yaml',
-                 'runs/readme/hil/summary.json', 'runs/readme/servo_calibration.yaml'):
-        assert (tmp_path / path).is_file(), path
+    named = {m.group(0) for b in chain for c in b.commands for m in RUN_PATH.finditer(c)}
+    for path in WRITTEN:
+        match = RUN_PATH.match(path)
+        if match and match.group(0) in named:
+            assert (tmp_path / path).is_file(), path

@@ -23,7 +23,8 @@ REASON = netns_available()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f'no network namespaces: {REASON}')
 
 PYTHON = REPO / '.venv' / 'bin' / 'python'
-# on the vehicle: what its controller commands and its driver sends, and its nodes' statuses
+# on the vehicle: what its controller commands and its driver sends, the shore's odom as it
+# arrives, and the vehicle's nodes' statuses
 PROBE = """
 import json, sys, time
 import rclpy
@@ -46,6 +47,9 @@ node.create_subscription(topics.SERVO_SETPOINT.msg_type, topics.SERVO_SETPOINT.n
                          lambda d: line(setpoint=servo_from_joint_state(
                              wire.decode_joint_state(d))[0]),
                          topics.SERVO_SETPOINT.qos, raw=True)
+
+node.create_subscription(topics.ODOM.msg_type, topics.ODOM.name, lambda d: line(odom=1),
+                         topics.ODOM.qos, raw=True)
 
 def diagnostics(msg):
     for status in msg.status:
@@ -119,7 +123,6 @@ def test_a_hil_mission_across_two_hosts_survives_a_cut_link(tmp_path: Path) -> N
             down_s = hosts.cut(CUT_S)
             restored_at = cut_at + down_s
             out, err = shore.communicate(timeout=240)
-            ended_at = time.monotonic()
             after = hosts.packets('shore')
         finally:
             for name in ('probe', 'vehicle', 'board', 'shore'):
@@ -159,9 +162,11 @@ def test_a_hil_mission_across_two_hosts_survives_a_cut_link(tmp_path: Path) -> N
     errors = [r for r in seen if r.get('status') == '/robosalmon/heading_controller'
               and r.get('level') == 2 and cut_at < float(r['t']) < restored_at + 1.0]
     assert errors and 'no odom for 0.5 s' in str(errors[0]['message']), errors
-    # it clears once odom is back (and comes again when the shore's mission has ended)
+    # it clears once odom is back (and comes again when the shore's plant has stopped: up to
+    # seconds before the shore's command has written its run and exited)
+    last_odom = max(float(r['t']) for r in seen if 'odom' in r)
     back = [r for r in seen if r.get('status') == '/robosalmon/heading_controller'
-            and restored_at + 1.5 < float(r['t']) < ended_at - 5.0]
+            and restored_at + 1.5 < float(r['t']) < last_odom]
     assert back and all(int(r['level']) < 2 for r in back), back[:3]
 
 

@@ -84,6 +84,7 @@ def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
             (['--pololu-port', '', '--pic-port', 'y'], 'an empty one names none'),
             (['--pololu-port', 'x', '--pic-port', 'x'], 'are one port'),
             (['--pololu-port', str(tmp_path), '--pic-port', 'y'], 'is not a serial device'),
+            (['--pololu-port', 'x', '--pic-port', '/dev/null'], 'not a terminal'),
             (['--pololu-port', 'x', '--pic-port', 'y', '--calibration-file', str(world)],
              'servo calibration')):
         done = subprocess.run([str(ROBOSALMON), 'vehicle', *args], env=ros_env(tmp_path),

@@ -38,13 +38,13 @@ from robosalmon_ros.commands.mission import (
     MissionMonitor,
     ProgressCallback,
     collected_run,
+    live_view_port,
+    no_run_exit,
     phase_times,
-    port_problem,
 )
 from robosalmon_ros.core.runner import RunResult
 from robosalmon_ros.core.scenario import World
 from robosalmon_ros.interface.graph import (
-    DEFAULT_LIVE_VIEW_PORT,
     LIVE_VIEW,
     NODES,
     WORLD_CLOCK,
@@ -215,12 +215,7 @@ def cmd_world_mission(args: argparse.Namespace, path: Path, stop: StopFlag) -> i
         print('robosalmon mission: several vehicles run as separate processes in lock-step '
               '(not with --single-process, --hil or --realtime)', file=sys.stderr)
         return EXIT_BAD_INPUT
-    live_port = (args.foxglove_port or DEFAULT_LIVE_VIEW_PORT) if args.foxglove else None
-    if live_port is not None:
-        problem = port_problem(live_port)
-        if problem:
-            print(f'robosalmon mission: --foxglove: {problem}', file=sys.stderr)
-            return EXIT_BAD_INPUT
+    live_port = live_view_port(args)  # (free: mission_args_problem checked it)
     out = Path(args.out) if args.out else default_run_dir('mission')
     problem = out_dir_problem(out, overwrite=args.overwrite, outputs=world_outputs(world.names))
     if problem:
@@ -239,12 +234,7 @@ def cmd_world_mission(args: argparse.Namespace, path: Path, stop: StopFlag) -> i
     progress.close()
     wall = time.monotonic() - wall
     if all(len(r.log) == 0 for r in outcome.results):
-        if stop.exit_code is not None:
-            print(f'robosalmon mission: interrupted by {stop.signal_name} before tick 0',
-                  file=sys.stderr)
-            return stop.exit_code
-        print(f'robosalmon mission: failed before tick 0: {outcome.failure}', file=sys.stderr)
-        return EXIT_FAILED
+        return no_run_exit(stop, outcome.failure)
     try:
         summaries = write_world_outputs(
             outcome.results, world.names, out, f'{path.stem} (ROS graph)',

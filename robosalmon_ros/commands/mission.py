@@ -505,7 +505,27 @@ def mission_args_problem(args: argparse.Namespace) -> str | None:
                 'vehicle)')
     if (args.pololu_port or args.pic_port or args.calibration_file) and not args.hil:
         return '--pololu-port, --pic-port and --calibration-file need --hil'
+    port = live_view_port(args)
+    problem = port_problem(port) if port is not None else None
+    if problem:  # said now, not after a run without its live view
+        return f'--foxglove: {problem}'
     return None
+
+
+def live_view_port(args: argparse.Namespace) -> int | None:
+    """The live view's port of ``mission --foxglove [--foxglove-port N]`` (None: no live
+    view)."""
+    return (args.foxglove_port or DEFAULT_LIVE_VIEW_PORT) if args.foxglove else None
+
+
+def no_run_exit(stop: StopFlag, failure: str | None) -> int:
+    """Say why a mission ended before tick 0 (so with no run to write); its exit code."""
+    if stop.exit_code is not None:
+        print(f'robosalmon mission: interrupted by {stop.signal_name} before tick 0',
+              file=sys.stderr)
+        return stop.exit_code
+    print(f'robosalmon mission: failed before tick 0: {failure}', file=sys.stderr)
+    return EXIT_FAILED
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
@@ -537,12 +557,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
         print('robosalmon mission: --single-process runs the lock-step graph only (not with '
               '--hil or --realtime)', file=sys.stderr)
         return EXIT_BAD_INPUT
-    live_port = (args.foxglove_port or DEFAULT_LIVE_VIEW_PORT) if args.foxglove else None
-    if live_port is not None:  # said now, not after a run without its live view
-        problem = port_problem(live_port)
-        if problem:
-            print(f'robosalmon mission: --foxglove: {problem}', file=sys.stderr)
-            return EXIT_BAD_INPUT
+    live_port = live_view_port(args)
     out = Path(args.out) if args.out else default_run_dir('mission')
     problem = out_dir_problem(out, overwrite=args.overwrite)
     if problem:
@@ -589,12 +604,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     progress.close()
     wall = time.monotonic() - wall
     if len(outcome.result.log) == 0:
-        if stop.exit_code is not None:
-            print(f'robosalmon mission: interrupted by {stop.signal_name} before tick 0',
-                  file=sys.stderr)
-            return stop.exit_code
-        print(f'robosalmon mission: failed before tick 0: {outcome.failure}', file=sys.stderr)
-        return EXIT_FAILED
+        return no_run_exit(stop, outcome.failure)
     try:
         summary = write_run_outputs(
             outcome.result, out, f'{path.stem} ({scenario.controller.controller}, ROS graph)',

@@ -63,6 +63,16 @@ def ports_problem(*ports: str) -> str | None:
             return f'{port}: {exc.strerror or exc}'
         if not stat.S_ISCHR(mode):
             return f'{port} is not a serial device (a character device, e.g. /dev/ttyUSB0)'
+        # a serial port is a terminal (/dev/null, say, is a character device but none)
+        try:
+            fd = os.open(port, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+        except OSError as exc:
+            return f'{port}: cannot open it: {exc.strerror or exc}'
+        try:
+            if not os.isatty(fd):
+                return f'{port} is not a serial device (not a terminal, e.g. /dev/ttyUSB0)'
+        finally:
+            os.close(fd)
     return None
 
 

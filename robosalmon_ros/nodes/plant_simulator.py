@@ -50,6 +50,7 @@ from robosalmon_ros.runtime.node import (
     Diagnostics,
     Outbox,
     advertise,
+    is_own_endpoint,
     node_names,
     ns_stamp,
     run_node,
@@ -189,8 +190,7 @@ class PlantSimulator(Node):
         missing: list[str] = []
         if not self.world:  # first: a long status is cut short at its end
             infos = [info for info in self.get_publishers_info_by_topic(topics.CLOCK.name)
-                     if (info.node_name, info.node_namespace)
-                     != (self.get_name(), self.get_namespace())]
+                     if not is_own_endpoint(self, info)]
             if infos:  # two clocks would interleave: several fish share one world clock
                 names = node_names(infos)
                 fish = any(i.node_name in ('plant_simulator', 'world_clock') for i in infos)
@@ -228,8 +228,7 @@ class PlantSimulator(Node):
         the writer itself is not in the graph (its QoS as the graph reports it is compared, so
         that both sides' defaults are spelled the same way)."""
         mine = [info for info in self.get_publishers_info_by_topic(topics.ODOM.name)
-                if (info.node_name, info.node_namespace)
-                == (self.get_name(), self.get_namespace())]
+                if is_own_endpoint(self, info)]
         if not mine:
             return None
         return sum(1 for info in self.get_subscriptions_info_by_topic(topics.ODOM.name)

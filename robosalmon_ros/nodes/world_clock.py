@@ -23,6 +23,7 @@ from robosalmon_ros.runtime.node import (
     Diagnostics,
     Outbox,
     advertise,
+    is_own_endpoint,
     node_names,
     ns_stamp,
     run_node,
@@ -120,8 +121,7 @@ class WorldClock(Node):
         infos = self.get_publishers_info_by_topic(topics.WORLD_TICK.name)
         if any(i.node_name == UNKNOWN_NODE for i in infos):
             return  # a new endpoint whose node the graph names a moment later
-        others = [i for i in infos if (i.node_name, i.node_namespace)
-                  != (self.get_name(), self.get_namespace())]
+        others = [i for i in infos if not is_own_endpoint(self, i)]
         text = (f'{topics.WORLD_TICK.name} is granted by {node_names(others)} too: one world '
                 'clock keeps the fish in lock-step') if others else ''
         if text != self.diag.overlays.get('rival', (b'', ''))[1]:

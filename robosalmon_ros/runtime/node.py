@@ -134,6 +134,11 @@ def node_names(infos: Iterable[Any]) -> str:
     return ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
 
 
+def is_own_endpoint(node: Node, info: Any) -> bool:
+    """Whether the endpoint info (of get_publishers_info_by_topic, say) is ``node``'s."""
+    return bool((info.node_name, info.node_namespace) == (node.get_name(), node.get_namespace()))
+
+
 class Diagnostics:
     """One DiagnosticStatus ``<namespace>/<node>`` on /diagnostics, at 1 Hz (wall clock) and at
     once whenever the level changes.
