@@ -594,25 +594,29 @@ def test_a_bad_path_sent_during_a_mission_leaves_the_mission_running(tmp_path: P
     command: it completes (exit 0) and notes the rejection."""
     mission = tmp_path / 'mission.yaml'
     mission.write_text('duration_s: 120.0\nwaypoints: [{north_m: 8.0, east_m: 0.0}]\n')
-    proc = subprocess.Popen([str(ROBOSALMON), 'mission', str(mission), '--out',
-                             str(tmp_path / 'out')], env=ros_env(tmp_path),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = None
     try:
+        # the sender's reader is up before the mission starts: the mission runs a few wall
+        # seconds, which a reader discovered late (a loaded host) could miss whole
         with ros_node('bad_sender', '/robosalmon') as (node, executor):
             statuses: list[GuidanceStatus] = []
             node.create_subscription(GuidanceStatus, 'guidance/status', statuses.append,
                                      STREAM_QOS)
+            pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
+            proc = subprocess.Popen([str(ROBOSALMON), 'mission', str(mission), '--out',
+                                     str(tmp_path / 'out')], env=ros_env(tmp_path),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             assert spin_until(executor, lambda: any(
                 s.state == GuidanceStatus.STATE_ACTIVE for s in statuses), 90.0)
             bad = path_from_waypoints((Waypoint(3.0, 3.0),), ns_stamp(0))
             bad.poses[0].pose.position.x = math.nan
-            pub = node.create_publisher(PathMsg, 'waypoints', WAYPOINTS_QOS)
             pub.publish(bad)
             assert spin_until(executor, lambda: any(
                 s.state == GuidanceStatus.STATE_REJECTED for s in statuses), 30.0)
         out, err = proc.communicate(timeout=180)
     finally:
-        proc.kill()
+        if proc is not None:
+            proc.kill()
     assert proc.returncode == 0, err
     assert 'note: guidance rejected a path sent during the run' in err, err
     assert 'mission_completed    True' in out

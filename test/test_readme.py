@@ -90,6 +90,7 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
                     failures.append(f'{shell}: exited {proc.returncode} at once:\n'
                                     f'{proc.communicate()[0]}')
                 continue
+            began = time.monotonic()
             proc = subprocess.Popen(f'exec {shell}', shell=True, cwd=cwd, env=env,
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             first = ''
@@ -110,6 +111,7 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
                 continue
             if proc.returncode != 0 or 'Traceback' in out:
                 failures.append(f'{shell}: exit {proc.returncode}\n{out[-3000:]}')
+            print(f'{time.monotonic() - began:6.1f} s  {shell}')  # (pytest -rP shows them)
     finally:
         # stopped as one stops services by hand, the last started first, each waited for (a
         # Dask worker outlives its scheduler this way, as it must)
