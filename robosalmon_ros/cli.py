@@ -293,9 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     thz.add_argument('topic', help='full topic name')
     thz.add_argument('--window', type=seconds, default=5.0,
                      help='seconds averaged (default 5)')
+    tlist.add_argument('--wait', type=seconds, default=2.0,
+                       help='seconds of discovery before listing (default 2)')
+    for action in (techo, thz):
+        # a topic of a graph still starting (or across a network) can take seconds to show
+        action.add_argument('--wait', type=seconds, default=10.0,
+                            help='seconds of discovery before giving up (default 10)')
     for action in (tlist, techo, thz):
-        action.add_argument('--wait', type=seconds, default=2.0,
-                            help='seconds of discovery before giving up (default 2)')
         ros_options(action, 'ROS domain')
     tlist.set_defaults(func=command('graph_tools', 'cmd_topic_list'))
     techo.set_defaults(func=command('graph_tools', 'cmd_topic_echo'))

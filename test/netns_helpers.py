@@ -140,14 +140,16 @@ class TwoHosts:
                 raise RuntimeError(f'veth of {self.namespaces} not RUNNING after {timeout_s} s')
             time.sleep(0.02)
 
-    def cut(self, seconds: float, host: Host = 'vehicle') -> float:
-        """Cut the link for ``seconds`` (s) at ``host``'s end, then restore it; returns how
-        long it was actually down (s), until both ends were RUNNING again."""
+    def cut(self, seconds: float, host: Host = 'vehicle') -> tuple[float, float]:
+        """Cut the link for ``seconds`` (s) at ``host``'s end, then restore it (until both
+        ends are RUNNING again); returns the span (monotonic s) it was surely down: from when
+        the cut was done to when the restoring began."""
         self.set_link(False, host)
-        start = time.monotonic()
+        down_at = time.monotonic()
         time.sleep(seconds)
+        restoring_at = time.monotonic()
         self.set_link(True, host)
-        return time.monotonic() - start
+        return down_at, restoring_at
 
     def env(self, host: Host, base_env: Mapping[str, str] | None = None,
             discovery: Discovery = 'SUBNET', peers: Sequence[str] = ()) -> dict[str, str]:

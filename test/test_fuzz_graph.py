@@ -204,6 +204,9 @@ class Watcher:
             qos = WAYPOINTS_QOS if topic is topics.WAYPOINTS else STREAM_QOS
             self.pubs[name] = self.node.create_publisher(topic.msg_type, name, qos)
             self.spin(5.0, lambda: self.pubs[name].get_subscription_count() > 0)
+            # the reader's side matches a moment after the writer's: a sample sent before it
+            # comes only with the next heartbeat, seconds later
+            self.spin(0.5, lambda: False)
         self.pubs[name].publish(data)
 
     def reported_since(self, since: float, name: str) -> bool:

@@ -63,11 +63,11 @@ def test_a_reader_that_never_takes_its_messages_is_named_and_the_plant_lives(
             '            <leaseAnnouncement>'))
         echo_env = {**ros_env(tmp_path), 'FASTDDS_DEFAULT_PROFILES_FILE': str(profile)}
         echo = subprocess.Popen(
-            [str(ROBOSALMON), 'topic', 'echo', '/robosalmon/odom', '--domain-id',
-             os.environ['ROS_DOMAIN_ID']], env=echo_env, stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL)
+            [str(ROBOSALMON), 'topic', 'echo', '/robosalmon/odom', '--wait', '60',
+             '--domain-id', os.environ['ROS_DOMAIN_ID']], env=echo_env,
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         assert echo.stdout is not None
-        echo.stdout.readline()  # it is matched and reading
+        assert echo.stdout.readline(), 'the echo read nothing'  # it is matched and reading
         time.sleep(2.0)  # and the graph knows its node's name (ros_discovery_info)
         echo.send_signal(signal.SIGSTOP)
         code, _, err = mission_result(proc, stderr, 180.0)

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from robosalmon_msgs.msg import HeadingReference, TailCommand
+from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand
 from robosalmon_ros.bag.reader import open_bag
 from robosalmon_ros.core import frames
 from robosalmon_ros.core.runner import run_scenario
@@ -39,6 +39,7 @@ class Probe:
     def __init__(self, node: Node) -> None:
         self.measured: list[tuple[float, float, float]] = []  # (wall s, angle, rate)
         self.statuses: list[tuple[float, DiagnosticStatus]] = []
+        self.stamps: list[tuple[float, bytes]] = []  # (the bridge's stamp, wall s; level)
         self.pub = node.create_publisher(JointState, 'tail/servo_setpoint', STREAM_QOS)
         node.create_subscription(JointState, 'tail/servo_measured', self.on_measured,
                                  STREAM_QOS, raw=True)
@@ -53,11 +54,21 @@ class Probe:
         for status in msg.status:
             if status.name == f'{NS}/hardware_bridge':
                 self.statuses.append((time.monotonic(), status))
+                stamp = msg.header.stamp
+                self.stamps.append((stamp.sec + 1e-9 * stamp.nanosec, status.level))
 
     def level_since(self, since: float, level: bytes) -> float | None:
         for t, status in self.statuses:
             if t >= since and status.level == level:
                 return t
+        return None
+
+    def stamped_since(self, since_wall_s: float, level: bytes) -> float | None:
+        """The bridge's own stamp (wall s) of its first status at ``level`` stamped at or after
+        ``since_wall_s``: the bridge's reaction time, without DDS's or this test's delays."""
+        for stamp, status_level in self.stamps:
+            if stamp >= since_wall_s and status_level == level:
+                return stamp
         return None
 
     def send(self, angle: float) -> None:
@@ -97,8 +108,14 @@ def test_setpoints_drive_the_servo_within_the_calibrated_limits(tmp_path: Path) 
         for value in (10.0, -10.0, math.nan, math.inf):
             probe.send(value)
             spin_until(executor, lambda: False, 0.05)
-        assert absolute_pulses(board, start) == [CAL.max_us, CAL.min_us] or absolute_pulses(
-            board, start) == [CAL.min_us, CAL.max_us]
+        # (waited for: on a loaded host the last pulse and the WARN take longer than the sends)
+        assert spin_until(executor, lambda: len(absolute_pulses(board, start)) >= 2 and any(
+            'ignored tail/servo_setpoint' in s.message for _, s in probe.statuses), 10.0)
+        spin_until(executor, lambda: False, 0.5)  # and any pulse that should not come
+        pulses = absolute_pulses(board, start)
+        if pulses and abs(pulses[-1] - CAL.neutral_us) <= 0.5:
+            pulses.pop()  # the watchdog's centring, once the setpoints stopped
+        assert pulses in ([CAL.max_us, CAL.min_us], [CAL.min_us, CAL.max_us]), pulses
         for pulse in absolute_pulses(board, 0.0):
             assert CAL.min_us <= pulse <= CAL.max_us
         assert any('ignored tail/servo_setpoint' in s.message for _, s in probe.statuses)
@@ -160,12 +177,14 @@ def test_a_board_lost_mid_run_is_an_error_at_once_and_comes_back(tmp_path: Path)
         assert spin_until(executor, lambda: probe.level_since(0.0, DiagnosticStatus.OK)
                           is not None, 10.0)
         # telemetry stops, the Pololu port still takes writes: ERROR and a neutral command
+        silent_wall = time.time()
         board.silence(True)
         silent_at = time.monotonic()
         assert spin_until(executor, lambda: probe.level_since(
             silent_at, DiagnosticStatus.ERROR) is not None, 5.0)
-        error_after = probe.level_since(silent_at, DiagnosticStatus.ERROR) - silent_at
-        # 100 ms presence time-out; the margin is for a loaded 2-core machine
+        # 100 ms presence time-out, on the bridge's own stamp; the margin is for a loaded
+        # 2-core machine
+        error_after = probe.stamped_since(silent_wall, DiagnosticStatus.ERROR) - silent_wall
         assert error_after < 0.2 + 0.15, error_after
         assert spin_until(executor, lambda: any(
             c.command == 4 and c.half_us == round(2 * CAL.neutral_us)
@@ -175,11 +194,12 @@ def test_a_board_lost_mid_run_is_an_error_at_once_and_comes_back(tmp_path: Path)
         assert spin_until(executor, lambda: probe.level_since(back, DiagnosticStatus.OK)
                           is not None, 5.0)
         # the whole board goes (both ports vanish) and comes back at the same paths
+        gone_wall = time.time()
         board.stop()
         gone = time.monotonic()
         assert spin_until(executor, lambda: probe.level_since(
             gone, DiagnosticStatus.ERROR) is not None, 5.0)
-        assert probe.level_since(gone, DiagnosticStatus.ERROR) - gone < 0.35
+        assert probe.stamped_since(gone_wall, DiagnosticStatus.ERROR) - gone_wall < 0.35
         board.start()
         back = time.monotonic()
         n = len(probe.measured)
@@ -448,21 +468,27 @@ def test_a_hil_mission_fails_when_the_board_goes_away(tmp_path: Path) -> None:
     mission.write_text('duration_s: 120.0\nwaypoints: [{north_m: 20.0, east_m: 0.0}]\n')
     board = FakeBoard(BoardModel(), tmp_path / 'p')
     board.start()
-    proc = subprocess.Popen(
-        [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'mission', str(mission), '--hil',
-         '--out', str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'p' / 'pololu'),
-         '--pic-port', str(tmp_path / 'p' / 'pic'), '--domain-id', os.environ['ROS_DOMAIN_ID']],
-        env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = None
     try:
-        deadline = time.monotonic() + 120.0
-        while not (tmp_path / 'run' / 'bag').is_dir() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(8.0)  # swimming
+        with ros_node('hil_watch', '/robosalmon') as (node, executor):
+            active: list[bool] = []
+            node.create_subscription(
+                GuidanceStatus, 'guidance/status',
+                lambda s: active.append(s.state == GuidanceStatus.STATE_ACTIVE), STREAM_QOS)
+            proc = subprocess.Popen(
+                [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'mission', str(mission), '--hil',
+                 '--out', str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'p' / 'pololu'),
+                 '--pic-port', str(tmp_path / 'p' / 'pic'), '--domain-id',
+                 os.environ['ROS_DOMAIN_ID']],
+                env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            # swimming: the mission runs (not still starting, however long that takes here)
+            assert spin_until(executor, lambda: any(active) or proc.poll() is not None, 120.0)
+            spin_until(executor, lambda: False, 3.0)
         board.stop()
         gone = time.monotonic()
         _, err = proc.communicate(timeout=120)
     finally:
-        if proc.poll() is None:
+        if proc is not None and proc.poll() is None:
             proc.kill()
         board.stop()
     assert proc.returncode == 1, err

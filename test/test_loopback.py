@@ -76,6 +76,18 @@ def children(pid: int) -> list[int]:
     return [int(p) for p in out.split()]
 
 
+def until_bound(pids: tuple[int, ...], proc: subprocess.Popen[bytes],
+                timeout_s: float) -> dict[int, list[str]]:
+    """The sockets each of ``pids`` has bound, polled until every one has some (or ``proc``
+    ended, or the time-out)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        checked = {pid: bound_addresses(pid) for pid in pids}
+        if all(checked.values()) or proc.poll() is not None or time.monotonic() > deadline:
+            return checked
+        time.sleep(0.5)
+
+
 def test_a_running_mission_binds_nothing_beyond_loopback(tmp_path: Path) -> None:
     mission = tmp_path / 'mission.yaml'
     mission.write_text('duration_s: 600.0\nwaypoints: [{north_m: 50.0, east_m: 0.0}]\n')
@@ -94,11 +106,14 @@ def test_a_running_mission_binds_nothing_beyond_loopback(tmp_path: Path) -> None
             if len(nodes) >= 6 and (tmp_path / 'out' / 'bag').exists():
                 break
             time.sleep(0.5)
-        time.sleep(3.0)  # discovery done, the graph running
-        assert proc.poll() is None
         assert len(nodes) >= 6, nodes
+        # each holds DDS sockets (the check sees them) once its start-up is through: polled,
+        # a loaded host's start-up takes seconds
+        until_bound((proc.pid, *nodes), proc, 60.0)
+        time.sleep(2.0)  # discovery under way, the graph running: every socket it opens
         checked = {pid: bound_addresses(pid) for pid in (proc.pid, *nodes)}
-        assert all(checked.values()), checked  # each holds DDS sockets: the check saw them
+        assert proc.poll() is None
+        assert all(checked.values()), checked
         wrong = {pid: beyond_loopback(pid) for pid in checked}
         assert not any(wrong.values()), wrong
     finally:
@@ -113,9 +128,9 @@ def test_a_node_started_by_hand_binds_nothing_beyond_loopback(tmp_path: Path) ->
     proc = subprocess.Popen([str(BIN / 'tail_servo_driver')], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
-        time.sleep(4.0)
+        assert until_bound((proc.pid,), proc, 60.0)[proc.pid]
+        time.sleep(1.0)  # (any socket it opens after its first)
         assert proc.poll() is None
-        assert bound_addresses(proc.pid)
         assert beyond_loopback(proc.pid) == []
     finally:
         proc.send_signal(signal.SIGINT)

@@ -22,7 +22,8 @@ def name(topic: object) -> str:
 
 def test_mission_realtime_runs_on_the_wall_clock_with_the_live_view(tmp_path: Path) -> None:
     scenario = tmp_path / 'straight.yaml'
-    scenario.write_text(yaml.safe_dump({'duration_s': 6.0, 'controller': {'type': 'none'}}))
+    # long enough for a live view that a loaded host starts late to see the run
+    scenario.write_text(yaml.safe_dump({'duration_s': 10.0, 'controller': {'type': 'none'}}))
     port = free_port()
     began = time.monotonic()
     proc = subprocess.Popen(
@@ -41,7 +42,7 @@ def test_mission_realtime_runs_on_the_wall_clock_with_the_live_view(tmp_path: Pa
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, out
-    assert time.monotonic() - began >= 6.0  # 6 s of swimming took 6 s
+    assert time.monotonic() - began >= 10.0  # 10 s of swimming took 10 s
     # real time: the stamps are the wall clock's, not a sim time from 0
     assert abs(first.timestamp.seconds - time.time()) < 120
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())

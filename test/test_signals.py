@@ -105,14 +105,16 @@ def test_a_killed_mission_leaves_no_node_and_recover_finishes_its_bag(tmp_path: 
         assert len(nodes) == 6
         proc.kill()
         proc.wait(timeout=10.0)
-        deadline = time.monotonic() + 5.0
+        # each takes its SIGTERM and tears down (up to its own 5 s teardown watchdog, six at
+        # once on two cores): what counts is that none is left
+        deadline = time.monotonic() + 30.0
         while [n for n in nodes if running(n)] and time.monotonic() < deadline:
             time.sleep(0.1)
         left = [n for n in nodes if running(n)]
     finally:
         for n in children_of(proc.pid):
             os.kill(n, signal.SIGKILL)
-    assert not left, f'nodes still running 5 s after the command was killed: {left}'
+    assert not left, f'nodes still running 30 s after the command was killed: {left}'
     done = subprocess.run([str(ROBOSALMON), 'recover', str(out / 'bag'), '--out',
                            str(tmp_path / 'recovered')], capture_output=True, text=True,
                           timeout=120.0, check=False)

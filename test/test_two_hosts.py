@@ -119,9 +119,7 @@ def test_a_hil_mission_across_two_hosts_survives_a_cut_link(tmp_path: Path) -> N
                     started = float(turning[0]['t'])
             assert started is not None, shore.stderr.read() if shore.poll() is not None else ''
             time.sleep(max(0.0, started + CUT_AFTER_S - time.monotonic()))
-            cut_at = time.monotonic()
-            down_s = hosts.cut(CUT_S)
-            restored_at = cut_at + down_s
+            cut_at, restored_at = hosts.cut(CUT_S)  # (the span it was surely down)
             out, err = shore.communicate(timeout=240)
             after = hosts.packets('shore')
         finally:

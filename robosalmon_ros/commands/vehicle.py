@@ -45,6 +45,7 @@ from robosalmon_ros.runtime.signals import StopFlag
 BRIDGE = 'hardware_bridge'
 VEHICLE_NODES = (BRIDGE, 'heading_controller', 'tail_servo_driver')
 IMU_WAIT_S = 10.0  # wall seconds for the first heading of a manoeuvre (the PIC sends 100/s)
+STARTUP_TIMEOUT_S = 60.0  # wall seconds for the bridge to come up
 
 
 def ports_problem(*ports: str) -> str | None:
@@ -145,8 +146,11 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     subscribe(node, topics.IMU, counter('imu'), raw=True)
     subscribe(node, topics.TAIL_COMMAND, counter('command'), raw=True)
     failure: str | None = None
-    waited_from = time.monotonic()
-    began: float | None = None if manoeuvre else waited_from
+    started_at = time.monotonic()
+    # the wait for a heading starts once the bridge is up (it advertises imu/data): its
+    # start-up (imports, the kernels, discovery) takes seconds on a slow vehicle computer
+    waited_from: float | None = None
+    began: float | None = None if manoeuvre else started_at
     try:
         for name in VEHICLE_NODES:
             children.start(name, bridge if name == BRIDGE else ())
@@ -173,11 +177,17 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
                 break
             now = time.monotonic()
             if began is None:  # the manoeuvre starts with the first heading
+                if waited_from is None and node.count_publishers(topics.IMU.name):
+                    waited_from = now
                 if seen['imu']:
                     began = now
                     print(f'{say}: first heading: the manoeuvre begins', file=sys.stderr,
                           flush=True)
-                elif now - waited_from > IMU_WAIT_S:
+                elif waited_from is None and now - started_at > STARTUP_TIMEOUT_S:
+                    failure = (f'the hardware bridge did not come up within '
+                               f'{STARTUP_TIMEOUT_S:.0f} s (no {topics.IMU.name} publisher)')
+                    break
+                elif waited_from is not None and now - waited_from > IMU_WAIT_S:
                     failure = (f'no {topics.IMU.name} within {IMU_WAIT_S:.0f} s: the PIC sends '
                                'no heading (HEADING frames), so there is no manoeuvre to run')
                     break
