@@ -29,9 +29,9 @@ else:
     raise RuntimeError('no free ROS domain for the tests in 8..229 (all locked)')
 
 
-# The README's groups run for minutes each: started first, they go to the two workers in turn
-# (xdist hands out the front of the list round-robin), and the short tests fill in around
-# them. Started last, one of them kept a worker busy for minutes after the other ran out.
+# The README's groups run for a minute or two each: started first (xdist hands the front of
+# the list out in one batch per worker, the rest as workers come free), the short tests fill
+# the other worker around them, and no group can be what one worker still runs at the end.
 LONG_FIRST = ('test_readme.py::test_every_readme_line_runs_as_shown[',)
 
 

@@ -136,8 +136,8 @@ RUN_PATH = re.compile(r'runs/readme/([^/\s]+)')
 def readme_chains() -> list[list[Block]]:
     """The bash blocks to run, in groups that run in order in one scratch folder: a block that
     names a path under runs/readme/ which an earlier block names too (its output, say) joins
-    that block's group. The groups are independent, so pytest-xdist spreads them over its
-    workers (one test of 7 minutes kept the other worker idle at the suite's end)."""
+    that block's group. The groups are independent tests, so pytest-xdist can balance its
+    workers around them (one test of 7 minutes could not be)."""
     chains: list[tuple[set[str], list[Block]]] = []
     for block in readme_blocks():
         if block.info != 'bash' or block.not_run is not None:
