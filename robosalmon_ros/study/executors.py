@@ -237,6 +237,12 @@ class LocalExecutor(_FutureExecutor):
         for process in processes:
             with contextlib.suppress(OSError, ValueError, AttributeError):
                 process.join(5.0)
+        # the pool's manager thread closes its wake-up pipe as it ends; at exit, Python's own
+        # hook writes to that pipe without the pool's lock (CPython 3.11), so a thread still
+        # ending then gave a traceback (EBADF) after the study's last line: it ends now
+        manager = getattr(self._pool, '_executor_manager_thread', None)
+        if manager is not None:
+            manager.join(5.0)
         self._futures.clear()
         self._waiting.clear()
 
