@@ -191,6 +191,16 @@ class _FutureExecutor:
         """Make the executor usable again after a worker died."""
 
 
+def _join_manager(pool: ProcessPoolExecutor) -> None:
+    """Wait (up to 5 s) for a shut-down pool's manager thread to end. It closes its wake-up
+    pipe as it ends; at exit, Python's own hook writes to that pipe without the pool's lock
+    (CPython 3.11), so a thread still ending then gave a traceback (EBADF) after the study's
+    last line."""
+    manager = getattr(pool, '_executor_manager_thread', None)
+    if manager is not None:
+        manager.join(5.0)
+
+
 class LocalExecutor(_FutureExecutor):
     """``workers`` long-lived processes on this host."""
 
@@ -217,6 +227,7 @@ class LocalExecutor(_FutureExecutor):
             self._pool.submit(int)  # raises when a worker died and broke the pool
         except BrokenProcessPool:
             self._pool.shutdown(wait=False, cancel_futures=True)
+            _join_manager(self._pool)
             self._pool = self._start()
 
     def finished(self, timeout_s: float) -> list[Row]:
@@ -237,12 +248,7 @@ class LocalExecutor(_FutureExecutor):
         for process in processes:
             with contextlib.suppress(OSError, ValueError, AttributeError):
                 process.join(5.0)
-        # the pool's manager thread closes its wake-up pipe as it ends; at exit, Python's own
-        # hook writes to that pipe without the pool's lock (CPython 3.11), so a thread still
-        # ending then gave a traceback (EBADF) after the study's last line: it ends now
-        manager = getattr(self._pool, '_executor_manager_thread', None)
-        if manager is not None:
-            manager.join(5.0)
+        _join_manager(self._pool)
         self._futures.clear()
         self._waiting.clear()
 
