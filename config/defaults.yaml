@@ -89,6 +89,7 @@ nodes:
   world_clock:
     vehicles: []            # the plants' namespaces, e.g. ['/fish1', '/fish2']
     stall_timeout_s: 5.0
+    startup_timeout_s: 60.0 # before tick 0: a plant this late after the first is an ERROR
     clock_every_ticks: 25
   current_disturbance:
     lockstep: true

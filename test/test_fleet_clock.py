@@ -215,3 +215,57 @@ def test_a_stray_grant_never_lets_a_fish_run_ahead(tmp_path: Path) -> None:
     # the plants or the world clock say it first: both name the stray node
     assert ('nodes grant /world/tick' in stderr or '/world/tick is granted by' in stderr) \
         and '/stray_granter' in stderr, stderr
+
+
+def test_a_plant_late_for_tick_0_is_a_warn_then_an_error_that_clears_when_it_comes(
+        tmp_path: Path) -> None:
+    """Before tick 0 the plants' start-ups differ: a plant not ready ``stall_timeout_s`` after
+    the first is a WARN naming it, ``startup_timeout_s`` after it an ERROR, and tick 0 is granted
+    (the status OK again) once it comes. The plants' sim/ready are this probe's."""
+    from rosgraph_msgs.msg import Clock
+
+    from robosalmon_ros.runtime.node import ns_stamp
+
+    clock = start_node('world_clock', '/', tmp_path, '-p', 'vehicles:=[/a, /b]', '-p',
+                       'stall_timeout_s:=0.5', '-p', 'startup_timeout_s:=4')
+    seen: list[tuple[float, int, str]] = []  # (wall time, level, message) of each change
+    grants: list[int] = []
+    tick = tick_ns(50.0)
+    try:
+        with ros_node('late_plants', '/') as (node, executor):
+            def take(msg: DiagnosticArray) -> None:
+                for status in msg.status:
+                    if status.name == '/world_clock' and (
+                            not seen or seen[-1][1:] != (status.level[0], status.message)):
+                        seen.append((time.monotonic(), status.level[0], status.message))
+
+            node.create_subscription(DiagnosticArray, '/diagnostics', take,
+                                     topics.DIAGNOSTICS.qos)
+            node.create_subscription(Clock, topics.WORLD_TICK.name,
+                                     lambda msg: grants.append(round(
+                                         (msg.clock.sec * 10**9 + msg.clock.nanosec) / tick)),
+                                     topics.WORLD_TICK.qos)
+            ready = {ns: node.create_publisher(Clock, f'{ns}/{topics.TICK_READY.name}',
+                                               topics.TICK_READY.qos) for ns in ('/a', '/b')}
+            assert spin_until(executor, lambda: all(
+                p.get_subscription_count() == 1 for p in ready.values()) and seen, 60.0), seen
+            ready['/a'].publish(Clock(clock=ns_stamp(0)))
+            first_at = time.monotonic()
+            assert spin_until(executor, lambda: seen[-1][1] == 2, 60.0), seen
+            warned = [s for s in seen if s[1] == 1]
+            assert warned and 'waiting for /b to be ready for tick 0' in warned[0][2], seen
+            error_at, _, error = seen[-1]
+            assert 'stalled before tick 0: /b not ready' in error, seen
+            # (the status reaches the probe up to one report late: 1 s)
+            assert 4.0 <= error_at - first_at <= 4.0 + 3.0, seen
+            assert warned[0][0] < error_at and grants == [], (seen, grants)
+            ready['/b'].publish(Clock(clock=ns_stamp(0)))
+            assert spin_until(executor, lambda: grants == [0] and seen[-1][1] == 0, 30.0), (
+                seen, grants)
+            assert seen[-1][2] == 'running 2 plants in lock-step', seen
+            ready['/a'].publish(Clock(clock=ns_stamp(tick)))
+            ready['/b'].publish(Clock(clock=ns_stamp(tick)))
+            assert spin_until(executor, lambda: grants[-1:] == [1], 30.0), grants
+    finally:
+        codes = stop({'world_clock': clock})
+    assert codes == {'world_clock': 0}, codes

@@ -488,6 +488,54 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
         rclpy.try_shutdown(context=context)
 
 
+def test_the_mission_sends_its_path_again_when_the_queued_answer_is_lost() -> None:
+    """Guidance answers a path with one QUEUED status on a volatile stream; a status writer not
+    yet matched to the mission's reader lost it, and the mission waited 60 s for the graph and
+    failed. Now the mission sends the path again PATH_RESEND_S after guidance matched, and stops
+    once QUEUED comes. The guidance here is this test's: it drops its first answer."""
+    import rclpy
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.node import Node
+
+    from robosalmon_msgs.msg import GuidanceStatus
+    from robosalmon_ros.commands.mission import MissionMonitor
+    from robosalmon_ros.interface import topics
+    from robosalmon_ros.interface.config import config_dir, load_scenario
+    from robosalmon_ros.runtime.node import make_executor
+
+    square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        monitor = MissionMonitor(square, None, 20.0, context)
+        monitor.subscribe_streams()
+        guidance = Node('fake_guidance', context=context)  # (the monitor's namespace)
+        paths: list[float] = []  # when each path arrived
+        status = guidance.create_publisher(GuidanceStatus, topics.GUIDANCE_STATUS.name,
+                                           topics.GUIDANCE_STATUS.qos)
+        guidance.create_subscription(PathMsg, topics.WAYPOINTS.name,
+                                     lambda _msg: paths.append(time.monotonic()),
+                                     topics.WAYPOINTS.qos)
+        executor = make_executor(context)
+        for node in (monitor, guidance):
+            executor.add_node(node)
+        assert spin_until(executor, lambda: status.get_subscription_count() >= 1, 30.0)
+        monitor.publish_waypoints()
+        # the first answer is lost: nothing is published for it
+        assert spin_until(executor, lambda: len(paths) >= 2, 30.0), paths
+        assert paths[1] - paths[0] >= topics.PATH_RESEND_S - 0.5, paths
+        status.publish(GuidanceStatus(state=GuidanceStatus.STATE_QUEUED, message='queued'))
+        assert spin_until(executor, lambda: monitor.queued, 10.0)
+        sent = len(paths)
+        spin_until(executor, lambda: False, topics.PATH_RESEND_S + 1.5)
+        assert len(paths) == sent, paths  # answered: no more
+        executor.shutdown()
+        for node in (guidance, monitor):
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def test_the_plant_holds_tick_0_until_the_whole_tick_dataflow_is_matched() -> None:
     """The start barrier names each missing piece of tick 0's dataflow, and clears once every
     link has its ends: odom readers of another type or of a QoS that cannot match are not

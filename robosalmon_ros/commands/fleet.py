@@ -117,7 +117,8 @@ def run_world_mission(
         slices: SpinSlices | None = None
         for i, sc in enumerate(world.vehicles):
             monitor = MissionMonitor(sc, ticker.of(i), silence_timeout_s, context,
-                                     in_namespace=True, slices=slices)
+                                     in_namespace=True, slices=slices,
+                                     startup_timeout_s=startup_timeout_s)
             slices = monitor.slices
             monitors.append(monitor)
             executor.add_node(monitor)

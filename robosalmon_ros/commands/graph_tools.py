@@ -206,17 +206,22 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
     with graph_node('robosalmon_waypoints', domain_id) as (node, executor):
         pub = node.create_publisher(PathMsg, topics.qualified(ns, topics.WAYPOINTS.name),
                                     topics.WAYPOINTS.qos)
-        node.create_subscription(GuidanceStatus, topics.qualified(
+        sub = node.create_subscription(GuidanceStatus, topics.qualified(
             ns, topics.GUIDANCE_STATUS.name), on_status, topics.GUIDANCE_STATUS.qos)
-        # wait for guidance to match before publishing, so its first status is about this path
-        # (one time-out for the whole exchange)
+        # wait for guidance to match both ways before publishing, so that its first status is
+        # about this path and reaches this node (one time-out for the whole exchange)
         deadline = time.monotonic() + timeout_s
-        spin_until(executor, lambda: pub.get_subscription_count() > 0, timeout_s)
-        pub.publish(path_from_waypoints(waypoints, node.get_clock().now().to_msg()))
+        spin_until(executor, lambda: pub.get_subscription_count() > 0
+                   and sub.get_publisher_count() > 0, timeout_s)
+        path = path_from_waypoints(waypoints, node.get_clock().now().to_msg())
+        pub.publish(path)
         print(f'published {len(waypoints)} waypoints on '
               f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
-        if not spin_until(executor, lambda: bool(outcome), deadline - time.monotonic()):
-            raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
+        while not spin_until(executor, lambda: bool(outcome),
+                             min(topics.PATH_RESEND_S, deadline - time.monotonic())):
+            if time.monotonic() >= deadline:
+                raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
+            pub.publish(path)  # the answer was lost (topics.PATH_RESEND_S)
         code, text = outcome[0]
         print(f'robosalmon waypoints: {text}', file=sys.stdout if code == EXIT_OK else sys.stderr)
         # stay a moment so a guidance node that matches late still gets the latched path

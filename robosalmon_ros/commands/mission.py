@@ -25,6 +25,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.client import Client
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
@@ -113,10 +114,13 @@ class MissionMonitor(Node):
 
     def __init__(self, scenario: Scenario, progress: ProgressCallback | None,
                  silence_timeout_s: float, context: rclpy.Context,
-                 in_namespace: bool = False, slices: SpinSlices | None = None) -> None:
+                 in_namespace: bool = False, slices: SpinSlices | None = None,
+                 startup_timeout_s: float = 60.0) -> None:
         """``in_namespace``: the node runs in the scenario's namespace (several fish share the
         process; one fish's namespace is the context's remap); ``slices``: spin slices shared
-        with the other fish's monitors."""
+        with the other fish's monitors. Tick 0 may take ``startup_timeout_s`` longer than
+        ``silence_timeout_s`` after the start: each plant first waits for its own peers to
+        match, which a loaded machine can take many seconds to do."""
         super().__init__('robosalmon_mission', context=context,
                          namespace=scenario.namespace if in_namespace else None)
         self.sc = scenario
@@ -135,6 +139,7 @@ class MissionMonitor(Node):
         self.last_progress = 0.0
         self.last_row_wall = time.monotonic()
         self.silence_timeout_s = silence_timeout_s
+        self.startup_timeout_s = startup_timeout_s
         self.started = False
         self.path_pub = advertise(self, topics.WAYPOINTS)
         self.start_client: Client[Trigger.Request, Trigger.Response] = self.create_client(
@@ -147,6 +152,9 @@ class MissionMonitor(Node):
         self.dead_node: str | None = None
         self.ready_since: float | None = None
         self.dead_since = 0.0
+        self.path_sent_at = time.monotonic()
+        self.status_sub: Subscription[GuidanceStatus] | None = None  # (over DDS)
+        self.status_matched_at: float | None = None
 
     def piece_sink(self, key: str) -> Callable[[bytes], None]:
         """What takes the serialized messages of one piece."""
@@ -162,7 +170,10 @@ class MissionMonitor(Node):
         for key, topic, msg_type in STREAMS:
             # raw: stored as bytes and decoded after the run, so collecting costs the graph
             # little
-            self.create_subscription(msg_type, topic, self.piece_sink(key), STREAM_QOS, raw=True)
+            sub = self.create_subscription(msg_type, topic, self.piece_sink(key), STREAM_QOS,
+                                           raw=True)
+            if key == 'status':
+                self.status_sub = sub
 
     def tap_streams(self, nodes: Sequence[Node]) -> None:
         """Collect from the publishers of nodes composed in this process: each message as it
@@ -221,6 +232,7 @@ class MissionMonitor(Node):
     def publish_waypoints(self) -> None:
         if self.has_mission:
             self.path_pub.publish(m.path_from_waypoints(self.sc.waypoints, ns_stamp(0)))
+            self.path_sent_at = time.monotonic()
 
     def on_status(self, data: bytes) -> None:
         status = wire.decode_guidance_status(data)
@@ -311,7 +323,24 @@ class MissionMonitor(Node):
                 self.out.failure = failure
                 self.out.done = True
 
+    def resend_path(self) -> None:
+        """Before the start: the path again when guidance, matched, has not said QUEUED
+        ``topics.PATH_RESEND_S`` after the path went out or its status writer matched (the
+        answer was lost to a writer that had not matched this node yet)."""
+        if self.started or self.queued or self.status_sub is None:
+            return
+        now = time.monotonic()
+        if self.status_sub.get_publisher_count() < 1:
+            self.status_matched_at = None
+            return
+        if self.status_matched_at is None:
+            self.status_matched_at = now
+        if now - max(self.path_sent_at, self.status_matched_at) > topics.PATH_RESEND_S:
+            self.get_logger().info('no QUEUED from los_guidance: sending the path again')
+            self.publish_waypoints()
+
     def check_silence(self) -> None:
+        self.resend_path()
         if self.child_check is not None and self.dead_node is None:
             self.dead_node = self.child_check()
             if self.dead_node:
@@ -321,10 +350,12 @@ class MissionMonitor(Node):
             self.out.failure = self.dead_node
             self.out.done = True
             return
-        if self.started and time.monotonic() - self.last_row_wall > self.silence_timeout_s:
+        limit_s = self.silence_timeout_s + (self.startup_timeout_s if self.next_tick == 0
+                                            else 0.0)
+        if self.started and time.monotonic() - self.last_row_wall > limit_s:
             missing = sorted(set(PIECES) - set(self.pieces.get(self.next_tick, {})))
-            self.out.failure = (f'no complete tick {self.next_tick} for '
-                                f'{self.silence_timeout_s:.0f} s; missing: {", ".join(missing)}')
+            self.out.failure = (f'no complete tick {self.next_tick} for {limit_s:.0f} s; '
+                                f'missing: {", ".join(missing)}')
             self.out.done = True
 
 
@@ -360,7 +391,8 @@ def run_mission(
     monitor = None
     marks = {'begin': time.monotonic()}
     try:
-        monitor = MissionMonitor(scenario, progress, silence_timeout_s, context)
+        monitor = MissionMonitor(scenario, progress, silence_timeout_s, context,
+                                 startup_timeout_s=startup_timeout_s)
         # not end_slice itself: a Future's lock is no place for a signal handler
         stop.on_stop = lambda: executor.create_task(monitor.slices.end_slice)
         executor.add_node(monitor)

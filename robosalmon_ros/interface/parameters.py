@@ -257,6 +257,10 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
                               'time_master world); tick k + 1 starts when all have run tick k'),
              read_only=True),
         STALL_TIMEOUT,
+        _own('startup_timeout_s', _num(
+            'before tick 0: wall-clock wait for every plant once the first is ready (each '
+            'waits for its own peers to match); a plant later than stall_timeout_s is a WARN, '
+            'later than this an ERROR', 's', 1.0, 3600.0)),
         CLOCK_EVERY_TICKS,
     ),
     'current_disturbance': (

@@ -6,7 +6,9 @@ Each plant of ``vehicles`` runs with ``time_master: world``: it publishes ``<ns>
 so every vehicle's tick k runs before any vehicle's tick k + 1, and it alone publishes
 ``/clock`` (every ``clock_every_ticks``). Its stamps are sim time; it reads no clock but the wall
 clock of its stall check: a plant not ready ``stall_timeout_s`` after the others is an ERROR
-naming it.
+naming it. Before tick 0 the plants' start-ups differ (each waits for its own peers to match,
+which a loaded machine can take many seconds to do): a plant late by ``stall_timeout_s`` is a
+WARN naming it, by ``startup_timeout_s`` an ERROR.
 """
 
 import dataclasses
@@ -71,6 +73,7 @@ class WorldClock(Node):
         self.diag.set(0, f'waiting for {len(vehicles)} plants to be ready for tick 0: '
                          f'{", ".join(vehicles)}', tick=0)
         self.first_ready_at: float | None = None  # before tick 0: when a plant was first ready
+        self.late_named = False  # before tick 0: the WARN naming the plants not yet ready
         self.create_timer(0.1, self.check_stall, clock=steady_clock())
         self.create_timer(1.0, self.check_rivals, clock=steady_clock())
 
@@ -107,9 +110,12 @@ class WorldClock(Node):
         self.diag.update(tick=k, sim_time_s=stamp * 1e-9)
         if first or self.stalled:
             self.stalled = False
-            self.diag.set(0, f'running {len(self.vehicles)} plants in lock-step')
+            self.diag.set(0, f'running {len(self.vehicles)} plants in lock-step',
+                          stalled_vehicles='')
             if first:
-                self.get_logger().info(f'every plant is ready: granting tick {k}')
+                spread = '' if self.first_ready_at is None else (
+                    f' ({self.granted_at - self.first_ready_at:.1f} s after the first)')
+                self.get_logger().info(f'every plant is ready{spread}: granting tick {k}')
 
     def behind(self) -> list[str]:
         """The plants not yet ready for the next tick."""
@@ -132,17 +138,24 @@ class WorldClock(Node):
             return
         timeout = self.table.value('stall_timeout_s')
         if self.granted < 0:
-            # before tick 0 each plant waits for its peers and sim/start: one much later than
-            # the first is named (the mission's start calls every plant at once)
+            # before tick 0 each plant waits for its peers and sim/start (the mission's start
+            # calls every plant at once): a late one is named, and an ERROR once it is later
+            # than any start-up should be
             if self.first_ready_at is None:
                 return
             late = self.behind()
             waited = wall_seconds() - self.first_ready_at
-            if late and waited > 2 * timeout:
+            startup = self.table.value('startup_timeout_s')
+            if late and waited > startup:
                 self.stalled = True
                 self.diag.set(2, f'stalled before tick 0: {", ".join(late)} not ready '
                                  f'{waited:.1f} s after the first plant',
                               stalled_vehicles=','.join(late))
+            elif late and waited > timeout and not self.late_named:
+                self.late_named = True
+                self.diag.set(1, f'waiting for {", ".join(late)} to be ready for tick 0 '
+                                 f'(the first plant was ready {waited:.0f} s ago; an ERROR '
+                                 f'after {startup:.0f} s)', stalled_vehicles=','.join(late))
             return
         late = self.behind()
         waited = wall_seconds() - self.granted_at
