@@ -249,8 +249,8 @@ def test_a_plant_late_for_tick_0_is_a_warn_then_an_error_that_clears_when_it_com
                                                topics.TICK_READY.qos) for ns in ('/a', '/b')}
             assert spin_until(executor, lambda: all(
                 p.get_subscription_count() == 1 for p in ready.values()) and seen, 60.0), seen
-            ready['/a'].publish(Clock(clock=ns_stamp(0)))
             first_at = time.monotonic()
+            ready['/a'].publish(Clock(clock=ns_stamp(0)))
             assert spin_until(executor, lambda: seen[-1][1] == 2, 60.0), seen
             warned = [s for s in seen if s[1] == 1]
             assert warned and 'waiting for /b to be ready for tick 0' in warned[0][2], seen

@@ -488,52 +488,52 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
         rclpy.try_shutdown(context=context)
 
 
-def test_the_mission_sends_its_path_again_when_the_queued_answer_is_lost() -> None:
-    """Guidance answers a path with one QUEUED status on a volatile stream; a status writer not
-    yet matched to the mission's reader lost it, and the mission waited 60 s for the graph and
-    failed. Now the mission sends the path again PATH_RESEND_S after guidance matched, and stops
-    once QUEUED comes. The guidance here is this test's: it drops its first answer."""
-    import rclpy
-    from nav_msgs.msg import Path as PathMsg
-    from rclpy.node import Node
+def test_a_status_reader_that_matches_after_the_path_still_hears_it_queued(
+        tmp_path: Path) -> None:
+    """Guidance answers a path with one QUEUED status on a volatile stream: a reader its writer
+    had not matched yet (the mission's, on a loaded machine) never heard it, and the mission
+    waited 60 s for the graph and failed. Each reader that matches while the path waits for its
+    tick hears it now; once the mission has started, a new reader hears no stale QUEUED."""
+    from typing import Any
 
-    from robosalmon_msgs.msg import GuidanceStatus
-    from robosalmon_ros.commands.mission import MissionMonitor
-    from robosalmon_ros.interface import topics
-    from robosalmon_ros.interface.config import config_dir, load_scenario
-    from robosalmon_ros.runtime.node import make_executor
+    from robosalmon_ros.interface import wire
 
-    square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
-    context = rclpy.Context()
-    rclpy.init(context=context)
+    guidance = start_node('los_guidance', '/g', tmp_path)
+    heard: dict[str, list[int]] = {}  # reader -> the states it heard
+
+    def reader(node: Any, name: str) -> Any:
+        heard[name] = []
+        return node.create_subscription(GuidanceStatus, '/g/guidance/status',
+                                        lambda msg: heard[name].append(msg.state), STREAM_QOS)
+
     try:
-        monitor = MissionMonitor(square, None, 20.0, context)
-        monitor.subscribe_streams()
-        guidance = Node('fake_guidance', context=context)  # (the monitor's namespace)
-        paths: list[float] = []  # when each path arrived
-        status = guidance.create_publisher(GuidanceStatus, topics.GUIDANCE_STATUS.name,
-                                           topics.GUIDANCE_STATUS.qos)
-        guidance.create_subscription(PathMsg, topics.WAYPOINTS.name,
-                                     lambda _msg: paths.append(time.monotonic()),
-                                     topics.WAYPOINTS.qos)
-        executor = make_executor(context)
-        for node in (monitor, guidance):
-            executor.add_node(node)
-        assert spin_until(executor, lambda: status.get_subscription_count() >= 1, 30.0)
-        monitor.publish_waypoints()
-        # the first answer is lost: nothing is published for it
-        assert spin_until(executor, lambda: len(paths) >= 2, 30.0), paths
-        assert paths[1] - paths[0] >= topics.PATH_RESEND_S - 0.5, paths
-        status.publish(GuidanceStatus(state=GuidanceStatus.STATE_QUEUED, message='queued'))
-        assert spin_until(executor, lambda: monitor.queued, 10.0)
-        sent = len(paths)
-        spin_until(executor, lambda: False, topics.PATH_RESEND_S + 1.5)
-        assert len(paths) == sent, paths  # answered: no more
-        executor.shutdown()
-        for node in (guidance, monitor):
-            node.destroy_node()
+        with ros_node('late_reader', '/') as (node, executor):
+            path = node.create_publisher(PathMsg, '/g/waypoints', WAYPOINTS_QOS)
+            odom = node.create_publisher(Odometry, '/g/odom', STREAM_QOS)
+            first = reader(node, 'first')
+            assert spin_until(executor, lambda: path.get_subscription_count() == 1
+                              and first.get_publisher_count() == 1
+                              and odom.get_subscription_count() == 1, 60.0)
+            path.publish(path_from_waypoints((Waypoint(10.0, 0.0),), ns_stamp(0)))
+            queued = GuidanceStatus.STATE_QUEUED
+            assert spin_until(executor, lambda: queued in heard['first'], 30.0), heard
+            reader(node, 'late')
+            assert spin_until(executor, lambda: queued in heard['late'], 30.0), heard
+            # (the first reader hears the answer again, and nothing else)
+            assert set(heard['first']) == {queued}, heard
+            # tick 0 starts the mission: the path no longer waits
+            odom.publish(wire.encode_odometry(0, 'map', 'base_link',
+                                              (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+                                              (0.3, 0.0, 0.0, 0.0, 0.0, 0.0)))
+            active = GuidanceStatus.STATE_ACTIVE
+            assert spin_until(executor, lambda: active in heard['late'], 30.0), heard
+            after = reader(node, 'after')
+            assert spin_until(executor, lambda: after.get_publisher_count() == 1, 30.0)
+            spin_until(executor, lambda: bool(heard['after']), 3.0)
+            assert heard['after'] == [], heard
     finally:
-        rclpy.try_shutdown(context=context)
+        codes = stop({'los_guidance': guidance})
+    assert codes == {'los_guidance': 0}, codes
 
 
 def test_the_plant_holds_tick_0_until_the_whole_tick_dataflow_is_matched() -> None:

@@ -213,15 +213,11 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
         deadline = time.monotonic() + timeout_s
         spin_until(executor, lambda: pub.get_subscription_count() > 0
                    and sub.get_publisher_count() > 0, timeout_s)
-        path = path_from_waypoints(waypoints, node.get_clock().now().to_msg())
-        pub.publish(path)
+        pub.publish(path_from_waypoints(waypoints, node.get_clock().now().to_msg()))
         print(f'published {len(waypoints)} waypoints on '
               f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
-        while not spin_until(executor, lambda: bool(outcome),
-                             min(topics.PATH_RESEND_S, deadline - time.monotonic())):
-            if time.monotonic() >= deadline:
-                raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
-            pub.publish(path)  # the answer was lost (topics.PATH_RESEND_S)
+        if not spin_until(executor, lambda: bool(outcome), deadline - time.monotonic()):
+            raise ToolError(f'no guidance answered in {ns} within {timeout_s:g} s')
         code, text = outcome[0]
         print(f'robosalmon waypoints: {text}', file=sys.stdout if code == EXIT_OK else sys.stderr)
         # stay a moment so a guidance node that matches late still gets the latched path

@@ -25,7 +25,6 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.client import Client
 from rclpy.node import Node
-from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
 from robosalmon_msgs.msg import GuidanceStatus, HeadingReference, TailCommand, TailState
@@ -152,9 +151,6 @@ class MissionMonitor(Node):
         self.dead_node: str | None = None
         self.ready_since: float | None = None
         self.dead_since = 0.0
-        self.path_sent_at = time.monotonic()
-        self.status_sub: Subscription[GuidanceStatus] | None = None  # (over DDS)
-        self.status_matched_at: float | None = None
 
     def piece_sink(self, key: str) -> Callable[[bytes], None]:
         """What takes the serialized messages of one piece."""
@@ -170,10 +166,7 @@ class MissionMonitor(Node):
         for key, topic, msg_type in STREAMS:
             # raw: stored as bytes and decoded after the run, so collecting costs the graph
             # little
-            sub = self.create_subscription(msg_type, topic, self.piece_sink(key), STREAM_QOS,
-                                           raw=True)
-            if key == 'status':
-                self.status_sub = sub
+            self.create_subscription(msg_type, topic, self.piece_sink(key), STREAM_QOS, raw=True)
 
     def tap_streams(self, nodes: Sequence[Node]) -> None:
         """Collect from the publishers of nodes composed in this process: each message as it
@@ -232,7 +225,6 @@ class MissionMonitor(Node):
     def publish_waypoints(self) -> None:
         if self.has_mission:
             self.path_pub.publish(m.path_from_waypoints(self.sc.waypoints, ns_stamp(0)))
-            self.path_sent_at = time.monotonic()
 
     def on_status(self, data: bytes) -> None:
         status = wire.decode_guidance_status(data)
@@ -323,24 +315,7 @@ class MissionMonitor(Node):
                 self.out.failure = failure
                 self.out.done = True
 
-    def resend_path(self) -> None:
-        """Before the start: the path again when guidance, matched, has not said QUEUED
-        ``topics.PATH_RESEND_S`` after the path went out or its status writer matched (the
-        answer was lost to a writer that had not matched this node yet)."""
-        if self.started or self.queued or self.status_sub is None:
-            return
-        now = time.monotonic()
-        if self.status_sub.get_publisher_count() < 1:
-            self.status_matched_at = None
-            return
-        if self.status_matched_at is None:
-            self.status_matched_at = now
-        if now - max(self.path_sent_at, self.status_matched_at) > topics.PATH_RESEND_S:
-            self.get_logger().info('no QUEUED from los_guidance: sending the path again')
-            self.publish_waypoints()
-
     def check_silence(self) -> None:
-        self.resend_path()
         if self.child_check is not None and self.dead_node is None:
             self.dead_node = self.child_check()
             if self.dead_node:

@@ -134,11 +134,6 @@ CONTROLLER_STATE = Topic('controller/state', 'robosalmon_msgs/msg/ControllerStat
                          'error, sliding surface or integrator, mode')
 WAYPOINTS = Topic('waypoints', 'nav_msgs/msg/Path', WAYPOINTS_QOS,
                   'the mission (map, ENU); latched')
-# guidance answers a path with one QUEUED guidance/status, a volatile stream: a status writer
-# not yet matched to the sender's reader (discovery on a loaded machine) loses it, so a sender
-# that has no answer this long sends the path again (guidance answers an identical queued path
-# once more, and starts no new mission for it)
-PATH_RESEND_S = 5.0
 IMU = Topic('imu/data', 'sensor_msgs/msg/Imu', STREAM_QOS, 'heading sensor of the PIC')
 CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS,
               'sim time, from the plant (or the world clock, for several fish)')

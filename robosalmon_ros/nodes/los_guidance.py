@@ -15,6 +15,7 @@ from nav_msgs.msg import Path
 from rclpy._rclpy_pybind11 import RMWError
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
@@ -72,7 +73,13 @@ class LosGuidance(Node):
         self.goal: ServerGoalHandle[Any, Any, Any] | None = None
         self.goal_done: Future[FollowWaypoints.Result] | None = None
         self.ref_pub = advertise(self, topics.HEADING_REFERENCE)
-        self.status_pub = advertise(self, topics.GUIDANCE_STATUS)
+        # a queued path's answer goes out once, on a volatile stream: a reader this writer has
+        # not matched yet (the mission's, discovery on a loaded machine) would never hear it,
+        # so each reader that matches while the path waits hears it again
+        self.queued_answer = b''  # the QUEUED status of pending_path
+        self.status_readers = 0  # readers ever matched (the event's total count)
+        self.status_pub = advertise(self, topics.GUIDANCE_STATUS, PublisherEventCallbacks(
+            matched=self.on_status_matched))
         self.answers = TickAnswers()  # its outbox comes with the diagnostics
         # the tick's messages travel serialized (see nodes/wire.py)
         subscribe(self, topics.ODOM, self.on_odom, raw=True)
@@ -140,8 +147,18 @@ class LosGuidance(Node):
         queued = self.status(int(GuidanceStatus.STATE_QUEUED),
                              message=f'queued {len(waypoints)} waypoints',
                              stamp_ns=self.get_clock().now().nanoseconds)
-        self.publish_status(queued._replace(active_index=0, waypoint_count=len(waypoints)))
+        self.queued_answer = self.status_bytes(
+            queued._replace(active_index=0, waypoint_count=len(waypoints)))
+        self.status_pub.publish(self.queued_answer)
         return None
+
+    def on_status_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        """A new guidance/status reader while a path waits for its tick: the QUEUED answer
+        again (the readers matched before hear it twice)."""
+        new_reader = info.total_count > self.status_readers
+        self.status_readers = info.total_count
+        if new_reader and self.pending_path is not None and self.queued_answer:
+            self.status_pub.publish(self.queued_answer)
 
     def reject(self, reason: str, source: str) -> None:
         self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')

@@ -14,6 +14,7 @@ WARN naming it, by ``startup_timeout_s`` an ERROR.
 import dataclasses
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
@@ -73,7 +74,7 @@ class WorldClock(Node):
         self.diag.set(0, f'waiting for {len(vehicles)} plants to be ready for tick 0: '
                          f'{", ".join(vehicles)}', tick=0)
         self.first_ready_at: float | None = None  # before tick 0: when a plant was first ready
-        self.late_named = False  # before tick 0: the WARN naming the plants not yet ready
+        self.late_named: list[str] = []  # before tick 0: the plants the WARN names
         self.create_timer(0.1, self.check_stall, clock=steady_clock())
         self.create_timer(1.0, self.check_rivals, clock=steady_clock())
 
@@ -151,11 +152,13 @@ class WorldClock(Node):
                 self.diag.set(2, f'stalled before tick 0: {", ".join(late)} not ready '
                                  f'{waited:.1f} s after the first plant',
                               stalled_vehicles=','.join(late))
-            elif late and waited > timeout and not self.late_named:
-                self.late_named = True
-                self.diag.set(1, f'waiting for {", ".join(late)} to be ready for tick 0 '
-                                 f'(the first plant was ready {waited:.0f} s ago; an ERROR '
-                                 f'after {startup:.0f} s)', stalled_vehicles=','.join(late))
+            elif late and waited > timeout and (
+                    late != self.late_named or self.diag.level == DiagnosticStatus.OK):
+                # (said again when the plants change, or when a passing WARN took its place)
+                self.late_named = late
+                self.diag.set(1, f'waiting for {", ".join(late)} to be ready for tick 0: '
+                                 f'more than {timeout:.1f} s after the first plant (an ERROR '
+                                 f'after {startup:.1f} s)', stalled_vehicles=','.join(late))
             return
         late = self.behind()
         waited = wall_seconds() - self.granted_at

@@ -18,6 +18,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -57,9 +58,11 @@ def unmatched(node: Node, links: Iterable[tuple[str, int, int]]) -> list[str]:
     return missing
 
 
-def advertise(node: Node, topic: Topic) -> Any:
+def advertise(node: Node, topic: Topic,
+              event_callbacks: PublisherEventCallbacks | None = None) -> Any:
     """A publisher on a registry topic, with its type and QoS."""
-    return node.create_publisher(topic.msg_type, topic.name, topic.qos)
+    return node.create_publisher(topic.msg_type, topic.name, topic.qos,
+                                 event_callbacks=event_callbacks)
 
 
 def subscribe(node: Node, topic: Topic, callback: Callable[[Any], None], raw: bool = False
