@@ -210,6 +210,11 @@ def test_waypoints_follows_the_guidance_status_to_its_exit_code(tmp_path: Path) 
                            'east_m: 10.0}, {north_m: 0.0, east_m: 10.0}]\n')
         from_file = run('waypoints', str(mission), '--namespace', 'wp', tmp=tmp_path)
         assert from_file.returncode == 0 and 'QUEUED), 0/3' in from_file.stdout
+        # guidance says the waiting path's QUEUED again to each reader that matches (this
+        # command's too): it is no answer to a new path, which guidance rejects
+        late = run('waypoints', '--namespace', 'wp', '--point', '10,0', '10.5,0', tmp=tmp_path)
+        assert late.returncode == 1, late.stdout + late.stderr
+        assert 'REJECTED' in late.stdout and 'rejected' in late.stderr
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)

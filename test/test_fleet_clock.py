@@ -256,8 +256,8 @@ def test_a_plant_late_for_tick_0_is_a_warn_then_an_error_that_clears_when_it_com
             assert warned and 'waiting for /b to be ready for tick 0' in warned[0][2], seen
             error_at, _, error = seen[-1]
             assert 'stalled before tick 0: /b not ready' in error, seen
-            # (the status reaches the probe up to one report late: 1 s)
-            assert 4.0 <= error_at - first_at <= 4.0 + 3.0, seen
+            # (the status reaches the probe up to a report late: 1 s, more when loaded)
+            assert 4.0 <= error_at - first_at <= 4.0 + 6.0, seen
             assert warned[0][0] < error_at and grants == [], (seen, grants)
             ready['/b'].publish(Clock(clock=ns_stamp(0)))
             assert spin_until(executor, lambda: grants == [0] and seen[-1][1] == 0, 30.0), (

@@ -493,19 +493,33 @@ def test_a_status_reader_that_matches_after_the_path_still_hears_it_queued(
     """Guidance answers a path with one QUEUED status on a volatile stream: a reader its writer
     had not matched yet (the mission's, on a loaded machine) never heard it, and the mission
     waited 60 s for the graph and failed. Each reader that matches while the path waits for its
-    tick hears it now; once the mission has started, a new reader hears no stale QUEUED."""
+    tick hears it now, naming the path by its stamp; once the mission has started, a new reader
+    hears no stale QUEUED."""
     from typing import Any
 
     from robosalmon_ros.interface import wire
+    from robosalmon_ros.interface.messages import answers_path
 
     guidance = start_node('los_guidance', '/g', tmp_path)
-    heard: dict[str, list[int]] = {}  # reader -> the states it heard
+    heard: dict[str, list[tuple[int, int, str]]] = {}  # reader -> (state, stamp, message)
 
     def reader(node: Any, name: str) -> Any:
         heard[name] = []
-        return node.create_subscription(GuidanceStatus, '/g/guidance/status',
-                                        lambda msg: heard[name].append(msg.state), STREAM_QOS)
+        return node.create_subscription(
+            GuidanceStatus, '/g/guidance/status', lambda msg: heard[name].append((
+                msg.state, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                msg.message)), STREAM_QOS)
 
+    def states(name: str) -> list[int]:
+        return [state for state, _, _ in heard[name]]
+
+    def tick(k: int) -> bytes:
+        return wire.encode_odometry(k * 20_000_000, 'map', 'base_link',
+                                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+                                    (0.3, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+    queued, active = GuidanceStatus.STATE_QUEUED, GuidanceStatus.STATE_ACTIVE
+    path_stamp_ns = 1_700_000_000_123_456_789
     try:
         with ros_node('late_reader', '/') as (node, executor):
             path = node.create_publisher(PathMsg, '/g/waypoints', WAYPOINTS_QOS)
@@ -514,23 +528,23 @@ def test_a_status_reader_that_matches_after_the_path_still_hears_it_queued(
             assert spin_until(executor, lambda: path.get_subscription_count() == 1
                               and first.get_publisher_count() == 1
                               and odom.get_subscription_count() == 1, 60.0)
-            path.publish(path_from_waypoints((Waypoint(10.0, 0.0),), ns_stamp(0)))
-            queued = GuidanceStatus.STATE_QUEUED
-            assert spin_until(executor, lambda: queued in heard['first'], 30.0), heard
+            path.publish(path_from_waypoints((Waypoint(10.0, 0.0),), ns_stamp(path_stamp_ns)))
+            assert spin_until(executor, lambda: queued in states('first'), 30.0), heard
             reader(node, 'late')
-            assert spin_until(executor, lambda: queued in heard['late'], 30.0), heard
+            assert spin_until(executor, lambda: queued in states('late'), 30.0), heard
             # (the first reader hears the answer again, and nothing else)
-            assert set(heard['first']) == {queued}, heard
-            # tick 0 starts the mission: the path no longer waits
-            odom.publish(wire.encode_odometry(0, 'map', 'base_link',
-                                              (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
-                                              (0.3, 0.0, 0.0, 0.0, 0.0, 0.0)))
-            active = GuidanceStatus.STATE_ACTIVE
-            assert spin_until(executor, lambda: active in heard['late'], 30.0), heard
+            assert set(states('first')) == {queued}, heard
+            assert all(answers_path(text, path_stamp_ns) for _, _, text in heard['late'])
+            assert not answers_path(heard['late'][0][2], path_stamp_ns + 1)
+            odom.publish(tick(0))  # tick 0 starts the mission: the path no longer waits
+            assert spin_until(executor, lambda: active in states('late'), 30.0), heard
             after = reader(node, 'after')
             assert spin_until(executor, lambda: after.get_publisher_count() == 1, 30.0)
-            spin_until(executor, lambda: bool(heard['after']), 3.0)
-            assert heard['after'] == [], heard
+            # tick 1's status reaching the new reader shows its writer has matched it too
+            odom.publish(tick(1))
+            assert spin_until(executor, lambda: (active, 20_000_000, '') in heard['after']
+                              or len(heard['after']) > 1, 30.0), heard
+            assert queued not in states('after'), heard
     finally:
         codes = stop({'los_guidance': guidance})
     assert codes == {'los_guidance': 0}, codes

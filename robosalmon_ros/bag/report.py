@@ -41,6 +41,8 @@ Array = NDArray[np.float64]
 Decoder = Callable[[bytes], tuple[int, c.Columns]]
 NS_PER_S = 1_000_000_000
 STATE_COMPLETED = 2  # robosalmon_msgs/GuidanceStatus STATE_COMPLETED
+STATE_QUEUED = 5  # (STATE_QUEUED: the answer to a path, said again to a reader matched late,
+# stamped by guidance's clock; no tick's status)
 STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a heading step
 # a gap longer than this between two stamps of the grid's stream splits it: the run is its
 # busiest part, and a stamp far off (a clock jump, a damaged message) is an outlier
@@ -167,6 +169,8 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
         except wire.WireError as exc:
             bad += 1
             first_error = first_error or str(exc)
+            continue
+        if role.key == 'status' and row['state'] == STATE_QUEUED:
             continue
         stamps.append(stamp)
         rows.append(row)

@@ -183,11 +183,12 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
     from nav_msgs.msg import Path as PathMsg
 
     from robosalmon_msgs.msg import GuidanceStatus
-    from robosalmon_ros.interface.messages import path_from_waypoints
+    from robosalmon_ros.interface.messages import answers_path, path_from_waypoints, stamp_ns_of
 
     ns = namespace_of(namespace)
     outcome: list[tuple[int, str]] = []
     seen: list[str] = []
+    sent: list[int] = []  # the path's stamp, once it is out
 
     def on_status(msg: GuidanceStatus) -> None:
         line = (f'guidance: state {msg.state} ({STATE_NAMES.get(msg.state, "?")}), '
@@ -198,9 +199,12 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
             seen.append(line)
         if msg.state == GuidanceStatus.STATE_REJECTED:
             outcome.append((EXIT_FAILED, f'rejected: {msg.message}'))
-        elif msg.state == GuidanceStatus.STATE_QUEUED or (
+        elif (msg.state == GuidanceStatus.STATE_QUEUED and sent
+              and answers_path(msg.message, sent[0])) or (
                 msg.state == GuidanceStatus.STATE_ACTIVE
                 and msg.waypoint_count == len(waypoints)):
+            # (a QUEUED of another path waiting is said to every reader that matches: no
+            # answer to this one)
             outcome.append((EXIT_OK, 'accepted'))
 
     with graph_node('robosalmon_waypoints', domain_id) as (node, executor):
@@ -213,7 +217,9 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
         deadline = time.monotonic() + timeout_s
         spin_until(executor, lambda: pub.get_subscription_count() > 0
                    and sub.get_publisher_count() > 0, timeout_s)
-        pub.publish(path_from_waypoints(waypoints, node.get_clock().now().to_msg()))
+        path = path_from_waypoints(waypoints, node.get_clock().now().to_msg())
+        sent.append(stamp_ns_of(path.header.stamp))
+        pub.publish(path)
         print(f'published {len(waypoints)} waypoints on '
               f'{topics.qualified(ns, topics.WAYPOINTS.name)}')
         if not spin_until(executor, lambda: bool(outcome), deadline - time.monotonic()):

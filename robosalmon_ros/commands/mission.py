@@ -94,6 +94,7 @@ ProgressCallback = Callable[[float, float, int, int], None]
 SLICE_S = 0.05
 # the world clock's status on /diagnostics (several fish): its ERROR ends every fish's run
 WORLD_CLOCK_STATUS = '/world_clock'
+PATH_STAMP_NS = 0  # the mission's path: stamped at sim time 0, as the run begins
 
 
 
@@ -224,12 +225,14 @@ class MissionMonitor(Node):
 
     def publish_waypoints(self) -> None:
         if self.has_mission:
-            self.path_pub.publish(m.path_from_waypoints(self.sc.waypoints, ns_stamp(0)))
+            self.path_pub.publish(m.path_from_waypoints(self.sc.waypoints,
+                                                        ns_stamp(PATH_STAMP_NS)))
 
     def on_status(self, data: bytes) -> None:
         status = wire.decode_guidance_status(data)
         if status.state == GuidanceStatus.STATE_QUEUED:
-            self.queued = True
+            # (its own path's answer: another path waiting is no answer to this one)
+            self.queued = self.queued or m.answers_path(status.message, PATH_STAMP_NS)
             return
         if status.state == GuidanceStatus.STATE_REJECTED:
             if not self.started:  # the mission's own path

@@ -123,8 +123,10 @@ class LosGuidance(Node):
         return None
 
     # ---- missions -------------------------------------------------------------------------------
-    def accept_path(self, waypoints: tuple[Waypoint, ...], source: str) -> str | None:
-        """Validate and queue a mission; returns the reason when it is rejected."""
+    def accept_path(self, waypoints: tuple[Waypoint, ...], source: str,
+                    path_stamp_ns: int = 0) -> str | None:
+        """Validate and queue a mission; returns the reason when it is rejected. The QUEUED
+        answer names the path by ``path_stamp_ns`` (its header stamp)."""
         if not waypoints:
             self.pending_path = None
             self.pending_clear = True
@@ -145,11 +147,11 @@ class LosGuidance(Node):
         # tells a waiting mission command (or robosalmon waypoints) that the path is here,
         # before tick 0 too
         queued = self.status(int(GuidanceStatus.STATE_QUEUED),
-                             message=f'queued {len(waypoints)} waypoints',
+                             message=m.queued_message(len(waypoints), path_stamp_ns),
                              stamp_ns=self.get_clock().now().nanoseconds)
         self.queued_answer = self.status_bytes(
             queued._replace(active_index=0, waypoint_count=len(waypoints)))
-        self.status_pub.publish(self.queued_answer)
+        self.answers.publish(self.status_pub, self.queued_answer)
         return None
 
     def on_status_matched(self, info: QoSPublisherMatchedInfo) -> None:
@@ -158,7 +160,7 @@ class LosGuidance(Node):
         new_reader = info.total_count > self.status_readers
         self.status_readers = info.total_count
         if new_reader and self.pending_path is not None and self.queued_answer:
-            self.status_pub.publish(self.queued_answer)
+            self.answers.publish(self.status_pub, self.queued_answer)
 
     def reject(self, reason: str, source: str) -> None:
         self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')
@@ -180,7 +182,8 @@ class LosGuidance(Node):
         except RoboSalmonError as exc:
             self.reject(str(exc), topics.WAYPOINTS.name)
             return
-        reason = self.accept_path(waypoints, topics.WAYPOINTS.name)
+        reason = self.accept_path(waypoints, topics.WAYPOINTS.name,
+                                  m.stamp_ns_of(msg.header.stamp))
         if reason:
             self.reject(reason, topics.WAYPOINTS.name)
         elif self.goal is not None and waypoints:
@@ -323,7 +326,8 @@ class LosGuidance(Node):
         )
 
     def publish_status(self, status: wire.GuidanceStatusWire) -> None:
-        self.status_pub.publish(self.status_bytes(status))
+        # (through the outbox: after the tick statuses a blocked writer still holds)
+        self.answers.publish(self.status_pub, self.status_bytes(status))
 
     @staticmethod
     def status_bytes(status: wire.GuidanceStatusWire) -> bytes:

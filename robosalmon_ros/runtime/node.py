@@ -426,7 +426,8 @@ class TickAnswers:
         self.sent: list[tuple[Any, bytes]] = []
         self.outbox = outbox
 
-    def _publish(self, pub: Any, data: bytes) -> None:
+    def publish(self, pub: Any, data: bytes) -> None:
+        """A message that answers no tick (sent through the outbox, after what it holds)."""
         if self.outbox is None:
             pub.publish(data)
         else:
@@ -441,7 +442,7 @@ class TickAnswers:
         if not self.answered(stamp_ns):
             return False
         for pub, data in self.sent:
-            self._publish(pub, data)
+            self.publish(pub, data)
         return True
 
     def send(self, stamp_ns: int, pub: Any, data: bytes) -> None:
@@ -450,7 +451,7 @@ class TickAnswers:
             self.stamp_ns = stamp_ns
             self.sent = []
         self.sent.append((pub, data))
-        self._publish(pub, data)
+        self.publish(pub, data)
 
 
 def make_executor(context: rclpy.Context | None = None) -> rclpy.executors.Executor:
