@@ -488,6 +488,42 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
         rclpy.try_shutdown(context=context)
 
 
+def test_the_mission_takes_only_its_own_paths_answer() -> None:
+    """Before the start the mission waits for guidance's QUEUED of its own path (stamped at
+    PATH_STAMP_NS): another sender's QUEUED or REJECTED is no answer to it."""
+    import rclpy
+
+    from robosalmon_ros.commands.mission import PATH_STAMP_NS, MissionMonitor
+    from robosalmon_ros.interface import wire
+    from robosalmon_ros.interface.config import config_dir, load_scenario
+    from robosalmon_ros.interface.messages import path_answer
+
+    def status(state: int, text: str) -> bytes:
+        return wire.encode_guidance_status(0, state, 'pursuit', 0, 4, 0.0, 0.0, text, 'map')
+
+    square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        monitor = MissionMonitor(square, None, 20.0, context)
+        other = PATH_STAMP_NS + 1_000
+        monitor.on_status(status(GuidanceStatus.STATE_QUEUED,
+                                 path_answer('queued 4 waypoints', other)))
+        monitor.on_status(status(GuidanceStatus.STATE_REJECTED, path_answer('bad', other)))
+        assert not monitor.queued and monitor.out.failure is None
+        assert any('guidance rejected a path' in note for note in monitor.out.notes)
+        monitor.on_status(status(GuidanceStatus.STATE_QUEUED,
+                                 path_answer('queued 4 waypoints', PATH_STAMP_NS)))
+        assert monitor.queued
+        monitor.on_status(status(GuidanceStatus.STATE_REJECTED,
+                                 path_answer('bad', PATH_STAMP_NS)))
+        assert monitor.out.failure == ('guidance rejected the mission: '
+                                       + path_answer('bad', PATH_STAMP_NS))
+        monitor.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def test_a_status_reader_that_matches_after_the_path_still_hears_it_queued(
         tmp_path: Path) -> None:
     """Guidance answers a path with one QUEUED status on a volatile stream: a reader its writer

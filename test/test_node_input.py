@@ -428,3 +428,50 @@ def test_a_lock_step_outbox_drops_nothing_however_long_its_reader_lags() -> None
         node.answers.outbox.flush()
         stamps = [wire.decode_joint_state(d).stamp_ns for d in writer.sent]
         assert stamps == [k * 20_000_000 for k in range(PUBLISH_QUEUE_MAX + 500)]
+
+
+def test_guidance_answers_each_path_naming_it_and_says_a_waiting_one_again_to_new_readers(
+        ) -> None:
+    """Every answer to a path names it by its stamp (QUEUED, identical to the active mission,
+    REJECTED); a new status reader while the path waits hears each sender's QUEUED again; once
+    the mission runs, a new reader hears none."""
+    from types import SimpleNamespace
+
+    from robosalmon_msgs.msg import GuidanceStatus
+
+    def answers(node: Any) -> list[tuple[int, str]]:
+        statuses = [wire.decode_guidance_status(d) for d in node.status_out]
+        node.status_out.clear()
+        return [(s.state, s.message) for s in statuses]
+
+    square = (Waypoint(10.0, 0.0), Waypoint(10.0, 10.0))
+    with node_of(LosGuidance) as node:
+        node.status_out = []
+        node.status_pub.publish = node.status_out.append
+        matched = SimpleNamespace(total_count=node.status_readers)
+        node.on_path(path_from_waypoints(square, ns_stamp(5)))
+        node.on_path(path_from_waypoints(square, ns_stamp(7)))  # a second sender, same path
+        queued = int(GuidanceStatus.STATE_QUEUED)
+        assert answers(node) == [(queued, 'queued 2 waypoints (path stamp 5 ns)'),
+                                 (queued, 'queued 2 waypoints (path stamp 7 ns)')]
+        assert m.answers_path('queued 2 waypoints (path stamp 5 ns)', 5)
+        assert not m.answers_path('queued 2 waypoints (path stamp 15 ns)', 5)
+        assert not m.answers_path('queued 2 waypoints (path stamp -5 ns)', 5)
+        matched.total_count += 1
+        node.on_status_matched(matched)  # a reader matched late: both senders' answers again
+        assert [text for _, text in answers(node)] == [
+            'queued 2 waypoints (path stamp 5 ns)', 'queued 2 waypoints (path stamp 7 ns)']
+        node.on_status_matched(matched)  # (an unmatch, or the same count again): nothing
+        assert answers(node) == []
+        node.on_path(path_from_waypoints((Waypoint(10.0, 0.0), Waypoint(10.2, 0.0)),
+                                         ns_stamp(9)))
+        [(state, text)] = answers(node)  # two waypoints within the acceptance radius
+        assert state == GuidanceStatus.STATE_REJECTED and m.answers_path(text, 9), text
+        node.on_odom(ODOM_0)  # tick 0 starts the mission
+        node.status_out.clear()
+        matched.total_count += 1
+        node.on_status_matched(matched)
+        assert answers(node) == []  # the path no longer waits
+        node.on_path(path_from_waypoints(square, ns_stamp(11)))  # identical to the active
+        assert answers(node) == [(queued, m.path_answer(
+            'identical to the active mission: ignored', 11))]

@@ -55,15 +55,17 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
     bag = tmp_path / 'run' / 'bag'
     assert sorted(p.name for p in bag.iterdir()) == ['bag_0.mcap', 'metadata.yaml']
     counts: Counter[str] = Counter()
+    queued = 0
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
         for connection, _, raw in reader.messages():
             # custom types from the stored msgdefs
             msg = reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] += 1
             # guidance's QUEUED answers to the path (one more for each status reader that
             # matched while the path waited) are no tick's
-            queued = connection.topic.endswith('/guidance/status') and msg.state == 5  # QUEUED
-            counts[connection.topic + (' (queued)' if queued else '')] += 1
+            if connection.topic.endswith('/guidance/status') and msg.state == 5:  # QUEUED
+                queued += 1
     assert types['/robosalmon/tail/state'] == 'robosalmon_msgs/msg/TailState'
     # what a failure needs to tell which side moved: the collector's end or the graph's
     seen = (f"summary: end {summary['end_time_s']} s, mission {summary['mission_time_s']} s, "
@@ -73,9 +75,10 @@ def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
         # collector's last piece of tick k is tail/state (k), which the plant sends after odom
         # (k + 1), so a tick or two more are in the bag. A node slow to stop on SIGINT would
         # add far more.
-        assert ticks <= counts[f'/robosalmon/{topic}'] <= ticks + 5, f'{topic}: {seen}'
+        answers = queued if topic == 'guidance/status' else 0
+        assert ticks <= counts[f'/robosalmon/{topic}'] - answers <= ticks + 5, f'{topic}: {seen}'
     assert counts['/robosalmon/waypoints'] == 1
-    assert counts['/robosalmon/guidance/status (queued)'] <= 4, seen
+    assert queued <= 4, seen
     assert counts['/clock'] >= ticks // declared_defaults('plant_simulator')['clock_every_ticks']
     assert '/parameter_events' not in counts
     with (bag / 'bag_0.mcap').open('rb') as f:

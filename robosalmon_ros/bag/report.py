@@ -41,8 +41,9 @@ Array = NDArray[np.float64]
 Decoder = Callable[[bytes], tuple[int, c.Columns]]
 NS_PER_S = 1_000_000_000
 STATE_COMPLETED = 2  # robosalmon_msgs/GuidanceStatus STATE_COMPLETED
-STATE_QUEUED = 5  # (STATE_QUEUED: the answer to a path, said again to a reader matched late,
-# stamped by guidance's clock; no tick's status)
+# guidance's answers to a path (QUEUED, said again to a reader matched late; REJECTED), stamped
+# by its clock or 0: no tick's status
+PATH_ANSWER_STATES = (5, 3)  # GuidanceStatus STATE_QUEUED, STATE_REJECTED
 STEP_MIN_RAD = math.radians(1.0)  # a reference jump larger than this is a heading step
 # a gap longer than this between two stamps of the grid's stream splits it: the run is its
 # busiest part, and a stamp far off (a clock jump, a damaged message) is an outlier
@@ -170,7 +171,7 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
             bad += 1
             first_error = first_error or str(exc)
             continue
-        if role.key == 'status' and row['state'] == STATE_QUEUED:
+        if role.key == 'status' and row['state'] in PATH_ANSWER_STATES:
             continue
         stamps.append(stamp)
         rows.append(row)

@@ -178,8 +178,8 @@ def checked_waypoints(records: list[Any]) -> tuple[Waypoint, ...]:
 
 def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: int | None,
                    timeout_s: float) -> int:
-    """Publish the mission (latched) and follow the guidance status until it is queued,
-    active with the same waypoint count, or rejected."""
+    """Publish the mission (latched) and follow the guidance status until guidance answers
+    it: queued (or identical to the active mission), or rejected."""
     from nav_msgs.msg import Path as PathMsg
 
     from robosalmon_msgs.msg import GuidanceStatus
@@ -197,14 +197,14 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
         if not seen or seen[-1] != line:
             print(line)
             seen.append(line)
+        # guidance's answer to this path names it by its stamp: the answers to other paths
+        # (a waiting path's QUEUED is said again to every reader that matches) and the ticks'
+        # statuses are no answer to it
+        if not sent or not answers_path(msg.message, sent[0]):
+            return
         if msg.state == GuidanceStatus.STATE_REJECTED:
             outcome.append((EXIT_FAILED, f'rejected: {msg.message}'))
-        elif (msg.state == GuidanceStatus.STATE_QUEUED and sent
-              and answers_path(msg.message, sent[0])) or (
-                msg.state == GuidanceStatus.STATE_ACTIVE
-                and msg.waypoint_count == len(waypoints)):
-            # (a QUEUED of another path waiting is said to every reader that matches: no
-            # answer to this one)
+        elif msg.state == GuidanceStatus.STATE_QUEUED:
             outcome.append((EXIT_OK, 'accepted'))
 
     with graph_node('robosalmon_waypoints', domain_id) as (node, executor):

@@ -235,7 +235,7 @@ class MissionMonitor(Node):
             self.queued = self.queued or m.answers_path(status.message, PATH_STAMP_NS)
             return
         if status.state == GuidanceStatus.STATE_REJECTED:
-            if not self.started:  # the mission's own path
+            if not self.started and m.answers_path(status.message, PATH_STAMP_NS):
                 self.out.failure = f'guidance rejected the mission: {status.message}'
                 self.out.done = True
             else:  # a path someone else sent: guidance keeps the active mission (README)

@@ -161,23 +161,24 @@ def imu_attitude(msg: 'Imu') -> tuple[int, tuple[float, float, float], tuple[flo
             frames.flu_to_frd_vector(w.x, w.y, w.z))
 
 
-def queued_message(count: int, path_stamp_ns: int) -> str:
-    """The message of guidance's QUEUED status: it names the path it answers by the path's
-    header stamp, so that a sender takes its own path's answer and no other (guidance says
-    QUEUED again for a waiting path whenever a status reader matches)."""
-    return f'queued {count} waypoints {_path_tag(path_stamp_ns)}'
+def path_answer(text: str, path_stamp_ns: int) -> str:
+    """The message of guidance's answer to a path (QUEUED, or REJECTED): ``text``, naming the
+    path by its header stamp, so that a sender takes its own path's answer and no other
+    (guidance says a waiting path's QUEUED again whenever a status reader matches)."""
+    return f'{text} {_path_tag(path_stamp_ns)}'
 
 
 def answers_path(message: str, path_stamp_ns: int) -> bool:
-    """True when a QUEUED status's ``message`` answers the path stamped ``path_stamp_ns``."""
-    return message.endswith(_path_tag(path_stamp_ns))
+    """True when a guidance status ``message`` answers the path stamped ``path_stamp_ns``."""
+    return message.endswith(' ' + _path_tag(path_stamp_ns))
 
 
 def _path_tag(stamp_ns: int) -> str:
-    return f'(path stamped {stamp_ns // 10**9}.{stamp_ns % 10**9:09d} s)'
+    return f'(path stamp {stamp_ns} ns)'
 
 
 def stamp_ns_of(stamp: Time) -> int:
+    """A header stamp in integer nanoseconds."""
     return int(stamp.sec) * 10**9 + int(stamp.nanosec)
 
 

@@ -76,7 +76,7 @@ class LosGuidance(Node):
         # a queued path's answer goes out once, on a volatile stream: a reader this writer has
         # not matched yet (the mission's, discovery on a loaded machine) would never hear it,
         # so each reader that matches while the path waits hears it again
-        self.queued_answer = b''  # the QUEUED status of pending_path
+        self.queued_answers: list[bytes] = []  # the QUEUED statuses of pending_path
         self.status_readers = 0  # readers ever matched (the event's total count)
         self.status_pub = advertise(self, topics.GUIDANCE_STATUS, PublisherEventCallbacks(
             matched=self.on_status_matched))
@@ -125,8 +125,8 @@ class LosGuidance(Node):
     # ---- missions -------------------------------------------------------------------------------
     def accept_path(self, waypoints: tuple[Waypoint, ...], source: str,
                     path_stamp_ns: int = 0) -> str | None:
-        """Validate and queue a mission; returns the reason when it is rejected. The QUEUED
-        answer names the path by ``path_stamp_ns`` (its header stamp)."""
+        """Validate and queue a mission; returns the reason when it is rejected. The answer
+        (a QUEUED status) names the path by ``path_stamp_ns``, its header stamp."""
         if not waypoints:
             self.pending_path = None
             self.pending_clear = True
@@ -138,34 +138,50 @@ class LosGuidance(Node):
             return str(exc)
         active = self.mission.waypoints if self.mission is not None else None
         if waypoints == active:
+            # the newest path wins: one that waited gives way to the active mission
+            self.pending_path = None
+            self.pending_clear = False
             self.get_logger().info(f'{source} identical to the active mission: ignored')
+            self.answer_path('identical to the active mission: ignored', len(waypoints),
+                             path_stamp_ns)
             return None
         if waypoints != self.pending_path:
             self.pending_path = waypoints
             self.pending_clear = False
+            self.queued_answers = []
             self.get_logger().info(f'{source}: new mission of {len(waypoints)} waypoints')
         # tells a waiting mission command (or robosalmon waypoints) that the path is here,
         # before tick 0 too
-        queued = self.status(int(GuidanceStatus.STATE_QUEUED),
-                             message=m.queued_message(len(waypoints), path_stamp_ns),
-                             stamp_ns=self.get_clock().now().nanoseconds)
-        self.queued_answer = self.status_bytes(
-            queued._replace(active_index=0, waypoint_count=len(waypoints)))
-        self.answers.publish(self.status_pub, self.queued_answer)
+        answer = self.answer_path(f'queued {len(waypoints)} waypoints', len(waypoints),
+                                  path_stamp_ns)
+        # (each sender of the waiting path keeps its own answer: the last few are said again)
+        self.queued_answers = [*self.queued_answers, answer][-topics.GOALS_QUEUED_MAX:]
         return None
 
+    def answer_path(self, text: str, count: int, path_stamp_ns: int) -> bytes:
+        """A QUEUED status answering the path stamped ``path_stamp_ns``: published, and
+        returned."""
+        queued = self.status(int(GuidanceStatus.STATE_QUEUED),
+                             message=m.path_answer(text, path_stamp_ns),
+                             stamp_ns=self.get_clock().now().nanoseconds)
+        data = self.status_bytes(queued._replace(active_index=0, waypoint_count=count))
+        self.answers.publish(self.status_pub, data)
+        return data
+
     def on_status_matched(self, info: QoSPublisherMatchedInfo) -> None:
-        """A new guidance/status reader while a path waits for its tick: the QUEUED answer
-        again (the readers matched before hear it twice)."""
+        """A new guidance/status reader while a path waits for its tick: its QUEUED answers
+        again (the readers matched before hear them twice)."""
         new_reader = info.total_count > self.status_readers
         self.status_readers = info.total_count
-        if new_reader and self.pending_path is not None and self.queued_answer:
-            self.answers.publish(self.status_pub, self.queued_answer)
+        if new_reader and self.pending_path is not None:
+            for answer in self.queued_answers:
+                self.answers.publish(self.status_pub, answer)
 
-    def reject(self, reason: str, source: str) -> None:
+    def reject(self, reason: str, source: str, path_stamp_ns: int) -> None:
         self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')
         self.diag.ignored(f'rejected {source}: {reason}')
-        self.publish_status(self.status(int(GuidanceStatus.STATE_REJECTED), message=reason))
+        self.publish_status(self.status(int(GuidanceStatus.STATE_REJECTED),
+                                        message=m.path_answer(reason, path_stamp_ns)))
 
     def on_path_bytes(self, data: bytes) -> None:
         try:
@@ -177,15 +193,15 @@ class LosGuidance(Node):
         self.on_path(msg)
 
     def on_path(self, msg: Path) -> None:
+        stamp_ns = m.stamp_ns_of(msg.header.stamp)
         try:
             waypoints = m.waypoints_from_path(msg)
         except RoboSalmonError as exc:
-            self.reject(str(exc), topics.WAYPOINTS.name)
+            self.reject(str(exc), topics.WAYPOINTS.name, stamp_ns)
             return
-        reason = self.accept_path(waypoints, topics.WAYPOINTS.name,
-                                  m.stamp_ns_of(msg.header.stamp))
+        reason = self.accept_path(waypoints, topics.WAYPOINTS.name, stamp_ns)
         if reason:
-            self.reject(reason, topics.WAYPOINTS.name)
+            self.reject(reason, topics.WAYPOINTS.name, stamp_ns)
         elif self.goal is not None and waypoints:
             self.finish_goal(aborted=True, message='preempted by a waypoints message')
 
@@ -196,7 +212,7 @@ class LosGuidance(Node):
                 raise RoboSalmonError('the goal has no poses')
             validate_waypoints(waypoints, self.params.acceptance_radius_m)
         except RoboSalmonError as exc:
-            self.reject(str(exc), 'follow_waypoints goal')
+            self.reject(str(exc), 'follow_waypoints goal', m.stamp_ns_of(goal.path.header.stamp))
             return GoalResponse.REJECT
         if self.goals_queued >= topics.GOALS_QUEUED_MAX:
             # each goal preempts the one before: a burst is answered, its excess rejected
@@ -213,7 +229,8 @@ class LosGuidance(Node):
             self.finish_goal(aborted=True, message='preempted by a new goal')
         waypoints = m.waypoints_from_path(goal_handle.request.path)
         self.mission = None  # a new goal restarts even an identical mission
-        self.accept_path(waypoints, 'follow_waypoints goal')
+        self.accept_path(waypoints, 'follow_waypoints goal',
+                         m.stamp_ns_of(goal_handle.request.path.header.stamp))
         self.goal = goal_handle
         done: Future[FollowWaypoints.Result] = Future()
         self.goal_done = done
@@ -282,6 +299,7 @@ class LosGuidance(Node):
                                          meas.yaw_rad)
             self.mission_start_s = t_s
             self.pending_path = None
+            self.queued_answers = []
             self.diag.set(0, 'mission active', waypoints=len(self.mission.waypoints))
 
     def reference(self, meas: m.Measurement | None, t_s: float, stamp_ns: int
