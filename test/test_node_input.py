@@ -438,6 +438,7 @@ def test_guidance_answers_each_path_naming_it_and_says_a_waiting_one_again_to_ne
     from types import SimpleNamespace
 
     from robosalmon_msgs.msg import GuidanceStatus
+    from robosalmon_ros.nodes.los_guidance import PATH_ANSWER_HOLD_S
 
     def answers(node: Any) -> list[tuple[int, str]]:
         statuses = [wire.decode_guidance_status(d) for d in node.status_out]
@@ -473,5 +474,12 @@ def test_guidance_answers_each_path_naming_it_and_says_a_waiting_one_again_to_ne
         node.on_status_matched(matched)
         assert answers(node) == []  # the path no longer waits
         node.on_path(path_from_waypoints(square, ns_stamp(11)))  # identical to the active
-        assert answers(node) == [(queued, m.path_answer(
-            'identical to the active mission: ignored', 11))]
+        identical = [(queued, m.path_answer('identical to the active mission: ignored', 11))]
+        assert answers(node) == identical
+        matched.total_count += 1
+        node.on_status_matched(matched)  # a reader matched late hears it too, for a while
+        assert answers(node) == identical
+        node.recent_answers = [(t - PATH_ANSWER_HOLD_S, a) for t, a in node.recent_answers]
+        matched.total_count += 1
+        node.on_status_matched(matched)
+        assert answers(node) == []

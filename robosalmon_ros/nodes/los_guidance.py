@@ -2,10 +2,13 @@
 
 Inputs: ``odom``; ``waypoints`` (nav_msgs/Path, frame ``map``, reliable + transient-local); the
 ``follow_waypoints`` action. Outputs every tick: ``guidance/heading_reference`` (ENU yaw and yaw
-rate) and ``guidance/status``. A new path replaces the active mission, an identical one is ignored,
-an empty one ends it (the vehicle holds its heading). A path with NaN/infinite values, a wrong
-frame id or unusable legs is rejected with a log line and a status; the active mission carries on.
-The law and its parameters switch at run time, at the next tick.
+rate) and ``guidance/status``. A new path replaces the active mission, an identical one is
+ignored (a path still waiting gives way to it), an empty one ends it (the vehicle holds its
+heading). A path with NaN/infinite values, a wrong frame id or unusable legs is rejected with a
+log line and a status; the active mission carries on. Each path is answered on
+``guidance/status`` (QUEUED or REJECTED) naming it by its stamp; an answer is said again to a
+status reader that matches while its path waits, or within PATH_ANSWER_HOLD_S. The law and its
+parameters switch at run time, at the next tick.
 """
 
 import math
@@ -45,9 +48,13 @@ from robosalmon_ros.runtime.node import (
     advertise,
     run_node,
     subscribe,
+    wall_seconds,
 )
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
+# an answer to a path identical to the active mission (no path waits for it) is said again to
+# a status reader that matches this long after it (a sender's reader guidance matched late)
+PATH_ANSWER_HOLD_S = 10.0
 
 class LosGuidance(Node):
     """Waypoint missions with pursuit, lookahead, integral or adaptive LOS (model.md §6)."""
@@ -77,6 +84,7 @@ class LosGuidance(Node):
         # not matched yet (the mission's, discovery on a loaded machine) would never hear it,
         # so each reader that matches while the path waits hears it again
         self.queued_answers: list[bytes] = []  # the QUEUED statuses of pending_path
+        self.recent_answers: list[tuple[float, bytes]] = []  # (wall s, status) of other paths
         self.status_readers = 0  # readers ever matched (the event's total count)
         self.status_pub = advertise(self, topics.GUIDANCE_STATUS, PublisherEventCallbacks(
             matched=self.on_status_matched))
@@ -142,8 +150,10 @@ class LosGuidance(Node):
             self.pending_path = None
             self.pending_clear = False
             self.get_logger().info(f'{source} identical to the active mission: ignored')
-            self.answer_path('identical to the active mission: ignored', len(waypoints),
-                             path_stamp_ns)
+            answer = self.answer_path('identical to the active mission: ignored',
+                                      len(waypoints), path_stamp_ns)
+            self.recent_answers = [*self.recent_answers, (wall_seconds(), answer)][
+                -topics.GOALS_QUEUED_MAX:]
             return None
         if waypoints != self.pending_path:
             self.pending_path = waypoints
@@ -169,13 +179,21 @@ class LosGuidance(Node):
         return data
 
     def on_status_matched(self, info: QoSPublisherMatchedInfo) -> None:
-        """A new guidance/status reader while a path waits for its tick: its QUEUED answers
-        again (the readers matched before hear them twice)."""
+        """A new guidance/status reader: the QUEUED answers of the path waiting for its tick,
+        and those of paths identical to the active mission in the last PATH_ANSWER_HOLD_S, again
+        (the readers matched before hear them twice)."""
         new_reader = info.total_count > self.status_readers
         self.status_readers = info.total_count
-        if new_reader and self.pending_path is not None:
-            for answer in self.queued_answers:
-                self.answers.publish(self.status_pub, answer)
+        if not new_reader:
+            return
+        now = wall_seconds()
+        self.recent_answers = [(t, a) for t, a in self.recent_answers
+                               if now - t < PATH_ANSWER_HOLD_S]
+        again = [a for _, a in self.recent_answers]
+        if self.pending_path is not None:
+            again += self.queued_answers
+        for answer in again:
+            self.answers.publish(self.status_pub, answer)
 
     def reject(self, reason: str, source: str, path_stamp_ns: int) -> None:
         self.get_logger().error(f'rejected {source}: {reason}; the active mission carries on')
