@@ -271,17 +271,23 @@ def test_every_node_takes_every_double_as_an_integer_literal(node: str, tmp_path
         args += ['-p', 'mode:=absent']
     if node == 'mcap_recorder':
         args += ['-p', f'output:={tmp_path / "bag"}']
+    if node == 'world_clock':  # (it refuses to run for no plants)
+        args += ['-p', 'vehicles:=[/a]']
     proc = subprocess.Popen([str(BIN / node), *args], env=ros_env(tmp_path),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    signalled = False
     try:
         out, _ = proc.communicate(timeout=4.0)
     except subprocess.TimeoutExpired:
         # still running (or, on a loaded host, just now refusing: its start-up took 4 s)
         proc.send_signal(signal.SIGINT)
+        signalled = True
         out, _ = proc.communicate(timeout=20)
-    if proc.returncode != 0:  # (a running node ends 0 on SIGINT)
-        assert proc.returncode == 2, out
-        assert '[ERROR] start-up failed:' in out, out
+    refusal = '[ERROR] start-up failed:' in out
+    # a signal that comes while Python is ending (its handlers are the default ones again)
+    # ends a node that has just refused with -SIGINT instead of 2
+    if proc.returncode != 0 and not (signalled and refusal and proc.returncode == -signal.SIGINT):
+        assert proc.returncode == 2 and refusal, out
     assert 'Traceback' not in out, out
     for name in refused:
         done = subprocess.run([str(BIN / node), '--ros-args', '-p', f'{name}:=1000000'],
