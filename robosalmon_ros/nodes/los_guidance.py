@@ -56,6 +56,7 @@ from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 # a status reader that matches this long after it (a sender's reader guidance matched late)
 PATH_ANSWER_HOLD_S = 10.0
 
+
 class LosGuidance(Node):
     """Waypoint missions with pursuit, lookahead, integral or adaptive LOS (model.md §6)."""
 
@@ -80,9 +81,10 @@ class LosGuidance(Node):
         self.goal: ServerGoalHandle[Any, Any, Any] | None = None
         self.goal_done: Future[FollowWaypoints.Result] | None = None
         self.ref_pub = advertise(self, topics.HEADING_REFERENCE)
-        # a queued path's answer goes out once, on a volatile stream: a reader this writer has
-        # not matched yet (the mission's, discovery on a loaded machine) would never hear it,
-        # so each reader that matches while the path waits hears it again
+        # a path's answer goes out once, on a volatile stream: a reader this writer has not
+        # matched yet (the mission's, discovery on a loaded machine) would never hear it, so a
+        # reader that matches while the path waits (or soon after, see PATH_ANSWER_HOLD_S)
+        # hears it again
         self.queued_answers: list[bytes] = []  # the QUEUED statuses of pending_path
         self.recent_answers: list[tuple[float, bytes]] = []  # (wall s, status) of other paths
         self.status_readers = 0  # readers ever matched (the event's total count)
