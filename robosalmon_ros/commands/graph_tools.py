@@ -183,7 +183,8 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
     from nav_msgs.msg import Path as PathMsg
 
     from robosalmon_msgs.msg import GuidanceStatus
-    from robosalmon_ros.interface.messages import answers_path, path_from_waypoints, stamp_ns_of
+    from robosalmon_ros.interface.messages import answers_path, path_from_waypoints
+    from robosalmon_ros.runtime.node import stamp_ns
 
     ns = namespace_of(namespace)
     outcome: list[tuple[int, str]] = []
@@ -218,7 +219,7 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
         spin_until(executor, lambda: pub.get_subscription_count() > 0
                    and sub.get_publisher_count() > 0, timeout_s)
         path = path_from_waypoints(waypoints, node.get_clock().now().to_msg())
-        sent.append(stamp_ns_of(path.header.stamp))
+        sent.append(stamp_ns(path.header.stamp))
         pub.publish(path)
         print(f'published {len(waypoints)} waypoints on '
               f'{topics.qualified(ns, topics.WAYPOINTS.name)}')

@@ -177,11 +177,6 @@ def _path_tag(stamp_ns: int) -> str:
     return f'(path stamp {stamp_ns} ns)'
 
 
-def stamp_ns_of(stamp: Time) -> int:
-    """A header stamp in integer nanoseconds."""
-    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
-
-
 def path_from_waypoints(waypoints: tuple[Waypoint, ...], stamp: Time) -> Path:
     """A nav_msgs/Path in ``map`` (ENU) from NED waypoints."""
     from geometry_msgs.msg import PoseStamped

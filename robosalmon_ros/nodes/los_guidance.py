@@ -47,6 +47,7 @@ from robosalmon_ros.runtime.node import (
     TickAnswers,
     advertise,
     run_node,
+    stamp_ns,
     subscribe,
     wall_seconds,
 )
@@ -213,15 +214,15 @@ class LosGuidance(Node):
         self.on_path(msg)
 
     def on_path(self, msg: Path) -> None:
-        stamp_ns = m.stamp_ns_of(msg.header.stamp)
+        path_stamp_ns = stamp_ns(msg.header.stamp)
         try:
             waypoints = m.waypoints_from_path(msg)
         except RoboSalmonError as exc:
-            self.reject(str(exc), topics.WAYPOINTS.name, stamp_ns)
+            self.reject(str(exc), topics.WAYPOINTS.name, path_stamp_ns)
             return
-        reason = self.accept_path(waypoints, topics.WAYPOINTS.name, stamp_ns)
+        reason = self.accept_path(waypoints, topics.WAYPOINTS.name, path_stamp_ns)
         if reason:
-            self.reject(reason, topics.WAYPOINTS.name, stamp_ns)
+            self.reject(reason, topics.WAYPOINTS.name, path_stamp_ns)
         elif self.goal is not None and waypoints:
             self.finish_goal(aborted=True, message='preempted by a waypoints message')
 
@@ -232,7 +233,7 @@ class LosGuidance(Node):
                 raise RoboSalmonError('the goal has no poses')
             validate_waypoints(waypoints, self.params.acceptance_radius_m)
         except RoboSalmonError as exc:
-            self.reject(str(exc), 'follow_waypoints goal', m.stamp_ns_of(goal.path.header.stamp))
+            self.reject(str(exc), 'follow_waypoints goal', stamp_ns(goal.path.header.stamp))
             return GoalResponse.REJECT
         if self.goals_queued >= topics.GOALS_QUEUED_MAX:
             # each goal preempts the one before: a burst is answered, its excess rejected
@@ -250,7 +251,7 @@ class LosGuidance(Node):
         waypoints = m.waypoints_from_path(goal_handle.request.path)
         self.mission = None  # a new goal restarts even an identical mission
         self.accept_path(waypoints, 'follow_waypoints goal',
-                         m.stamp_ns_of(goal_handle.request.path.header.stamp))
+                         stamp_ns(goal_handle.request.path.header.stamp))
         self.goal = goal_handle
         done: Future[FollowWaypoints.Result] = Future()
         self.goal_done = done
