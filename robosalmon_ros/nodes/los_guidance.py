@@ -56,6 +56,7 @@ from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 # an answer to a path identical to the active mission (no path waits for it) is said again to
 # a status reader that matches this long after it (a sender's reader guidance matched late)
 PATH_ANSWER_HOLD_S = 10.0
+PATH_ANSWERS_KEPT = 10  # of each kind: the senders' answers said again, the latest
 
 
 class LosGuidance(Node):
@@ -156,7 +157,7 @@ class LosGuidance(Node):
             answer = self.answer_path('identical to the active mission: ignored',
                                       len(waypoints), path_stamp_ns)
             self.recent_answers = [*self.recent_answers, (wall_seconds(), answer)][
-                -topics.GOALS_QUEUED_MAX:]
+                -PATH_ANSWERS_KEPT:]
             return None
         if waypoints != self.pending_path:
             self.pending_path = waypoints
@@ -168,7 +169,7 @@ class LosGuidance(Node):
         answer = self.answer_path(f'queued {len(waypoints)} waypoints', len(waypoints),
                                   path_stamp_ns)
         # (each sender of the waiting path keeps its own answer: the last few are said again)
-        self.queued_answers = [*self.queued_answers, answer][-topics.GOALS_QUEUED_MAX:]
+        self.queued_answers = [*self.queued_answers, answer][-PATH_ANSWERS_KEPT:]
         return None
 
     def answer_path(self, text: str, count: int, path_stamp_ns: int) -> bytes:
