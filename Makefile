@@ -8,7 +8,11 @@
 #                (robosalmon mission) into runs/demo
 #   make test    setup, then pytest (2 xdist workers) with a loopback-only ROS environment
 #                (config/fastdds.xml: shared memory and UDP on 127.0.0.1)
+#   make test-quick  the edit loop's tier: the tests that start no node process and no Dask
+#                cluster, plus one graph smoke test (markers in pyproject.toml)
 #   make lint    ruff + mypy --strict
+#   make check-generated  the generated files (config/sim.yaml, the README's reference, ...)
+#                against their one home: tools/generate_config.py --check
 #   make clean   build/, install/, log/ and caches (keeps .venv); `make distclean` also removes .venv
 #
 # Variables: PYTHON (interpreter for the venv, default python3), VENV (default .venv), JOBS,
@@ -43,7 +47,7 @@ PKG_META := setup.py setup.cfg package.xml resource/robosalmon_ros
 PKG_SRCS := $(PKG_META) $(call find_files,robosalmon_ros config launch resource)
 
 # ---------------------------------------------------------------------------------------------------
-.PHONY: setup demo test lint clean distclean check-sysdeps
+.PHONY: setup demo test test-quick lint check-generated clean distclean check-sysdeps
 
 setup: $(STAMPS)/warmup
 
@@ -154,9 +158,16 @@ TEST_ENV := $(CLEAN_ENV) -u RMW_IMPLEMENTATION \
 	HOME="$(TEST_HOME)" \
 	MPLBACKEND=Agg
 
+PYTEST := $(TEST_ENV) "$(VPY)" -m pytest -p no:cacheprovider -W ignore::DeprecationWarning
+
 test: setup
 	@mkdir -p "$(CURDIR)/log/ros" "$(TEST_HOME)"
-	$(TEST_ENV) "$(VPY)" -m pytest -p no:cacheprovider -W ignore::DeprecationWarning -n 2 --durations=25 $(PYTEST_ARGS) test
+	$(PYTEST) -n 2 --dist loadgroup --durations=25 $(PYTEST_ARGS) test
+
+test-quick: setup
+	@mkdir -p "$(CURDIR)/log/ros" "$(TEST_HOME)"
+	ROBOSALMON_TEST_TIER=quick $(PYTEST) -n 2 --dist loadgroup \
+	  -m 'not graph and not cluster or smoke' --durations=10 $(PYTEST_ARGS) test
 
 # Both tools always run; the target fails if either reports a problem.
 lint: $(STAMPS)/pkg
@@ -165,6 +176,9 @@ lint: $(STAMPS)/pkg
 	echo '$(VENV)/bin/mypy --strict robosalmon_ros'; \
 	$(CLEAN_ENV) "$(VENV_ABS)/bin/mypy" --strict robosalmon_ros || rc=1; \
 	exit $$rc
+
+check-generated: $(STAMPS)/pkg
+	$(CLEAN_ENV) "$(VPY)" tools/generate_config.py --check
 
 clean:
 	rm -rf build install log .mypy_cache .ruff_cache .pytest_cache *.egg-info

@@ -25,6 +25,17 @@
     </transport_descriptors>
     <participant profile_name="robosalmon" is_default_profile="true">
       <rtps>
+        <!-- type propagation (XTypes type lookup) off: its dds.tls.* threads crashed nodes
+             (SIGSEGV in libfastdds 3.2's type-lookup reply thread); every type of this graph
+             is known to both ends, so nothing needs to be looked up -->
+        <propertiesPolicy>
+          <properties>
+            <property>
+              <name>fastdds.type_propagation</name>
+              <value>disabled</value>
+            </property>
+          </properties>
+        </propertiesPolicy>
         <userTransports>
           <transport_id>shm</transport_id>
           <transport_id>udp_loopback</transport_id>

@@ -37,6 +37,17 @@
     </transport_descriptors>
     <participant profile_name="robosalmon_network" is_default_profile="true">
       <rtps>
+        <!-- type propagation (XTypes type lookup) off: its dds.tls.* threads crashed nodes
+             (SIGSEGV in libfastdds 3.2's type-lookup reply thread); every type of this graph
+             is known to both ends, so nothing needs to be looked up -->
+        <propertiesPolicy>
+          <properties>
+            <property>
+              <name>fastdds.type_propagation</name>
+              <value>disabled</value>
+            </property>
+          </properties>
+        </propertiesPolicy>
         <userTransports>
           <transport_id>udp_network</transport_id>
         </userTransports>

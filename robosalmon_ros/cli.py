@@ -121,6 +121,12 @@ def vehicle_namespace(text: str) -> str:
     return ns
 
 
+def plot_option(parser: argparse.ArgumentParser) -> None:
+    """--no-plot of the commands that write a run (sim, mission)."""
+    parser.add_argument('--no-plot', action='store_true',
+                        help='write no plot.png (matplotlib is then not loaded: a quicker run)')
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='robosalmon', description='RoboSalmon biomimetic AUV: simulation and tools.'
@@ -131,8 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--out', help='output directory (default: runs/sim-<time>-<pid>)')
     sim.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
     sim.add_argument('--model', metavar='FILE', help=MODEL_HELP)
-    sim.add_argument('--no-plot', action='store_true',
-                     help='write no plot.png (matplotlib is then not loaded: a quicker run)')
+    plot_option(sim)
     sim.set_defaults(func=command('sim', 'cmd_sim'))
     mission = sub.add_parser('mission', help='run a mission on the ROS 2 node graph')
     mission.add_argument('file', nargs='?', help='mission YAML (default: the square mission)')
@@ -141,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument('--model', metavar='FILE', help=MODEL_HELP)
     mission.add_argument('--single-process', action='store_true',
                          help='compose all nodes in one process and executor')
+    plot_option(mission)
     ros_options(mission, 'ROS domain of this run')
     mission.add_argument('--hil', action='store_true',
                          help='hardware in the loop: the real servo through hardware_bridge '
@@ -370,23 +376,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'robosalmon: RMW_IMPLEMENTATION={rmw}: these ROS 2 wheels carry rmw_fastrtps_cpp '
               'only (unset it, or set rmw_fastrtps_cpp)', file=sys.stderr)
         return 2
+    if hasattr(args, 'discovery'):
+        from robosalmon_ros.runtime.dds import type_propagation_problem
+
+        problem = type_propagation_problem(os.environ)
+        if problem:
+            print(f'robosalmon: WARN: {problem}', file=sys.stderr)
     # a command installs its own stop handlers (runtime/signals.py); a caller in this process
     # (a test, a notebook) gets its own back
     saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()  # a reader that went away is met here, not in the exit's own flush
+        return code
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (`| head`): no traceback; stdout goes nowhere now,
+        # so that the interpreter's own flush at exit does not fail again. (Before the clause
+        # below, which would take it for any Exception: unbuffered output, PYTHONUNBUFFERED=1,
+        # meets the closed pipe inside the command)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except Exception as exc:  # rclpy's RCLError (not imported here: sim loads no rclpy)
         if type(exc).__name__ != 'RCLError':
             raise
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f'robosalmon: ROS 2 refused: {first}', file=sys.stderr)
-        return 1
-    except BrokenPipeError:
-        # the reader of our output went away (`| head`): no traceback; stdout goes nowhere now,
-        # so that the interpreter's own flush at exit does not fail again
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     finally:
         for sig, handler in saved.items():

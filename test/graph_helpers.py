@@ -1,5 +1,6 @@
 """Helpers of the graph tests: real node processes over DDS on this worker's ROS domain."""
 
+import importlib
 import os
 import signal
 import subprocess
@@ -7,7 +8,8 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+from unittest import mock
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -70,6 +72,44 @@ def stop(procs: dict[str, subprocess.Popen[bytes]], timeout_s: float = 20.0) -> 
     return codes
 
 
+def node_factory(name: str) -> Callable[[], Node]:
+    """What node executable ``name``'s main() hands run_node: the callable that builds it."""
+    module = importlib.import_module(f'robosalmon_ros.nodes.{name}')
+    captured: list[Callable[[], Node]] = []
+
+    def capture(factory: Callable[[], Node], *_args: Any, **_kwargs: Any) -> int:
+        captured.append(factory)
+        return 0
+
+    with mock.patch.object(module, 'run_node', capture):
+        module.main([])
+    return captured[0]
+
+
+@contextmanager
+def built_node(name: str, *ros_args: str) -> Iterator[Node]:
+    """Node ``name`` built in this process as its executable builds it: its own factory, in the
+    global rclpy context initialised with ``--ros-args *ros_args`` as a command line gives
+    them (rcl parses ``-p`` and params files), then destroyed. What a start-up checks (its
+    parameter table, its configuration) without the cost of a process; the factory's
+    StartupError comes out as it is."""
+    from rclpy.signals import SignalHandlerOptions
+
+    factory = node_factory(name)
+    rclpy.init(args=[name, '--ros-args', *ros_args],
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = factory()
+    except BaseException:
+        rclpy.try_shutdown()  # (it destroys the half-built node: that must not fail either)
+        raise
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
 @contextmanager
 def ros_node(name: str, namespace: str) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
     context = rclpy.Context()
@@ -93,6 +133,24 @@ def spin_until(executor: SingleThreadedExecutor, predicate: Callable[[], bool],
             return True
         executor.spin_once(timeout_sec=0.02)
     return predicate()
+
+
+def wait_for_status(names: set[str], timeout_s: float = 60.0,
+                    proc: subprocess.Popen[bytes] | None = None) -> set[str]:
+    """Wait until each node of ``names`` (``/ns/node``) has said its status on /diagnostics,
+    which it does once it spins (or ``proc`` ended, or the time-out); returns those heard."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    heard: set[str] = set()
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        heard.update(status.name for status in msg.status)
+
+    with ros_node('status_probe', '/') as (node, executor):
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
+        spin_until(executor, lambda: names <= heard or (
+            proc is not None and proc.poll() is not None), timeout_s)
+    return heard & names
 
 
 @contextmanager

@@ -7,9 +7,11 @@ import time
 from pathlib import Path
 
 import pytest
-from graph_helpers import BIN, REPO, ros_env
+from graph_helpers import BIN, REPO, built_node, ros_env
 
+from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.interface.parameters import NODES
+from robosalmon_ros.runtime.parameters import StartupError
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 DEEP = 50_000
@@ -44,6 +46,7 @@ def bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
     return out
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('command', ['sim', 'mission'])
 def test_bad_scenarios_are_exit_2_with_one_line_in_sim_and_mission(
         command: str, tmp_path: Path) -> None:
@@ -59,6 +62,7 @@ def test_bad_scenarios_are_exit_2_with_one_line_in_sim_and_mission(
         assert time.monotonic() - started < 60.0, name
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('command', ['sim', 'mission'])
 def test_a_bad_model_file_is_exit_2_in_sim_and_mission(command: str, tmp_path: Path) -> None:
     model = tmp_path / 'fit.yaml'
@@ -97,8 +101,20 @@ def cases() -> list[tuple[str, str, str]]:
 
 @pytest.mark.parametrize(('node', 'name', 'value'), cases(),
                          ids=[f'{n}-{p}={v}' for n, p, v in cases()])
-def test_a_wrong_type_at_start_up_is_exit_2_with_one_line(node: str, name: str, value: str,
-                                                           tmp_path: Path) -> None:
+def test_a_wrong_type_at_start_up_is_refused_naming_the_parameter(node: str, name: str,
+                                                                   value: str) -> None:
+    """The node as its executable builds it, in this process (rcl parses the ``-p``): the
+    start-up error names the parameter. One real start-up per node follows."""
+    with pytest.raises((StartupError, RoboSalmonError)) as refused, \
+            built_node(node, '-p', f'{name}:={value}'):
+        pass
+    assert name in str(refused.value)
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize('node', list(NODES))
+def test_a_refused_start_up_is_exit_2_with_one_line(node: str, tmp_path: Path) -> None:
+    _, name, value = next(case for case in cases() if case[0] == node)
     done = subprocess.run([str(BIN / node), '--ros-args', '-p', f'{name}:={value}'],
                           env=ros_env(tmp_path), capture_output=True, text=True, timeout=60,
                           check=False)
@@ -108,6 +124,7 @@ def test_a_wrong_type_at_start_up_is_exit_2_with_one_line(node: str, name: str, 
     assert 'Traceback' not in done.stdout + done.stderr
 
 
+@pytest.mark.graph
 def test_param_and_a_set_parameters_client_take_integers_and_name_what_is_wrong(
         tmp_path: Path) -> None:
     """`robosalmon param` and a plain rclpy SetParameters client against a running node."""
@@ -164,6 +181,7 @@ def test_param_and_a_set_parameters_client_take_integers_and_name_what_is_wrong(
     assert 'Traceback' not in out
 
 
+@pytest.mark.graph
 def test_the_graph_tools_refuse_bad_input_with_exit_2(tmp_path: Path) -> None:
     for args, says in (
             (['waypoints', '--point', '1,a'], 'two numbers'),
@@ -180,16 +198,24 @@ def test_the_graph_tools_refuse_bad_input_with_exit_2(tmp_path: Path) -> None:
     assert nobody.returncode == 1 and 'no service /nobody_here/sim/start' in nobody.stderr
 
 
-def test_a_reader_that_goes_away_is_no_traceback(tmp_path: Path) -> None:
-    """`robosalmon sim FILE | head -1`: the pipe closes before the summary is printed."""
-    scenario = REPO / 'config' / 'scenarios' / 'heading_step_20_pid.yaml'
-    done = subprocess.run(f'{ROBOSALMON} sim {scenario} --out {tmp_path / "out"} | head -c 1',
-                          shell=True, env=ros_env(tmp_path), capture_output=True, text=True,
-                          timeout=120, check=False)
-    assert 'Traceback' not in done.stderr, done.stderr
+@pytest.mark.parametrize('unbuffered', ['1', ''])
+def test_a_reader_that_goes_away_is_no_traceback(unbuffered: str, tmp_path: Path) -> None:
+    """`robosalmon sim FILE | true`: the pipe is closed before the summary is printed. With
+    PYTHONUNBUFFERED=1 the print met it (a traceback: the command's catch-all took the
+    BrokenPipeError first); buffered, the exit's own flush did ('Exception ignored', exit
+    120)."""
+    scenario = REPO / 'config' / 'scenarios' / 'tank_heading_step.yaml'
+    env = {**ros_env(tmp_path), 'PYTHONUNBUFFERED': unbuffered}
+    done = subprocess.run(f'{ROBOSALMON} sim {scenario} --out {tmp_path / "out"} --no-plot '
+                          '| true; exit ${PIPESTATUS[0]}', shell=True, executable='/bin/bash',
+                          env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert 'Traceback' not in done.stderr and 'Exception ignored' not in done.stderr, \
+        done.stderr
+    assert done.returncode == 1, done.stderr  # the output did not reach its reader
     assert (tmp_path / 'out' / 'summary.json').is_file()
 
 
+@pytest.mark.graph
 def test_waypoints_follows_the_guidance_status_to_its_exit_code(tmp_path: Path) -> None:
     proc = subprocess.Popen([str(BIN / 'los_guidance'), '--ros-args', '-r', '__ns:=/wp'],
                             env=ros_env(tmp_path), stdout=subprocess.PIPE,
@@ -226,6 +252,7 @@ def test_waypoints_follows_the_guidance_status_to_its_exit_code(tmp_path: Path) 
     assert time.monotonic() - started < 30.0
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('args', [
     ['--params-file', '/nonexistent.yaml'], ['-p', 'pid.kp'], ['-r', '__ns:=//a'],
     ['--log-level', 'bogus']])
@@ -239,6 +266,7 @@ def test_ros_arguments_rcl_cannot_parse_are_exit_2_with_one_line(args: list[str]
     assert '[ERROR] start-up failed: bad ROS arguments' in done.stderr
 
 
+@pytest.mark.graph
 def test_bad_command_lines_are_exit_2(tmp_path: Path) -> None:
     mission = tmp_path / 'wp.yaml'
     mission.write_text('bogus: 1\nwaypoints: [{north_m: 10.0, east_m: 0.0}]\n')
@@ -263,6 +291,7 @@ def test_bad_command_lines_are_exit_2(tmp_path: Path) -> None:
         assert 'Traceback' not in done.stderr, (args, done.stderr)
 
 
+@pytest.mark.graph
 def test_param_names_what_a_node_lacks_and_keeps_its_clock(tmp_path: Path) -> None:
     proc = subprocess.Popen([str(BIN / 'heading_controller'), '--ros-args', '-r', '__ns:=/pn'],
                             env=ros_env(tmp_path), stdout=subprocess.PIPE,
@@ -286,6 +315,7 @@ def test_param_names_what_a_node_lacks_and_keeps_its_clock(tmp_path: Path) -> No
     assert proc.returncode == 0, out
 
 
+@pytest.mark.graph
 def test_echo_reads_a_best_effort_topic_and_its_timeout_bounds_it(tmp_path: Path) -> None:
     script = tmp_path / 'best_effort.py'
     script.write_text(
@@ -319,6 +349,7 @@ raise SystemExit(main())
 """
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
 def test_a_signal_while_a_node_loads_stops_it_cleanly(sig: str, tmp_path: Path) -> None:
     """SIGINT or SIGTERM while the node still imports (before, a KeyboardInterrupt traceback,

@@ -168,6 +168,7 @@ def test_a_bad_metadata_yaml_is_a_line_not_a_traceback(tmp_path: Path, kind: str
     assert open_bag(tmp_path / 'bag').message_count == 100  # read from the .mcap found
 
 
+@pytest.mark.graph
 def test_replay_check_of_a_bag_with_bad_metadata_exits_2(tmp_path: Path) -> None:
     writer = BagWriter(tmp_path / 'bag')
     writer.add_topic('/chatter', 'std_msgs/msg/String')

@@ -252,3 +252,21 @@ print(len(before))
                           text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
     assert int(done.stdout) >= 15  # every compiled function of the core was found
+
+
+def test_the_kernels_load_without_coverage_or_scipy_linalg_which_stay_importable() -> None:
+    """A node's start loads numba without coverage and numba's target without scipy.linalg (a
+    BLAS no kernel calls): 0.3-0.4 s of each process's start (issue 25). Both stay importable
+    for whoever needs them afterwards."""
+    code = """
+import sys
+from robosalmon_ros.core.warmup import warm_up
+warm_up()
+print('coverage' in sys.modules, 'scipy.linalg' in sys.modules)
+import coverage, scipy.linalg
+print(coverage.__name__, scipy.linalg.__name__)
+"""
+    done = subprocess.run([sys.executable, '-c', code], cwd=REPO, capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ['False', 'False', 'coverage', 'scipy.linalg'], done.stdout

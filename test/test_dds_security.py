@@ -72,7 +72,9 @@ SECURE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
           <transport_id>shm</transport_id><transport_id>udp_loopback</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
-        <propertiesPolicy><properties>{properties}</properties></propertiesPolicy>
+        <propertiesPolicy><properties>{properties}
+          <property><name>fastdds.type_propagation</name><value>disabled</value></property>
+        </properties></propertiesPolicy>
       </rtps>
     </participant>
   </profiles>

@@ -25,6 +25,8 @@ from robosalmon_ros.fit.recording import Recording, load_recording
 from robosalmon_ros.fit.segments import Segment, checked
 from robosalmon_ros.interface.config import load_model_overlay, scenario_from_mapping
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 # the "true" vehicle of the recordings: none of these is a default, none is given to the fit
 TRUTH = {'eta_t': 0.26, 'k_d': 4.2, 'tendon_bias_deg': 1.5}
@@ -368,8 +370,10 @@ def test_the_servo_of_a_hil_bag_is_fitted_and_its_residuals_reported(tmp_path: P
     """robosalmon mission --hil against the board emulator (real pseudo-terminals), then fit
     the servo's gains on the bag: setpoint against the pot's angle."""
     mission = tmp_path / 'hil.yaml'
-    mission.write_text('duration_s: 25.0\nheading_steps: [{t_s: 5.0, yaw_deg: 30.0}, '
-                       '{t_s: 15.0, yaw_deg: -20.0}]\n')
+    # three segments of at least 4 s (a straight start and two steps): more than the two
+    # parameters, as the interval needs
+    mission.write_text('duration_s: 19.0\nheading_steps: [{t_s: 5.0, yaw_deg: 30.0}, '
+                       '{t_s: 12.0, yaw_deg: -20.0}]\n')
     board = subprocess.Popen([str(ROBOSALMON), 'fake-board', '--link-dir', str(tmp_path / 'p')],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

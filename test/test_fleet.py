@@ -13,9 +13,12 @@ import numpy as np
 import pytest
 import yaml
 from graph_helpers import REPO, ROBOSALMON, ros_env
+from test_readme import worlds_the_readme_runs_whole
 
 from robosalmon_ros.core.errors import ScenarioError
 from robosalmon_ros.interface.config import load_scenario, load_world
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 MISSIONS = sorted((REPO / 'config' / 'missions').glob('*.yaml'))
 # the world of the graph tests: short, a Gauss-Markov current, two controllers and two laws
@@ -337,7 +340,17 @@ def test_a_vehicle_that_times_out_is_named_and_the_others_end_on_time(tmp_path: 
     assert max(progress_s) == pytest.approx(8.0, abs=0.2)
 
 
-@pytest.mark.parametrize('path', MISSIONS, ids=lambda p: p.stem)
+# the worlds the README runs whole, on the graph and in sim, comparing each fish's track
+# (test_readme.py): their graph run is that one
+CUT_SHORT = [p for p in MISSIONS if p.stem not in worlds_the_readme_runs_whole()]
+
+
+def test_every_shipped_world_runs_on_the_graph_here_or_in_the_readme() -> None:
+    assert CUT_SHORT and {p.stem for p in MISSIONS} == (
+        {p.stem for p in CUT_SHORT} | worlds_the_readme_runs_whole())
+
+
+@pytest.mark.parametrize('path', CUT_SHORT, ids=lambda p: p.stem)
 def test_every_shipped_world_runs_on_the_graph_cut_short(path: Path, tmp_path: Path) -> None:
     doc = {**yaml.safe_load(path.read_text()), 'duration_s': 2.0}
     short = write(tmp_path / path.name, doc)

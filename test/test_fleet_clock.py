@@ -17,6 +17,8 @@ from test_fleet import TWO_FISH, write
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.node import tick_ns
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 FISH = ('/fish1', '/fleet/fish2')
 
 

@@ -18,6 +18,7 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from graph_helpers import BIN, ros_env, ros_node, spin_until, stop
 from rclpy.node import Node
@@ -31,6 +32,8 @@ from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.config import load_calibration
 from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.runtime.node import stamp_ns
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 NS = '/fuzz'
 SEED = 1414

@@ -32,6 +32,8 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 SEED = 14
 MAX_CASES = 60
 BUDGET_S = 50.0

@@ -32,6 +32,7 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.action import ActionClient
 from rclpy.serialization import serialize_message
+from std_srvs.srv import Trigger
 from test_signals import start_mission, wait_for_progress
 
 from robosalmon_msgs.action import FollowWaypoints
@@ -43,6 +44,8 @@ from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 from robosalmon_ros.interface.wire import decode_odometry, stamp_of
 from robosalmon_ros.runtime.node import ns_stamp
 from robosalmon_ros.runtime.param_client import set_remote_parameter
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 MISSION = [Waypoint(8.0, 0.0), Waypoint(8.0, 6.0)]
@@ -60,7 +63,10 @@ def graph(tmp_path: Path):  # type: ignore[no-untyped-def]
     with ros_node('before_start', '/fish1') as (node, executor):
         odoms: list[object] = []
         node.create_subscription(Odometry, 'odom', odoms.append, STREAM_QOS)
-        spin_until(executor, lambda: bool(odoms), 3.0)
+        # the plant is up (its sim/start service answers), and a second later still at tick 0
+        start = node.create_client(Trigger, 'sim/start')
+        assert spin_until(executor, start.service_is_ready, 60.0), 'no plant came up'
+        spin_until(executor, lambda: bool(odoms), 1.0)
         assert odoms == [], 'the plant swam off before sim/start'
     assert 'sim/start' in start_graph('/fish1', tmp_path)
     yield procs

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import rclpy
 import yaml
-from graph_helpers import BIN, NODES, REPO, SIM_YAML, ros_env
+from graph_helpers import BIN, NODES, REPO, SIM_YAML, ros_env, wait_for_status
 from rclpy.parameter import Parameter
 
 from robosalmon_ros.interface.config import load_scenario
@@ -65,6 +65,7 @@ def test_mission_parameters_are_declared() -> None:
         assert set(values) <= set(names), set(values) - set(names)
 
 
+@pytest.mark.graph
 def test_out_of_range_parameter_is_a_clear_startup_error(tmp_path: Path) -> None:
     done = subprocess.run(
         [str(BIN / 'plant_simulator'), '--ros-args', '-p', 'model.k_d:=99.0'],
@@ -108,15 +109,16 @@ def test_launch_file_names_existing_executables_and_files() -> None:
         assert (REPO / name).is_file(), name
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('node', NODES)
 def test_every_node_executable_exits_0_on_sigint(node: str, tmp_path: Path) -> None:
     import signal
-    import time
 
-    proc = subprocess.Popen([str(BIN / node), '--ros-args', '--params-file', str(SIM_YAML)],
-                            env=ros_env(tmp_path), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT)
-    time.sleep(6.0)  # past start-up (imports take about a second on a loaded machine)
+    proc = subprocess.Popen([str(BIN / node), '--ros-args', '--params-file', str(SIM_YAML),
+                             '-r', f'__ns:=/sigint_{node}'], env=ros_env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    # past start-up: it spins (its status is out)
+    assert wait_for_status({f'/sigint_{node}/{node}'}, 60.0, proc), proc.communicate()[0]
     assert proc.poll() is None
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=20) == 0

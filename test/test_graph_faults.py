@@ -10,8 +10,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from graph_helpers import BIN, REPO, ROBOSALMON, ros_env
 from test_signals import start_mission, wait_for_progress
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 INTRUDER = """
 import sys, time, rclpy
@@ -46,13 +49,12 @@ def test_a_reader_that_never_takes_its_messages_is_named_and_the_plant_lives(
     and the plant exited 1, blamed on a silent input. Now the plant tries again, reports the
     topic and the reader after stall_timeout_s, and the mission exits 1 with that reason."""
     out = tmp_path / 'run'
-    # the first progress line at a quarter (150 s), then time for the writer's history to
-    # fill (tens of seconds) before the end
+    # long enough for the writer's history to fill (tens of seconds) before the end
     proc, stderr = start_mission(tmp_path, out, 'duration_s: 600.0\n'
                                  'waypoints: [{north_m: 900.0, east_m: 0.0}]\n')
     echo = None
     try:
-        wait_for_progress(proc, stderr, 120.0)
+        wait_for_progress(proc, stderr, 120.0, past_s=-1.0)  # it runs
         # a reader that does not take is a live process (a stuck callback): its DDS threads
         # still announce it. A stopped one announces nothing, and after the lease (20 s) the
         # graph forgets it and the writer goes on, before the history filled and the stall
@@ -96,7 +98,7 @@ def test_a_second_plant_in_the_namespace_is_an_error_naming_both(tmp_path: Path)
     log = (tmp_path / 'plant2.log').open('wb')
     second = None
     try:
-        wait_for_progress(proc, stderr, 120.0)
+        wait_for_progress(proc, stderr, 120.0, past_s=-1.0)  # it runs
         second = subprocess.Popen(
             [str(BIN / 'plant_simulator'), '--ros-args', '-r', '__ns:=/robosalmon', '-r',
              '__node:=plant2'], env=ros_env(tmp_path), stdout=log, stderr=subprocess.STDOUT)

@@ -29,6 +29,8 @@ from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.config import load_calibration, load_scenario
 from robosalmon_ros.interface.topics import STREAM_QOS
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 NS = '/hw'
 CAL = load_calibration()
 

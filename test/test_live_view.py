@@ -28,6 +28,8 @@ from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.robot import joint_limits, joint_names, urdf_text
 from robosalmon_ros.live.layout import layout_topics
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 NS = '/robosalmon'
 # a mission that keeps the fish busy while the tests look (the far waypoints take minutes)

@@ -1,6 +1,7 @@
 """DDS stays on loopback by default: no socket of a running graph is bound beyond 127.0.0.1
-(issue 13). Sockets are read from /proc (the inodes of each process's descriptors against
-/proc/net/{udp,tcp}{,6}); a multicast group a socket binds must be joined on lo only."""
+(issue 13), and no process of it runs Fast DDS's type lookup (issue 25). Sockets are read
+from /proc (the inodes of each process's descriptors against /proc/net/{udp,tcp}{,6}); a
+multicast group a socket binds must be joined on lo only."""
 
 import ipaddress
 import os
@@ -9,7 +10,12 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from graph_helpers import BIN, REPO, ros_env
+
+from robosalmon_ros.runtime.dds import type_lookup_threads
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 
@@ -116,6 +122,9 @@ def test_a_running_mission_binds_nothing_beyond_loopback(tmp_path: Path) -> None
         assert all(checked.values()), checked
         wrong = {pid: beyond_loopback(pid) for pid in checked}
         assert not any(wrong.values()), wrong
+        # and no process of it runs Fast DDS's type lookup (its threads crashed nodes)
+        lookup = {pid: type_lookup_threads(pid) for pid in checked}
+        assert not any(lookup.values()), lookup
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)

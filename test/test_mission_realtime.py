@@ -7,11 +7,14 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 from foxglove_client import FoxgloveClient, free_port
 from graph_helpers import REPO, ros_env
 
 from robosalmon_ros.interface import topics
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 import rclpy
 import yaml
-from graph_helpers import BIN, REPO, ros_env
+from graph_helpers import REPO, built_node
 from rclpy.parameter import Parameter
 
 from robosalmon_ros.core.errors import RoboSalmonError
@@ -249,14 +249,14 @@ def _integer_for(spec: Spec, default: float) -> int | None:
 
 @pytest.mark.parametrize('node', list(NODES))
 def test_every_node_takes_every_double_as_an_integer_literal(node: str, tmp_path: Path) -> None:
-    """`ros2 run ... -p name:=5` for every double at once: the node runs (or exits 2 with its
-    one line, never a traceback); a double that allows no integer is exit 2 with its line."""
-    import signal
-
+    """`ros2 run ... -p name:=5` for every double at once: the node builds as its executable
+    builds it (rcl parses the overrides), or refuses with its one start-up error; a double that
+    allows no integer is refused naming it. (Built in this process: test_bad_input starts each
+    executable for the exit-2 path.)"""
     from robosalmon_ros.runtime.parameters import declared_defaults
 
     defaults = declared_defaults(node)
-    args = ['--ros-args']
+    args = []
     refused = []
     for param in NODES[node]:
         spec = param.spec
@@ -273,28 +273,20 @@ def test_every_node_takes_every_double_as_an_integer_literal(node: str, tmp_path
         args += ['-p', f'output:={tmp_path / "bag"}']
     if node == 'world_clock':  # (it refuses to run for no plants)
         args += ['-p', 'vehicles:=[/a]']
-    proc = subprocess.Popen([str(BIN / node), *args], env=ros_env(tmp_path),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    signalled = False
     try:
-        out, _ = proc.communicate(timeout=4.0)
-    except subprocess.TimeoutExpired:
-        # still running (or, on a loaded host, just now refusing: its start-up took 4 s)
-        proc.send_signal(signal.SIGINT)
-        signalled = True
-        out, _ = proc.communicate(timeout=20)
-    refusal = '[ERROR] start-up failed:' in out
-    # a signal that comes while Python is ending (its handlers are the default ones again)
-    # ends a node that has just refused with -SIGINT instead of 2
-    if proc.returncode != 0 and not (signalled and refusal and proc.returncode == -signal.SIGINT):
-        assert proc.returncode == 2 and refusal, out
-    assert 'Traceback' not in out, out
+        with built_node(node, *args) as built:
+            for name in args[1::2]:  # each double took its integer, as a double
+                key, value = name.split(':=')
+                if key in {p.name for p in NODES[node] if p.spec.kind == 'double'}:
+                    assert built.get_parameter(key).value == float(value), key
+    except (StartupError, RoboSalmonError) as exc:
+        # a combination the node refuses as a whole (one line), never a type error
+        assert 'expected a number' not in str(exc), exc
     for name in refused:
-        done = subprocess.run([str(BIN / node), '--ros-args', '-p', f'{name}:=1000000'],
-                              env=ros_env(tmp_path), capture_output=True, text=True,
-                              timeout=60, check=False)
-        assert done.returncode == 2 and name in done.stderr, done.stderr
-        assert 'Traceback' not in done.stderr
+        with pytest.raises((StartupError, RoboSalmonError)) as exc, \
+                built_node(node, '-p', f'{name}:=1000000'):
+            pass
+        assert name in str(exc.value)
 
 
 def test_identify_write_updates_the_gains_home_and_what_is_derived_from_it(

@@ -2,12 +2,14 @@
 
 The README's ```bash blocks run in order, line by line, in a scratch folder that links the
 checkout's config/ and install/, with .venv/bin on PATH and this worker's ROS domain: a line
-ending in '&' runs in the background and gets SIGINT at the end of its block, the last started
-first, each waited for (exit 0 expected);
+ending in '&' runs in the background (those in a row start together, and the next line waits
+until they have started up) and gets SIGINT at the end of its block, the last started first,
+each waited for (exit 0 expected);
 a line marked '# until Ctrl-C' gets SIGINT after a few seconds; every other line must exit 0.
 A block preceded by '<!-- not-run: reason -->' is skipped and listed with its reason.
 """
 
+import math
 import os
 import re
 import select
@@ -20,10 +22,17 @@ from pathlib import Path
 import pytest
 from graph_helpers import REPO, ros_env
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 README = REPO / 'README.md'
 NOT_RUN = re.compile(r'<!-- not-run: (.+?) -->')
 UNTIL_CTRL_C = '# until Ctrl-C'
-BACKGROUND_SETTLE_S = 3.0  # a background program gets this long before the next line
+# a background program has started up once its CPU time grows by less than SETTLED_CPU_S a
+# second for SETTLED_FOR_S (polled every SETTLE_POLL_S), or BACKGROUND_SETTLE_MAX_S has passed
+SETTLED_CPU_S = 0.15
+SETTLED_FOR_S = 0.5
+SETTLE_POLL_S = 0.1
+BACKGROUND_SETTLE_MAX_S = 30.0
 CTRL_C_AFTER_S = 2.0  # after its first line
 LINE_TIMEOUT_S = 600.0
 
@@ -73,10 +82,55 @@ def test_every_command_block_is_a_shell_block_or_marked() -> None:
             assert len(block.not_run) > 10, f'README line {block.line}: say why it is not run'
 
 
+def _cpu_s(pid: int) -> float | None:
+    """The CPU seconds process ``pid`` has used (None: it is gone)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _settled(procs: list[subprocess.Popen[str]]) -> None:
+    """Until each of ``procs`` has started up: its CPU time has grown by less than
+    SETTLED_CPU_S over SETTLED_FOR_S (the idle of a spinning node, an emulator waiting for
+    bytes), or it has ended; within BACKGROUND_SETTLE_MAX_S. A user's pasted block starts
+    them all at once; the lines after them may then rely on their peers being up, as the
+    user who waits a moment does."""
+    deadline = time.monotonic() + BACKGROUND_SETTLE_MAX_S
+    last = {p.pid: _cpu_s(p.pid) for p in procs}
+    quiet = {p.pid: 0.0 for p in procs}
+    while time.monotonic() < deadline:
+        time.sleep(SETTLE_POLL_S)
+        for p in procs:
+            now = _cpu_s(p.pid)
+            before = last[p.pid]
+            if now is None or p.poll() is not None:
+                quiet[p.pid] = math.inf
+            elif before is not None and now - before < SETTLED_CPU_S * SETTLE_POLL_S:
+                quiet[p.pid] += SETTLE_POLL_S
+            else:
+                quiet[p.pid] = 0.0
+            last[p.pid] = now
+        if all(q >= SETTLED_FOR_S for q in quiet.values()):
+            return
+
+
 def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
-    """Run one block; returns the failures (command, exit code, output)."""
+    """Run one block; returns the failures (command, exit code, output). Background lines in
+    a row start together, and the next line waits until they have started up."""
     failures = []
     background: list[tuple[str, subprocess.Popen[str]]] = []
+    starting: list[tuple[str, subprocess.Popen[str]]] = []
+
+    def settle() -> None:
+        _settled([proc for _, proc in starting])
+        for shell, proc in starting:
+            if proc.poll() is not None:
+                failures.append(f'{shell}: exited {proc.returncode} at once:\n'
+                                f'{proc.communicate()[0]}')
+        starting.clear()
+
     try:
         for command in block.commands:
             shell = command.split(UNTIL_CTRL_C)[0].strip()
@@ -85,11 +139,9 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
                                         env=env, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
                 background.append((shell, proc))
-                time.sleep(BACKGROUND_SETTLE_S)
-                if proc.poll() is not None:
-                    failures.append(f'{shell}: exited {proc.returncode} at once:\n'
-                                    f'{proc.communicate()[0]}')
+                starting.append((shell, proc))
                 continue
+            settle()
             began = time.monotonic()
             proc = subprocess.Popen(f'exec {shell}', shell=True, cwd=cwd, env=env,
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -112,6 +164,7 @@ def _run_block(block: Block, cwd: Path, env: dict[str, str]) -> list[str]:
             if proc.returncode != 0 or 'Traceback' in out:
                 failures.append(f'{shell}: exit {proc.returncode}\n{out[-3000:]}')
             print(f'{time.monotonic() - began:6.1f} s  {shell}')  # (pytest -rP shows them)
+        settle()  # a block that ends in background lines: they run before its Ctrl-C
     finally:
         # stopped as one stops services by hand, the last started first, each waited for (a
         # Dask worker outlives its scheduler this way, as it must)
@@ -166,6 +219,37 @@ WRITTEN = ('runs/readme/square/summary.json', 'runs/readme/report/report.html',
            'runs/readme/study/results.csv', 'runs/readme/live/summary.json')
 
 
+# a shipped world that the README runs whole, on the graph into runs/readme/<graph> and with
+# sim into runs/readme/<sim>: its fish must swim as in sim (test_fleet runs the other shipped
+# worlds cut short; this run is the graph run of these)
+SAME_TRACKS = {'three_fish_laws': ('fleet', 'fleet_sim')}
+
+
+def worlds_the_readme_runs_whole() -> set[str]:
+    """The shipped worlds of SAME_TRACKS whose both runs the README's lines hold."""
+    lines = [c for chain in readme_chains() for b in chain for c in b.commands]
+    return {world for world, (graph, sim) in SAME_TRACKS.items()
+            if f'robosalmon mission config/missions/{world}.yaml --out runs/readme/{graph}'
+            in lines and f'robosalmon sim config/missions/{world}.yaml --out runs/readme/{sim}'
+            in lines}
+
+
+def assert_same_tracks(graph: Path, sim: Path) -> None:
+    """Each vehicle's track on the graph is its track in sim, to 1 mm."""
+    import json
+
+    import numpy as np
+
+    names = [v['folder'] for v in json.loads((graph / 'world.json').read_text())['vehicles']]
+    assert names, graph
+    for name in names:
+        got = np.genfromtxt(graph / name / 'trajectory.csv', delimiter=',', names=True)
+        want = np.genfromtxt(sim / name / 'trajectory.csv', delimiter=',', names=True)
+        assert len(got) == len(want) > 10, name
+        for column in ('north_m', 'east_m', 'yaw_rad'):
+            assert float(np.max(np.abs(got[column] - want[column]))) < 1e-3, (name, column)
+
+
 def test_the_readme_runs_at_least_twenty_lines_and_says_why_it_skips_the_others() -> None:
     ran = sum(len(b.commands) for chain in readme_chains() for b in chain)
     assert ran >= 20, ran
@@ -194,3 +278,8 @@ def test_every_readme_line_runs_as_shown(chain: list[Block], tmp_path: Path) -> 
         match = RUN_PATH.match(path)
         if match and match.group(0) in named:
             assert (tmp_path / path).is_file(), path
+    for world in worlds_the_readme_runs_whole():
+        graph, sim = SAME_TRACKS[world]
+        if f'runs/readme/{graph}' in named:
+            assert_same_tracks(tmp_path / 'runs' / 'readme' / graph,
+                               tmp_path / 'runs' / 'readme' / sim)

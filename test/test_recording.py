@@ -10,6 +10,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import pytest
 import yaml
 from graph_helpers import (
     BIN,
@@ -36,6 +37,8 @@ from robosalmon_ros.interface.messages import path_from_waypoints
 from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 from robosalmon_ros.runtime.node import ns_stamp
 from robosalmon_ros.runtime.parameters import declared_defaults
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 TICK_TOPICS = ('odom', 'tail/state', 'tail/command', 'tail/servo_setpoint',
                'guidance/heading_reference', 'guidance/status', 'env/current')
@@ -139,7 +142,7 @@ def check_replay(tmp_path: Path, run: Path) -> None:
         'guidance/heading_reference', 'guidance/status', 'tail/command'}
     for figures in result['topics'].values():
         assert figures['matched'] == figures['recorded'] > 1000
-        assert figures['max_abs_diff'] == 0.0
+        assert figures['max_abs_diff'] == 0.0 and figures['first_miss_s'] is None
     params = yaml.safe_load((run / 'node_params.yaml').read_text())
     params['/**/heading_controller']['ros__parameters']['pid']['kp'] *= 1.5
     changed = tmp_path / 'changed_params.yaml'
@@ -152,8 +155,12 @@ def check_replay(tmp_path: Path, run: Path) -> None:
     result = json.loads((tmp_path / 'changed' / 'replay_check.json').read_text())
     assert not result['passed']
     assert result['topics']['tail/command']['max_abs_diff'] > 1e-4
+    # the first tick the gains change (the heading error is 0 before the first turn)
+    assert 0.0 <= result['topics']['tail/command']['first_miss_s'] < 30.0
+    assert 'first miss at t = ' in done.stdout
     # guidance does not read the controller's gains: its outputs still match
     assert result['topics']['guidance/heading_reference']['max_abs_diff'] == 0.0
+    assert result['topics']['guidance/heading_reference']['first_miss_s'] is None
 
 
 def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None:

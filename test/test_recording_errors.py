@@ -21,6 +21,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.runtime.node import ns_stamp, stamp_ns
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 # the recorder may write files of at most this size: its bag fills up after a few chunks
 FILE_SIZE_LIMIT = 200_000
 

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from bag_helpers import TICK_NS, odom_at, write_bag
 from graph_helpers import BIN, ros_env, ros_node, spin_until
 from nav_msgs.msg import Odometry
@@ -14,6 +15,8 @@ from rosgraph_msgs.msg import Clock
 
 from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.topics import CLOCK_QOS, STREAM_QOS, WAYPOINTS_QOS
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 TICKS = 150  # 3 s at 50 Hz
 

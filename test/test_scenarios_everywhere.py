@@ -1,5 +1,6 @@
 """Every shipped scenario runs through every entry point: `robosalmon sim`, `robosalmon mission`
-(separate processes for one of each kind, composed for the rest), cut short (issue 13)."""
+(separate processes for one of each kind, composed for the rest), cut short (issue 13). The
+mission through its console script; `sim` in this process, where its rows are compared."""
 
 import json
 import subprocess
@@ -8,6 +9,10 @@ from pathlib import Path
 import pytest
 import yaml
 from graph_helpers import REPO, ros_env
+
+from robosalmon_ros.cli import main
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 SCENARIOS = sorted((REPO / 'config' / 'scenarios').glob('*.yaml'))
@@ -29,16 +34,22 @@ def shortened(path: Path, tmp: Path) -> Path:
     return out
 
 
-@pytest.mark.parametrize('path', SCENARIOS, ids=lambda p: p.stem)
+# the quick tier's one graph test (test/conftest.py): five node processes over DDS, 1 s of a
+# heading step
+SMOKE = 'heading_step_20_pid'
+
+
+@pytest.mark.parametrize('path', [
+    pytest.param(p, marks=pytest.mark.smoke) if p.stem == SMOKE else p for p in SCENARIOS],
+    ids=lambda p: p.stem)
 def test_every_shipped_scenario_runs_as_sim_and_as_mission(path: Path, tmp_path: Path) -> None:
     scenario = shortened(path, tmp_path)
-    sim = subprocess.run([str(ROBOSALMON), 'sim', str(scenario), '--out', str(tmp_path / 'sim')],
-                         env=ros_env(tmp_path), capture_output=True, text=True, timeout=300,
-                         check=False)
-    assert sim.returncode == 0, sim.stderr
+    # `sim` in this process (test_sim_cli runs each whole; test_install, the console script)
+    assert main(['sim', str(scenario), '--out', str(tmp_path / 'sim'), '--no-plot']) == 0
     mode = [] if path.stem in AS_PROCESSES else ['--single-process']
     mission = subprocess.run(
-        [str(ROBOSALMON), 'mission', str(scenario), '--out', str(tmp_path / 'mission'), *mode],
+        [str(ROBOSALMON), 'mission', str(scenario), '--out', str(tmp_path / 'mission'), *mode,
+         '--no-plot'],
         env=ros_env(tmp_path), capture_output=True, text=True, timeout=300, check=False)
     assert 'Traceback' not in mission.stderr, mission.stderr
     waypoints = bool(yaml.safe_load(path.read_text()).get('waypoints'))
@@ -49,3 +60,4 @@ def test_every_shipped_scenario_runs_as_sim_and_as_mission(path: Path, tmp_path:
     sim_rows = (tmp_path / 'sim' / 'trajectory.csv').read_text().splitlines()
     assert len(rows) == len(sim_rows) > 1
     assert summary['provenance']['parameters']['duration_s'] == DURATION_S
+    assert not (tmp_path / 'mission' / 'plot.png').exists()  # (--no-plot)

@@ -4,7 +4,9 @@
 its bag."""
 
 import json
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -13,6 +15,8 @@ from pathlib import Path
 
 import pytest
 from graph_helpers import ROBOSALMON, ros_env
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 # far waypoints: the mission runs its whole duration (about 10x real time on the graph)
 MISSION = ('duration_s: 150.0\n'
@@ -37,10 +41,13 @@ def running(pid: int) -> bool:
     return 'Z' not in state.split()[1]
 
 
-def wait_for_progress(proc: subprocess.Popen[str], stderr: Path, timeout_s: float) -> None:
-    """Until the command reports its first quarter of sim time (rows are being collected)."""
+def wait_for_progress(proc: subprocess.Popen[str], stderr: Path, timeout_s: float,
+                      past_s: float = 0.0) -> None:
+    """Until the command reports sim time beyond ``past_s`` (its progress lines: one as the
+    run starts, then one a quarter); ``past_s`` below 0: the run has started."""
     deadline = time.monotonic() + timeout_s
-    while 'sim t =' not in stderr.read_text():
+    while max((float(t) for t in re.findall(r'sim t = +([0-9.]+)', stderr.read_text())),
+              default=-math.inf) <= past_s:
         assert proc.poll() is None, stderr.read_text()
         assert time.monotonic() < deadline, f'no progress in {timeout_s} s: {stderr.read_text()}'
         time.sleep(0.2)

@@ -54,6 +54,18 @@ def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
     return [{k: v for k, v in row.items() if k != 'wall_s'} for row in table]
 
 
+def study_cli(capsys: pytest.CaptureFixture[str], *words: str) -> tuple[int, str, str]:
+    """``robosalmon study ...`` in this process (the command's own code, without a process
+    start: the tests that start one are those of signals and workers); its exit code,
+    stdout and stderr."""
+    from robosalmon_ros.cli import main
+
+    capsys.readouterr()
+    code = main(['study', *words])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 @contextlib.contextmanager
 def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
     """A `dask scheduler` and `workers` single-threaded `dask worker` processes on loopback, as
@@ -122,6 +134,7 @@ def search_runs(tmp_path_factory: pytest.TempPathFactory, dask_cluster: str) -> 
     return run_everywhere(SEARCH_STUDY, tmp_path_factory.mktemp('search'), dask_cluster)
 
 
+@pytest.mark.cluster
 def test_a_grid_by_seeds_study_is_the_same_on_every_executor(grid_runs: dict[str, Path]) -> None:
     serial = rows(grid_runs['serial'] / 'results.csv')
     assert len(serial) == 2 * 2 * 3
@@ -138,6 +151,7 @@ def test_a_grid_by_seeds_study_is_the_same_on_every_executor(grid_runs: dict[str
     assert len(energies) == 3
 
 
+@pytest.mark.cluster
 def test_a_case_rerun_with_sim_gives_its_figures_exactly(grid_runs: dict[str, Path],
                                                           tmp_path: Path) -> None:
     out = grid_runs['local']
@@ -154,6 +168,7 @@ def test_a_case_rerun_with_sim_gives_its_figures_exactly(grid_runs: dict[str, Pa
         assert parse_field(row[key]) == summary[key], key
 
 
+@pytest.mark.cluster
 def test_the_grid_study_writes_its_statistics_plots_and_report(grid_runs: dict[str, Path]
                                                                ) -> None:
     out = grid_runs['serial']
@@ -178,6 +193,7 @@ def test_the_grid_study_writes_its_statistics_plots_and_report(grid_runs: dict[s
     assert page.count('data:image/png;base64,') == 2 and 'src="http' not in page
 
 
+@pytest.mark.cluster
 def test_a_threshold_search_brackets_the_same_threshold_on_every_executor(
         search_runs: dict[str, Path]) -> None:
     serial = rows(search_runs['serial'] / 'thresholds.csv')
@@ -264,44 +280,41 @@ def test_resume_after_sigint_redoes_nothing(tmp_path: Path) -> None:
      'search.tolerance'),
 ])
 def test_a_bad_study_is_one_line_naming_the_key_exit_2(change: dict[str, object], named: str,
-                                                       tmp_path: Path) -> None:
+                                                       tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
     study = tmp_path / 'bad.yaml'
     study.write_text(yaml.safe_dump({**GRID_STUDY, **change}))
-    done = subprocess.run([str(ROBOSALMON), 'study', str(study), '--out', str(tmp_path / 'o')],
-                          capture_output=True, text=True, timeout=60, check=False)
-    assert done.returncode == 2, done.stderr
-    assert named in done.stderr and 'Traceback' not in done.stderr
-    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+    code, _, err = study_cli(capsys, str(study), '--out', str(tmp_path / 'o'))
+    assert code == 2, err
+    assert named in err
+    assert len(err.strip().splitlines()) == 1, err
 
 
-def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path: Path) -> None:
+def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
     study = tmp_path / 'study.yaml'
     study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1, 'grid': {
         'controller.type': ['pid']}}))
     out = tmp_path / 'out'
-    args = [str(ROBOSALMON), 'study', str(study), '--out', str(out), '--workers', '1',
-            '--no-progress']
-    assert subprocess.run(args, capture_output=True, timeout=120, check=False).returncode == 0
+    args = [str(study), '--out', str(out), '--workers', '1', '--no-progress']
+    assert study_cli(capsys, *args)[0] == 0
     (out / 'notes.txt').write_text('mine')
-    done = subprocess.run(args, capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode == 2 and '--resume or --overwrite' in done.stderr
-    done = subprocess.run([*args, '--overwrite'], capture_output=True, text=True, timeout=120,
-                          check=False)
-    assert done.returncode == 0, done.stderr
+    code, _, err = study_cli(capsys, *args)
+    assert code == 2 and '--resume or --overwrite' in err
+    code, _, err = study_cli(capsys, *args, '--overwrite')
+    assert code == 0, err
     assert (out / 'notes.txt').read_text() == 'mine'
     # an --overwrite whose executor is refused removes nothing (it removed the study first)
     before = (out / 'results.csv').read_text()
     for scheduler in ('tcp://127.0.0.1:9', 'nonsense'):  # with --workers; not an address
-        done = subprocess.run([*args, '--overwrite', '--scheduler', scheduler],
-                              capture_output=True, text=True, timeout=120, check=False)
-        assert done.returncode == 2, done.stderr
+        code, _, err = study_cli(capsys, *args, '--overwrite', '--scheduler', scheduler)
+        assert code == 2, err
         assert (out / 'results.csv').read_text() == before
         assert (out / 'report.html').is_file()
     # a folder of another study is not resumed into
     study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 2}))
-    done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
-                          check=False)
-    assert done.returncode == 2 and 'another study' in done.stderr, done.stderr
+    code, _, err = study_cli(capsys, *args, '--resume')
+    assert code == 2 and 'another study' in err, err
 
 
 def test_the_api_refuses_a_folder_of_another_study_unless_told(tmp_path: Path) -> None:
@@ -410,6 +423,7 @@ def test_a_worker_killed_mid_study_costs_no_case(tmp_path: Path,
     assert frame.drop(columns='wall_s').equals(serial.drop(columns='wall_s'))
 
 
+@pytest.mark.cluster
 def test_a_dask_scheduler_lost_mid_study_is_exit_1_keeping_the_finished_cases(
         tmp_path: Path) -> None:
     """The scheduler killed while cases run: the study says so and ends (exit 1, not a hang),
@@ -603,30 +617,27 @@ def test_a_terminal_sigterm_to_the_whole_group_keeps_only_finished_cases(tmp_pat
                     and Path(f'/proc/{p}/stat').read_text().split()[2] != 'Z']
 
 
-def test_resume_refuses_a_folder_it_cannot_tell_is_this_study(tmp_path: Path) -> None:
+def test_resume_refuses_a_folder_it_cannot_tell_is_this_study(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     study = tmp_path / 'study.yaml'
     study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1}))
     out = tmp_path / 'out'
-    args = [str(ROBOSALMON), 'study', str(study), '--out', str(out), '--workers', '1',
-            '--no-progress']
-    assert subprocess.run(args, capture_output=True, timeout=120, check=False).returncode == 0
+    args = [str(study), '--out', str(out), '--workers', '1', '--no-progress']
+    assert study_cli(capsys, *args)[0] == 0
     held = (out / 'study.yaml').read_text()
     (out / 'study.yaml').unlink()
-    done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
-                          check=False)
-    assert done.returncode == 2 and 'cannot tell which study' in done.stderr, done.stderr
+    code, _, err = study_cli(capsys, *args, '--resume')
+    assert code == 2 and 'cannot tell which study' in err, err
     (out / 'study.yaml').write_text(held)
     with (out / 'results.csv').open('a') as stream:
         stream.write('c9,' + ','.join(['x'] * (len(rows(out / 'results.csv')[0]) - 1)) + '\n')
-    done = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=120,
-                          check=False)
-    assert done.returncode == 2 and "'c9' is not one of this study's" in done.stderr
+    code, _, err = study_cli(capsys, *args, '--resume')
+    assert code == 2 and "'c9' is not one of this study's" in err
     assert (out / 'study.yaml').read_text() == held  # a refused resume changes nothing
     (out / 'mine.png').write_bytes(b'x')
     (out / 'cases' / 'notes.txt').write_text('mine')
-    done = subprocess.run([*args, '--overwrite'], capture_output=True, text=True, timeout=120,
-                          check=False)
-    assert done.returncode == 0, done.stderr
+    code, _, err = study_cli(capsys, *args, '--overwrite')
+    assert code == 0, err
     assert (out / 'mine.png').is_file() and (out / 'cases' / 'notes.txt').is_file()
 
 

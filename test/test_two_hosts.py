@@ -20,7 +20,8 @@ from graph_helpers import REPO, ROBOSALMON, ros_env
 from netns_helpers import netns_available, two_hosts
 
 REASON = netns_available()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f'no network namespaces: {REASON}')
+pytestmark = [pytest.mark.graph, pytest.mark.skipif(
+    REASON is not None, reason=f'no network namespaces: {REASON}')]
 
 PYTHON = REPO / '.venv' / 'bin' / 'python'
 # on the vehicle: what its controller commands and its driver sends, the shore's odom as it

@@ -14,6 +14,8 @@ from graph_helpers import REPO, ROBOSALMON, ros_env
 from robosalmon_ros.bag.reader import open_bag
 from robosalmon_ros.interface import wire
 
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
 TANK = REPO / 'config' / 'scenarios' / 'tank_heading_step.yaml'
 
 

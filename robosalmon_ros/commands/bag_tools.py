@@ -165,8 +165,9 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     print(f'replay check of {source} (node parameters {result.params_file or params}):')
     for t in result.topics:
+        miss = '' if t.first_miss_s is None else f'  first miss at t = {t.first_miss_s:.2f} s'
         print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '
-              f'matched {t.matched:6d}  max |diff| {t.max_abs_diff:.3g}')
+              f'matched {t.matched:6d}  max |diff| {t.max_abs_diff:.3g}{miss}')
     if result.failure:
         print(f'robosalmon replay-check: FAILED: {result.failure}', file=sys.stderr)
     print('PASS' if result.passed else 'FAIL: the replayed outputs differ from the recording')

@@ -85,12 +85,13 @@ def default_run_dir(kind: str) -> Path:
 
 
 class Progress:
-    """Progress on stderr: a rewritten line on a terminal, a line per quarter otherwise."""
+    """Progress on stderr: a rewritten line on a terminal; otherwise a line when the run starts
+    (a log shows at once that it runs, not a quarter of the run later) and one per quarter."""
 
     def __init__(self, label: str) -> None:
         self.label = label
         self.tty = sys.stderr.isatty()
-        self.next_fraction = 0.25
+        self.next_fraction = 0.0
         self.started = time.monotonic()
 
     def __call__(self, t_s: float, duration_s: float, active: int, n_waypoints: int) -> None:
@@ -100,7 +101,7 @@ class Progress:
             sys.stderr.write('\r' + line)
             sys.stderr.flush()
         elif duration_s > 0 and t_s / duration_s >= self.next_fraction:
-            self.next_fraction += 0.25
+            self.next_fraction = math.floor(t_s / duration_s * 4.0 + 1.0) / 4.0
             sys.stderr.write(line + '\n')
 
     def close(self) -> None:

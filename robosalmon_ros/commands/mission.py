@@ -539,7 +539,8 @@ def no_run_exit(stop: StopFlag, failure: str | None) -> int:
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
-    """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--domain-id N]
+    """robosalmon mission [FILE] [--out DIR] [--overwrite] [--single-process] [--no-plot]
+    [--domain-id N]
     [--hil ...] [--realtime] [--foxglove [--foxglove-port N]]:
     exit 0, or 1 (failed), 2 (bad input), 130/143 (SIGINT/SIGTERM, after writing the ticks
     run)."""
@@ -626,7 +627,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
              'failure': outcome.failure, 'node_exit_codes': outcome.exit_codes,
              'notes': outcome.notes, 'interrupted_by': stop.signal_name or None,
              'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
-            args.command_line)
+            args.command_line, plot=not args.no_plot)
     except OutputError as exc:
         print(f'robosalmon mission: {exc}', file=sys.stderr)
         return stop.exit_code or EXIT_FAILED

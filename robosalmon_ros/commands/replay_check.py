@@ -27,6 +27,10 @@ if TYPE_CHECKING:
     from rclpy.node import Node
 
 CHECK_NS = '/replay_check'
+# after the replay: the nodes' last answers are taken until none has come for DRAIN_QUIET_S
+# (wall seconds), for at most DRAIN_MAX_S
+DRAIN_QUIET_S = 2.0
+DRAIN_MAX_S = 60.0
 
 
 def _reference(data: bytes) -> tuple[int, tuple[float, ...]] | None:
@@ -65,10 +69,13 @@ class TopicComparison:
     replayed: int
     matched: int
     max_abs_diff: float
+    # the first recorded tick (stamp, s) the replay did not reproduce within the tolerance,
+    # or gave no answer to: where to look when the check fails
+    first_miss_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {'recorded': self.recorded, 'replayed': self.replayed, 'matched': self.matched,
-                'max_abs_diff': self.max_abs_diff}
+                'max_abs_diff': self.max_abs_diff, 'first_miss_s': self.first_miss_s}
 
 
 @dataclass
@@ -153,27 +160,34 @@ def recorded_outputs(bag: Bag, ns: str) -> dict[str, dict[int, tuple[float, ...]
 
 
 def compare(recorded: dict[str, dict[int, tuple[float, ...]]],
-            replayed: dict[str, dict[int, tuple[float, ...]]], last_input_ns: int
-            ) -> list[TopicComparison]:
+            replayed: dict[str, dict[int, tuple[float, ...]]], last_input_ns: int,
+            tolerance: float = math.inf) -> list[TopicComparison]:
     """Per topic: the recorded ticks up to the last replayed input, how many the replay gave,
-    and the largest field difference among them (inf for a NaN on one side only)."""
+    the largest field difference among them (inf for a NaN on one side only), and the first
+    tick missing or differing by more than ``tolerance``."""
     result = []
     for topic, rec in recorded.items():
         rep = replayed.get(topic, {})
         due = {k: v for k, v in rec.items() if k <= last_input_ns}
         worst = 0.0
         matched = 0
-        for stamp, values in due.items():
+        first_miss: int | None = None
+        for stamp, values in sorted(due.items()):
             other = rep.get(stamp)
             if other is None:
+                first_miss = stamp if first_miss is None else first_miss
                 continue
             matched += 1
             for a, b in zip(values, other, strict=True):
                 if math.isnan(a) and math.isnan(b):
                     continue
                 diff = abs(a - b)
-                worst = max(worst, diff if math.isfinite(diff) else math.inf)
-        result.append(TopicComparison(topic, len(due), len(rep), matched, worst))
+                diff = diff if math.isfinite(diff) else math.inf
+                worst = max(worst, diff)
+                if diff > tolerance and first_miss is None:
+                    first_miss = stamp
+        result.append(TopicComparison(topic, len(due), len(rep), matched, worst,
+                                      None if first_miss is None else first_miss * 1e-9))
     return result
 
 
@@ -267,14 +281,21 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
         elif player.returncode not in (0, None) and result.failure is None:
             result.failure = (f'mcap_replayer exited with {player.returncode} '
                               f'(see {out_dir / "mcap_replayer.log"})')
-        # the last inputs' outputs are still on their way
-        drain = time.monotonic() + 2.0
-        while time.monotonic() < drain:
+        # the last inputs' outputs are still on their way (a slow node: many of them): until
+        # nothing new has come for DRAIN_QUIET_S, within DRAIN_MAX_S
+        drain_end = time.monotonic() + DRAIN_MAX_S
+        heard, quiet_since = -1, time.monotonic()
+        while time.monotonic() < drain_end:
             executor.spin_once(timeout_sec=0.05)
+            now_heard = sum(len(v) for v in replayed.values())
+            if now_heard != heard:
+                heard, quiet_since = now_heard, time.monotonic()
+            elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
+                break
     finally:
         children.stop()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    result.topics = compare(recorded, replayed, last_input_ns)
+    result.topics = compare(recorded, replayed, last_input_ns, tolerance)
     return result

@@ -21,6 +21,7 @@ import threading
 import time
 import tty
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +30,9 @@ from robosalmon_ros.board import pololu
 from robosalmon_ros.core.servo import ServoParams, ServoState, servo_step
 
 STEP_S = 0.001  # emulator loop
+SERVO_SUBSTEP_S = 0.0005  # the simulated servo's integration step
+# a loop later than this (an emulator stopped with SIGSTOP) catches up this much servo time
+MAX_CATCH_UP_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -102,6 +106,8 @@ class FakeBoard:
     link_dir: Path | None = None
     servo: ServoParams = field(default_factory=ServoParams)
     log: BoardLog = field(default_factory=BoardLog)
+    # the host's clock (monotonic seconds): the servo moves, and the PIC counts, on it
+    clock: Callable[[], float] = time.monotonic
     pololu_path: str = ''
     pic_path: str = ''
     _fds: list[int] = field(default_factory=list, init=False)
@@ -165,7 +171,7 @@ class FakeBoard:
         """The emulated PIC's clock now (us, u32), for frames a test injects."""
         with self._lock:
             start = self._start_s
-        return int((time.monotonic() - start) * 1e6) & 0xFFFFFFFF
+        return int((self.clock() - start) * 1e6) & 0xFFFFFFFF
 
     def inject(self, data: bytes) -> None:
         """Bytes to put on the PIC line before the next frame (garbage, a broken frame)."""
@@ -177,7 +183,7 @@ class FakeBoard:
         decoder = pololu.PololuDecoder()
         rng = random.Random(self.model.seed)
         period = 1.0 / self.model.telemetry_hz
-        start = time.monotonic()
+        start = self.clock()
         with self._lock:
             self._start_s = start
         next_frame = start
@@ -187,7 +193,20 @@ class FakeBoard:
         last = start
         while not self._stop.is_set():
             readable, _, _ = select.select([pololu_fd], [], [], STEP_S)
-            now = time.monotonic()
+            now = self.clock()
+            with self._lock:
+                # the servo moves on the host's clock, however late this loop runs (a loaded
+                # machine): all the time since the last step, in sub-steps no longer than a
+                # loop's, under the command it had (what arrives now acts from now)
+                elapsed = min(MAX_CATCH_UP_S, now - last)
+                self._state = servo_step(
+                    self.servo, self._state, self._target_rad if self._on else None,
+                    elapsed, n_sub=max(2, math.ceil(elapsed / SERVO_SUBSTEP_S)),
+                    stops_rad=(self.model.stop_low_rad, self.model.stop_high_rad))
+                angle = self._state.angle_rad
+                garbage, self._garbage = bytes(self._garbage), bytearray()
+                silent = self._silent
+            last = now
             if readable:
                 try:
                     data = os.read(pololu_fd, 256)
@@ -195,15 +214,6 @@ class FakeBoard:
                     data = b''
                 for command in decoder.feed(data):
                     self._apply(command, now)
-            with self._lock:
-                self._state = servo_step(
-                    self.servo, self._state, self._target_rad if self._on else None,
-                    min(0.02, now - last), n_sub=2,
-                    stops_rad=(self.model.stop_low_rad, self.model.stop_high_rad))
-                angle = self._state.angle_rad
-                garbage, self._garbage = bytes(self._garbage), bytearray()
-                silent = self._silent
-            last = now
             out = garbage
             sent_frame = False
             t_us = int((now - start) * 1e6) & 0xFFFFFFFF
@@ -231,7 +241,7 @@ class FakeBoard:
                 with contextlib.suppress(OSError):  # nobody reading: the line's buffer is full
                     os.write(pic_fd, out)
                     if sent_frame:
-                        self.log.frame_times.append(time.monotonic())
+                        self.log.frame_times.append(self.clock())
 
     def _apply(self, command: pololu.PololuCommand, now: float) -> None:
         self.log.commands.append((now, command))

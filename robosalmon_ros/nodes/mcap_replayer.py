@@ -63,11 +63,12 @@ class McapReplayer(ClosingNode):
 
     def __init__(self, flag: StopFlag | None = None, **kwargs: Any) -> None:
         super().__init__('mcap_replayer', **kwargs)
-        self.thread: threading.Thread | None = None  # destroy_node may come before it exists
+        # destroy_node may come before the rest exists (a refused start-up)
+        self.thread: threading.Thread | None = None
+        self.flag = flag
         self.table = ParamTable(self, 'mcap_replayer')
         p = self.table.values()
         self.p = p
-        self.flag = flag
         self.diag = Diagnostics(self, hardware_id='robosalmon_replayer')
         if not p['bag']:
             raise StartupError('parameter bag is empty: give the bag folder or .mcap file')

@@ -32,6 +32,7 @@ from robosalmon_ros.interface.topics import (
     Topic,
     interface_class,
 )
+from robosalmon_ros.runtime.dds import type_propagation_problem
 from robosalmon_ros.runtime.parameters import StartupError
 from robosalmon_ros.runtime.signals import StopFlag as StopFlag  # nodes import it from here
 from robosalmon_ros.runtime.supervisor import hold_to_loopback
@@ -579,13 +580,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     flag.install()
     if early_stop_requested():
         return exit_code()  # told to stop while it was still loading: it never started
-    if kernels:
-        # the compiled steps load now, not at the first tick, which they would make late by
-        # 0.3 s (a watchdog downstream counts it against a real-time graph)
-        warm_up()
-        if early_stop_requested():
-            return exit_code()
     hold_to_loopback(os.environ)
+    problem = type_propagation_problem(os.environ)
+    if problem:
+        print(f'[WARN] {problem}', file=sys.stderr)
     # SIGUSR1 writes every thread's stack to stderr: the mission sends it to a node that does
     # not stop, before it kills it
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -605,6 +603,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         with contextlib.suppress(Exception):
             rclpy.try_shutdown()
         return 2
+    if kernels and not flag.stop:
+        # the compiled steps load now, not at the first tick, which they would make late by
+        # 0.3 s (a watchdog downstream counts it against a real-time graph); after the node's
+        # parameters were checked, so that a refused start-up does not wait for them, and
+        # while DDS discovers the node's peers
+        warm_up()
     if flag.stop:
         tear_down([node], exit_code)
         return exit_code()

@@ -23,6 +23,7 @@ from collections.abc import Iterable, MutableMapping, Sequence
 from pathlib import Path
 
 from robosalmon_ros.interface.config import config_dir
+from robosalmon_ros.runtime.dds import clean_stale_shm
 
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
@@ -121,6 +122,8 @@ def use_ros_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
     """:func:`ros_environment`, also applied to this process (for the command's own node);
     returns it for the child processes."""
     env = ros_environment(domain_id, log_dir)
+    # a graph starts: what the DDS of dead processes left in /dev/shm goes first
+    clean_stale_shm()
     os.environ.update({k: env[k] for k in IN_PROCESS_KEYS if k in env})
     return env
 
