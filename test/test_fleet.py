@@ -200,32 +200,42 @@ def test_every_shipped_world_runs_in_sim_with_a_folder_per_vehicle(path: Path,
 # ---- the graph -----------------------------------------------------------------------------
 
 
+# the world the graph tests share: the two fish and a third of its own gait and law
+THREE_FISH: dict[str, Any] = {**TWO_FISH, 'vehicles': [
+    *TWO_FISH['vehicles'],
+    {'namespace': 'fish3', 'guidance': {'law': 'ilos'}, 'initial': {'north_m': -5.0},
+     'gait': {'frequency_hz': 1.2}, 'waypoints': [{'north_m': -3.5, 'east_m': -0.5}]}]}
+FOLDERS = ('fish1', 'fleet_fish2', 'fish3')
+
+
 @pytest.fixture(scope='module')
-def two_fish(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One world mission of two fish on the graph, recorded: its run folder."""
-    tmp = tmp_path_factory.mktemp('two_fish')
-    path = write(tmp / 'two_fish.yaml', TWO_FISH)
-    done = run('mission', str(path), '--out', str(tmp / 'run'), tmp=tmp, timeout_s=400)
+def world_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One world mission of three fish on the graph, recorded: its run folder (every test of
+    the world's run and its bag shares it)."""
+    tmp = tmp_path_factory.mktemp('three_fish')
+    path = write(tmp / 'three_fish.yaml', THREE_FISH)
+    done = run('mission', str(path), '--out', str(tmp / 'run'), '--no-plot', tmp=tmp,
+               timeout_s=400)
     assert done.returncode == 0, done.stdout + done.stderr
     return tmp / 'run'
 
 
-def test_two_fish_on_the_graph_swim_as_each_alone(two_fish: Path, tmp_path: Path) -> None:
-    for i, name in enumerate(('fish1', 'fleet_fish2')):
-        alone = write(tmp_path / f'{name}.yaml', merged_by_hand(TWO_FISH, i))
-        done = run('sim', str(alone), '--out', str(tmp_path / name), tmp=tmp_path)
+def test_every_fish_on_the_graph_swims_as_each_alone(world_run: Path, tmp_path: Path) -> None:
+    for i, name in enumerate(FOLDERS):
+        alone = write(tmp_path / f'{name}.yaml', merged_by_hand(THREE_FISH, i))
+        done = run('sim', str(alone), '--out', str(tmp_path / name), '--no-plot', tmp=tmp_path)
         assert done.returncode == 0, done.stderr
-        assert_same_track(table(two_fish / name / 'trajectory.csv'),
+        assert_same_track(table(world_run / name / 'trajectory.csv'),
                           table(tmp_path / name / 'trajectory.csv'))
-        summary = json.loads((two_fish / name / 'summary.json').read_text())
+        summary = json.loads((world_run / name / 'summary.json').read_text())
         assert summary['mission_completed'] is True
-        assert summary['provenance']['vehicle'] == '/' + TWO_FISH['vehicles'][i]['namespace']
+        assert summary['provenance']['vehicle'] == '/' + THREE_FISH['vehicles'][i]['namespace']
 
 
-def test_the_world_has_one_clock_and_one_bag(two_fish: Path) -> None:
+def test_the_world_has_one_clock_and_one_bag(world_run: Path) -> None:
     from rosbags.highlevel import AnyReader
 
-    with AnyReader([two_fish / 'bag']) as reader:
+    with AnyReader([world_run / 'bag']) as reader:
         names = {c.topic for c in reader.connections}
         assert {'/fish1/odom', '/fleet/fish2/odom', '/clock', '/world/tick'} <= names
         clock = [c for c in reader.connections if c.topic == '/clock']
@@ -234,36 +244,36 @@ def test_the_world_has_one_clock_and_one_bag(two_fish: Path) -> None:
                   for c, _, raw in reader.messages(connections=clock)]
         ns = [s.sec * 10**9 + s.nanosec for s in stamps]
         assert len(ns) > 10 and ns == sorted(ns), 'the clock went back'
-    logs = {p.name for p in two_fish.iterdir()}
+    logs = {p.name for p in world_run.iterdir()}
     assert 'world_clock.log' in logs
-    assert (two_fish / 'fish1' / 'plant_simulator.log').is_file()
+    assert (world_run / 'fish1' / 'plant_simulator.log').is_file()
 
 
-def test_the_report_takes_one_vehicle_and_never_mixes_them(two_fish: Path,
+def test_the_report_takes_one_vehicle_and_never_mixes_them(world_run: Path,
                                                           tmp_path: Path) -> None:
-    mixed = run('report', str(two_fish / 'bag'), '--out', str(tmp_path / 'mixed'), tmp=tmp_path)
+    mixed = run('report', str(world_run / 'bag'), '--out', str(tmp_path / 'mixed'), tmp=tmp_path)
     assert mixed.returncode == 2
-    assert 'several vehicles (/fish1, /fleet/fish2): give --namespace' in mixed.stderr
+    assert 'several vehicles (/fish1, /fish3, /fleet/fish2): give --namespace' in mixed.stderr
     for name, ns in (('fish1', 'fish1'), ('fleet_fish2', '/fleet/fish2')):
-        done = run('report', str(two_fish / 'bag'), '--namespace', ns, '--out',
+        done = run('report', str(world_run / 'bag'), '--namespace', ns, '--out',
                    str(tmp_path / name), tmp=tmp_path)
         assert done.returncode == 0, done.stderr
         report = json.loads((tmp_path / name / 'summary.json').read_text())
-        own = json.loads((two_fish / name / 'summary.json').read_text())
+        own = json.loads((world_run / name / 'summary.json').read_text())
         for key in ('mission_completed', 'mission_time_s', 'waypoints_reached',
                     'cross_track_mean_m', 'cross_track_max_m', 'mean_surge_m_s'):
             assert report[key] == pytest.approx(own[key], rel=1e-6, abs=1e-9), key
-    wrong = run('report', str(two_fish / 'bag'), '--namespace', 'fish3', '--out',
+    wrong = run('report', str(world_run / 'bag'), '--namespace', 'fish9', '--out',
                 str(tmp_path / 'none'), tmp=tmp_path)
-    assert wrong.returncode == 2 and 'no vehicle /fish3' in wrong.stderr
+    assert wrong.returncode == 2 and 'no vehicle /fish9' in wrong.stderr
 
 
-def test_replay_check_takes_one_vehicle_of_the_world(two_fish: Path, tmp_path: Path) -> None:
-    mixed = run('replay-check', str(two_fish / 'bag'), '--out', str(tmp_path / 'm'),
+def test_replay_check_takes_one_vehicle_of_the_world(world_run: Path, tmp_path: Path) -> None:
+    mixed = run('replay-check', str(world_run / 'bag'), '--out', str(tmp_path / 'm'),
                 tmp=tmp_path)
     assert mixed.returncode == 2 and 'give --namespace' in mixed.stderr
     # the SMC fish: its own parameters, taken from the world's params file
-    done = run('replay-check', str(two_fish / 'bag'), '--namespace', 'fleet/fish2', '--out',
+    done = run('replay-check', str(world_run / 'bag'), '--namespace', 'fleet/fish2', '--out',
                str(tmp_path / 'c'), tmp=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'PASS' in done.stdout
@@ -271,7 +281,7 @@ def test_replay_check_takes_one_vehicle_of_the_world(two_fish: Path, tmp_path: P
     assert params['/**/heading_controller']['ros__parameters']['controller'] == 'smc'
 
 
-def test_record_and_replay_take_one_vehicle(two_fish: Path, tmp_path: Path) -> None:
+def test_record_and_replay_take_one_vehicle(world_run: Path, tmp_path: Path) -> None:
     from rosbags.highlevel import AnyReader
 
     def recorded(replay_ns: list[str], record_ns: list[str], name: str) -> set[str]:
@@ -280,7 +290,7 @@ def test_record_and_replay_take_one_vehicle(two_fish: Path, tmp_path: Path) -> N
             [str(ROBOSALMON), 'record', '--out', str(bag), *record_ns],
             env=ros_env(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         time.sleep(2.0)
-        player = run('replay', str(two_fish / 'bag'), '--rate', '20', *replay_ns,
+        player = run('replay', str(world_run / 'bag'), '--rate', '20', *replay_ns,
                      tmp=tmp_path, timeout_s=120)
         assert player.returncode == 0, player.stderr
         time.sleep(1.0)
@@ -298,25 +308,8 @@ def test_record_and_replay_take_one_vehicle(two_fish: Path, tmp_path: Path) -> N
     assert not any(t.startswith('/fish1/') for t in only2), only2
     # the world's lock-step handshake is no data: a replay leaves it out
     assert '/world/tick' not in only2 and '/fleet/fish2/sim/ready' not in only2, only2
-    none = run('replay', str(two_fish / 'bag'), '--namespace', 'fish9', tmp=tmp_path)
+    none = run('replay', str(world_run / 'bag'), '--namespace', 'fish9', tmp=tmp_path)
     assert none.returncode != 0 and 'no topic of /fish9' in none.stdout + none.stderr
-
-
-def test_three_fish_swim_as_each_alone(tmp_path: Path) -> None:
-    three = {**TWO_FISH, 'vehicles': [
-        *TWO_FISH['vehicles'],
-        {'namespace': 'fish3', 'guidance': {'law': 'ilos'}, 'initial': {'north_m': -5.0},
-         'gait': {'frequency_hz': 1.2}, 'waypoints': [{'north_m': -3.5, 'east_m': -0.5}]}]}
-    path = write(tmp_path / 'three.yaml', three)
-    done = run('mission', str(path), '--out', str(tmp_path / 'run'), tmp=tmp_path,
-               timeout_s=400)
-    assert done.returncode == 0, done.stdout + done.stderr
-    for i, name in enumerate(('fish1', 'fleet_fish2', 'fish3')):
-        alone = write(tmp_path / f'{name}.yaml', merged_by_hand(three, i))
-        sim = run('sim', str(alone), '--out', str(tmp_path / name), tmp=tmp_path)
-        assert sim.returncode == 0, sim.stderr
-        assert_same_track(table(tmp_path / 'run' / name / 'trajectory.csv'),
-                          table(tmp_path / name / 'trajectory.csv'))
 
 
 def test_a_vehicle_that_times_out_is_named_and_the_others_end_on_time(tmp_path: Path) -> None:

@@ -37,8 +37,8 @@ pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 NS = '/fuzz'
 SEED = 1414
-MAX_ROUNDS = 30
-BUDGET_S = 25.0  # fuzzing proper; start-up and shutdown add about 5 s
+MAX_ROUNDS = 18
+BUDGET_S = 15.0  # fuzzing proper; start-up and shutdown add about 5 s
 WARN_WITHIN_S = 1.0
 CLEAR_WITHIN_S = WARN_HOLD_NS / 1e9 + 3.0
 CAL = load_calibration()

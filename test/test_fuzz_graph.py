@@ -11,6 +11,7 @@ count and time, and seeded: a failure names its seed and case.
 """
 
 import functools
+import itertools
 import math
 import random
 import struct
@@ -35,8 +36,8 @@ from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 SEED = 14
-MAX_CASES = 60
-BUDGET_S = 50.0
+MAX_CASES = 30  # two rounds of every node and kind
+BUDGET_S = 30.0
 WARN_WITHIN_S = 1.0
 # a passing WARN holds for 1 s after its last cause (runtime/node.py PASSING_HOLD_S)
 CLEAR_WITHIN_S = 4.0
@@ -220,13 +221,14 @@ class Watcher:
 
 def cases(w: Watcher, rng: random.Random) -> Iterator[Case]:
     """An endless, seeded mix: garbage bytes, well-formed messages with bad values, and a
-    publisher of another type on one of the topics a node uses."""
+    publisher of another type on one of the topics a node uses. Every node meets every kind
+    once in each round of 15 cases (the topic and the bytes are the seed's), so a short budget
+    still covers them all."""
     from std_msgs.msg import String
 
     k = 1000
-    while True:
-        node = rng.choice(NODES)
-        kind = rng.choice(('garbage', 'value', 'wrong_type'))
+    combos = [(node, kind) for node in NODES for kind in ('garbage', 'value', 'wrong_type')]
+    for node, kind in itertools.cycle(combos):
         if kind == 'wrong_type':
             topic = rng.choice(USES[node])
             name = topics.qualified(namespace(node), topic.name)
@@ -294,7 +296,7 @@ def test_random_and_mutated_messages_are_reported_cleared_and_survived(
             dead = {name: p.returncode for name, p in graph.items() if p.poll() is not None}
             assert not dead, f'{where}: nodes exited: {dead}'
             done.append(case)
-        assert len(done) >= 20, f'only {len(done)} cases in {BUDGET_S} s'
+        assert len(done) >= 12, f'only {len(done)} cases in {BUDGET_S} s'
         beyond = [a for a in w.setpoints if not abs(a) <= LIMIT_RAD + 1e-12]
         assert not beyond, f'setpoints outside the travel: {beyond[:5]}'
         print(f'graph fuzz: {len(done)} cases ({sum(c.owed for c in done)} owed a report), '
