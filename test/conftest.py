@@ -41,10 +41,11 @@ else:
     raise RuntimeError('no free ROS domain for the tests in 8..229 (all locked)')
 
 
-# The README's groups run for a minute or two each: started first (xdist hands the front of
-# the list out in one batch per worker, the rest as workers come free), the short tests fill
-# the other worker around them, and no group can be what one worker still runs at the end.
-LONG_FIRST = ('test_readme.py::test_every_readme_line_runs_as_shown[',)
+# The README's groups run for a minute or two each, and the two-host tests most of one:
+# started first (xdist hands the front of the list out in one batch per worker, the rest as
+# workers come free), the short tests fill the other worker around them, and no long test can
+# be what one worker still runs at the end.
+LONG_FIRST = ('test_readme.py::test_every_readme_line_runs_as_shown[', 'test_two_hosts.py::')
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

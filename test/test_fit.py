@@ -55,8 +55,11 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out: dict[str, Path] = {}
     for name, scenario, seed in (('square', REPO / 'config/scenarios/square_mission.yaml', 7),
                                  ('held_out', held_out, 8)):
+        # composed in one process: the subject is the fit, not the graph's processes (the
+        # two modes swim the same run: test_graph)
         done = robosalmon(tmp, 'mission', str(scenario), '--model', str(truth), '--out',
-                          str(tmp / name), '--domain-id', domain)
+                          str(tmp / name), '--domain-id', domain, '--single-process',
+                          '--no-plot')
         assert done.returncode == 0, done.stdout + done.stderr
         out[name] = noisy_copy(tmp / name / 'bag', tmp / f'{name}_noisy', seed)
         out[f'{name}_clean'] = tmp / name / 'bag'

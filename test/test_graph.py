@@ -212,7 +212,8 @@ def test_a_model_file_reaches_the_graph_as_it_reaches_sim(tmp_path: Path) -> Non
         done = run_cli('sim', str(mission), '--out', str(tmp_path / name), '--no-plot', *extra)
         assert done.returncode == 0, done.stderr
     done = run_cli('mission', str(mission), '--model', str(model), '--out',
-                   str(tmp_path / 'graph'), '--domain-id', domain())
+                   str(tmp_path / 'graph'), '--domain-id', domain(), '--single-process',
+                   '--no-plot')
     assert done.returncode == 0, done.stdout + done.stderr
     params = yaml.safe_load((tmp_path / 'graph' / 'node_params.yaml').read_text())
     plant = params['/**/plant_simulator']['ros__parameters']['model']

@@ -92,9 +92,12 @@ def test_a_second_plant_in_the_namespace_is_an_error_naming_both(tmp_path: Path)
     SECOND_PUBLISHER_ERROR_S (longer than a killed node's endpoints linger), an ERROR naming
     both, which ends the mission with exit 1."""
     out = tmp_path / 'run'
-    # long enough for the ERROR (25 s of wall time after the second plant is up)
+    # long enough for the ERROR (25 s of wall time after the second plant is up); the
+    # graph composed in one process (the plants' endpoints are the same), which spins a core
+    # less while it waits
     proc, stderr = start_mission(tmp_path, out, 'duration_s: 1200.0\n'
-                                 'waypoints: [{north_m: 900.0, east_m: 0.0}]\n')
+                                 'waypoints: [{north_m: 900.0, east_m: 0.0}]\n',
+                                 '--single-process', '--no-plot')
     log = (tmp_path / 'plant2.log').open('wb')
     second = None
     try:

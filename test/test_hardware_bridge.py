@@ -131,6 +131,7 @@ def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path
         probe = Probe(node)
         assert spin_until(executor, lambda: bool(probe.measured), 30.0)
         for _ in range(10):
+            last_sent = time.monotonic()
             probe.send(math.radians(15.0))
             spin_until(executor, lambda: False, 0.02)
         last_setpoint = time.monotonic()
@@ -153,8 +154,11 @@ def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path
                      and b.message.startswith('board lost'))
         restarts = sum(1 for c in after if c.command == 0 and c.on)
         assert len(neutral) == 1 + losses + restarts, (losses, restarts)
-        # 300 ms after the bridge got the setpoint; the move's own way to the board may lag
-        assert 0.2 < neutral[0] - last_move < 1.0, neutral[0] - last_move
+        # 300 ms after the bridge got the last setpoint, so after the probe sent it; the
+        # emulator stamps a command when it reads it, and a loaded one reads the last move and
+        # the neutral together: its stamps bound the neutral's delay from above only
+        assert neutral[0] - last_sent > 0.2, neutral[0] - last_sent
+        assert neutral[0] - last_move < 1.0, neutral[0] - last_move
         assert board.log.commands[-1][1].half_us == neutral_half_us
         assert probe.level_since(last_setpoint, DiagnosticStatus.WARN) is not None
         # the operator's stop: limp, and setpoints no longer go out

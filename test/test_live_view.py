@@ -32,10 +32,10 @@ pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
 NS = '/robosalmon'
-# a mission that keeps the fish busy while the tests look (the far waypoints take minutes)
+# a mission that keeps the fish busy while the tests look (the far waypoints take hours)
 LONG_MISSION = {
-    'duration_s': 3600.0,
-    'waypoints': [{'north_m': 200.0, 'east_m': 0.0}, {'north_m': 200.0, 'east_m': 200.0}],
+    'duration_s': 36000.0,
+    'waypoints': [{'north_m': 2000.0, 'east_m': 0.0}, {'north_m': 2000.0, 'east_m': 2000.0}],
 }
 
 
@@ -53,7 +53,10 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     log = (tmp / 'mission.log').open('wb')
     proc = subprocess.Popen(
         [str(ROBOSALMON), 'mission', str(scenario), '--foxglove', '--foxglove-port', str(port),
-         '--domain-id', os.environ['ROS_DOMAIN_ID'], '--out', str(tmp / 'run')],
+         '--domain-id', os.environ['ROS_DOMAIN_ID'], '--out', str(tmp / 'run'),
+         # composed: the view's subject is the bridge (its own process either way), and the
+         # long mission spins one core, not two, while the module's tests run
+         '--single-process', '--no-plot'],
         env=ros_env(tmp), stdout=log, stderr=subprocess.STDOUT)
     client = FoxgloveClient(f'ws://127.0.0.1:{port}', connect_timeout_s=60)
     try:
@@ -174,7 +177,7 @@ def test_a_path_published_by_the_client_becomes_the_mission(live: dict[str, Any]
     if not client.received(status):
         client.subscribe(status)
     channel = client.advertise(name(topics.WAYPOINTS), 'nav_msgs/msg/Path')
-    client.publish(channel, _path([(150.0, 150.0)]))
+    client.publish(channel, _path([(1500.0, 1500.0)]))  # (hours away, as the mission's)
 
     def following_it() -> bool:  # (QUEUED first: a path waits for the next tick)
         last = client.received(status)[-1:]

@@ -53,14 +53,14 @@ def wait_for_progress(proc: subprocess.Popen[str], stderr: Path, timeout_s: floa
         time.sleep(0.2)
 
 
-def start_mission(tmp: Path, out: Path, text: str = MISSION
+def start_mission(tmp: Path, out: Path, text: str = MISSION, *options: str
                   ) -> tuple[subprocess.Popen[str], Path]:
     scenario = tmp / 'far.yaml'
     scenario.write_text(text)
     stderr = tmp / 'stderr.txt'
     proc = subprocess.Popen(
         [str(ROBOSALMON), 'mission', str(scenario), '--out', str(out), '--domain-id',
-         os.environ['ROS_DOMAIN_ID']], env=ros_env(tmp), stdout=subprocess.PIPE,
+         os.environ['ROS_DOMAIN_ID'], *options], env=ros_env(tmp), stdout=subprocess.PIPE,
         stderr=stderr.open('w'), text=True, start_new_session=True)
     return proc, stderr
 

@@ -140,8 +140,10 @@ class HardwareBridge(ClosingNode):
 
     # ---- setpoints and the operator -------------------------------------------------------------
     def on_setpoint(self, data: bytes) -> None:
-        now = time.monotonic_ns()
         with self.lock:
+            # the setpoint's time is when it is applied, not when the callback began: one that
+            # waited for the lock past the watchdog would be sent, then centred at once
+            now = time.monotonic_ns()
             try:
                 decoded = m.setpoint_from_bytes(data)
             except RoboSalmonError as exc:
