@@ -474,6 +474,15 @@ def spin_slices_until(executor: rclpy.executors.Executor, slices: 'SpinSlices',
     return True
 
 
+# slice ends a stopped spin may miss before it is ended by an exception from the slice timer
+STOP_MISSED_SLICES = 5
+
+
+class SliceOverrun(ExternalShutdownException):
+    """A stop the executor did not return for: raised by the slice timer's callback, which the
+    executor passes on out of its spin."""
+
+
 class SpinSlices:
     """Spins an executor in slices of wall time that a steady-clock timer on ``node`` ends.
 
@@ -481,20 +490,34 @@ class SpinSlices:
     spin_once (and checks the context each time), about 6 us a delivery, while
     spin_until_future_complete stays in C++ between callbacks. Its timeout is no bound under
     load (it returns only when the queue runs dry), so the timer completes the future.
+
+    ``stopped``: once it is true, a slice whose end the executor did not return for (seen on a
+    loaded machine: a plant still in its spin 15 s after SIGINT, its slice long complete) is
+    left by raising SliceOverrun from the timer, after STOP_MISSED_SLICES ends.
     """
 
-    def __init__(self, node: Node, period_s: float) -> None:
+    def __init__(self, node: Node, period_s: float,
+                 stopped: Callable[[], bool] | None = None) -> None:
         self.period_s = period_s
         self.future: Future[None] = Future()
+        self.stopped = stopped
+        self.missed = 0
         self.timer = node.create_timer(period_s, self.end_slice, clock=steady_clock())
 
     def end_slice(self) -> None:
         if not self.future.done():
             self.future.set_result(None)
+            return
+        if self.stopped is not None and self.stopped():
+            self.missed += 1
+            if self.missed >= STOP_MISSED_SLICES:
+                raise SliceOverrun(f'the executor did not return from a stopped spin for '
+                                   f'{self.missed} slices of {self.period_s:g} s')
 
     def spin(self, executor: rclpy.executors.Executor) -> None:
         """Run callbacks until the next timer tick (at most ``period_s``, about)."""
         self.future = Future()
+        self.missed = 0
         executor.spin_until_future_complete(self.future, timeout_sec=self.period_s)
 
 
@@ -530,7 +553,7 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     context = nodes[0].context
     flag = flag or StopFlag()
     flag.install()
-    slices = SpinSlices(nodes[0], 0.1)
+    slices = SpinSlices(nodes[0], 0.1, stopped=lambda: flag.stop)
     # queued, not called: the handler may interrupt the future's own lock
     flag.on_stop = lambda: executor.create_task(slices.end_slice)
     for node in nodes:
@@ -540,6 +563,8 @@ def spin_nodes(nodes: Sequence[Node], executor: rclpy.executors.Executor | None 
     try:
         while not flag.stop and rclpy.ok(context=context):
             slices.spin(executor)
+    except SliceOverrun as exc:
+        nodes[0].get_logger().warning(f'{exc}: left it to stop')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
