@@ -25,8 +25,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from robosalmon_ros.runtime.node import SpinSlices, make_executor
-from robosalmon_ros.runtime.node import spin_slices_until as _spin_until  # the mission's loop
+from robosalmon_ros.runtime.executors import SpinSlices, make_executor
+from robosalmon_ros.runtime.executors import spin_slices_until as _spin_until  # the mission's loop
 
 # the graph's STREAM_QOS
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,

@@ -81,7 +81,7 @@ from rclpy.experimental import EventsExecutor
 from nav_msgs.msg import Odometry
 from robosalmon_msgs.msg import TailCommand
 from robosalmon_ros.interface.topics import STREAM_QOS
-from robosalmon_ros.runtime.node import stamp_ns
+from robosalmon_ros.runtime.ticks import stamp_ns
 rclpy.init()
 n = Node('probe', namespace='/bench')
 odom, cmd = {{}}, {{}}

@@ -66,7 +66,8 @@ from rclpy.signals import SignalHandlerOptions
 from nav_msgs.msg import Odometry
 from robosalmon_msgs.msg import TailState
 from robosalmon_ros.interface.topics import STREAM_QOS
-from robosalmon_ros.runtime.node import StopFlag, spin_nodes
+from robosalmon_ros.runtime.lifecycle import spin_nodes
+from robosalmon_ros.runtime.signals import StopFlag
 flag = StopFlag()
 flag.install()
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

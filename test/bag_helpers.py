@@ -11,7 +11,7 @@ from robosalmon_ros.bag.writer import BagWriter
 from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.messages import path_from_waypoints
-from robosalmon_ros.runtime.node import ns_stamp
+from robosalmon_ros.runtime.ticks import ns_stamp
 
 TICK_NS = 20_000_000  # 50 Hz
 SPEED_M_S = 0.2  # due north

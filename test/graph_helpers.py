@@ -15,14 +15,15 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from robosalmon_ros.interface.graph import SIM_NODES
+
 if TYPE_CHECKING:
     from robosalmon_ros.hardware.fake_board import FakeBoard
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = REPO / 'install' / 'robosalmon_ros' / 'lib' / 'robosalmon_ros'
 SIM_YAML = REPO / 'config' / 'sim.yaml'
-NODES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
-         'tail_servo_driver')
+NODES = SIM_NODES  # the five nodes of the simulated graph
 
 
 def ros_env(tmp: Path) -> dict[str, str]:

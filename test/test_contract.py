@@ -11,7 +11,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / 'robosalmon_ros'
 REGISTRY = PACKAGE / 'interface' / 'topics.py'
 # layers, lowest first (architecture.md §1); a module imports only its own layer or lower ones
 LAYERS = [('core',), ('board', 'interface'), ('runtime',),
-          ('hardware', 'bag', 'study', 'fit', 'live'), ('nodes',), ('commands',), ('cli',)]
+          ('hardware', 'bag', 'study', 'fit', 'live'), ('nodes',), ('missions',), ('commands',),
+          ('cli',)]
 ENDPOINTS = {'create_publisher', 'create_subscription', 'create_client', 'create_service',
              'count_publishers', 'count_subscribers', 'get_publishers_info_by_topic',
              'get_subscriptions_info_by_topic', 'ActionServer', 'ActionClient'}
@@ -62,81 +63,144 @@ def test_nodes_holds_only_the_executables() -> None:
         assert re.search(r'^def main\(', path.read_text(), re.M), f'{path.name} is no node'
 
 
-def _layer(module: str) -> int:
-    parts = module.split('.')
-    top = parts[1] if len(parts) > 1 else ''
-    for level, names in enumerate(LAYERS):
-        if top in names or (top == 'cli' and 'cli' in names):
-            return level
-    return -1  # the package root (__init__: the version)
+def module_name(path: Path, package: Path) -> str:
+    """The dotted name of a module file of ``package`` (a package's __init__: the package)."""
+    parts = list(path.relative_to(package.parent).with_suffix('').parts)
+    return '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)
+
+
+def _constant_prefix(node: ast.expr) -> str | None:
+    """The text of a string literal, or the literal start of an f-string ('a.{b}' -> 'a.')."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return node.value
+    if isinstance(node, ast.JoinedStr) and node.values and isinstance(
+            node.values[0], ast.Constant) and isinstance(node.values[0].value, str):
+        return node.values[0].value
+    return None
+
+
+def imported_names(tree: ast.AST, module: str, is_package: bool) -> set[str]:
+    """Every name of the package a module imports, in any form: ``import a.b``, ``from a.b
+    import c`` (a.b and a.b.c, which may be a module), ``from a import b``, relative imports,
+    and importlib.import_module / __import__ of a literal (an f-string: its literal start)."""
+    own_package = module if is_package else module.rpartition('.')[0]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = own_package.split('.')[:len(own_package.split('.')) - (node.level - 1)]
+                target = '.'.join([*base, *([node.module] if node.module else [])])
+            else:
+                target = node.module or ''
+            found.add(target)
+            found.update(f'{target}.{alias.name}' for alias in node.names)
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
+            if name in ('import_module', '__import__'):
+                text = _constant_prefix(node.args[0])
+                if text:
+                    found.add(text.rstrip('.'))
+    return {name for name in found if name.split('.')[0] == PACKAGE.name}
+
+
+def module_targets(source: str, module: str, is_package: bool, modules: set[str]) -> set[str]:
+    """The modules of ``modules`` that a module's ``source`` imports (a name that is no module,
+    ``from a.b import function``, counts as its module a.b)."""
+    targets = set()
+    for name in imported_names(ast.parse(source), module, is_package):
+        while name and name not in modules:
+            name = name.rpartition('.')[0]
+        if name and name != module:
+            targets.add(name)
+    return targets
+
+
+def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
+    """Each module of ``package`` and the modules of the package it imports."""
+    paths = {module_name(p, package): p for p in sorted(package.rglob('*.py'))}
+    return {module: module_targets(path.read_text(), module, path.name == '__init__.py',
+                                   set(paths)) for module, path in paths.items()}
+
+
+def layer_of(module: str) -> int:
+    top = module.split('.')[1] if '.' in module else ''
+    return next((level for level, names in enumerate(LAYERS) if top in names), -1)
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """``a imports b`` for each import from a layer above a module's own (the package root, the
+    version, sits below every layer)."""
+    return sorted(f'{module} imports {target}' for module, targets in graph.items()
+                  for target in targets if layer_of(target) > layer_of(module))
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected sets of two or more modules (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        for target in sorted(graph.get(module, ())):
+            if target not in index:
+                visit(target)
+                low[module] = min(low[module], low[target])
+            elif target in stack:
+                low[module] = min(low[module], index[target])
+        if low[module] == index[module]:
+            component = []
+            while True:
+                top = stack.pop()
+                component.append(top)
+                if top == module:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    return cycles
 
 
 def test_no_module_imports_from_a_layer_above_it() -> None:
-    wrong = []
-    for path in sources():
-        module = 'robosalmon_ros.' + '.'.join(path.relative_to(PACKAGE).with_suffix('').parts)
-        own = _layer(module)
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module:
-                targets = [node.module]
-            elif isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            else:
-                continue
-            for target in targets:
-                if target.startswith('robosalmon_ros.') and _layer(target) > own:
-                    wrong.append(f'{module} imports {target}')
-    assert wrong == []
+    graph = import_graph()
+    assert all(layer_of(module) >= 0 for module in graph if module != PACKAGE.name), sorted(
+        module for module in graph if layer_of(module) < 0)  # a folder LAYERS does not know
+    assert upward_imports(graph) == []
 
 
-def test_core_imports_nothing_of_the_package_outside_core() -> None:
-    for path in (PACKAGE / 'core').glob('*.py'):
-        for line in path.read_text().splitlines():
-            match = re.match(r'\s*(?:from|import) (robosalmon_ros\.\w+)', line)
-            if match:
-                assert match.group(1) == 'robosalmon_ros.core', f'{path.name}: {line}'
+def test_the_import_graph_has_no_cycle() -> None:
+    assert import_cycles(import_graph()) == []
 
 
-def test_a_type_name_from_a_file_imports_only_installed_interface_packages() -> None:
-    """A bag's schema named `this/msg/X` made the replayer import `this` (issue 14, item 8):
-    a name read from a file must never decide which module runs."""
-    import subprocess
-    import sys
+def test_the_checks_find_a_planted_upward_import_and_a_planted_circle() -> None:
+    """The checks above with one fault planted in a module's source each time: every form of
+    an upward import in runtime/, and a circle between two commands."""
+    graph = import_graph()
+    modules = set(graph)
 
-    probe = ('from robosalmon_ros.interface.topics import interface_class\n'
-             'for name in ("this/msg/X", "antigravity/msg/X", "os/msg/path", "std_msgs/../x"):\n'
-             '    try:\n'
-             '        interface_class(name)\n'
-             '    except (ImportError, AttributeError, ValueError) as exc:\n'
-             '        print("refused", name, type(exc).__name__)\n'
-             'import sys\n'
-             'print("imported:", [m for m in ("this", "antigravity") if m in sys.modules])\n'
-             'print(interface_class("nav_msgs/msg/Odometry").__name__)\n')
-    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
-                          timeout=60, check=True)
-    assert done.stdout.splitlines() == [
-        'refused this/msg/X ImportError', 'refused antigravity/msg/X ImportError',
-        'refused os/msg/path ImportError', 'refused std_msgs/../x ValueError',
-        'imported: []', 'Odometry'], done.stdout
+    def planted(module: str, path: Path, extra: str) -> dict[str, set[str]]:
+        source = path.read_text() + extra
+        return {**graph, module: module_targets(source, module, False, modules)}
 
-
-def test_the_early_signal_handler_knows_every_node_executable() -> None:
-    """nodes/__init__.py lists the executables itself (importing the schema there would delay
-    the handler it installs): the list must be the schema's nodes and setup.py's scripts."""
-    import re as regex
-
-    from robosalmon_ros.interface.parameters import NODES
-    from robosalmon_ros.nodes import EXECUTABLES
-
-    scripts = regex.findall(r"'(\w+) = robosalmon_ros\.nodes\.",
-                            (PACKAGE.parent / 'setup.py').read_text())
-    assert set(EXECUTABLES) == set(NODES) == set(scripts)
-
-
-def test_the_parent_watch_reads_the_variable_the_supervisor_sets() -> None:
-    """nodes/__init__.py keeps its own copy of the variable's name (it runs before any heavy
-    import): the two must be one name, or no node would watch its command."""
-    from robosalmon_ros import nodes
-    from robosalmon_ros.runtime import supervisor
-
-    assert nodes.PARENT_PID_ENV == supervisor.PARENT_PID_ENV
+    signals = PACKAGE / 'runtime' / 'signals.py'
+    for line in ('from robosalmon_ros import nodes', 'import robosalmon_ros.nodes.world_clock',
+                 'from robosalmon_ros.nodes import world_clock', 'from ..nodes import EXECUTABLES',
+                 'from .. import missions',
+                 "importlib.import_module('robosalmon_ros.commands.mission')",
+                 "importlib.import_module(f'robosalmon_ros.commands.{name}')"):
+        wrong = upward_imports(planted('robosalmon_ros.runtime.signals', signals,
+                                       f'\n\ndef _planted() -> None:\n    {line}\n'))
+        assert wrong and all(w.startswith('robosalmon_ros.runtime.signals imports '
+                                          'robosalmon_ros.') for w in wrong), line
+    circle = planted('robosalmon_ros.commands.fleet', PACKAGE / 'commands' / 'fleet.py',
+                     '\n\nfrom robosalmon_ros.commands import mission\n')
+    assert import_cycles(circle) == [
+        ['robosalmon_ros.commands.fleet', 'robosalmon_ros.commands.mission']]

@@ -15,7 +15,7 @@ from graph_helpers import ROBOSALMON, ros_env, ros_node, spin_until, start_node,
 from test_fleet import TWO_FISH, write
 
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.runtime.node import tick_ns
+from robosalmon_ros.runtime.ticks import tick_ns
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
@@ -187,7 +187,7 @@ def test_a_stray_grant_never_lets_a_fish_run_ahead(tmp_path: Path) -> None:
     granter is an ERROR that ends the mission, naming it."""
     from rosgraph_msgs.msg import Clock
 
-    from robosalmon_ros.runtime.node import ns_stamp
+    from robosalmon_ros.runtime.ticks import ns_stamp
 
     doc = {**TWO_FISH, 'duration_s': 300.0, 'vehicles': [
         {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
@@ -226,7 +226,7 @@ def test_a_plant_late_for_tick_0_is_a_warn_then_an_error_that_clears_when_it_com
     (the status OK again) once it comes. The plants' sim/ready are this probe's."""
     from rosgraph_msgs.msg import Clock
 
-    from robosalmon_ros.runtime.node import ns_stamp
+    from robosalmon_ros.runtime.ticks import ns_stamp
 
     clock = start_node('world_clock', '/', tmp_path, '-p', 'vehicles:=[/a, /b]', '-p',
                        'stall_timeout_s:=0.5', '-p', 'startup_timeout_s:=4')

@@ -31,7 +31,7 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.config import load_calibration
 from robosalmon_ros.interface.topics import STREAM_QOS
-from robosalmon_ros.runtime.node import stamp_ns
+from robosalmon_ros.runtime.ticks import stamp_ns
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 

@@ -39,7 +39,7 @@ SEED = 14
 MAX_CASES = 30  # two rounds of every node and kind
 BUDGET_S = 30.0
 WARN_WITHIN_S = 1.0
-# a passing WARN holds for 1 s after its last cause (runtime/node.py PASSING_HOLD_S)
+# a passing WARN holds for 1 s after its last cause (runtime/diagnostics.py PASSING_HOLD_S)
 CLEAR_WITHIN_S = 4.0
 NODES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
          'tail_servo_driver')

@@ -42,8 +42,8 @@ from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.interface.messages import measurement_from_odometry, path_from_waypoints
 from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
 from robosalmon_ros.interface.wire import decode_odometry, stamp_of
-from robosalmon_ros.runtime.node import ns_stamp
 from robosalmon_ros.runtime.param_client import set_remote_parameter
+from robosalmon_ros.runtime.ticks import ns_stamp
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
@@ -327,8 +327,8 @@ def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -
     """Start-up times out (0.2 s: no node process is up that soon): the failure lists what the
     start waited for, and every node stops on SIGINT (a node still importing exits by the
     signal, -2, not 0)."""
-    from robosalmon_ros.commands.mission import run_mission
     from robosalmon_ros.interface.config import config_dir, load_scenario
+    from robosalmon_ros.missions.lockstep import run_mission
 
     square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
     outcome = run_mission(square, tmp_path / 'run', domain_id=int(domain()),
@@ -348,7 +348,8 @@ def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -
 STUCK_NODE = """
 import time
 from rclpy.node import Node
-from robosalmon_ros.runtime.node import run_node, steady_clock
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.ticks import steady_clock
 
 
 class Stuck(Node):
@@ -393,7 +394,8 @@ import ctypes
 import sys
 import time
 from pathlib import Path
-from robosalmon_ros.runtime.node import ClosingNode, run_node, steady_clock
+from robosalmon_ros.runtime.lifecycle import ClosingNode, run_node
+from robosalmon_ros.runtime.ticks import steady_clock
 from robosalmon_ros.runtime.teardown import TEARDOWN_TIMEOUT_S
 
 
@@ -458,11 +460,11 @@ def test_the_single_process_collector_taps_every_stream_of_the_composed_nodes() 
     import rclpy
     from rclpy.node import Node
 
-    from robosalmon_ros.commands.mission import MissionMonitor, compose_nodes
     from robosalmon_ros.core.errors import RoboSalmonError
     from robosalmon_ros.interface import wire
     from robosalmon_ros.interface.config import config_dir, load_scenario
-    from robosalmon_ros.runtime.node import make_executor
+    from robosalmon_ros.missions.lockstep import MissionMonitor, compose_nodes
+    from robosalmon_ros.runtime.executors import make_executor
 
     square = load_scenario(config_dir() / 'scenarios' / 'square_mission.yaml')
     context = rclpy.Context()
@@ -500,10 +502,11 @@ def test_the_mission_takes_only_its_own_paths_answer() -> None:
     PATH_STAMP_NS): another sender's QUEUED or REJECTED is no answer to it."""
     import rclpy
 
-    from robosalmon_ros.commands.mission import PATH_STAMP_NS, MissionMonitor
     from robosalmon_ros.interface import wire
     from robosalmon_ros.interface.config import config_dir, load_scenario
     from robosalmon_ros.interface.messages import path_answer
+    from robosalmon_ros.missions.lockstep import MissionMonitor
+    from robosalmon_ros.missions.paths import PATH_STAMP_NS
 
     def status(state: int, text: str) -> bytes:
         return wire.encode_guidance_status(0, state, 'pursuit', 0, 4, 0.0, 0.0, text, 'map')

@@ -22,7 +22,7 @@ from robosalmon_ros.nodes.heading_controller import HeadingController
 from robosalmon_ros.nodes.los_guidance import LosGuidance
 from robosalmon_ros.nodes.plant_simulator import PlantSimulator
 from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
-from robosalmon_ros.runtime.node import ns_stamp
+from robosalmon_ros.runtime.ticks import ns_stamp
 
 ODOM_0 = m.odometry_bytes(np.zeros(16), 0)
 WRONG_FRAME_ODOM = wire.encode_odometry(0, 'odom', 'base_link', (0, 0, 0, 0, 0, 0, 1), (0,) * 6)
@@ -351,7 +351,7 @@ def test_a_publish_that_fails_is_tried_again_and_named_after_the_stall_time() ->
 def test_an_odom_stamped_far_ahead_is_ignored_not_stepped_to() -> None:
     """A garbage stamp of tick 1e10 kept current_disturbance stepping its process for hours
     (found by the graph fuzz): it is ignored with a WARN, and the next tick is answered."""
-    from robosalmon_ros.runtime.node import MAX_TICKS_AHEAD
+    from robosalmon_ros.runtime.ticks import MAX_TICKS_AHEAD
 
     with node_of(CurrentDisturbance) as node:
         node.on_odom(m.odometry_bytes(np.zeros(16), 10**10 * 20_000_000))
@@ -417,7 +417,7 @@ def test_the_controller_ignores_a_stamp_beyond_any_run_and_answers_its_ticks() -
 def test_a_lock_step_outbox_drops_nothing_however_long_its_reader_lags() -> None:
     """A replay's open-loop stream queued more than 1000 answers behind a slow reader and the
     oldest were dropped (ticks skipped, replay-check failed): lock-step messages all wait."""
-    from robosalmon_ros.runtime.node import PUBLISH_QUEUE_MAX
+    from robosalmon_ros.runtime.outbox import PUBLISH_QUEUE_MAX
 
     with node_of(TailServoDriver) as node:
         writer = FullWriter()

@@ -35,8 +35,8 @@ from test_graph import MISSION, ROBOSALMON, domain
 from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.messages import path_from_waypoints
 from robosalmon_ros.interface.topics import STREAM_QOS, WAYPOINTS_QOS
-from robosalmon_ros.runtime.node import ns_stamp
 from robosalmon_ros.runtime.parameters import declared_defaults
+from robosalmon_ros.runtime.ticks import ns_stamp
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 

@@ -19,7 +19,7 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 
 from robosalmon_ros.interface.topics import STREAM_QOS
-from robosalmon_ros.runtime.node import ns_stamp, stamp_ns
+from robosalmon_ros.runtime.ticks import ns_stamp, stamp_ns
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 

@@ -1,7 +1,7 @@
 """A stopped node leaves its spin even when the executor does not return for the end of its
 slice (a plant was seen in its spin 15 s after SIGINT on a loaded machine, and was killed):
 the slice timer, still called, ends the spin by an exception once the stop has missed
-STOP_MISSED_SLICES ends (runtime SpinSlices)."""
+STOP_MISSED_SLICES ends (runtime/executors.py SpinSlices)."""
 
 import signal
 from typing import Any
@@ -9,7 +9,8 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
-from robosalmon_ros.runtime.node import STOP_MISSED_SLICES, spin_nodes
+from robosalmon_ros.runtime.executors import STOP_MISSED_SLICES
+from robosalmon_ros.runtime.lifecycle import spin_nodes
 from robosalmon_ros.runtime.signals import StopFlag
 
 STUCK_FOR = 200  # timer calls a stuck executor makes before the test calls it hung

@@ -15,9 +15,9 @@ import yaml
 
 from robosalmon_ros.bag.reader import Bag, BagMessage, BagTopic
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.units import NS_PER_S
 from robosalmon_ros.interface.topics import CLOCK
 
-NS_PER_S = 1_000_000_000
 MAX_GAP_NS = 10 * NS_PER_S  # of log time: longer gaps are played without the wait
 # a /clock past this does not fit builtin_interfaces/Time (int32 seconds)
 CLOCK_MAX_NS = (2**31 - 1) * NS_PER_S + NS_PER_S - 1

@@ -33,6 +33,8 @@ from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
 from robosalmon_ros.bag.writer import BagError
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.units import NS_PER_S
 
 MAGIC = b'\x89MCAP0\r\n'
 RECORD_HEAD = struct.Struct('<BQ')  # opcode, length of the body
@@ -46,7 +48,6 @@ COMPRESSIONS = ('', 'lz4', 'zstd')
 MAX_CHUNK_BYTES = 1 << 30
 KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
 MAX_METADATA_BYTES = 16 << 20  # rosbag2's metadata.yaml is a few kB
-NS_PER_S = 1_000_000_000
 
 
 class BagMessage(NamedTuple):
@@ -69,7 +70,7 @@ class BagTopic:
     count: int
 
 
-class RecordError(Exception):
+class RecordError(RoboSalmonError):
     """A record that does not parse (a damaged length, a cut, a bad string)."""
 
 

@@ -27,8 +27,10 @@ from robosalmon_ros.bag.reader import Bag, BagTopic, open_bag
 from robosalmon_ros.bag.types import decode
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.guidance import STATE_COMPLETED
 from robosalmon_ros.core.runner import COLUMN, COLUMNS, MISSION_TAIL_S, RunResult
 from robosalmon_ros.core.scenario import Scenario
+from robosalmon_ros.core.units import NS_PER_S
 from robosalmon_ros.interface import columns as c
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.topics import (
@@ -39,8 +41,6 @@ from robosalmon_ros.interface.topics import (
 
 Array = NDArray[np.float64]
 Decoder = Callable[[bytes], tuple[int, c.Columns]]
-NS_PER_S = 1_000_000_000
-STATE_COMPLETED = 2  # robosalmon_msgs/GuidanceStatus STATE_COMPLETED
 # guidance's answers to a path (QUEUED, said again to a reader matched late; REJECTED), stamped
 # by its clock or 0: no tick's status
 PATH_ANSWER_STATES = (5, 3)  # GuidanceStatus STATE_QUEUED, STATE_REJECTED

@@ -41,10 +41,10 @@ from robosalmon_ros.board.pic_telemetry import (
 from robosalmon_ros.board.servo_calibration import ServoCalibration
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.servo import ServoParams
+from robosalmon_ros.core.units import NS_PER_S
 
 NS_PER_US = 1000
 NS_PER_MS = 1_000_000
-NS_PER_S = 1_000_000_000
 
 # the HS-5645MG's no-load speed at 6 V (0.18 s/60 deg, hardware.md §3), as the servo model has it
 SERVO_MAX_RATE_RAD_S = ServoParams().no_load_speed_rad_s

@@ -6,6 +6,7 @@ value, a non-empty --out); 128 + N ended by signal N after writing what it had: 
 143 SIGTERM (runtime/signals.py).
 """
 
+import argparse
 import math
 import os
 import shutil
@@ -14,6 +15,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.runtime.signals import StopFlag
 
 if TYPE_CHECKING:
     from robosalmon_ros.core.runner import RunResult
@@ -109,7 +113,7 @@ class Progress:
             sys.stderr.write('\n')
 
 
-class OutputError(Exception):
+class OutputError(RoboSalmonError):
     """The run's outputs could not be written (a full disk, a folder that went away)."""
 
 
@@ -236,3 +240,22 @@ def print_values(summary: dict[str, object], keys: tuple[str, ...]) -> None:
             continue
         text = f'{value:.4g}' if isinstance(value, float) else str(value)
         print(f'  {key:20s} {text}')
+
+
+# ---- the mission commands (one fish, a world) -------------------------------------------
+def live_view_port(args: argparse.Namespace) -> int | None:
+    """The live view's port of ``mission --foxglove [--foxglove-port N]`` (None: no live
+    view)."""
+    from robosalmon_ros.interface.graph import DEFAULT_LIVE_VIEW_PORT
+
+    return (args.foxglove_port or DEFAULT_LIVE_VIEW_PORT) if args.foxglove else None
+
+
+def no_run_exit(stop: StopFlag, failure: str | None) -> int:
+    """Say why a mission ended before tick 0 (so with no run to write); its exit code."""
+    if stop.exit_code is not None:
+        print(f'robosalmon mission: interrupted by {stop.signal_name} before tick 0',
+              file=sys.stderr)
+        return stop.exit_code
+    print(f'robosalmon mission: failed before tick 0: {failure}', file=sys.stderr)
+    return EXIT_FAILED

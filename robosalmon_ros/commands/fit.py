@@ -28,6 +28,7 @@ from robosalmon_ros.commands.common import (
     model_file_arg,
     out_dir_problem,
 )
+from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.runtime.signals import StopFlag
 
 if TYPE_CHECKING:
@@ -35,7 +36,7 @@ if TYPE_CHECKING:
     from robosalmon_ros.fit.estimate import FitParameter
     from robosalmon_ros.fit.recording import Recording
 
-class FitInterruptedError(Exception):
+class FitInterruptedError(RoboSalmonError):
     """A stop signal came during the fit."""
 
 

@@ -35,7 +35,7 @@ from robosalmon_ros.interface.schema import absolute_namespace
 WAYPOINTS_TIMEOUT_S = 10.0
 
 
-class ToolError(Exception):
+class ToolError(RoboSalmonError):
     """A graph tool cannot go on; ``code`` is its exit code."""
 
     def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
@@ -98,7 +98,7 @@ def parameter_of(text: str) -> str:
 
 
 def message_class(type_name: str) -> Any:
-    from robosalmon_ros.runtime.node import message_class as find
+    from robosalmon_ros.interface.topics import interface_class as find
 
     try:
         return find(type_name)
@@ -184,7 +184,7 @@ def send_waypoints(waypoints: tuple[Waypoint, ...], namespace: str, domain_id: i
 
     from robosalmon_msgs.msg import GuidanceStatus
     from robosalmon_ros.interface.messages import answers_path, path_from_waypoints
-    from robosalmon_ros.runtime.node import stamp_ns
+    from robosalmon_ros.runtime.ticks import stamp_ns
 
     ns = namespace_of(namespace)
     outcome: list[tuple[int, str]] = []

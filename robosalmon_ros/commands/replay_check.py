@@ -194,7 +194,7 @@ def compare(recorded: dict[str, dict[int, tuple[float, ...]]],
 def graph_ready(node: 'Node') -> bool:
     """Guidance and controller read the replayed odom (and guidance the waypoints), and this
     node reads what both publish."""
-    from robosalmon_ros.runtime.node import unmatched
+    from robosalmon_ros.runtime.endpoints import unmatched
 
     return not unmatched(node, [
         (qualified(CHECK_NS, topics.ODOM.name), 0, 2),
@@ -210,7 +210,7 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
     import rclpy
     from rclpy.node import Node
 
-    from robosalmon_ros.runtime.node import make_executor
+    from robosalmon_ros.runtime.executors import make_executor
     from robosalmon_ros.runtime.supervisor import Supervisor, use_ros_environment
 
     bag = open_bag(bag_path)

@@ -24,13 +24,10 @@ the manoeuvre short (the bag keeps what ran).
 """
 
 import argparse
-import math
 import os
 import stat
 import sys
-import time
 from pathlib import Path
-from typing import Any
 
 from robosalmon_ros.commands.common import (
     EXIT_BAD_INPUT,
@@ -41,11 +38,6 @@ from robosalmon_ros.commands.common import (
     out_dir_problem,
 )
 from robosalmon_ros.runtime.signals import StopFlag
-
-BRIDGE = 'hardware_bridge'
-VEHICLE_NODES = (BRIDGE, 'heading_controller', 'tail_servo_driver')
-IMU_WAIT_S = 10.0  # wall seconds for the first heading of a manoeuvre (the PIC sends 100/s)
-STARTUP_TIMEOUT_S = 60.0  # wall seconds for the bridge to come up
 
 
 def ports_problem(*ports: str) -> str | None:
@@ -80,19 +72,10 @@ def ports_problem(*ports: str) -> str | None:
 def cmd_vehicle(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
-    import rclpy
-    from rclpy.node import Node
-
-    from robosalmon_ros.commands.hil import HilPorts, hil_input_problem, last_error_line
-    from robosalmon_ros.core import frames
     from robosalmon_ros.core.errors import RoboSalmonError
-    from robosalmon_ros.core.schedule import schedule_value
-    from robosalmon_ros.interface import messages as m
-    from robosalmon_ros.interface import topics, wire
     from robosalmon_ros.interface.config import load_scenario
-    from robosalmon_ros.interface.graph import node_parameters, write_params_file
-    from robosalmon_ros.runtime.node import advertise, make_executor, subscribe
-    from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
+    from robosalmon_ros.missions.realtime import HilPorts, hil_input_problem
+    from robosalmon_ros.missions.vehicle import is_manoeuvre, run_vehicle
 
     say = 'robosalmon vehicle'
     path = Path(args.file) if args.file else None
@@ -105,7 +88,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         scenario = replace(scenario, namespace=args.namespace)
-    manoeuvre = bool(scenario.heading_steps or scenario.offset_schedule)
+    manoeuvre = is_manoeuvre(scenario)
     ports = HilPorts(args.pololu_port, args.pic_port,
                      calibration_file=args.calibration_file or '')
     problem = ports_problem(ports.pololu_port, ports.pic_port) or hil_input_problem(ports)
@@ -117,109 +100,28 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if problem:
         print(f'{say}: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    params = {name: dict(values) for name, values in node_parameters(
-        scenario, lockstep=False).items() if name in VEHICLE_NODES}
-    params['heading_controller']['heading_source'] = 'imu' if manoeuvre else 'odom'
-    params_file = out / 'node_params.yaml'
-    write_params_file(params_file, params, use_sim_time=False)
-    env = use_ros_environment(args.domain_id, out / 'log')
-    children = Supervisor(out, env, ['--ros-args', '--params-file', str(params_file), '-r',
-                                     f'__ns:={scenario.namespace}'])
-    bridge = ['-p', f'mode:={"hardware" if manoeuvre else "hil"}',
-              '-p', f'pololu_port:={ports.pololu_port}', '-p', f'pic_port:={ports.pic_port}']
-    if ports.calibration_file:
-        bridge += ['-p', f'calibration_file:={ports.calibration_file}']
-    context = rclpy.Context()
-    rclpy.init(args=['robosalmon_vehicle'], context=context)
-    executor = make_executor(context)
-    node = Node('robosalmon_vehicle', namespace=scenario.namespace, context=context)
-    executor.add_node(node)
-    # the tank's heading steps only: with the shore, guidance publishes the reference
-    reference = advertise(node, topics.HEADING_REFERENCE) if scenario.heading_steps else None
-    seen = {'imu': 0, 'command': 0}
+    network = ('' if args.discovery or args.peers else
+               '; DDS on loopback: give --discovery subnet or --peers for a shore on '
+               'another host')
 
-    def counter(key: str) -> Any:
-        def count(_data: bytes) -> None:
-            seen[key] += 1
-        return count
+    def line(text: str) -> None:
+        print(f'{say}: {text}', file=sys.stderr, flush=True)
 
-    subscribe(node, topics.IMU, counter('imu'), raw=True)
-    subscribe(node, topics.TAIL_COMMAND, counter('command'), raw=True)
-    failure: str | None = None
-    started_at = time.monotonic()
-    # the wait for a heading starts once the bridge is up (it advertises imu/data): its
-    # start-up (imports, the kernels, discovery) takes seconds on a slow vehicle computer
-    waited_from: float | None = None
-    began: float | None = None if manoeuvre else started_at
-    try:
-        for name in VEHICLE_NODES:
-            children.start(name, bridge if name == BRIDGE else ())
-        if manoeuvre:
-            children.start(RECORDER, args=[
-                '--ros-args', '-r', f'__ns:={scenario.namespace}', '-p',
-                f'output:={out / "bag"}', '-p', f'namespaces:=[{scenario.namespace}]'])
-        network = ('' if args.discovery or args.peers else
-                   '; DDS on loopback: give --discovery subnet or --peers for a shore on '
-                   'another host')
-        print(f'{say}: {scenario.namespace} running ('
-              + (f'the manoeuvre of {path}, {scenario.duration_s:g} s from the first heading, '
-                 f'recorded to {out / "bag"}' if manoeuvre else
-                 f'waiting for the shore: robosalmon mission FILE --hil --remote-vehicle{network}')
-              + '); Ctrl-C stops it', file=sys.stderr, flush=True)
-        last_ref = 0.0
-        while not stop.stop:
-            executor.spin_once(timeout_sec=0.02)
-            dead = children.problem()
-            if dead:
-                name = next(iter(children.exited()))
-                line = last_error_line(children.log(name))
-                failure = f'{dead}: {line}' if line else dead
-                break
-            now = time.monotonic()
-            if began is None:  # the manoeuvre starts with the first heading
-                if waited_from is None and node.count_publishers(topics.IMU.name):
-                    waited_from = now
-                if seen['imu']:
-                    began = now
-                    print(f'{say}: first heading: the manoeuvre begins', file=sys.stderr,
-                          flush=True)
-                elif waited_from is None and now - started_at > STARTUP_TIMEOUT_S:
-                    failure = (f'the hardware bridge did not come up within '
-                               f'{STARTUP_TIMEOUT_S:.0f} s (no {topics.IMU.name} publisher)')
-                    break
-                elif waited_from is not None and now - waited_from > IMU_WAIT_S:
-                    failure = (f'no {topics.IMU.name} within {IMU_WAIT_S:.0f} s: the PIC sends '
-                               'no heading (HEADING frames), so there is no manoeuvre to run')
-                    break
-                continue
-            t_s = now - began
-            if manoeuvre and t_s > scenario.duration_s:
-                if not seen['command']:
-                    failure = (f'no {topics.TAIL_COMMAND.name} in the whole manoeuvre: the '
-                               'controller did not answer the heading')
-                break
-            # the heading steps as the reference, each tick (before the first: the heading
-            # the controller holds)
-            if (reference is not None and t_s >= scenario.heading_steps[0][0]
-                    and now - last_ref >= scenario.tick_s):
-                last_ref = now
-                yaw = schedule_value(scenario.heading_steps, t_s, math.nan)
-                stamp = node.get_clock().now().nanoseconds
-                reference.publish(wire.encode_heading_reference(
-                    stamp, frames.ned_yaw_to_enu_yaw(yaw), 0.0, m.WORLD_FRAME))
-    finally:
-        codes = children.stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    for note in children.notes():
+    def announce() -> None:
+        line(f'{scenario.namespace} running ('
+             + (f'the manoeuvre of {path}, {scenario.duration_s:g} s from the first heading, '
+                f'recorded to {out / "bag"}' if manoeuvre else
+                f'waiting for the shore: robosalmon mission FILE --hil --remote-vehicle{network}')
+             + '); Ctrl-C stops it')
+
+    outcome = run_vehicle(scenario, ports, out, args.domain_id, stop, line, announce)
+    for note in outcome.notes:
         print(f'{say}: note: {note}', file=sys.stderr)
-    failure = failure or children.unclean(codes)
-    if failure:
-        print(f'{say}: FAILED: {failure}', file=sys.stderr)
+    if outcome.failure:
+        print(f'{say}: FAILED: {outcome.failure}', file=sys.stderr)
         return EXIT_FAILED
     if manoeuvre and stop.stop:
-        ran = 0.0 if began is None else time.monotonic() - began
+        ran = outcome.manoeuvre_s or 0.0
         print(f'{say}: interrupted by {stop.signal_name} after {ran:.1f} s of the '
               f'{scenario.duration_s:g} s manoeuvre; {out / "bag"} holds what ran',
               file=sys.stderr)

@@ -24,6 +24,7 @@ from robosalmon_ros.bag.report import (
 )
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.angles import ssa_array
+from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.runner import COLUMN
 from robosalmon_ros.interface import topics
 
@@ -49,7 +50,7 @@ NEEDS = {
 }
 
 
-class FitInputError(Exception):
+class FitInputError(RoboSalmonError):
     """A recording the fit cannot use at all (exit 2): the message says what is missing and
     what was found."""
 

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from robosalmon_ros.core.errors import ScenarioError
+from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
 from robosalmon_ros.core.scenario import IdentifiedModel, Scenario, World, parse_scenario
 from robosalmon_ros.interface.parameters import (
     MAX_VEHICLES,
@@ -50,7 +50,7 @@ def config_dir() -> Path:
     )
 
 
-class DuplicateKeyError(yaml.YAMLError):
+class DuplicateKeyError(RoboSalmonError, yaml.YAMLError):
     """A mapping gives the same key twice (PyYAML would keep the last one silently)."""
 
     def __init__(self, key: str, where: str) -> None:
@@ -102,7 +102,7 @@ PRINTABLE_ASCII = re.compile(r'[ -~]*')  # a JSON string of these is a YAML doub
 MAX_KEY_CHARS = 1024  # PyYAML's longest simple key
 
 
-class _NotPlainDataError(Exception):
+class _NotPlainDataError(RoboSalmonError):
     """A value :func:`document_yaml` leaves to PyYAML."""
 
 

@@ -23,7 +23,10 @@ from robosalmon_ros.interface.parameters import (
     scenario_parameters,
 )
 
-NODES = SIM_NODES
+# the hardware bridge, and what runs on the vehicle computer (robosalmon vehicle) when the
+# shore runs the rest (mission --hil --remote-vehicle)
+HARDWARE_BRIDGE = 'hardware_bridge'
+VEHICLE_NODES = (HARDWARE_BRIDGE, 'heading_controller', 'tail_servo_driver')
 # the nodes that keep time (on the wall clock): every other node runs on their /clock
 TIME_MASTERS = ('plant_simulator', 'world_clock')
 WORLD_CLOCK = 'world_clock'
@@ -36,7 +39,7 @@ SIM_YAML_HEADER = (
     '# do not edit. The plant waits at tick 0 for sim/start: `robosalmon start` calls it.\n'
 )
 
-__all__ = ['NODES', 'flatten', 'node_parameters', 'params_document', 'sim_params_document',
+__all__ = ['SIM_NODES', 'flatten', 'node_parameters', 'params_document', 'sim_params_document',
            'write_params_file']
 
 
@@ -50,7 +53,7 @@ def node_parameters(sc: Scenario, start: str | None = None, lockstep: bool = Tru
         lockstep: False runs every node on the wall clock (HIL).
     """
     params = {node: {**scenario_parameters(node, sc.resolved), 'lockstep': lockstep}
-              for node in NODES}
+              for node in SIM_NODES}
     if start is not None:
         params['plant_simulator']['start'] = start
     return params
@@ -105,7 +108,7 @@ def world_params_document(world: World) -> dict[str, Any]:
 
 def sim_params_document(defaults: Mapping[str, Any]) -> str:
     """config/sim.yaml's text: every parameter of the default graph."""
-    params = {node: node_defaults(node, defaults) for node in NODES}
+    params = {node: node_defaults(node, defaults) for node in SIM_NODES}
     return SIM_YAML_HEADER + yaml.safe_dump(params_document(params), sort_keys=False)
 
 

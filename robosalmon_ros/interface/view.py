@@ -12,6 +12,7 @@ from typing import Any
 
 from robosalmon_ros.core.errors import GuidanceError
 from robosalmon_ros.core.frames import ned_to_enu_position
+from robosalmon_ros.core.units import NS_PER_S
 from robosalmon_ros.interface import wire
 from robosalmon_ros.interface.messages import WORLD_FRAME, waypoints_from_path
 
@@ -86,7 +87,7 @@ def markers(view: ViewState, namespace: str, stamp_ns: int) -> Any:
     from geometry_msgs.msg import Point
     from visualization_msgs.msg import Marker, MarkerArray
 
-    sec, nanosec = divmod(int(stamp_ns), wire.NS_PER_S)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
     stamp = Time(sec=sec, nanosec=nanosec)
     prefix = namespace.strip('/')
 

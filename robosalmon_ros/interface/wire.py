@@ -20,8 +20,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from robosalmon_ros.core.errors import RoboSalmonError
+from robosalmon_ros.core.units import NS_PER_S
 
-NS_PER_S = 1_000_000_000
 CDR_LE = b'\x00\x01\x00\x00'
 
 _U32 = struct.Struct('<I')

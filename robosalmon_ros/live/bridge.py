@@ -55,7 +55,7 @@ from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.messages import waypoints_from_path
 from robosalmon_ros.interface.view import ViewState
 from robosalmon_ros.live.scene import scene, transforms
-from robosalmon_ros.runtime.node import steady_clock
+from robosalmon_ros.runtime.ticks import steady_clock
 
 SERVICE_TIMEOUT_S = 5.0
 SERVICE_WAIT_S = 3.0  # a sim/start call waits this long for the plant's service to appear

@@ -4,7 +4,7 @@ Importing this package first, in a node executable only, installs a handler that
 SIGINT or SIGTERM that comes while the node is still importing (up to a second on a loaded
 machine): before, Ctrl-C then printed a KeyboardInterrupt traceback, SIGTERM killed the node
 with 143, and a SIGINT that a shell had set to be ignored was lost. ``run_node`` then exits 0
-at once (runtime/node.py ``early_stop_requested``).
+at once (runtime/signals.py ``early_stop_requested``).
 
 A node started by a command (runtime/supervisor.py) also asks the kernel for SIGTERM when that
 command dies (PR_SET_PDEATHSIG), so that a command killed with SIGKILL leaves no node running.
@@ -15,20 +15,14 @@ import signal
 import sys
 from pathlib import Path
 
-EARLY_STOP: list[int] = []
+# no rclpy and nothing heavy there: the handler is in place within milliseconds
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV, remember_early_stop
+
 EXECUTABLES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
                'tail_servo_driver', 'hardware_bridge', 'mcap_recorder', 'mcap_replayer',
                'foxglove_bridge', 'world_clock')
 
-
-# runtime/supervisor.py PARENT_PID_ENV (not imported from there: this runs before any heavy
-# import)
-PARENT_PID_ENV = 'ROBOSALMON_PARENT_PID'
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def _remember(signum: int, _frame: object) -> None:
-    EARLY_STOP.append(signum)
 
 
 def _watch_parent() -> None:
@@ -58,5 +52,5 @@ def _started_as_node() -> bool:
 
 if _started_as_node():
     for _sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(_sig, _remember)
+        signal.signal(_sig, remember_early_stop)
     _watch_parent()

@@ -20,18 +20,12 @@ from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.scenario import MAX_TICKS
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.runtime.node import (
-    MAX_TICKS_AHEAD,
-    Diagnostics,
-    Outbox,
-    advertise,
-    run_node,
-    steady_clock,
-    subscribe,
-    tick_ns,
-    tick_of,
-)
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise, subscribe
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.outbox import Outbox
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.ticks import MAX_TICKS_AHEAD, steady_clock, tick_ns, tick_of
 
 
 class CurrentDisturbance(Node):

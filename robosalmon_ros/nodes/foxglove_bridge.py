@@ -10,7 +10,8 @@ from typing import Any
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.interface.schema import absolute_namespace
 from robosalmon_ros.live.bridge import LiveBridge
-from robosalmon_ros.runtime.node import ClosingNode, Diagnostics, run_node
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.lifecycle import ClosingNode, run_node
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 

@@ -39,15 +39,11 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.config import load_calibration
 from robosalmon_ros.interface.robot import joint_names, urdf_text
-from robosalmon_ros.runtime.node import (
-    ClosingNode,
-    Diagnostics,
-    advertise,
-    run_node,
-    steady_clock,
-    subscribe,
-)
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise, subscribe
+from robosalmon_ros.runtime.lifecycle import ClosingNode, run_node
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.ticks import steady_clock
 from robosalmon_ros.runtime.view import VehicleView
 
 SENSOR_FRAME = 'base_link'

@@ -37,20 +37,12 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.config import load_identified
 from robosalmon_ros.interface.parameters import scenario_section
-from robosalmon_ros.runtime.node import (
-    Diagnostics,
-    Outbox,
-    RunTime,
-    TickAnswers,
-    advertise,
-    ns_stamp,
-    run_node,
-    steady_clock,
-    subscribe,
-    tick_ns,
-    tick_of,
-)
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise, subscribe
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.outbox import Outbox, TickAnswers
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.ticks import RunTime, ns_stamp, steady_clock, tick_ns, tick_of
 
 # inputs waiting for their tick's other half, at most (a replay's odom may lead its references)
 HELD_MAX = 100_000
@@ -90,7 +82,7 @@ class HeadingController(Node):
             raise StartupError('heading_source imu needs lockstep false (imu/data is not ticked)')
         self.last_imu_ns: int | None = None
         self.hold_ref: wire.Stamped | None = None
-        # the tick's messages travel serialized (see nodes/wire.py)
+        # the tick's messages travel serialized (see interface/wire.py)
         if self.heading_source == 'odom':
             subscribe(self, topics.ODOM, self.on_odom, raw=True)
         else:

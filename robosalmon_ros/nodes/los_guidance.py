@@ -40,18 +40,12 @@ from robosalmon_ros.core.guidance import (
 from robosalmon_ros.core.schedule import schedule_value
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.runtime.node import (
-    Diagnostics,
-    Outbox,
-    RunTime,
-    TickAnswers,
-    advertise,
-    run_node,
-    stamp_ns,
-    subscribe,
-    wall_seconds,
-)
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise, subscribe
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.outbox import Outbox, TickAnswers
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.ticks import RunTime, stamp_ns, wall_seconds
 
 # an answer to a path identical to the active mission (no path waits for it) is said again to
 # a status reader that matches this long after it (a sender's reader guidance matched late)
@@ -93,7 +87,7 @@ class LosGuidance(Node):
         self.status_pub = advertise(self, topics.GUIDANCE_STATUS, PublisherEventCallbacks(
             matched=self.on_status_matched))
         self.answers = TickAnswers()  # its outbox comes with the diagnostics
-        # the tick's messages travel serialized (see nodes/wire.py)
+        # the tick's messages travel serialized (see interface/wire.py)
         subscribe(self, topics.ODOM, self.on_odom, raw=True)
         # raw, so that bytes that are no Path are a WARN (rmw drops them without a word)
         subscribe(self, topics.WAYPOINTS, self.on_path_bytes, raw=True)

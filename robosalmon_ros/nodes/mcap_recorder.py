@@ -29,15 +29,12 @@ from robosalmon_ros.bag.msgdef import MessageDefinitionError, starts_with_header
 from robosalmon_ros.bag.writer import BagError, BagWriter, TopicInfo
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.schema import absolute_namespace
-from robosalmon_ros.runtime.node import (
-    ClosingNode,
-    Diagnostics,
-    StopFlag,
-    message_class,
-    run_node,
-    steady_clock,
-)
+from robosalmon_ros.interface.topics import interface_class
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.lifecycle import ClosingNode, run_node
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.signals import StopFlag
+from robosalmon_ros.runtime.ticks import steady_clock
 
 EXCLUDED = ('/parameter_events', '/rosout')
 # wall seconds a topic with a name of the graph's waits for a publisher of the registry's type
@@ -176,7 +173,7 @@ class McapRecorder(ClosingNode):
 
     def start_topic(self, topic: str, type_name: str, infos: list[TopicEndpointInfo]) -> None:
         try:
-            msg_type = message_class(type_name)
+            msg_type = interface_class(type_name)
             info = self.bag.add_topic(topic, type_name, qos_yaml(infos),
                                       str(infos[0].topic_type_hash))
         except (ImportError, AttributeError, MessageDefinitionError) as exc:

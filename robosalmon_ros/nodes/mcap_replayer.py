@@ -43,15 +43,12 @@ from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.schema import absolute_namespace
 from robosalmon_ros.interface.topics import STREAM_QOS
-from robosalmon_ros.runtime.node import (
-    ClosingNode,
-    Diagnostics,
-    StopFlag,
-    advertise,
-    ns_stamp,
-    run_node,
-)
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise
+from robosalmon_ros.runtime.lifecycle import ClosingNode, run_node
 from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.signals import StopFlag
+from robosalmon_ros.runtime.ticks import ns_stamp
 
 # after the subscribers matched and the latched messages went out: discovery finishes on the
 # subscriber side too before the first stream message

@@ -44,24 +44,25 @@ from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.parameters import scenario_section
 from robosalmon_ros.interface.robot import joint_names, urdf_text
-from robosalmon_ros.runtime.node import (
-    MAX_TICKS_AHEAD,
-    UNKNOWN_NODE,
-    Diagnostics,
-    Outbox,
+from robosalmon_ros.runtime.diagnostics import UNKNOWN_NODE, Diagnostics
+from robosalmon_ros.runtime.endpoints import (
     advertise,
     is_own_endpoint,
     node_names,
-    ns_stamp,
-    run_node,
-    steady_clock,
     subscribe,
+    unmatched,
+)
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.outbox import Outbox
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.ticks import (
+    MAX_TICKS_AHEAD,
+    ns_stamp,
+    steady_clock,
     tick_ns,
     tick_of,
-    unmatched,
     wall_seconds,
 )
-from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 from robosalmon_ros.runtime.view import VehicleView
 
 ODOM_TYPE = 'nav_msgs/msg/Odometry'
@@ -136,7 +137,7 @@ class PlantSimulator(Node):
         if self.world:
             self.ready_pub = advertise(self, topics.TICK_READY)
             self.grant_sub = subscribe(self, topics.WORLD_TICK, self.on_grant, raw=True)
-        # the tick's messages travel serialized (see nodes/wire.py)
+        # the tick's messages travel serialized (see interface/wire.py)
         self.setpoint_sub = subscribe(self, topics.SERVO_SETPOINT, self.on_setpoint, raw=True)
         self.current_sub = subscribe(self, topics.CURRENT, self.on_current, raw=True)
         self.measured: tuple[int, float, float] | None = None  # (wall ns, angle, rate)

@@ -20,16 +20,12 @@ from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, limit_comman
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
-from robosalmon_ros.runtime.node import (
-    Diagnostics,
-    Outbox,
-    TickAnswers,
-    advertise,
-    run_node,
-    steady_clock,
-    subscribe,
-)
+from robosalmon_ros.runtime.diagnostics import Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise, subscribe
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.outbox import Outbox, TickAnswers
 from robosalmon_ros.runtime.parameters import ParamTable
+from robosalmon_ros.runtime.ticks import steady_clock
 
 NEUTRAL = CoreCommand(0.0, 0.0, 0.0)  # no beat, no offset: the servo at its centre
 

@@ -20,23 +20,19 @@ from rosgraph_msgs.msg import Clock
 
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.schema import absolute_namespace
-from robosalmon_ros.runtime.node import (
+from robosalmon_ros.runtime.diagnostics import UNKNOWN_NODE, Diagnostics
+from robosalmon_ros.runtime.endpoints import advertise, is_own_endpoint, node_names, subscribe
+from robosalmon_ros.runtime.lifecycle import run_node
+from robosalmon_ros.runtime.outbox import Outbox
+from robosalmon_ros.runtime.parameters import ParamTable, StartupError
+from robosalmon_ros.runtime.ticks import (
     MAX_TICKS_AHEAD,
-    UNKNOWN_NODE,
-    Diagnostics,
-    Outbox,
-    advertise,
-    is_own_endpoint,
-    node_names,
     ns_stamp,
-    run_node,
     steady_clock,
-    subscribe,
     tick_ns,
     tick_of,
     wall_seconds,
 )
-from robosalmon_ros.runtime.parameters import ParamTable, StartupError
 
 
 class WorldClock(Node):

@@ -10,12 +10,14 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from robosalmon_ros.core.errors import RoboSalmonError
 
-class ParamClientError(RuntimeError):
+
+class ParamClientError(RoboSalmonError, RuntimeError):
     """The node's parameter service could not be reached or did not answer."""
 
 
-class ParamValueError(ValueError):
+class ParamValueError(RoboSalmonError, ValueError):
     """The value cannot be a ROS parameter (a mapping, a mixed or nested list)."""
 
 

@@ -38,7 +38,7 @@ ROS_TYPES = {
 START_UP_ONLY = ('use_sim_time',)
 
 
-class StartupError(RuntimeError):
+class StartupError(RoboSalmonError, RuntimeError):
     """A node cannot start: a parameter is not allowed or the configuration is inconsistent."""
 
 

@@ -1,5 +1,5 @@
 """How a process ends on SIGINT and SIGTERM: nodes and commands alike (no rclpy here, so that
-``robosalmon sim`` can use it without loading ROS).
+``robosalmon sim`` can use it without loading ROS, and a node executable before anything else).
 
 The exit-code rule (README "Exit codes"): a node, ``record`` and ``replay`` exit 0 on either
 signal (that is how they end); a command that produces a run (``sim``, ``mission``) writes what
@@ -10,6 +10,22 @@ import signal
 from collections.abc import Callable
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# the supervising command's PID, for a node to watch (runtime/supervisor.py sets it for every
+# node it starts; robosalmon_ros/nodes/__init__.py reads it before any heavy import)
+PARENT_PID_ENV = 'ROBOSALMON_PARENT_PID'
+# the stop signals that came while a node executable was still importing: remembered by the
+# handler robosalmon_ros/nodes/__init__.py installs first, so that run_node exits at once
+EARLY_STOP: list[int] = []
+
+
+def remember_early_stop(signum: int, _frame: object) -> None:
+    """The handler of a node executable while it imports: the signal is kept for run_node."""
+    EARLY_STOP.append(signum)
+
+
+def early_stop_requested() -> bool:
+    """True when SIGINT or SIGTERM came while the node executable was still importing."""
+    return bool(EARLY_STOP)
 
 
 class StopFlag:

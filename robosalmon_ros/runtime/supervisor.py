@@ -24,6 +24,7 @@ from pathlib import Path
 
 from robosalmon_ros.interface.config import config_dir
 from robosalmon_ros.runtime.dds import clean_stale_shm
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV
 
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
@@ -41,8 +42,6 @@ STOP_TIMEOUT_S = 15.0
 # what a node's log holds when its rclpy teardown hung and was cut short (runtime/teardown.py)
 TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
 # what a ROS context created in this process reads from the environment
-# the supervising process's PID, for the node to watch (nodes/__init__.py reads the same name)
-PARENT_PID_ENV = 'ROBOSALMON_PARENT_PID'
 IN_PROCESS_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID',
                    'FASTDDS_DEFAULT_PROFILES_FILE', 'ROS_STATIC_PEERS')
 

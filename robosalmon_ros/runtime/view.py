@@ -17,7 +17,8 @@ from std_msgs.msg import String
 from robosalmon_ros.core.frames import ned_to_enu_position
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.view import ViewState, joint_states_bytes, markers
-from robosalmon_ros.runtime.node import advertise, steady_clock, subscribe
+from robosalmon_ros.runtime.endpoints import advertise, subscribe
+from robosalmon_ros.runtime.ticks import steady_clock
 
 READERS_CHECK_S = 0.5
 VIEW_RATE_HZ = 30.0

@@ -22,6 +22,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.scenario import IdentifiedModel
 from robosalmon_ros.study.worker import run_case
 
@@ -114,7 +115,7 @@ def _run_tasks(tasks: tuple[Task, ...]) -> list[Row | None]:
     return [run_case(task.case_id, task.resolved, task.identified) for task in tasks]
 
 
-class WorkerLostError(Exception):
+class WorkerLostError(RoboSalmonError):
     """Workers keep dying under a case, or the Dask scheduler went away: the study cannot go
     on. ``rows``: the cases that finished in the same collection, to be kept."""
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from robosalmon_ros.core.errors import ScenarioError
+from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
 from robosalmon_ros.interface.config import document_yaml, load_defaults, load_identified
 from robosalmon_ros.interface.parameters import resolve_scenario
 from robosalmon_ros.study.executors import (
@@ -54,7 +54,7 @@ POLL_S = 0.2  # how often a waiting study looks at its stop flag
 SCHEDULER_ADDRESS = re.compile(r'^tcp://[^\s/:]+:[0-9]{1,5}$')
 
 
-class StudyError(Exception):
+class StudyError(RoboSalmonError):
     """The study cannot go on: a cluster that cannot be reached or went away (exit 1)."""
 
 

@@ -1,5 +1,6 @@
-"""``robosalmon mission --hil``: a mission with the real servo in the loop; and ``mission
---realtime``, the same wall-clock graph with the plant's own servo model and no board.
+"""The wall-clock graph: ``robosalmon mission --hil``, a mission with the real servo in the loop;
+``mission --realtime``, the same graph with the plant's own servo model and no board; and the
+shore's half of ``mission --hil --remote-vehicle``.
 
 The graph runs in real time (``lockstep: false``, wall clock): ``tail_servo_driver`` sends its
 setpoints to ``hardware_bridge`` (mode ``hil``), which drives the servo through the Pololu board
@@ -15,43 +16,42 @@ once, with its last error line.
 """
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
 from robosalmon_msgs.msg import GuidanceStatus
 from robosalmon_ros.bag.report import load_run, run_result
 from robosalmon_ros.bag.writer import BagError
-from robosalmon_ros.commands.outcome import MissionOutcome
-from robosalmon_ros.core.runner import MISSION_TAIL_S, RunResult
+from robosalmon_ros.core.runner import MISSION_TAIL_S, ProgressCallback, RunResult
 from robosalmon_ros.core.scenario import Scenario
 from robosalmon_ros.interface import messages as m
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.graph import (
+    HARDWARE_BRIDGE,
     LIVE_VIEW,
-    NODES,
+    SIM_NODES,
+    VEHICLE_NODES,
     live_view_args,
     node_parameters,
     write_params_file,
 )
-from robosalmon_ros.runtime.node import advertise, make_executor, ns_stamp, subscribe, unmatched
+from robosalmon_ros.missions.outcome import MissionOutcome
+from robosalmon_ros.missions.paths import PATH_STAMP_NS, PathAnswers, is_path_answer
+from robosalmon_ros.missions.session import GraphSession
+from robosalmon_ros.runtime.endpoints import advertise, subscribe, unmatched
 from robosalmon_ros.runtime.signals import StopFlag
-from robosalmon_ros.runtime.supervisor import RECORDER, Supervisor, use_ros_environment
+from robosalmon_ros.runtime.supervisor import RECORDER
+from robosalmon_ros.runtime.ticks import ns_stamp
 
-BRIDGE = 'hardware_bridge'
-# what runs on the vehicle computer when the shore runs the rest (mission --remote-vehicle)
-VEHICLE_SIDE = (BRIDGE, 'heading_controller', 'tail_servo_driver')
 SILENCE_S = 10.0  # no guidance/status this long (wall): a node is stuck
 STATUS_GRACE_S = 5.0  # the first status may take this long after the waypoints
 # the bridge's ERROR (the board lost) this long ends the mission; a shorter gap (a loaded
 # machine, a noisy cable) only holds the arm still meanwhile
 BOARD_LOST_S = 2.0
-ProgressCallback = Callable[[float, float, int, int], None]
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,7 @@ class HilWatch:
     board_present: bool = False
     board_error: tuple[float, str] | None = None  # (since, the bridge's ERROR)
     started: bool = False
+    answers: PathAnswers = field(default_factory=PathAnswers)
 
 
 def hil_input_problem(ports: HilPorts) -> str | None:
@@ -134,64 +135,64 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         name: dict(values) for name, values in node_parameters(
             scenario, start='auto', lockstep=False).items()}
     write_params_file(params_file, params, use_sim_time=False)
-    env = use_ros_environment(domain_id, out_dir / 'log')
     ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
                 f'__ns:={scenario.namespace}']
     extra = {RECORDER: ['-p', f'output:={out_dir / "bag"}']}
-    names = [*NODES, RECORDER]
+    names = [*SIM_NODES, RECORDER]
     if remote_vehicle:
-        names = [name for name in names if name not in VEHICLE_SIDE]
+        names = [name for name in names if name not in VEHICLE_NODES]
     elif ports is not None:
-        names.insert(0, BRIDGE)
-        extra[BRIDGE] = ['-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
-                         '-p', f'pic_port:={ports.pic_port}',
-                         '-p', f'pololu_baud:={ports.pololu_baud}',
-                         '-p', f'pic_baud:={ports.pic_baud}']
+        names.insert(0, HARDWARE_BRIDGE)
+        extra[HARDWARE_BRIDGE] = [
+            '-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
+            '-p', f'pic_port:={ports.pic_port}', '-p', f'pololu_baud:={ports.pololu_baud}',
+            '-p', f'pic_baud:={ports.pic_baud}']
         if ports.calibration_file:  # (an empty override does not parse)
-            extra[BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
+            extra[HARDWARE_BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
     if live_view_port is not None:
         names.append(LIVE_VIEW)
         extra[LIVE_VIEW] = live_view_args(scenario, live_view_port, lockstep=False)
-    context = rclpy.Context()
-    rclpy.init(args=['robosalmon_hil'], context=context)
-    executor = make_executor(context)
-    node = Node('robosalmon_hil_mission', namespace=scenario.namespace, context=context)
     watch = HilWatch()
-    executor.add_node(node)
-
-    def on_status(data: bytes) -> None:
-        status = wire.decode_guidance_status(data)
-        if status.state == GuidanceStatus.STATE_QUEUED:
-            return
-        watch.last_status_wall = time.monotonic()
-        watch.active_index = status.active_index
-        if status.state == GuidanceStatus.STATE_REJECTED:
-            watch.failure = f'guidance rejected the mission: {status.message}'
-        if status.state == GuidanceStatus.STATE_COMPLETED and watch.completed_at_s is None:
-            watch.completed_at_s = time.monotonic()
-
-    def on_diagnostics(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if not status.name.endswith('/hardware_bridge'):
-                continue
-            values = {kv.key: kv.value for kv in status.values}
-            watch.board_present = values.get('board_present') == 'True'
-            if status.level != DiagnosticStatus.ERROR:
-                watch.board_error = None
-            elif watch.board_error is None:
-                watch.board_error = (time.monotonic(), f'{status.name}: {status.message}')
-
-    subscribe(node, topics.GUIDANCE_STATUS, on_status,
-                             raw=True)
-    subscribe(node, topics.DIAGNOSTICS, on_diagnostics)
-    path_pub = advertise(node, topics.WAYPOINTS)
-    children = Supervisor(out_dir, env, ros_args)
-    marks = {'begin': time.monotonic()}
     came_up = False
-    try:
+    with GraphSession('robosalmon_hil', out_dir, domain_id, node_args=ros_args,
+                      stop=stop) as session:
+        children = session.children
+        node = session.add(Node('robosalmon_hil_mission', namespace=scenario.namespace,
+                                context=session.context))
+
+        def on_status(data: bytes) -> None:
+            status = wire.decode_guidance_status(data)
+            if is_path_answer(status.state):
+                note = watch.answers.take(status.state, status.message)
+                if note is not None:
+                    node.get_logger().warning(f'{note}; the mission carries on')
+                watch.failure = watch.failure or watch.answers.failure
+                return
+            # guidance follows a path since the mission's went out: the run has started
+            if watch.started and status.state in (GuidanceStatus.STATE_ACTIVE,
+                                                  GuidanceStatus.STATE_COMPLETED):
+                watch.answers.started = True
+            watch.last_status_wall = time.monotonic()
+            watch.active_index = status.active_index
+            if status.state == GuidanceStatus.STATE_COMPLETED and watch.completed_at_s is None:
+                watch.completed_at_s = time.monotonic()
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                if not status.name.endswith('/' + HARDWARE_BRIDGE):
+                    continue
+                values = {kv.key: kv.value for kv in status.values}
+                watch.board_present = values.get('board_present') == 'True'
+                if status.level != DiagnosticStatus.ERROR:
+                    watch.board_error = None
+                elif watch.board_error is None:
+                    watch.board_error = (time.monotonic(), f'{status.name}: {status.message}')
+
+        subscribe(node, topics.GUIDANCE_STATUS, on_status, raw=True)
+        subscribe(node, topics.DIAGNOSTICS, on_diagnostics)
+        path_pub = advertise(node, topics.WAYPOINTS)
         for name in names:
             children.start(name, extra.get(name, []))
-        deadline = time.monotonic() + startup_timeout_s
         links: tuple[tuple[str, int, int], ...] = (
             (topics.ODOM.name, 1, 0), (topics.WAYPOINTS.name, 1, 2))
         if remote_vehicle:  # the vehicle's nodes, over the network
@@ -199,39 +200,44 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                       (topics.SERVO_SETPOINT.name, 1, 1), (topics.ODOM.name, 1, 2))
         elif ports is None:
             watch.board_present = True  # no board to wait for
-        while (unmatched(node, links) or not watch.board_present) and not stop.stop:
-            executor.spin_once(timeout_sec=0.05)
+
+        def up_or_failed() -> bool:
+            if stop.stop or not (unmatched(node, links) or not watch.board_present):
+                return True
             dead = children.problem()
             if dead:  # (a bridge that cannot start is no absent board)
                 name = next(iter(children.exited()))
                 line = last_error_line(children.log(name))
                 watch.failure = f'{dead}: {line}' if line else dead
-                break
-            if time.monotonic() > deadline:
-                waiting = ', '.join(unmatched(node, links))
-                watch.failure = (
-                    f'the board is absent ({ports.pic_port} sends no telemetry)'
-                    if ports is not None and not watch.board_present else
-                    f'the vehicle did not come up within {startup_timeout_s:.0f} s (waiting for '
-                    f'{waiting or "its hardware_bridge to report the board"}): is robosalmon '
-                    'vehicle running, with the same --domain-id and --discovery subnet or '
-                    '--peers on both hosts?' if remote_vehicle else
-                    f'the graph did not come up within {startup_timeout_s:.0f} s')
-                break
+            return dead is not None
+
+        if not session.spin_until(up_or_failed, startup_timeout_s):
+            waiting = ', '.join(unmatched(node, links))
+            watch.failure = (
+                f'the board is absent ({ports.pic_port} sends no telemetry)'
+                if ports is not None and not watch.board_present else
+                f'the vehicle did not come up within {startup_timeout_s:.0f} s (waiting for '
+                f'{waiting or "its hardware_bridge to report the board"}): is robosalmon '
+                'vehicle running, with the same --domain-id and --discovery subnet or '
+                '--peers on both hosts?' if remote_vehicle else
+                f'the graph did not come up within {startup_timeout_s:.0f} s')
         # the mission starts with the servo in the loop
         came_up = watch.failure is None and not stop.stop
         if scenario.waypoints and came_up:
-            path_pub.publish(m.path_from_waypoints(scenario.waypoints, ns_stamp(0)))
+            path_pub.publish(m.path_from_waypoints(scenario.waypoints,
+                                                   ns_stamp(PATH_STAMP_NS)))
         watch.started = True
         watch.last_status_wall = time.monotonic() + STATUS_GRACE_S
-        marks['start'] = time.monotonic()
-        end = marks['start'] + scenario.duration_s
-        last_progress = 0.0
-        while watch.failure is None and time.monotonic() < end and not stop.stop:
-            executor.spin_once(timeout_sec=0.05)
+        session.mark('start')
+        began = session.marks['start']
+        last_progress = [0.0]
+
+        def over() -> bool:
+            if watch.failure is not None or stop.stop:
+                return True
             now = time.monotonic()
             if watch.completed_at_s is not None and now > watch.completed_at_s + MISSION_TAIL_S:
-                break
+                return True
             if watch.board_error is not None and now - watch.board_error[0] > BOARD_LOST_S:
                 watch.failure = f'{watch.board_error[1]} (for {BOARD_LOST_S:.0f} s)'
             if now - watch.last_status_wall > SILENCE_S:
@@ -239,34 +245,26 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
             dead = children.problem()
             if dead:
                 watch.failure = dead
-            if progress is not None and now - last_progress > 0.5:
-                last_progress = now
-                progress(now - marks['start'], scenario.duration_s, watch.active_index,
+            if progress is not None and now - last_progress[0] > 0.5:
+                last_progress[0] = now
+                progress(now - began, scenario.duration_s, watch.active_index,
                          len(scenario.waypoints))
-    finally:
-        marks['end'] = time.monotonic()
-        codes = children.stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    marks['stopped'] = time.monotonic()
+            return watch.failure is not None
+
+        session.spin_until(over, max(0.0, began + scenario.duration_s - time.monotonic()))
     # a graph that never came up ran no mission: its plant's ticks are no run
     result = hil_result(scenario, out_dir / 'bag' if came_up else out_dir / 'no_run',
                         measured_servo=measured)
-    marks['collected'] = time.monotonic()
-    start = marks.get('start', marks['end'])
-    timing = {'startup_s': start - marks['begin'], 'run_s': marks['end'] - start,
-              'shutdown_s': marks['stopped'] - marks['end'],
-              'collect_s': marks['collected'] - marks['stopped']}
+    timing = session.phase_times()
     failure = watch.failure
-    notes = children.notes()
+    notes = [*watch.answers.notes, *children.notes()]
     if stop.stop and failure is None and not result.mission_completed and len(result.log):
         result = replace(result, end_reason='interrupted')
         notes.append(f'interrupted by {stop.signal_name or "a stop request"}')
     if failure is None:
-        failure = children.unclean(codes)
-    return MissionOutcome(result=result, failure=failure, exit_codes=codes, timing_s=timing,
-                          notes=notes)
+        failure = children.unclean(session.exit_codes)
+    return MissionOutcome(result=result, failure=failure, exit_codes=session.exit_codes,
+                          timing_s=timing, notes=notes)
 
 
 def hil_result(scenario: Scenario, bag: Path, measured_servo: bool = True) -> RunResult:

@@ -1,0 +1,149 @@
+"""Several fish in one world (a mission file's ``vehicles:``) on the node graph.
+
+Each vehicle runs the five nodes of the simulated graph in its namespace, with its own merged
+scenario's parameters (one params file, keyed by namespace); every plant runs with
+``time_master: world`` and one ``world_clock`` grants the ticks, so there is one ``/clock`` and
+every vehicle's tick k runs before any vehicle's tick k + 1. The current is the world's: each
+vehicle's current node computes the same field (one seed, counter-based noise, uniform in space)
+for its own plant's tick. One recorder writes one bag for the world; one monitor per vehicle
+collects its rows, and each vehicle's run ends where it would end alone (its mission completed,
+or the time-out); the world stops when every vehicle's run has ended, or one failed.
+"""
+
+import gc
+import time
+from pathlib import Path
+
+from std_srvs.srv import Trigger
+
+from robosalmon_ros.core.runner import ProgressCallback, RunResult
+from robosalmon_ros.core.scenario import World
+from robosalmon_ros.interface.graph import (
+    LIVE_VIEW,
+    SIM_NODES,
+    WORLD_CLOCK,
+    live_view_args,
+    write_world_params_file,
+)
+from robosalmon_ros.missions.lockstep import WORLD_CLOCK_STATUS, MissionMonitor, collected_run
+from robosalmon_ros.missions.outcome import WorldOutcome
+from robosalmon_ros.missions.session import GraphSession
+from robosalmon_ros.runtime.executors import SpinSlices, spin_slices_until
+from robosalmon_ros.runtime.signals import StopFlag
+from robosalmon_ros.runtime.supervisor import RECORDER
+
+
+class VehicleProgress:
+    """The world's progress: the time of the vehicles still running (in lock-step they share
+    it; one whose run has ended stops reporting), and the waypoints reached by all."""
+
+    def __init__(self, progress: ProgressCallback | None, count: int) -> None:
+        self.progress = progress
+        self.times = [0.0] * count
+        self.waypoints = [(0, 0)] * count  # (active index, waypoints) of each vehicle
+
+    def of(self, index: int) -> ProgressCallback | None:
+        if self.progress is None:
+            return None
+
+        def report(t_s: float, duration_s: float, active: int, n_waypoints: int) -> None:
+            self.times[index] = t_s
+            self.waypoints[index] = (min(active, n_waypoints), n_waypoints)
+            if self.progress is not None:
+                self.progress(max(self.times), duration_s,
+                              sum(a for a, _ in self.waypoints),
+                              sum(n for _, n in self.waypoints))
+        return report
+
+
+def run_world_mission(
+    world: World, out_dir: Path, domain_id: int | None = None,
+    progress: ProgressCallback | None = None, startup_timeout_s: float = 60.0,
+    silence_timeout_s: float = 20.0, stop: StopFlag | None = None,
+    live_view_port: int | None = None,
+) -> WorldOutcome:
+    """Run every vehicle of ``world`` on the node graph in lock-step under one world clock;
+    ``stop`` (a signal) ends the run after the ticks collected so far."""
+    stop = stop or StopFlag()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    params_file = out_dir / 'node_params.yaml'
+    write_world_params_file(params_file, world)
+    monitors: list[MissionMonitor] = []
+    first = world.first
+    ticker = VehicleProgress(progress, len(world.vehicles))
+    with GraphSession('robosalmon_mission', out_dir, domain_id, stop=stop) as session:
+        children, executor = session.children, session.executor
+        slices: SpinSlices | None = None
+        for i, sc in enumerate(world.vehicles):
+            monitor = session.add(MissionMonitor(
+                sc, ticker.of(i), silence_timeout_s, session.context, in_namespace=True,
+                slices=slices, startup_timeout_s=startup_timeout_s))
+            slices = monitor.slices
+            monitors.append(monitor)
+            monitor.subscribe_streams()
+        assert slices is not None  # (a world has a vehicle)
+        shared = slices
+        stop.on_stop = lambda: executor.create_task(shared.end_slice)
+        for name, sc in zip(world.names, world.vehicles, strict=True):
+            args = ['--ros-args', '--params-file', str(params_file), '-r',
+                    f'__ns:={sc.namespace}']
+            for node in SIM_NODES:
+                children.start(f'{name}/{node}', args=args, node=node)
+        children.start(WORLD_CLOCK, args=['--ros-args', '--params-file', str(params_file)])
+        if first.record:
+            children.start(RECORDER, args=['--ros-args', '-p', f'output:={out_dir / "bag"}',
+                                           '-p', 'use_sim_time:=true'])
+        if live_view_port is not None:
+            namespaces = ','.join(sc.namespace for sc in world.vehicles)
+            children.start(LIVE_VIEW, args=[
+                '--ros-args', '-p', f'namespaces:=[{namespaces}]',
+                *live_view_args(first, live_view_port, True)])
+        for monitor in monitors:
+            monitor.child_check = children.problem
+            monitor.publish_waypoints()
+        gc.freeze()  # as in spin_nodes
+
+        def ended() -> bool:
+            return all(m.out.done for m in monitors) or any(m.out.failure for m in monitors)
+
+        ready = spin_slices_until(
+            executor, shared, lambda: stop.stop or ended() or all(
+                m.start_client.service_is_ready() and m.queued and m.graph_ready()
+                for m in monitors), startup_timeout_s)
+        if stop.stop or ended():
+            pass  # stopped (or failed) before tick 0: no start
+        elif not ready:
+            waiting = '; '.join(f'{sc.namespace}: {m.not_ready()}' for sc, m in zip(
+                world.vehicles, monitors, strict=True) if not (
+                    m.start_client.service_is_ready() and m.queued and m.graph_ready()))
+            monitors[0].out.failure = (f'the graph did not come up within '
+                                       f'{startup_timeout_s:.0f} s; waiting for: {waiting}')
+        else:
+            session.mark('start')
+            futures = [m.start_client.call_async(Trigger.Request()) for m in monitors]
+            for monitor in monitors:
+                monitor.started = True
+                monitor.last_row_wall = time.monotonic()
+            spin_slices_until(executor, shared, lambda: stop.stop or ended() or all(
+                f.done() for f in futures), 30.0)
+            spin_slices_until(executor, shared, lambda: stop.stop or ended(), 1e9)
+    results: list[RunResult] = []
+    failures: list[str | None] = []
+    notes: list[str] = []
+    for sc, monitor in zip(world.vehicles, monitors, strict=True):
+        result, failure, vehicle_notes = collected_run(sc, monitor, stop)
+        results.append(result)
+        failures.append(failure)
+        notes += [f'{sc.namespace}: {note}' for note in vehicle_notes]
+    timing_s = session.phase_times()
+    named: list[str] = []
+    for sc, failure in zip(world.vehicles, failures, strict=True):
+        # the world clock's ERROR reaches every vehicle's monitor: it is said once
+        text = failure if not failure or failure.startswith(WORLD_CLOCK_STATUS) else (
+            f'{sc.namespace}: {failure}')
+        if text and text not in named:
+            named.append(text)
+    failure = '; '.join(named) or children.unclean(session.exit_codes)
+    return WorldOutcome(results=results, failures=failures, failure=failure or None,
+                        exit_codes=session.exit_codes, notes=[*notes, *children.notes()],
+                        timing_s=timing_s)
