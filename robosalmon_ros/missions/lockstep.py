@@ -205,6 +205,12 @@ class MissionMonitor(Node):
         """Whether guidance queued the mission's path (a run of no waypoints sends none)."""
         return self.answers.queued or not self.has_mission
 
+    def ready_to_start(self) -> bool:
+        """Whether tick 0 may start: the start service is up, guidance queued the mission and
+        the graph's links have shown matched for half a second."""
+        return (self.start_client.service_is_ready() and self.queued
+                and self.graph_ready())
+
     def graph_ready(self) -> bool:
         if self.unmatched_links():
             self.ready_since = None
@@ -370,9 +376,8 @@ def run_mission(
         monitor.publish_waypoints()
         gc.freeze()  # as in spin_nodes
         ready = spin_slices_until(
-            executor, monitor.slices, lambda: stop.stop or monitor.out.done or (
-                monitor.start_client.service_is_ready() and monitor.queued
-                and monitor.graph_ready()), startup_timeout_s)
+            executor, monitor.slices,
+            lambda: stop.stop or monitor.out.done or monitor.ready_to_start(), startup_timeout_s)
         if stop.stop:
             pass  # stopped before tick 0: no start
         elif not ready:

@@ -107,15 +107,14 @@ def run_world_mission(
             return all(m.out.done for m in monitors) or any(m.out.failure for m in monitors)
 
         ready = spin_slices_until(
-            executor, shared, lambda: stop.stop or ended() or all(
-                m.start_client.service_is_ready() and m.queued and m.graph_ready()
-                for m in monitors), startup_timeout_s)
+            executor, shared,
+            lambda: stop.stop or ended() or all(m.ready_to_start() for m in monitors),
+            startup_timeout_s)
         if stop.stop or ended():
             pass  # stopped (or failed) before tick 0: no start
         elif not ready:
             waiting = '; '.join(f'{sc.namespace}: {m.not_ready()}' for sc, m in zip(
-                world.vehicles, monitors, strict=True) if not (
-                    m.start_client.service_is_ready() and m.queued and m.graph_ready()))
+                world.vehicles, monitors, strict=True) if not m.ready_to_start())
             monitors[0].out.failure = (f'the graph did not come up within '
                                        f'{startup_timeout_s:.0f} s; waiting for: {waiting}')
         else:
