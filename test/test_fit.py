@@ -393,8 +393,18 @@ def test_the_servo_of_a_hil_bag_is_fitted_and_its_residuals_reported(tmp_path: P
     assert done.returncode == 0, done.stdout + done.stderr
     start = tmp_path / 'start.yaml'  # a servo far from the emulator's (30, 0.3, 23)
     start.write_text('model: {}\nservo: {kp: 15.0, ki: 10.0}\n')
+    # the windows start 1 s into the run: on a loaded machine the first setpoints of a HIL
+    # run reach the board up to 0.2 s late (graph start-up beside the real-time loop; measured:
+    # the pot moved 0.2 s after the setpoint, then followed with no delay), a transport delay
+    # that the fit's one delay per run cannot follow, as for a real board's
+    windows = tmp_path / 'windows.yaml'
+    windows.write_text(yaml.safe_dump({'segments': [
+        {'t_start_s': 1.0, 't_end_s': 5.0, 'kind': 'straight'},
+        {'t_start_s': 5.0, 't_end_s': 12.0, 'kind': 'step'},
+        {'t_start_s': 12.0, 't_end_s': 18.2, 'kind': 'step'}]}))
     done = robosalmon(tmp_path, 'fit', str(tmp_path / 'run'), '--params', 'servo.kp,servo.ki',
-                      '--model', str(start), '--out', str(tmp_path / 'fit'))
+                      '--model', str(start), '--segments', str(windows),
+                      '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     assert 'rms servo' in done.stdout and 'pot offset' in done.stdout
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
