@@ -238,3 +238,43 @@ def test_the_tick_source_stops_first_then_the_graph_then_the_recorder(tmp_path: 
     # the plant had exited (0.3 s after its SIGINT) before the others got theirs
     others = min(times['los_guidance'], times['heading_controller'])
     assert others >= times['plant_simulator'] + 0.25
+
+
+@pytest.mark.parametrize('command', ['record', 'replay'])
+def test_a_killed_record_or_replay_leaves_no_node(tmp_path: Path, command: str) -> None:
+    """SIGKILL to `robosalmon record` or `replay`: the node it started gets SIGTERM from the
+    kernel and ends as on Ctrl-C (the recorder finalizes its bag). Before, the recorder lived
+    on with parent 1 and the replayer kept playing onto the graph."""
+    from bag_helpers import write_bag
+
+    if command == 'record':
+        words = ['record', '--out', str(tmp_path / 'recorded')]
+        started = tmp_path / 'recorded' / 'recorded_0.mcap'
+    else:
+        write_bag(tmp_path / 'bag', 50, ('odom',))
+        words = ['replay', str(tmp_path / 'bag'), '--loop', '--rate', '0.5']
+        started = None
+    log = tmp_path / 'log.txt'  # the node writes to it too
+    proc = subprocess.Popen([str(ROBOSALMON), *words], env=ros_env(tmp_path),
+                            stdout=log.open('w'), stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    nodes: list[int] = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while not nodes or (started is not None and not started.exists()):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.returncode
+            time.sleep(0.1)
+            nodes = children_of(proc.pid)
+        proc.kill()
+        proc.wait(timeout=10.0)
+        deadline = time.monotonic() + 30.0
+        while [n for n in nodes if running(n)] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [n for n in nodes if running(n)]
+    finally:
+        for n in nodes:
+            if running(n):
+                os.kill(n, signal.SIGKILL)
+    assert not left, f'{command}: its node still runs 30 s after the command was killed'
+    if command == 'record':  # finalized on SIGTERM
+        assert f'closed {tmp_path / "recorded"}' in log.read_text(), log.read_text()

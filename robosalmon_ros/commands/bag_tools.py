@@ -21,13 +21,18 @@ from robosalmon_ros.commands.common import (
 
 def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
     """Run a node executable in the foreground; SIGINT/SIGTERM go on to it (it finalizes and
-    exits) and its exit code is returned."""
+    exits) and its exit code is returned. It dies with this command: a SIGKILL to
+    ``record`` or ``replay`` leaves no recorder or replayer running."""
     import signal
     import subprocess
 
-    from robosalmon_ros.runtime.supervisor import executable, hold_to_loopback
+    from robosalmon_ros.runtime.supervisor import (
+        dies_with_this_process,
+        executable,
+        hold_to_loopback,
+    )
 
-    env = dict(os.environ)
+    env = dies_with_this_process(dict(os.environ))
     hold_to_loopback(env)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)

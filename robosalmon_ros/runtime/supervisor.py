@@ -55,6 +55,13 @@ def executable(name: str) -> list[str]:
     return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
 
 
+def dies_with_this_process(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """``env`` for a node child that gets SIGTERM when this process dies, SIGKILL included
+    (the node reads ``PARENT_PID_ENV``: robosalmon_ros/nodes/__init__.py)."""
+    env[PARENT_PID_ENV] = str(os.getpid())
+    return env
+
+
 def dds_profile(name: str = DDS_PROFILE) -> Path | None:
     """A shipped Fast DDS profile: config/fastdds.xml (every socket on 127.0.0.1) by default."""
     try:
@@ -154,7 +161,7 @@ class Supervisor:
         node = node or name
         if command is None:
             command = [*executable(node), *(self.ros_args if args is None else args), *extra]
-        env = {**self.env, PARENT_PID_ENV: str(os.getpid())}
+        env = dies_with_this_process(dict(self.env))
         self.log(name).parent.mkdir(parents=True, exist_ok=True)
         self.kinds[name] = node
         with self.log(name).open('wb') as log_file:
