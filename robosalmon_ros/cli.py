@@ -75,21 +75,31 @@ def tcp_port(text: str) -> int:
 
 
 def peer_list(text: str) -> tuple[str, ...]:
-    """--peers HOST,...: the hosts DDS reaches by unicast (ROS_STATIC_PEERS)."""
+    """--peers HOST,...: the hosts DDS reaches by unicast (ROS_STATIC_PEERS): each one host,
+    not a broadcast, multicast or unspecified address."""
+    from robosalmon_ros.runtime.dds import local_ipv4_networks, peer_address_problem
+
     hosts = tuple(h.strip() for h in text.split(',') if h.strip())
     if not hosts:
         raise argparse.ArgumentTypeError('name at least one host')
     if len(hosts) > MAX_PEERS:
         raise argparse.ArgumentTypeError(f'{len(hosts)} peers: at most {MAX_PEERS}')
+    networks = local_ipv4_networks()
     for host in hosts:
         # IPv4 (the UDPv4 transport) by name or address; no port (Fast DDS tries the domain's)
         if not re.fullmatch(r'[A-Za-z0-9._-]{1,253}', host):
             raise argparse.ArgumentTypeError(f'{host!r} is not an IPv4 host name or address '
                                              '(no port, no IPv6)')
         try:
-            socket.getaddrinfo(host, None, socket.AF_INET)
+            found = socket.getaddrinfo(host, None, socket.AF_INET)
         except (OSError, UnicodeError) as exc:  # what Fast DDS would fail on at start-up
             raise argparse.ArgumentTypeError(f'cannot resolve {host!r}: {exc}') from None
+        for address in sorted({str(info[4][0]) for info in found}):
+            problem = peer_address_problem(address, networks)
+            if problem is not None:
+                named = host if host == address else f'{host!r} ({address})'
+                raise argparse.ArgumentTypeError(
+                    f"{named} is {problem}: a peer is one host's unicast address")
     return hosts
 
 

@@ -94,3 +94,26 @@ def test_stale_shared_memory_goes_by_its_locks_and_live_memory_stays(tmp_path: P
     cleaned = dds.clean_stale_shm(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ['unrelated']
     assert dds.clean_stale_shm(tmp_path / 'missing') == dds.ShmCleaning(0, 0, 0)
+
+
+def test_a_peer_is_one_hosts_unicast_address() -> None:
+    """--peers refuses addresses that unicast discovery would send to many hosts or none (the
+    limited broadcast, the unspecified and multicast addresses, a local subnet's broadcast);
+    a host's own address on that subnet and loopback are peers."""
+    import ipaddress
+
+    local = [ipaddress.IPv4Network('192.0.2.0/24'), ipaddress.IPv4Network('10.1.0.0/16'),
+             ipaddress.IPv4Network('198.51.100.4/31')]
+    for address, says in (('255.255.255.255', 'limited broadcast'),
+                          ('0.0.0.0', 'unspecified'), ('239.255.0.1', 'multicast'),
+                          ('224.0.0.1', 'multicast'),
+                          ('192.0.2.255', 'broadcast address of the local network 192.0.2.0/24'),
+                          ('10.1.255.255', 'local network 10.1.0.0/16')):
+        problem = dds.peer_address_problem(address, local)
+        assert problem is not None and says in problem, (address, problem)
+    for address in ('192.0.2.7', '10.1.2.255', '198.51.100.5', '127.0.0.1', '10.2.255.255'):
+        assert dds.peer_address_problem(address, local) is None, address
+    # this host's own interfaces: loopback at least, its broadcast refused
+    networks = dds.local_ipv4_networks()
+    assert ipaddress.IPv4Network('127.0.0.0/8') in networks
+    assert 'broadcast' in (dds.peer_address_problem('127.255.255.255') or '')

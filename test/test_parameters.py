@@ -315,3 +315,17 @@ def test_identify_write_updates_the_gains_home_and_what_is_derived_from_it(
     assert stale_files(config) == []
     assert (config / 'sim.yaml').read_text() == (REPO / 'config' / 'sim.yaml').read_text()
     assert (tmp_path / 'README.md').read_text() == (REPO / 'README.md').read_text()
+
+
+def test_a_string_override_reaches_the_node_as_that_string() -> None:
+    """A port or path given on a command line goes to a node as ``-p name:=value``, which rcl
+    reads as YAML: unquoted, `y` was the bool True ('parameter pic_port: True is not allowed')
+    and `a: b` a mapping. string_override quotes it."""
+    from robosalmon_ros.interface.parameters import string_override
+
+    ports = {'pololu_port': 'y', 'pic_port': "/tmp/it's: #1"}
+    with built_node('hardware_bridge', '-p', 'mode:=absent',
+                    *[arg for name, value in ports.items()
+                      for arg in string_override(name, value)]) as node:
+        values = node.table.values()
+        assert {name: values[name] for name in ports} == ports

@@ -83,6 +83,8 @@ def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
              "cannot resolve 'nosuchhost.invalid'"),
             (['--pololu-port', 'x', '--pic-port', 'y', '--peers', '10.0.0.1:7400'],
              'no port, no IPv6'),
+            (['--pololu-port', 'x', '--pic-port', 'y', '--peers', '10.0.0.1,255.255.255.255'],
+             '255.255.255.255 is the limited broadcast address'),
             (['--pololu-port', '', '--pic-port', 'y'], 'an empty one names none'),
             (['--pololu-port', 'x', '--pic-port', 'x'], 'are one port'),
             (['--pololu-port', str(tmp_path), '--pic-port', 'y'], 'is not a serial device'),

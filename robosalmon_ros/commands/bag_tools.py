@@ -4,7 +4,6 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 from robosalmon_ros.commands.common import (
@@ -17,6 +16,7 @@ from robosalmon_ros.commands.common import (
     out_dir_problem,
     print_values,
 )
+from robosalmon_ros.interface.parameters import yaml_quoted, yaml_string_list
 
 
 def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
@@ -51,20 +51,16 @@ def _node_command(name: str, params: list[str], domain_id: int | None) -> int:
     return proc.wait()
 
 
-def _yaml_list(items: Sequence[str]) -> str:
-    return '[' + ', '.join("'" + i.replace("'", "''") + "'" for i in items) + ']'
-
-
 def cmd_record(args: argparse.Namespace) -> int:
     """robosalmon record [--out DIR] [--topics T ...] [--use-sim-time] [--domain-id N]."""
     out = Path(args.out) if args.out else default_run_dir('record') / 'bag'
-    params = [f'output:={out}']
+    params = [f'output:={yaml_quoted(str(out))}']
     if args.topics:
-        params.append(f'topics:={_yaml_list(args.topics)}')
+        params.append(f'topics:={yaml_string_list(args.topics)}')
     if args.use_sim_time:
         params.append('use_sim_time:=true')
     if args.namespace:
-        params.append(f'namespaces:={_yaml_list([args.namespace])}')
+        params.append(f'namespaces:={yaml_string_list([args.namespace])}')
     print(f'recording to {out} (Ctrl-C stops and finalizes the bag)', file=sys.stderr)
     code = _node_command('mcap_recorder', params, args.domain_id)
     return EXIT_BAD_INPUT if code == 2 else code
@@ -75,16 +71,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not Path(args.bag).exists():
         print(f'robosalmon replay: no bag at {args.bag}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    params = [f'bag:={Path(args.bag).resolve()}', f'rate:={float(args.rate)}',
+    params = [f'bag:={yaml_quoted(str(Path(args.bag).resolve()))}', f'rate:={float(args.rate)}',
               f'start_offset_s:={float(args.start_offset)}',
               f'clock:={str(args.clock).lower()}', f'loop:={str(args.loop).lower()}',
               f'wait_for_subscribers_s:={float(args.wait)}']
     if args.topics:
-        params.append(f'topics:={_yaml_list(args.topics)}')
+        params.append(f'topics:={yaml_string_list(args.topics)}')
     if args.remap:
-        params.append(f'remap:={_yaml_list(args.remap)}')
+        params.append(f'remap:={yaml_string_list(args.remap)}')
     if args.namespace:
-        params.append(f'namespaces:={_yaml_list([args.namespace])}')
+        params.append(f'namespaces:={yaml_string_list([args.namespace])}')
     return _node_command('mcap_replayer', params, args.domain_id)
 
 

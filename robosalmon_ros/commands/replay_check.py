@@ -21,6 +21,7 @@ from robosalmon_ros.bag.reader import Bag, open_bag
 from robosalmon_ros.bag.report import vehicle_scope
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.interface.topics import qualified
 
 if TYPE_CHECKING:
@@ -266,7 +267,7 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
             return result
         played = "['" + "', '".join(qualified(ns, t) for t in INPUTS) + "']"
         player = children.start('mcap_replayer', args=[
-            '--ros-args', '-p', f'bag:={bag_path}', '-p', f'topics:={played}',
+            '--ros-args', *string_override('bag', bag_path), '-p', f'topics:={played}',
             '-p', f'remap:=["{ns}:={CHECK_NS}"]', '-p', 'clock:=true', '-p', f'rate:={rate}',
             '-p', 'wait_for_subscribers_s:=30.0'])
         deadline = time.monotonic() + timeout_s

@@ -15,7 +15,7 @@ the README's tables) is derived from these tables and those files.
 """
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -510,3 +510,21 @@ def scenario_parameters(node: str, resolved: Mapping[str, Any]) -> dict[str, Any
             value = [float(record[param.column]) for record in value]
         values[param.name] = param.spec.to_ros(value)
     return values
+
+
+def yaml_quoted(text: str) -> str:
+    """``text`` as a single-quoted YAML scalar: what a ``-p name:=value`` override must give
+    for a string, since rcl reads the value as YAML (``y``, ``on``, ``1`` or ``a: b`` unquoted
+    are a bool, an int or a mapping)."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+def yaml_string_list(items: Sequence[str]) -> str:
+    """A flow sequence of :func:`yaml_quoted` strings."""
+    return '[' + ', '.join(yaml_quoted(item) for item in items) + ']'
+
+
+def string_override(name: str, value: object) -> list[str]:
+    """The ROS arguments that set string parameter ``name`` of a node to ``str(value)`` (a
+    path, a port, a namespace) exactly."""
+    return ['-p', f'{name}:={yaml_quoted(str(value))}']

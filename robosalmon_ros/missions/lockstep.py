@@ -47,6 +47,7 @@ from robosalmon_ros.interface.graph import (
     node_parameters,
     write_params_file,
 )
+from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.interface.topics import STREAM_QOS
 from robosalmon_ros.missions.outcome import MissionOutcome
 from robosalmon_ros.missions.paths import PATH_STAMP_NS, PathAnswers, is_path_answer
@@ -360,7 +361,7 @@ def run_mission(
                                              startup_timeout_s=startup_timeout_s))
         # not end_slice itself: a Future's lock is no place for a signal handler
         stop.on_stop = lambda: executor.create_task(monitor.slices.end_slice)
-        recorder_args = ['-p', f'output:={out_dir / "bag"}', '-p', 'use_sim_time:=true']
+        recorder_args = [*string_override('output', out_dir / 'bag'), '-p', 'use_sim_time:=true']
         if single_process:
             nodes = [session.add(node) for node in compose_nodes(
                 session.context, out_dir / 'bag' if scenario.record else None)]

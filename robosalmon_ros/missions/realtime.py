@@ -39,6 +39,7 @@ from robosalmon_ros.interface.graph import (
     node_parameters,
     write_params_file,
 )
+from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.missions.outcome import MissionOutcome
 from robosalmon_ros.missions.paths import PATH_STAMP_NS, PathAnswers, is_path_answer
 from robosalmon_ros.missions.session import GraphSession
@@ -137,18 +138,18 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
     write_params_file(params_file, params, use_sim_time=False)
     ros_args = ['--ros-args', '--params-file', str(params_file), '-r',
                 f'__ns:={scenario.namespace}']
-    extra = {RECORDER: ['-p', f'output:={out_dir / "bag"}']}
+    extra = {RECORDER: string_override('output', out_dir / 'bag')}
     names = [*SIM_NODES, RECORDER]
     if remote_vehicle:
         names = [name for name in names if name not in VEHICLE_NODES]
     elif ports is not None:
         names.insert(0, HARDWARE_BRIDGE)
         extra[HARDWARE_BRIDGE] = [
-            '-p', 'mode:=hil', '-p', f'pololu_port:={ports.pololu_port}',
-            '-p', f'pic_port:={ports.pic_port}', '-p', f'pololu_baud:={ports.pololu_baud}',
-            '-p', f'pic_baud:={ports.pic_baud}']
+            '-p', 'mode:=hil', *string_override('pololu_port', ports.pololu_port),
+            *string_override('pic_port', ports.pic_port),
+            '-p', f'pololu_baud:={ports.pololu_baud}', '-p', f'pic_baud:={ports.pic_baud}']
         if ports.calibration_file:  # (an empty override does not parse)
-            extra[HARDWARE_BRIDGE] += ['-p', f'calibration_file:={ports.calibration_file}']
+            extra[HARDWARE_BRIDGE] += string_override('calibration_file', ports.calibration_file)
     if live_view_port is not None:
         names.append(LIVE_VIEW)
         extra[LIVE_VIEW] = live_view_args(scenario, live_view_port, lockstep=False)

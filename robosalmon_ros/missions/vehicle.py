@@ -27,6 +27,7 @@ from robosalmon_ros.interface.graph import (
     node_parameters,
     write_params_file,
 )
+from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.missions.realtime import HilPorts, last_error_line
 from robosalmon_ros.missions.session import GraphSession
 from robosalmon_ros.runtime.endpoints import advertise, subscribe
@@ -66,9 +67,10 @@ def run_vehicle(scenario: Scenario, ports: HilPorts, out: Path, domain_id: int |
     params_file = out / 'node_params.yaml'
     write_params_file(params_file, params, use_sim_time=False)
     bridge = ['-p', f'mode:={"hardware" if manoeuvre else "hil"}',
-              '-p', f'pololu_port:={ports.pololu_port}', '-p', f'pic_port:={ports.pic_port}']
+              *string_override('pololu_port', ports.pololu_port),
+              *string_override('pic_port', ports.pic_port)]
     if ports.calibration_file:
-        bridge += ['-p', f'calibration_file:={ports.calibration_file}']
+        bridge += string_override('calibration_file', ports.calibration_file)
     node_args = ['--ros-args', '--params-file', str(params_file), '-r',
                  f'__ns:={scenario.namespace}']
     failure: str | None = None
@@ -98,8 +100,9 @@ def run_vehicle(scenario: Scenario, ports: HilPorts, out: Path, domain_id: int |
             children.start(name, bridge if name == HARDWARE_BRIDGE else ())
         if manoeuvre:
             children.start(RECORDER, args=[
-                '--ros-args', '-r', f'__ns:={scenario.namespace}', '-p',
-                f'output:={out / "bag"}', '-p', f'namespaces:=[{scenario.namespace}]'])
+                '--ros-args', '-r', f'__ns:={scenario.namespace}',
+                *string_override('output', out / 'bag'),
+                '-p', f'namespaces:=[{scenario.namespace}]'])
         announce()
         last_ref = 0.0
         while not stop.stop:

@@ -25,6 +25,7 @@ from robosalmon_ros.interface.graph import (
     live_view_args,
     write_world_params_file,
 )
+from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.missions.lockstep import WORLD_CLOCK_STATUS, MissionMonitor, collected_run
 from robosalmon_ros.missions.outcome import WorldOutcome
 from robosalmon_ros.missions.session import GraphSession
@@ -91,8 +92,9 @@ def run_world_mission(
                 children.start(f'{name}/{node}', args=args, node=node)
         children.start(WORLD_CLOCK, args=['--ros-args', '--params-file', str(params_file)])
         if first.record:
-            children.start(RECORDER, args=['--ros-args', '-p', f'output:={out_dir / "bag"}',
-                                           '-p', 'use_sim_time:=true'])
+            children.start(RECORDER, args=[
+                '--ros-args', *string_override('output', out_dir / 'bag'),
+                '-p', 'use_sim_time:=true'])
         if live_view_port is not None:
             namespaces = ','.join(sc.namespace for sc in world.vehicles)
             children.start(LIVE_VIEW, args=[

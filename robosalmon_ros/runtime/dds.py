@@ -1,6 +1,6 @@
-"""What the project asks of Fast DDS beyond its profiles: type propagation off, and no stale
-shared memory left behind by processes that died (no rclpy here: a command checks both before
-it loads ROS).
+"""What the project asks of Fast DDS beyond its profiles: type propagation off, no stale
+shared memory left behind by processes that died, and unicast peers that are one host each
+(no rclpy here: a command checks them before it loads ROS).
 
 Type propagation (the XTypes type lookup service) runs two threads in every participant,
 ``dds.tls.request`` and ``dds.tls.replies``. In the wheels' libfastdds 3.2 the reply thread
@@ -21,11 +21,14 @@ holds its lock file, as ``fastdds shm clean`` decides (without the psutil it nee
 
 import contextlib
 import fcntl
+import ipaddress
 import os
 import re
+import socket
+import struct
 import time
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -170,3 +173,46 @@ def clean_stale_shm(directory: Path = SHM_DIR) -> ShmCleaning:
             if _LEFTOVER.match(name) and path.exists() and _old(path, now_s):
                 removed += _remove(path)
     return ShmCleaning(removed, segments, ports)
+
+
+# ioctl requests of <linux/sockios.h>: an interface's IPv4 address and netmask
+_SIOCGIFADDR = 0x8915
+_SIOCGIFNETMASK = 0x891B
+
+
+def local_ipv4_networks() -> list[ipaddress.IPv4Network]:
+    """The IPv4 networks of this host's interfaces (Linux; empty where it cannot tell)."""
+    networks = []
+    try:
+        names = [name for _, name in socket.if_nameindex()]
+    except OSError:
+        return []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        for name in names:
+            request = struct.pack('256s', name.encode()[:15])
+            try:
+                address = fcntl.ioctl(probe.fileno(), _SIOCGIFADDR, request)[20:24]
+                mask = fcntl.ioctl(probe.fileno(), _SIOCGIFNETMASK, request)[20:24]
+            except OSError:  # no IPv4 address on it
+                continue
+            networks.append(ipaddress.IPv4Network(
+                f'{socket.inet_ntoa(address)}/{socket.inet_ntoa(mask)}', strict=False))
+    return networks
+
+
+def peer_address_problem(address: str,
+                         networks: Sequence[ipaddress.IPv4Network] | None = None) -> str | None:
+    """Why DDS must not take ``address`` (IPv4, dotted) as a unicast peer, or None: unicast
+    discovery sent to a broadcast, the unspecified or a multicast address reaches every host
+    of a network, or none. ``networks``: this host's (:func:`local_ipv4_networks`)."""
+    ip = ipaddress.IPv4Address(address)
+    if ip == ipaddress.IPv4Address('255.255.255.255'):
+        return 'the limited broadcast address'
+    if ip.is_unspecified:
+        return 'the unspecified address'
+    if ip.is_multicast:
+        return 'a multicast address'
+    for network in local_ipv4_networks() if networks is None else networks:
+        if network.prefixlen < 31 and ip == network.broadcast_address:
+            return f'the broadcast address of the local network {network}'
+    return None
