@@ -114,6 +114,21 @@ def test_a_key_a_vehicle_may_not_set_is_exit_2_naming_it(tmp_path: Path, vehicle
     assert str(caught.value).startswith(key), caught.value
 
 
+def test_a_mistake_of_the_files_own_keys_is_not_said_as_a_vehicles(tmp_path: Path) -> None:
+    """Two top-level keys that cannot go together: the file's mistake, said as the file's
+    keys (it said 'vehicles[0] (/f1): heading_steps: ...'); a vehicle's own key that clashes
+    with the file's stays the vehicle's."""
+    steps = {'heading_steps': [{'t_s': 5.0, 'yaw_deg': 20.0}]}
+    point = {'waypoints': [{'north_m': 5.0, 'east_m': 0.0}]}
+    for doc, says in (({**steps, **point, 'vehicles': [{'namespace': 'f1'}]},
+                       'heading_steps: cannot be combined with waypoints'),
+                      ({**steps, 'vehicles': [{'namespace': 'f1', **point}]},
+                       'vehicles[0] (/f1): heading_steps: cannot be combined')):
+        with pytest.raises(ScenarioError) as caught:
+            load_world(write(tmp_path / 'w.yaml', doc))
+        assert str(caught.value).startswith(says), caught.value
+
+
 @pytest.mark.parametrize('command', ['sim', 'mission'])
 def test_the_commands_refuse_a_bad_vehicle_before_anything_runs(tmp_path: Path,
                                                                 command: str) -> None:

@@ -2,6 +2,7 @@
 tick k + 1, a stalled vehicle named, and hand-started plants that never publish two /clocks.
 (A module of its own: its graphs must not share a ROS domain with test_fleet's.)"""
 
+import json
 import os
 import signal
 import subprocess
@@ -94,6 +95,18 @@ def test_every_fish_runs_tick_k_before_any_runs_k_plus_1_and_a_stall_is_named(
     assert 'no sim/ready from /fleet/fish2' in stderr or (
         'fleet_fish2/tail_servo_driver exited' in stderr), stderr
     assert 'Traceback' not in stderr
+    # only fish2's monitor speaks of fish2's node
+    assert not [line for line in stderr.splitlines()
+                if 'fish1.robosalmon_mission' in line and 'exited' in line], stderr
+    # fish2 failed; fish1 was stopped for it (it neither failed nor ran out of time)
+    fish1 = json.loads((out / 'fish1' / 'summary.json').read_text())
+    fish2 = json.loads((out / 'fleet_fish2' / 'summary.json').read_text())
+    assert (fish2['end_reason'], fish2['provenance']['stopped_by']) == ('failed', None)
+    assert '/fleet/fish2' in fish2['provenance']['failure']
+    assert (fish1['end_reason'], fish1['provenance']['failure'],
+            fish1['provenance']['stopped_by']) == ('stopped', None, ['/fleet/fish2'])
+    world = json.loads((out / 'world.json').read_text())
+    assert [v['end_reason'] for v in world['vehicles']] == ['stopped', 'failed']
 
 
 def statuses(node: object, executor: object, names: set[str], timeout_s: float
@@ -268,6 +281,111 @@ def test_a_plant_late_for_tick_0_is_a_warn_then_an_error_that_clears_when_it_com
             ready['/a'].publish(Clock(clock=ns_stamp(tick)))
             ready['/b'].publish(Clock(clock=ns_stamp(tick)))
             assert spin_until(executor, lambda: grants[-1:] == [1], 30.0), grants
+    finally:
+        codes = stop({'world_clock': clock})
+    assert codes == {'world_clock': 0}, codes
+
+
+def test_a_dead_world_clock_is_named_at_once(tmp_path: Path) -> None:
+    """SIGKILL to the world clock mid-run: the FAILED line names it (the run used to end 37 s
+    later on 'no complete tick'), and each fish ends 'failed' (none ran out of time)."""
+    doc = {**TWO_FISH, 'duration_s': 300.0, 'vehicles': [
+        {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
+        for i, vehicle in enumerate(TWO_FISH['vehicles'])]}
+    out = tmp_path / 'run'
+    stderr = tmp_path / 'stderr.txt'
+    mission = subprocess.Popen(
+        [str(ROBOSALMON), 'mission', str(write(tmp_path / 'w.yaml', doc)), '--out', str(out)],
+        env=ros_env(tmp_path), stdout=subprocess.DEVNULL, stderr=stderr.open('w'), text=True)
+    try:
+        deadline = time.monotonic() + 180.0
+        while 'sim t =' not in stderr.read_text():
+            assert mission.poll() is None and time.monotonic() < deadline, stderr.read_text()
+            time.sleep(0.2)
+        clock = child_pid(f'robosalmon_ros/world_clock --ros-args .*{out}')
+        assert clock is not None
+        os.kill(clock, signal.SIGKILL)
+        mission.wait(timeout=120)
+    finally:
+        if mission.poll() is None:
+            mission.kill()
+            mission.wait()
+    text = stderr.read_text()
+    assert mission.returncode == 1, text
+    failed = [line for line in text.splitlines() if 'FAILED' in line]
+    assert failed and 'world_clock exited with code -9' in failed[0], text
+    assert 'no complete tick' not in failed[0], text
+    world = json.loads((out / 'world.json').read_text())
+    assert [v['end_reason'] for v in world['vehicles']] == ['failed', 'failed']
+
+
+def test_a_second_writer_of_a_plants_ready_holds_every_grant_and_is_named(
+        tmp_path: Path) -> None:
+    """A stray /b/sim/ready writer 500 ticks ahead: while it is there no tick is granted and
+    the world clock's status is an ERROR naming both writers, the stray with its host and pid
+    (from its own status); once it goes, what came meanwhile is forgotten and the plants'
+    readiness, said again (as a waiting plant does every second), counts. (It let one fish
+    finish its mission while the other stood 80 s behind, named only as an unknown node.)"""
+    import socket
+
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from robosalmon_ros.runtime.diagnostics import Diagnostics
+    from robosalmon_ros.runtime.ticks import ns_stamp
+
+    clock = start_node('world_clock', '/', tmp_path, '-p', 'vehicles:=[/a, /b]')
+    statuses: list[tuple[int, str]] = []
+    grants: list[int] = []
+    tick = tick_ns(50.0)
+    try:
+        with ros_node('plants', '/') as (node, executor):
+            def take(msg: DiagnosticArray) -> None:
+                statuses.extend((s.level[0], s.message) for s in msg.status
+                                if s.name == '/world_clock')
+
+            node.create_subscription(DiagnosticArray, '/diagnostics', take,
+                                     topics.DIAGNOSTICS.qos)
+            node.create_subscription(Clock, topics.WORLD_TICK.name, lambda msg: grants.append(
+                round((msg.clock.sec * 10**9 + msg.clock.nanosec) / tick)),
+                topics.WORLD_TICK.qos)
+            ready = {ns: node.create_publisher(Clock, f'{ns}/{topics.TICK_READY.name}',
+                                               topics.TICK_READY.qos) for ns in ('/a', '/b')}
+            assert spin_until(executor, lambda: all(
+                p.get_subscription_count() == 1 for p in ready.values()), 60.0)
+            for k in (0, 1):
+                for p in ready.values():
+                    p.publish(Clock(clock=ns_stamp(k * tick)))
+                assert spin_until(executor, lambda k=k: grants[-1:] == [k], 30.0), grants
+            stray_node = Node('stray_plant', namespace='/b', context=node.context)
+            Diagnostics(stray_node)  # its status says its host and pid, as this project's do
+            executor.add_node(stray_node)
+            stray = stray_node.create_publisher(Clock, topics.TICK_READY.name,
+                                                topics.TICK_READY.qos)
+            assert spin_until(executor, lambda: any(
+                level == 2 and '/b/stray_plant (host' in text for level, text in statuses),
+                30.0), statuses[-3:]
+            error = next(text for level, text in statuses
+                         if level == 2 and '/b/stray_plant (host' in text)
+            assert '/b/sim/ready' in error and '/plants' in error, error
+            assert f'host {socket.gethostname()}, pid {os.getpid()}' in error, error
+            stray.publish(Clock(clock=ns_stamp(502 * tick)))
+            for p in ready.values():
+                p.publish(Clock(clock=ns_stamp(2 * tick)))
+            spin_until(executor, lambda: False, 1.5)
+            assert grants[-1] == 1, grants  # nothing granted while the stray is there
+            stray_node.destroy_publisher(stray)
+            assert spin_until(executor, lambda: statuses[-1][0] == 0, 30.0), statuses[-3:]
+            assert grants[-1] == 1, grants  # /b's readiness of the stray's time is forgotten
+            for p in ready.values():
+                p.publish(Clock(clock=ns_stamp(2 * tick)))
+            assert spin_until(executor, lambda: grants[-1:] == [2], 30.0), grants
+            # the plants' own readiness, not the stray's 502
+            ready['/a'].publish(Clock(clock=ns_stamp(3 * tick)))
+            spin_until(executor, lambda: False, 1.0)
+            assert grants[-1] == 2, grants
+            executor.remove_node(stray_node)
+            stray_node.destroy_node()
     finally:
         codes = stop({'world_clock': clock})
     assert codes == {'world_clock': 0}, codes

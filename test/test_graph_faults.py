@@ -5,6 +5,7 @@ the fault is named on /diagnostics; `robosalmon mission` ends with exit 1 and th
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -92,11 +93,12 @@ def test_a_second_plant_in_the_namespace_is_an_error_naming_both(tmp_path: Path)
     SECOND_PUBLISHER_ERROR_S (longer than a killed node's endpoints linger), an ERROR naming
     both, which ends the mission with exit 1."""
     out = tmp_path / 'run'
-    # long enough for the ERROR (25 s of wall time after the second plant is up); the
-    # graph composed in one process (the plants' endpoints are the same), which spins a core
-    # less while it waits
-    proc, stderr = start_mission(tmp_path, out, 'duration_s: 1200.0\n'
-                                 'waypoints: [{north_m: 900.0, east_m: 0.0}]\n',
+    # long enough for the ERROR (25 s of wall time after the second plant is up, which on a
+    # loaded machine takes 15 s to start; the composed graph swims 20x real time); the graph
+    # composed in one process (the plants' endpoints are the same), which spins a core less
+    # while it waits
+    proc, stderr = start_mission(tmp_path, out, 'duration_s: 3600.0\n'
+                                 'waypoints: [{north_m: 2700.0, east_m: 0.0}]\n',
                                  '--single-process', '--no-plot')
     log = (tmp_path / 'plant2.log').open('wb')
     second = None
@@ -112,7 +114,11 @@ def test_a_second_plant_in_the_namespace_is_an_error_naming_both(tmp_path: Path)
             second.send_signal(signal.SIGINT)
             second_code = second.wait(timeout=30.0)
     assert code == 1, err
-    assert 'has 2 publishers (/robosalmon/plant2, /robosalmon/plant_simulator)' in err, err
+    # each named with where it runs (from its status): two vehicles started on two hosts in
+    # one namespace said the same node name twice
+    here = socket.gethostname()
+    assert (f'has 2 publishers (/robosalmon/plant2 (host {here}, pid {second.pid}), '
+            f'/robosalmon/plant_simulator (host {here}, pid {proc.pid}))') in err, err
     assert 'a lock-step stream takes one' in err
     assert second_code == 0
 

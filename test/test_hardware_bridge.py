@@ -512,6 +512,7 @@ def test_a_hil_mission_fails_when_the_board_goes_away(tmp_path: Path) -> None:
     assert time.monotonic() - gone < 60.0
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mission_completed'] is False
+    assert summary['end_reason'] == 'failed'  # not 'duration': it did not run out of time
     assert 'hardware_bridge' in summary['provenance']['failure']
 
 

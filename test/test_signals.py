@@ -278,3 +278,37 @@ def test_a_killed_record_or_replay_leaves_no_node(tmp_path: Path, command: str) 
     assert not left, f'{command}: its node still runs 30 s after the command was killed'
     if command == 'record':  # finalized on SIGTERM
         assert f'closed {tmp_path / "recorded"}' in log.read_text(), log.read_text()
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_fake_board_leaves_no_link_to_a_freed_pseudo_terminal(tmp_path: Path,
+                                                              sig: signal.Signals) -> None:
+    """fake-board's links DIR/pololu and DIR/pic and its pid file go on SIGINT and SIGTERM;
+    after a SIGKILL they stay, and vehicle, mission --hil and calibrate-servo refuse a link
+    whose emulator is gone (exit 2 naming it) instead of opening whatever owns that pty now."""
+    links = tmp_path / 'board'
+    board = subprocess.Popen([str(ROBOSALMON), 'fake-board', '--link-dir', str(links)],
+                             env=ros_env(tmp_path), stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    try:
+        assert board.stdout is not None and board.stdout.readline().startswith('pololu: ')
+        assert board.stdout.readline().startswith('pic: ')
+        assert (links / 'fake-board.pid').read_text().strip() == str(board.pid)
+        board.send_signal(sig)
+        board.wait(timeout=30)
+    finally:
+        if board.poll() is None:
+            board.kill()
+            board.wait()
+    ports = ['--pololu-port', str(links / 'pololu'), '--pic-port', str(links / 'pic')]
+    if sig != signal.SIGKILL:
+        assert board.returncode == 0
+        assert sorted(p.name for p in links.iterdir()) == []
+        return
+    assert (links / 'pololu').is_symlink() and (links / 'fake-board.pid').is_file()
+    for words in (['vehicle', *ports], ['calibrate-servo', *ports],
+                  ['mission', '--hil', *ports, '--out', str(tmp_path / 'run')]):
+        done = subprocess.run([str(ROBOSALMON), *words], env=ros_env(tmp_path),
+                              capture_output=True, text=True, timeout=120, check=False)
+        assert done.returncode == 2, (words, done.stderr)
+        assert f'{links / "pololu"} is a link left by a fake-board that is gone' in done.stderr

@@ -3,6 +3,7 @@ emulator's pseudo-terminals. With a file of heading steps it runs the tank manoe
 PIC's heading and records the bag that `robosalmon fit` takes."""
 
 import math
+import os
 import signal
 import subprocess
 import time
@@ -122,3 +123,50 @@ def test_a_board_that_sends_no_heading_runs_no_manoeuvre(tmp_path: Path) -> None
     assert done.returncode == 1, done.stdout + done.stderr
     assert 'no imu/data within 10 s' in done.stderr and 'recorded' not in done.stdout
     assert 'Traceback' not in done.stderr
+
+
+@pytest.mark.parametrize('sig', [signal.SIGKILL, signal.SIGINT])
+def test_the_shore_fails_soon_when_the_vehicle_leaves(board: Path, tmp_path: Path,
+                                                      sig: signal.Signals) -> None:
+    """`robosalmon vehicle` killed (no status from its nodes) or stopped (its nodes off the
+    graph) mid-run: the shore's `mission --hil --remote-vehicle` fails saying the vehicle
+    left, end_reason failed (it used to swim on to its time-out, 26 s, warning of an old servo
+    measurement). One host, loopback DDS: the two-host link is test_two_hosts'."""
+    import json
+
+    mission = tmp_path / 'far.yaml'
+    mission.write_text('duration_s: 120.0\nwaypoints: [{north_m: 60.0, east_m: 0.0}]\n')
+    env = ros_env(tmp_path)
+    vehicle = subprocess.Popen(
+        [str(ROBOSALMON), 'vehicle', '--pololu-port', str(board / 'pololu'), '--pic-port',
+         str(board / 'pic'), '--out', str(tmp_path / 'vehicle')], env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    stderr = tmp_path / 'shore.txt'
+    shore = subprocess.Popen(
+        [str(ROBOSALMON), 'mission', str(mission), '--hil', '--remote-vehicle', '--out',
+         str(tmp_path / 'shore')], env=env, stdout=subprocess.DEVNULL,
+        stderr=stderr.open('w'))
+    try:
+        deadline = time.monotonic() + 120
+        while 'sim t =' not in stderr.read_text():
+            assert shore.poll() is None and time.monotonic() < deadline, stderr.read_text()
+            time.sleep(0.2)
+        time.sleep(1.0)
+        if sig == signal.SIGKILL:  # the command and its nodes, at once, as a power cut
+            nodes = Path(f'/proc/{vehicle.pid}/task/{vehicle.pid}/children').read_text()
+            for pid in (vehicle.pid, *map(int, nodes.split())):
+                os.kill(pid, signal.SIGKILL)
+        else:
+            vehicle.send_signal(sig)
+        shore.wait(timeout=120)
+    finally:
+        for proc in (shore, vehicle):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    text = stderr.read_text()
+    assert shore.returncode == 1, text
+    failed = [line for line in text.splitlines() if 'FAILED' in line]
+    assert failed and 'the vehicle left' in failed[0], text
+    summary = json.loads((tmp_path / 'shore' / 'summary.json').read_text())
+    assert summary['end_reason'] == 'failed' and summary['mission_completed'] is False

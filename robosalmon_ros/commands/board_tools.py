@@ -36,7 +36,7 @@ def cmd_fake_board(args: argparse.Namespace) -> int:
     # SIGINT right after a SIGCONT) runs its handler only once the main thread wakes
     while not stop.stop:
         time.sleep(0.2)
-    board.stop()
+    board.close()  # no link left pointing at a freed pseudo-terminal
     print(f'fake-board: {len(board.log.commands)} Pololu commands, '
           f'{board.log.frames_sent} telemetry frames', file=sys.stderr)
     return EXIT_OK
@@ -46,6 +46,7 @@ def cmd_calibrate_servo(args: argparse.Namespace) -> int:
     """robosalmon calibrate-servo --pololu-port P --pic-port Q [--out FILE]."""
     from robosalmon_ros.board.servo_calibration import CalibrationError
     from robosalmon_ros.hardware.calibrate import Sweep, run_calibration, write_calibration
+    from robosalmon_ros.hardware.serial_port import ports_problem
     from robosalmon_ros.interface.config import config_dir, load_calibration
 
     try:
@@ -54,6 +55,10 @@ def cmd_calibrate_servo(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else config_dir() / 'servo_calibration.yaml'
     except (CalibrationError, FileNotFoundError) as exc:  # (no config folder found)
         print(f'robosalmon calibrate-servo: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    problem = ports_problem(args.pololu_port, args.pic_port)
+    if problem:
+        print(f'robosalmon calibrate-servo: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
     if not out.parent.is_dir():  # said before the sweep, not after it
         print(f'robosalmon calibrate-servo: --out {out}: no folder {out.parent}',

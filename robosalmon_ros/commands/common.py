@@ -174,11 +174,13 @@ def world_outputs(names: Sequence[str]) -> tuple[str, ...]:
 
 def write_world_outputs(results: Sequence['RunResult'], names: Sequence[str], out: Path,
                         title: str, extra: dict[str, object], command_line: list[str],
-                        ends: Sequence[str | None] = (), plot: bool = True
+                        ends: Sequence[str | None] = (), plot: bool = True,
+                        stopped_by: Sequence[Sequence[str]] = ()
                         ) -> list[dict[str, object]]:
     """Each vehicle's outputs in ``out/<name>/`` (trajectory.csv, summary.json, plot.png, and
     scenario.yaml: its merged scenario, which ``robosalmon sim`` runs alone), the combined
-    plot.png and world.json (each vehicle's end; ``ends``: a failure per vehicle, or None).
+    plot.png and world.json (each vehicle's end; ``ends``: a failure per vehicle, or None;
+    ``stopped_by``: per vehicle, the vehicles whose failure stopped it).
 
     Raises:
         OutputError: a file could not be written.
@@ -195,9 +197,11 @@ def write_world_outputs(results: Sequence['RunResult'], names: Sequence[str], ou
             folder = out / name
             folder.mkdir(parents=True, exist_ok=True)
             failure = ends[i] if i < len(ends) else None
+            stoppers = list(stopped_by[i]) if i < len(stopped_by) else []
             summary = _write_run_outputs(
                 result, folder, f'{title}: {result.scenario.namespace}',
-                {**extra, 'vehicle': result.scenario.namespace, 'failure': failure},
+                {**extra, 'vehicle': result.scenario.namespace, 'failure': failure,
+                 'stopped_by': stoppers or None},
                 command_line, plot)
             (folder / 'scenario.yaml').write_text(document_yaml(dict(result.scenario.resolved)))
             summaries.append(summary)
@@ -206,7 +210,7 @@ def write_world_outputs(results: Sequence['RunResult'], names: Sequence[str], ou
                 **{key: summary.get(key) for key in (
                     'end_reason', 'end_time_s', 'mission_completed', 'mission_time_s',
                     'waypoints_reached', 'cross_track_mean_m', 'servo_energy_j')},
-                'failure': failure})
+                'failure': failure, 'stopped_by': stoppers or None})
         if plot:
             write_world_plot(out / 'plot.png', list(zip(names, results, strict=True)), title)
         first = results[0].scenario.resolved

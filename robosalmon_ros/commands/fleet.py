@@ -71,7 +71,8 @@ def cmd_world_mission(args: argparse.Namespace, path: Path, stop: StopFlag) -> i
              'node_exit_codes': outcome.exit_codes, 'notes': outcome.notes,
              'interrupted_by': stop.signal_name or None,
              'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},
-            args.command_line, ends=outcome.failures, plot=not args.no_plot)
+            args.command_line, ends=outcome.failures, plot=not args.no_plot,
+            stopped_by=outcome.stopped_by)
     except OutputError as exc:
         print(f'robosalmon mission: {exc}', file=sys.stderr)
         return stop.exit_code or EXIT_FAILED

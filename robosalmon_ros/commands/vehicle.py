@@ -24,8 +24,6 @@ the manoeuvre short (the bag keeps what ran).
 """
 
 import argparse
-import os
-import stat
 import sys
 from pathlib import Path
 
@@ -38,35 +36,6 @@ from robosalmon_ros.commands.common import (
     out_dir_problem,
 )
 from robosalmon_ros.runtime.signals import StopFlag
-
-
-def ports_problem(*ports: str) -> str | None:
-    """What is wrong with the serial ports given (None: usable, or not there yet: a board may
-    be plugged in later and the bridge says it is absent meanwhile)."""
-    if any(not p.strip() for p in ports):
-        return '--pololu-port and --pic-port name the serial ports (an empty one names none)'
-    if len(set(ports)) < len(ports):
-        return f'--pololu-port and --pic-port are one port ({ports[0]}): the board has two'
-    for port in ports:
-        try:
-            mode = os.stat(port).st_mode
-        except FileNotFoundError:
-            continue
-        except OSError as exc:
-            return f'{port}: {exc.strerror or exc}'
-        if not stat.S_ISCHR(mode):
-            return f'{port} is not a serial device (a character device, e.g. /dev/ttyUSB0)'
-        # a serial port is a terminal (/dev/null, say, is a character device but none)
-        try:
-            fd = os.open(port, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
-        except OSError as exc:
-            return f'{port}: cannot open it: {exc.strerror or exc}'
-        try:
-            if not os.isatty(fd):
-                return f'{port} is not a serial device (not a terminal, e.g. /dev/ttyUSB0)'
-        finally:
-            os.close(fd)
-    return None
 
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
@@ -91,7 +60,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     manoeuvre = is_manoeuvre(scenario)
     ports = HilPorts(args.pololu_port, args.pic_port,
                      calibration_file=args.calibration_file or '')
-    problem = ports_problem(ports.pololu_port, ports.pic_port) or hil_input_problem(ports)
+    problem = hil_input_problem(ports)
     if problem:
         print(f'{say}: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT

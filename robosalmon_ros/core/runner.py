@@ -52,7 +52,9 @@ class RunResult:
 
     scenario: Scenario
     log: NDArray[np.float64] = field(repr=False)
-    end_reason: str  # 'duration', 'mission_completed' or 'interrupted' (a signal)
+    # 'duration', 'mission_completed', 'interrupted' (a signal); on the graph also 'failed'
+    # (this vehicle's failure) and 'stopped' (a world stopped for another vehicle's)
+    end_reason: str
     mission_completed: bool
     mission_time_s: float | None
     waypoints_reached: int

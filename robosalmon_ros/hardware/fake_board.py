@@ -9,7 +9,10 @@ its own (:class:`BoardModel`), so ``robosalmon calibrate-servo`` has something t
 
 With ``link_dir`` the two ports are also symlinks ``DIR/pololu`` and ``DIR/pic``, replaced
 atomically at each start, so an emulator stopped and started again comes back at the same paths
-(as a board unplugged and plugged in again does for the bridge).
+(as a board unplugged and plugged in again does for the bridge). ``DIR/fake-board.pid`` beside
+them holds the emulator's pid: a link left by an emulator that was killed points at a freed
+pseudo-terminal that another program may own by then (``serial_port.dead_emulator_link`` tells
+it). :meth:`FakeBoard.close` (``fake-board`` on SIGINT or SIGTERM) removes links and pid file.
 """
 
 import contextlib
@@ -28,6 +31,7 @@ from pathlib import Path
 from robosalmon_ros.board import pic_telemetry as pic
 from robosalmon_ros.board import pololu
 from robosalmon_ros.core.servo import ServoParams, ServoState, servo_step
+from robosalmon_ros.hardware.serial_port import PID_FILE
 
 STEP_S = 0.001  # emulator loop
 SERVO_SUBSTEP_S = 0.0005  # the simulated servo's integration step
@@ -136,6 +140,9 @@ class FakeBoard:
             self.link_dir.mkdir(parents=True, exist_ok=True)
             _link(self.link_dir / 'pololu', self.pololu_path)
             _link(self.link_dir / 'pic', self.pic_path)
+            tmp = self.link_dir / f'{PID_FILE}.tmp'
+            tmp.write_text(f'{os.getpid()}\n')
+            os.replace(tmp, self.link_dir / PID_FILE)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, args=(pololu_master, pic_master),
                                         name='fake board', daemon=True)
@@ -150,6 +157,23 @@ class FakeBoard:
             with contextlib.suppress(OSError):
                 os.close(fd)
         self._fds = []
+
+    def close(self) -> None:
+        """:meth:`stop`, then remove the links and the pid file (those that are still this
+        emulator's: a later one may have replaced them)."""
+        paths = {'pololu': self.pololu_path, 'pic': self.pic_path}
+        self.stop()
+        if self.link_dir is None:
+            return
+        for name, target in paths.items():
+            link = self.link_dir / name
+            with contextlib.suppress(OSError):
+                if os.readlink(link) == target:
+                    link.unlink()
+        pid_file = self.link_dir / PID_FILE
+        with contextlib.suppress(OSError, ValueError):
+            if int(pid_file.read_text().strip()) == os.getpid():
+                pid_file.unlink()
 
     # ---- what tests and the calibration read ---------------------------------------------------
     @property

@@ -9,15 +9,76 @@ layer only moves bytes.
 """
 
 import contextlib
+import os
 import queue
+import stat
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import serial
 
 Chunk = tuple[int, bytes]
+
+# in a fake-board's link folder (hardware/fake_board.py): the pid of the emulator that made
+# the links
+PID_FILE = 'fake-board.pid'
+
+
+def dead_emulator_link(port: str) -> str | None:
+    """Why ``port`` must not be opened when it is a link made by an emulator that is gone (its
+    folder's PID_FILE names a pid that no longer runs), else None."""
+    link = Path(port)
+    pid_file = link.parent / PID_FILE
+    if not link.is_symlink() or not pid_file.is_file():
+        return None
+    try:
+        pid = int(pid_file.read_text().strip())
+    except (OSError, ValueError):
+        return f'{port}: {pid_file} is not a fake-board pid file'
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return (f'{port} is a link left by a fake-board that is gone (pid {pid}, {pid_file}): '
+                'its pseudo-terminal may belong to another program now; start fake-board again')
+    except PermissionError:
+        pass  # alive, another user's
+    return None
+
+
+def ports_problem(*ports: str) -> str | None:
+    """What is wrong with the serial ports given (None: usable, or not there yet: a board may
+    be plugged in later and the bridge says it is absent meanwhile): empty, one port twice, a
+    link left by a fake-board that is gone, or not a serial device."""
+    if any(not p.strip() for p in ports):
+        return '--pololu-port and --pic-port name the serial ports (an empty one names none)'
+    if len(set(ports)) < len(ports):
+        return f'--pololu-port and --pic-port are one port ({ports[0]}): the board has two'
+    for port in ports:
+        dead = dead_emulator_link(port)
+        if dead:
+            return dead
+        try:
+            mode = os.stat(port).st_mode
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            return f'{port}: {exc.strerror or exc}'
+        if not stat.S_ISCHR(mode):
+            return f'{port} is not a serial device (a character device, e.g. /dev/ttyUSB0)'
+        # a serial port is a terminal (/dev/null, say, is a character device but none)
+        try:
+            fd = os.open(port, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+        except OSError as exc:
+            return f'{port}: cannot open it: {exc.strerror or exc}'
+        try:
+            if not os.isatty(fd):
+                return f'{port} is not a serial device (not a terminal, e.g. /dev/ttyUSB0)'
+        finally:
+            os.close(fd)
+    return None
 
 
 @dataclass

@@ -381,6 +381,13 @@ def load_world(path: Path, model_file: Path | None = None) -> World:
         try:
             scenarios.append(scenario_from_mapping(doc))
         except ScenarioError as exc:
+            shared = {key: value for key, value in data.items() if key != VEHICLES_KEY}
+            try:  # the file's own keys at fault (two that cannot go together): said as such
+                scenario_from_mapping(with_model_file(shared, model_file)
+                                      if model_file is not None else shared)
+            except ScenarioError as own:
+                if own.key == exc.key:
+                    raise own from None
             raise ScenarioError(f'{VEHICLES_KEY}[{i}] ({doc["namespace"]})', str(exc)) from None
     return World(tuple(scenarios))
 

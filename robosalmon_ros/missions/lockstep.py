@@ -55,7 +55,11 @@ from robosalmon_ros.missions.session import GraphSession
 from robosalmon_ros.runtime.endpoints import advertise, subscribe, unmatched
 from robosalmon_ros.runtime.executors import SpinSlices, spin_slices_until
 from robosalmon_ros.runtime.signals import StopFlag
-from robosalmon_ros.runtime.supervisor import RECORDER, RECORDER_DRAIN_S
+from robosalmon_ros.runtime.supervisor import (
+    RECORDER,
+    RECORDER_DRAIN_S,
+    is_tick_source_exit,
+)
 from robosalmon_ros.runtime.ticks import ns_stamp, steady_clock, tick_ns, tick_of
 
 # (piece, topic, type): one message of each piece per tick makes a row; the servo setpoint comes
@@ -310,10 +314,19 @@ class MissionMonitor(Node):
                 self.out.done = True
 
     def check_silence(self) -> None:
+        if self.out.done:
+            # a vehicle whose run has ended is not stalled: its next tick is nobody's business
+            # (the other fish of its world swim on; 20 s later this failed the world)
+            return
         if self.child_check is not None and self.dead_node is None:
             self.dead_node = self.child_check()
             if self.dead_node:
                 self.dead_since = time.monotonic()
+                if is_tick_source_exit(self.dead_node):
+                    # no tick comes after it, and no node is left to say more: the run ends
+                    self.out.failure = self.dead_node
+                    self.out.done = True
+                    return
                 self.get_logger().error(f'{self.dead_node}; waiting for the plant to report')
         if self.dead_node and time.monotonic() - self.dead_since > self.silence_timeout_s:
             self.out.failure = self.dead_node
@@ -323,9 +336,11 @@ class MissionMonitor(Node):
                                             else 0.0)
         if self.started and time.monotonic() - self.last_row_wall > limit_s:
             missing = sorted(set(PIECES) - set(self.pieces.get(self.next_tick, {})))
-            self.out.failure = (f'no complete tick {self.next_tick} for {limit_s:.0f} s; '
+            self.out.failure = ((f'{self.dead_node}; ' if self.dead_node else '')
+                                + f'no complete tick {self.next_tick} for {limit_s:.0f} s; '
                                 f'missing: {", ".join(missing)}')
             self.out.done = True
+
 
 
 def _tapped(publish: Callable[[bytes], None], sink: Callable[[bytes], None]

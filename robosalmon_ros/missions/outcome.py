@@ -21,7 +21,8 @@ class MissionOutcome:
 @dataclass
 class WorldOutcome:
     """How a run of several fish ended: each vehicle's result and failure (None: its run
-    reached its end), the node exit codes, notes and phase wall times."""
+    reached its end), the node exit codes, notes and phase wall times; ``stopped_by``: per
+    vehicle, the vehicles whose failure stopped it (end_reason 'stopped')."""
 
     results: list[RunResult]
     failures: list[str | None]
@@ -29,6 +30,7 @@ class WorldOutcome:
     exit_codes: dict[str, int | None]
     notes: list[str]
     timing_s: dict[str, float]
+    stopped_by: list[list[str]] = field(default_factory=list)
 
 
 def phase_times(marks: dict[str, float]) -> dict[str, float]:

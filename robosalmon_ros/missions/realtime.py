@@ -9,7 +9,9 @@ measured``) swims the simulated body with that servo. The waypoints go out once 
 present. Everything is recorded; the run's table and figures come from the bag
 (bag/report.py), on the mission's own scenario. The mission ends one second after the last
 waypoint, at ``duration_s`` (wall seconds), or fails when a node exits, guidance falls silent
-for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S. A calibration
+for SILENCE_S or the bridge reports an ERROR (the board lost) for BOARD_LOST_S; the shore's
+half also when the vehicle leaves (its nodes gone from the graph, or no status from any of
+them for VEHICLE_SILENT_S: ``robosalmon vehicle`` stopped or killed). A calibration
 file the bridge cannot read is bad input, said before anything starts
 (:func:`hil_input_problem`); a node that exits while the graph comes up ends the start-up at
 once, with its last error line.
@@ -43,6 +45,7 @@ from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.missions.outcome import MissionOutcome
 from robosalmon_ros.missions.paths import PATH_STAMP_NS, PathAnswers, is_path_answer
 from robosalmon_ros.missions.session import GraphSession
+from robosalmon_ros.runtime.diagnostics import Whereabouts
 from robosalmon_ros.runtime.endpoints import advertise, subscribe, unmatched
 from robosalmon_ros.runtime.signals import StopFlag
 from robosalmon_ros.runtime.supervisor import RECORDER
@@ -53,6 +56,10 @@ STATUS_GRACE_S = 5.0  # the first status may take this long after the waypoints
 # the bridge's ERROR (the board lost) this long ends the mission; a shorter gap (a loaded
 # machine, a noisy cable) only holds the arm still meanwhile
 BOARD_LOST_S = 2.0
+# the shore's half: no status from the vehicle's nodes (1 Hz each) this long is a vehicle gone;
+# a link cut for a moment, or a late status on a loaded host, is shorter
+VEHICLE_SILENT_S = 6.0
+GRAPH_CHECK_S = 0.5  # wall seconds between the shore's looks at the graph for the vehicle
 
 
 @dataclass(frozen=True)
@@ -76,15 +83,22 @@ class HilWatch:
     board_error: tuple[float, str] | None = None  # (since, the bridge's ERROR)
     started: bool = False
     answers: PathAnswers = field(default_factory=PathAnswers)
+    vehicle_seen_at: float = field(default_factory=time.monotonic)  # its last status
+    graph_checked_at: float = 0.0
 
 
 def hil_input_problem(ports: HilPorts) -> str | None:
-    """What would stop the bridge at start-up (exit 2): the servo calibration it would load
+    """What would stop the bridge at start-up (exit 2): ports that cannot be the board's
+    (hardware/serial_port.py ``ports_problem``), the servo calibration it would load
     (``calibration_file``, or the shipped one) missing, not UTF-8, not YAML or invalid. None
-    when it loads."""
+    when all is usable."""
     from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.hardware.serial_port import ports_problem
     from robosalmon_ros.interface.config import load_calibration
 
+    problem = ports_problem(ports.pololu_port, ports.pic_port)
+    if problem:
+        return problem
     try:
         load_calibration(Path(ports.calibration_file) if ports.calibration_file else None)
     except (RoboSalmonError, FileNotFoundError) as exc:  # FileNotFoundError: no config dir
@@ -101,6 +115,40 @@ def last_error_line(log: Path) -> str:
         return ''
     errors = [line.strip() for line in lines if '[ERROR]' in line or 'Error' in line]
     return errors[-1] if errors else ''
+
+
+def vehicle_left(node: Node, namespace: str, watch: HilWatch, now: float) -> str | None:
+    """Why the vehicle of a shore's half is gone, or None: its nodes are off the graph (it
+    stopped), or none of them has sent a status for VEHICLE_SILENT_S (killed, or the link
+    down)."""
+    silent_s = now - watch.vehicle_seen_at
+    if silent_s > VEHICLE_SILENT_S:
+        return (f'the vehicle left: no status from its nodes in {namespace} for '
+                f'{silent_s:.0f} s (robosalmon vehicle stopped or killed, or the link is down)')
+    if now - watch.graph_checked_at < GRAPH_CHECK_S:
+        return None
+    watch.graph_checked_at = now
+    present = {name for name, ns in node.get_node_names_and_namespaces() if ns == namespace}
+    if not present & set(VEHICLE_NODES):
+        return (f'the vehicle left: its nodes ({", ".join(VEHICLE_NODES)}) are gone from '
+                f'the graph in {namespace} (robosalmon vehicle stopped)')
+    return None
+
+
+def second_writers(node: Node, whereabouts: Whereabouts) -> str | None:
+    """The streams of ``node``'s namespace that more than one node writes, named with where
+    each writer runs; None when each has one."""
+    found = []
+    for topic in topics.SINGLE_WRITER:
+        name = node.resolve_topic_name(topic.name)
+        infos = [i for i in node.get_publishers_info_by_topic(name)
+                 if i.topic_type == topic.type_name]
+        if len(infos) > 1:
+            found.append(f'{name} has {len(infos)} publishers ({whereabouts.names(infos)})')
+    if not found:
+        return None
+    return '; '.join(found) + (': one node writes each stream (two vehicles in one '
+                               'namespace, or a node started twice?)')
 
 
 def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
@@ -178,8 +226,12 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
             if status.state == GuidanceStatus.STATE_COMPLETED and watch.completed_at_s is None:
                 watch.completed_at_s = time.monotonic()
 
+        vehicle_statuses = {f'{scenario.namespace.rstrip("/")}/{name}' for name in VEHICLE_NODES}
+
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for status in msg.status:
+                if status.name in vehicle_statuses:
+                    watch.vehicle_seen_at = time.monotonic()
                 if not status.name.endswith('/' + HARDWARE_BRIDGE):
                     continue
                 values = {kv.key: kv.value for kv in status.values}
@@ -202,8 +254,15 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         elif ports is None:
             watch.board_present = True  # no board to wait for
 
+        whereabouts = Whereabouts(node)
+
         def up_or_failed() -> bool:
-            if stop.stop or not (unmatched(node, links) or not watch.board_present):
+            if stop.stop:
+                return True
+            if not (unmatched(node, links) or not watch.board_present):
+                # up: one writer of each stream, or two vehicles (say) share the namespace,
+                # and their topics would mix from tick 0 on
+                watch.failure = second_writers(node, whereabouts)
                 return True
             dead = children.problem()
             if dead:  # (a bridge that cannot start is no absent board)
@@ -224,6 +283,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                 f'the graph did not come up within {startup_timeout_s:.0f} s')
         # the mission starts with the servo in the loop
         came_up = watch.failure is None and not stop.stop
+        watch.vehicle_seen_at = time.monotonic()  # it is up: its statuses count from here
         if scenario.waypoints and came_up:
             path_pub.publish(m.path_from_waypoints(scenario.waypoints,
                                                    ns_stamp(PATH_STAMP_NS)))
@@ -243,6 +303,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                 watch.failure = f'{watch.board_error[1]} (for {BOARD_LOST_S:.0f} s)'
             if now - watch.last_status_wall > SILENCE_S:
                 watch.failure = f'no guidance/status for {SILENCE_S:.0f} s (see {out_dir})'
+            if remote_vehicle and came_up:
+                left = vehicle_left(node, scenario.namespace, watch, now)
+                if left:
+                    watch.failure = left
             dead = children.problem()
             if dead:
                 watch.failure = dead
@@ -264,6 +328,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         notes.append(f'interrupted by {stop.signal_name or "a stop request"}')
     if failure is None:
         failure = children.unclean(session.exit_codes)
+    if failure is not None and not result.mission_completed and result.end_reason != 'interrupted':
+        result = replace(result, end_reason='failed')  # not 'duration': it did not run out
     return MissionOutcome(result=result, failure=failure, exit_codes=session.exit_codes,
                           timing_s=timing, notes=notes)
 

@@ -10,8 +10,12 @@ collects its rows, and each vehicle's run ends where it would end alone (its mis
 or the time-out); the world stops when every vehicle's run has ended, or one failed.
 """
 
+import functools
 import gc
+import re
 import time
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from std_srvs.srv import Trigger
@@ -57,6 +61,24 @@ class VehicleProgress:
         return report
 
 
+def vehicle_or_world(prefix: str) -> Callable[[str], bool]:
+    """Whether a supervised child is one vehicle's (its name starts ``prefix``) or the
+    world's (a name of no vehicle folder)."""
+    return lambda child: child.startswith(prefix) or '/' not in child
+
+
+def world_level(failure: str) -> bool:
+    """Whether a monitor's failure is the world's own: its clock's ERROR, or the exit of a node
+    of the world (the clock, the recorder, the live view) rather than of a vehicle."""
+    return failure.startswith(WORLD_CLOCK_STATUS) or failure.partition(' ')[0] in (
+        WORLD_CLOCK, RECORDER, LIVE_VIEW)
+
+
+def names_namespace(text: str, namespace: str) -> bool:
+    """Whether ``text`` names ``namespace`` (not merely a longer one: /fish1 in /fish10)."""
+    return re.search(re.escape(namespace) + r'(?![A-Za-z0-9_/])', text) is not None
+
+
 def run_world_mission(
     world: World, out_dir: Path, domain_id: int | None = None,
     progress: ProgressCallback | None = None, startup_timeout_s: float = 60.0,
@@ -100,8 +122,11 @@ def run_world_mission(
             children.start(LIVE_VIEW, args=[
                 '--ros-args', '-p', f'namespaces:=[{namespaces}]',
                 *live_view_args(first, live_view_port, True)])
-        for monitor in monitors:
-            monitor.child_check = children.problem
+        for name, monitor in zip(world.names, monitors, strict=True):
+            # a vehicle's own nodes and the world's (clock, recorder, live view): another
+            # vehicle's exit is that vehicle's to report
+            monitor.child_check = functools.partial(children.problem,
+                                                    only=vehicle_or_world(f'{name}/'))
             monitor.publish_waypoints()
         gc.freeze()  # as in spin_nodes
 
@@ -136,6 +161,26 @@ def run_world_mission(
         results.append(result)
         failures.append(failure)
         notes += [f'{sc.namespace}: {note}' for note in vehicle_notes]
+    # a fish the world stopped for another's failure did not fail, nor run out of time; a
+    # failure of the world's own (its clock's ERROR, a world node's exit: it reaches every
+    # monitor) is every fish's, and a fish's own only if it names it
+    world_wide = next((f for f in failures if f and world_level(f)), None)
+    own = [failure if failure and (not world_level(failure)
+                                   or names_namespace(failure, sc.namespace)) else None
+           for sc, failure in zip(world.vehicles, failures, strict=True)]
+    failed = [sc.namespace for sc, failure in zip(world.vehicles, own, strict=True) if failure]
+    stopped_by: list[list[str]] = []
+    for i, (sc, result) in enumerate(zip(world.vehicles, results, strict=True)):
+        others = [ns for ns in failed if ns != sc.namespace]
+        running = result.end_reason in ('duration', 'failed')  # not completed, not signalled
+        if own[i] is None and others and running:
+            results[i] = replace(result, end_reason='stopped')
+            stopped_by.append(others)
+            continue
+        if own[i] is None and world_wide and running:
+            results[i] = replace(result, end_reason='failed')
+            failures[i] = failures[i] or world_wide
+        stopped_by.append([])
     timing_s = session.phase_times()
     named: list[str] = []
     for sc, failure in zip(world.vehicles, failures, strict=True):
@@ -145,6 +190,7 @@ def run_world_mission(
         if text and text not in named:
             named.append(text)
     failure = '; '.join(named) or children.unclean(session.exit_codes)
-    return WorldOutcome(results=results, failures=failures, failure=failure or None,
+    ends = [None if stoppers else f for f, stoppers in zip(failures, stopped_by, strict=True)]
+    return WorldOutcome(results=results, failures=ends, failure=failure or None,
                         exit_codes=session.exit_codes, notes=[*notes, *children.notes()],
-                        timing_s=timing_s)
+                        timing_s=timing_s, stopped_by=stopped_by)

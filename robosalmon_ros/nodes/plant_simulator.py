@@ -71,6 +71,10 @@ ODOM_TYPE = 'nav_msgs/msg/Odometry'
 CATCH_UP_TICKS_MAX = 50
 # wall seconds between sendings of odom(0) while tick 0's inputs are missing
 TICK0_RESEND_S = 1.0
+# wall seconds between sendings of sim/ready while the world clock has not granted the tick:
+# a clock that forgot it (it held the grants while a stray wrote this plant's sim/ready, or it
+# was started again) hears it again
+READY_RESEND_S = 1.0
 CLOCK_RIVAL = 'is published by'  # what tick 0 waits for while another node has /clock
 
 
@@ -461,6 +465,10 @@ class PlantSimulator(Node):
         waited = wall_seconds() - self.waiting_since
         since_resent = wall_seconds() - self.resent_at
         if self.waiting_grant:
+            if min(waited, since_resent) > READY_RESEND_S:
+                self.resent_at = wall_seconds()
+                self.outbox.publish(self.ready_pub,
+                                    Clock(clock=ns_stamp(self.k * self.tick_len_ns)))
             # another fish is late: the world clock names it (ERROR); this plant only waits
             if waited > self.table.value('stall_timeout_s') and self.diag.level == b'\x00':
                 self.diag.set(1, f'waiting for the world clock to grant tick {self.k} for '

@@ -9,6 +9,14 @@ clock of its stall check: a plant not ready ``stall_timeout_s`` after the others
 naming it. Before tick 0 the plants' start-ups differ (each waits for its own peers to match,
 which a loaded machine can take many seconds to do): a plant late by ``stall_timeout_s`` is a
 WARN naming it, by ``startup_timeout_s`` an ERROR.
+
+One plant writes each ``<ns>/sim/ready``: while the graph shows a second writer there (a stray
+node, a second plant), no tick is granted and the status is an ERROR naming the writers (with
+host and pid, from their statuses), so the mission fails at once instead of letting one fish
+run ahead on another's readiness. Whose readiness came meanwhile nobody can tell (this rclpy's
+events executor gives no writer with a message), so it is forgotten when the stray goes; a
+plant waiting for a grant says its readiness again every second (plant_simulator), and the
+grants go on from there.
 """
 
 import dataclasses
@@ -20,7 +28,12 @@ from rosgraph_msgs.msg import Clock
 
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.schema import absolute_namespace
-from robosalmon_ros.runtime.diagnostics import UNKNOWN_NODE, Diagnostics
+from robosalmon_ros.runtime.diagnostics import (
+    GRAPH_CHECK_S,
+    UNKNOWN_NODE,
+    Diagnostics,
+    Whereabouts,
+)
 from robosalmon_ros.runtime.endpoints import advertise, is_own_endpoint, node_names, subscribe
 from robosalmon_ros.runtime.lifecycle import run_node
 from robosalmon_ros.runtime.outbox import Outbox
@@ -55,16 +68,21 @@ class WorldClock(Node):
         self.tick_len_ns = tick_ns(p['tick_hz'])
         self.clock_every_ticks = int(p['clock_every_ticks'])
         self.ready: dict[str, int] = {}  # namespace -> the tick its plant is ready to start
+        # the namespaces whose sim/ready shows more than one writer, with the writers named
+        # (no grant while there is any)
+        self.rival_writers: dict[str, str] = {}
+        self.ready_topics = {ns: f'{ns.rstrip("/")}/{topics.TICK_READY.name}'
+                             for ns in vehicles}
         self.granted = -1
         self.granted_at = wall_seconds()
         self.stalled = False
         self.clock_pub = advertise(self, topics.CLOCK)
         self.tick_pub = advertise(self, topics.WORLD_TICK)
         for ns in vehicles:
-            ready = dataclasses.replace(topics.TICK_READY,
-                                        name=f'{ns.rstrip("/")}/{topics.TICK_READY.name}')
+            ready = dataclasses.replace(topics.TICK_READY, name=self.ready_topics[ns])
             subscribe(self, ready, self.ready_sink(ns), raw=True)
         self.diag = Diagnostics(self)
+        self.whereabouts = Whereabouts(self)
         self.outbox = Outbox(self, self.diag, True,
                              stall_s=lambda: self.table.value('stall_timeout_s'))
         self.diag.set(0, f'waiting for {len(vehicles)} plants to be ready for tick 0: '
@@ -73,6 +91,7 @@ class WorldClock(Node):
         self.late_named: list[str] = []  # before tick 0: the plants the WARN names
         self.create_timer(0.1, self.check_stall, clock=steady_clock())
         self.create_timer(1.0, self.check_rivals, clock=steady_clock())
+        self.create_timer(GRAPH_CHECK_S, self.check_ready_writers, clock=steady_clock())
 
     def ready_sink(self, ns: str) -> Any:
         def on_ready(data: bytes) -> None:
@@ -84,6 +103,8 @@ class WorldClock(Node):
                 self.diag.ignored(f'ignored {ns} ready for tick {k}: tick {self.granted + 1} '
                                   'is the next')
                 return
+            if ns in self.rival_writers:
+                return  # whose readiness it is, nobody can tell
             # a plant started again says tick 0 again: it is behind, and the world waits
             self.ready[ns] = k
             if self.first_ready_at is None:
@@ -91,8 +112,33 @@ class WorldClock(Node):
             self.grant()
         return on_ready
 
+    def check_ready_writers(self) -> None:
+        """A second writer of a plant's sim/ready holds every grant, an ERROR naming the
+        writers; once one writer is left, the plant's next readiness counts."""
+        changed = False
+        for ns, topic in self.ready_topics.items():
+            infos = self.get_publishers_info_by_topic(topic)
+            if len(infos) > 1:
+                text = f'{topic} ({self.whereabouts.names(infos)})'
+                changed |= self.rival_writers.get(ns) != text
+                self.rival_writers[ns] = text
+            elif ns in self.rival_writers:
+                del self.rival_writers[ns]
+                changed = True
+                self.ready.pop(ns, None)  # perhaps the stray's: the plant says it again
+        if not changed:
+            return
+        if self.rival_writers:
+            self.diag.overlay('ready_writers', 2, (
+                'more than one writer of ' + '; '.join(self.rival_writers.values())
+                + ': one plant per vehicle says when it is ready; no tick is granted while '
+                'there are more'))
+        else:
+            self.diag.overlay('ready_writers', None)
+            self.grant()
+
     def grant(self) -> None:
-        if len(self.ready) < len(self.vehicles):
+        if len(self.ready) < len(self.vehicles) or self.rival_writers:
             return
         k = min(self.ready.values())
         if k <= self.granted:

@@ -2,9 +2,11 @@
 second publisher of a lock-step stream, a publisher of another type, a message that cannot go
 out)."""
 
+import os
+import socket
 import time
-from collections.abc import Callable
-from typing import ClassVar, TypeVar
+from collections.abc import Callable, Iterable
+from typing import Any, ClassVar, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -29,6 +31,9 @@ UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 # a WARN about one bad input (Diagnostics.ignored) clears this long after its last cause, when
 # no good input has cleared it sooner; the status then says what it said before
 PASSING_HOLD_S = 1.0
+# every status's values say the node's host and process (Whereabouts reads them)
+HOST_KEY = 'host'
+PID_KEY = 'pid'
 
 class Diagnostics:
     """One DiagnosticStatus ``<namespace>/<node>`` on /diagnostics, at 1 Hz (wall clock) and at
@@ -51,12 +56,16 @@ class Diagnostics:
         self.hardware_id = hardware_id
         self.level = DiagnosticStatus.OK  # the node's own status
         self.message = 'starting'
-        self.values: dict[str, object] = {}
+        # where the node runs: a status naming another node (a second writer) says where
+        self.values: dict[str, object] = {HOST_KEY: socket.gethostname(), PID_KEY: os.getpid()}
         self.overlays: dict[str, tuple[bytes, str]] = {}
         self.ok_message = 'running'  # what the status says again when a passing WARN ends
         self.passing_at: float | None = None
         self.unsent = False
         self.multi_since: dict[str, float] = {}  # topic -> first seen with two publishers
+        # where the writers run, from their statuses: read once a second writer shows (every
+        # node reading every status would cost the graph more than it tells)
+        self.whereabouts: Whereabouts | None = None
         self.pub = advertise(node, topics.DIAGNOSTICS)
         self.timer = node.create_timer(1.0, self.publish, clock=steady_clock())
         # the graph's topics by resolved name, and those with one publisher each
@@ -163,8 +172,11 @@ class Diagnostics:
             if len(right) > 1 and name in self.single_writer:
                 since = self.multi_since.setdefault(name, now)
                 level = 2 if now - since > SECOND_PUBLISHER_ERROR_S else 1
+                if self.whereabouts is None:
+                    self.whereabouts = Whereabouts(self.node)
                 problems.append((level, f'{name} has {len(right)} publishers '
-                                        f'({node_names(right)}); a lock-step stream takes one'))
+                                        f'({self.whereabouts.names(right)}); a lock-step '
+                                        'stream takes one'))
             else:
                 self.multi_since.pop(name, None)
             if wrong:
@@ -194,3 +206,29 @@ class Diagnostics:
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(array)
+
+
+class Whereabouts:
+    """The host and pid of this project's nodes, from their statuses on /diagnostics (each
+    says its ``HOST_KEY`` and ``PID_KEY``): what a status naming another node adds."""
+
+    def __init__(self, node: Node) -> None:
+        self.known: dict[str, str] = {}  # '/namespace/node' -> 'host H, pid P'
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self.take,
+                                 topics.DIAGNOSTICS.qos)
+
+    def take(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if HOST_KEY in values and PID_KEY in values:
+                name = status.name if status.name.startswith('/') else f'/{status.name}'
+                self.known[name] = f'host {values[HOST_KEY]}, pid {values[PID_KEY]}'
+
+    def names(self, infos: Iterable[Any]) -> str:
+        """The nodes of endpoint infos, as /namespace/name (host H, pid P) where known."""
+        named = []
+        for info in infos:
+            name = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+            where = self.known.get(name)
+            named.append(f'{name} ({where})' if where else name)
+        return ', '.join(sorted(named))

@@ -17,7 +17,6 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.core.warmup import warm_up
 from robosalmon_ros.runtime.dds import type_propagation_problem
 from robosalmon_ros.runtime.executors import SliceOverrun, SpinSlices, make_executor
 from robosalmon_ros.runtime.parameters import StartupError
@@ -137,7 +136,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         # the compiled steps load now, not at the first tick, which they would make late by
         # 0.3 s (a watchdog downstream counts it against a real-time graph); after the node's
         # parameters were checked, so that a refused start-up does not wait for them, and
-        # while DDS discovers the node's peers
+        # while DDS discovers the node's peers. Imported here: a node without kernels (the
+        # recorder, the world clock) does not load numba (0.3 s of CPU at each start-up)
+        from robosalmon_ros.core.warmup import warm_up
+
         warm_up()
     if flag.stop:
         tear_down([node], exit_code)

@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, MutableMapping, Sequence
+from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from pathlib import Path
 
 from robosalmon_ros.interface.config import config_dir
@@ -53,6 +53,12 @@ def executable(name: str) -> list[str]:
         if path.is_file() and os.access(path, os.X_OK):
             return [str(path)]
     return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
+
+
+def is_tick_source_exit(problem: str) -> bool:
+    """Whether :meth:`Supervisor.problem`'s line is about a tick source (the child's node
+    executable, last in its name: ``fish1/plant_simulator``)."""
+    return problem.partition(' ')[0].rpartition('/')[2] in TICK_SOURCES
 
 
 def dies_with_this_process(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
@@ -174,11 +180,13 @@ class Supervisor:
         """The children that have exited, in start order."""
         return [name for name, proc in self.children.items() if proc.poll() is not None]
 
-    def problem(self) -> str | None:
-        """'<node> exited with code N (see its log)' for the first child that exited."""
+    def problem(self, only: Callable[[str], bool] | None = None) -> str | None:
+        """'<node> exited with code N (see its log)' for the first child that exited (of
+        those whose name ``only`` takes)."""
         for name in self.exited():
-            code = self.children[name].returncode
-            return f'{name} exited with code {code} (see {self.log(name)})'
+            if only is None or only(name):
+                code = self.children[name].returncode
+                return f'{name} exited with code {code} (see {self.log(name)})'
         return None
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int | None]:
