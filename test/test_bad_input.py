@@ -282,6 +282,9 @@ def test_bad_command_lines_are_exit_2(tmp_path: Path) -> None:
             (['start', '--timeout', 'nan'], '--timeout'),
             (['topic', 'echo', '/x', '--count', '0'], '--count'),
             (['topic', 'hz', '/x', '--window', '0'], '--window'),
+            # at once, not after the 10 s discovery wait of 'no topic'
+            (['topic', 'echo', '/bad name', '--wait', '600'], 'not a ROS topic name'),
+            (['topic', 'hz', '', '--wait', '600'], 'names no topic'),
             (['param', 'list', '/'], 'not a node name'),
             (['param', 'get', '//a', 'pid.kp'], 'not a ROS namespace'),
             (['param', 'set', '/x/heading_controller', '', '1'], 'not a parameter name')):

@@ -149,6 +149,33 @@ def test_a_relative_namespace_is_made_absolute() -> None:
     assert scenario({'namespace': '/fish1/a_2'}).namespace == '/fish1/a_2'
 
 
+def test_a_namespace_leaves_room_for_the_graphs_longest_name() -> None:
+    """rmw refuses names over 247 characters: a namespace of 205 passed validation and ended in
+    an InvalidServiceNameException traceback when its nodes started (sim took it too)."""
+    from robosalmon_ros.interface.schema import (
+        LONGEST_NAME_IN_A_NAMESPACE,
+        MAX_NAMESPACE_LENGTH,
+        ROS_NAME_MAX_LENGTH,
+        absolute_topic,
+    )
+
+    longest = '/' + 'a' * (MAX_NAMESPACE_LENGTH - 1)
+    assert len(longest + LONGEST_NAME_IN_A_NAMESPACE) == ROS_NAME_MAX_LENGTH
+    assert scenario({'namespace': longest}).namespace == longest
+    with pytest.raises(ScenarioError, match=f'at most {MAX_NAMESPACE_LENGTH}') as info:
+        scenario({'namespace': longest + 'a'})
+    assert info.value.key == 'namespace'
+    with pytest.raises(ScenarioError, match=f'at most {MAX_NAMESPACE_LENGTH}'):
+        scenario({'namespace': '/'.join(['fish'] * 50)})
+    # topic names as the commands take them: relative ones made absolute, bad ones refused
+    assert absolute_topic('topic', 'robosalmon/odom') == '/robosalmon/odom'
+    for bad, says in (('', 'names no topic'), ('/', 'names no topic'),
+                      ('/bad name', 'not a ROS topic name'), ('a//b', 'not a ROS topic name'),
+                      ('/' + 'a' * 300, 'at most 247')):
+        with pytest.raises(ScenarioError, match=says):
+            absolute_topic('topic', bad)
+
+
 def test_graph_only_keys_are_accepted() -> None:
     sc = scenario({'namespace': '/fish2', 'record': False})
     assert sc.namespace == '/fish2'

@@ -30,7 +30,7 @@ from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.config import load_yaml
 from robosalmon_ros.interface.parameters import SCENARIO
-from robosalmon_ros.interface.schema import absolute_namespace
+from robosalmon_ros.interface.schema import absolute_namespace, absolute_topic
 
 WAYPOINTS_TIMEOUT_S = 10.0
 
@@ -315,6 +315,7 @@ def topic_echo(name: str, domain_id: int | None, count: int | None, wait_s: floa
                timeout_s: float | None = None) -> int:
     """Print ``count`` messages (None: until Ctrl-C); with ``timeout_s``, exit 1 when they
     have not all come by then."""
+    name = absolute_topic('topic', name)  # (refused at once, not after the discovery wait)
     received: list[Any] = []
     with graph_node('robosalmon_echo', domain_id) as (node, executor):
         _, cls = _resolve_topic(node, executor, name, wait_s)
@@ -337,6 +338,7 @@ def topic_echo(name: str, domain_id: int | None, count: int | None, wait_s: floa
 
 
 def topic_hz(name: str, domain_id: int | None, window_s: float, wait_s: float) -> int:
+    name = absolute_topic('topic', name)
     stamps: list[float] = []
     with graph_node('robosalmon_hz', domain_id) as (node, executor):
         _, cls = _resolve_topic(node, executor, name, wait_s)

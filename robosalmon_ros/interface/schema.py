@@ -196,6 +196,12 @@ class Spec:
 
 
 _NAME_TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
+# rmw takes a topic or service name of at most 255 - 8 characters; the longest name a
+# namespace takes in this graph is a node's parameter service (the longest node name is the
+# HIL mission's), so a namespace leaves room for it
+ROS_NAME_MAX_LENGTH = 255 - 8
+LONGEST_NAME_IN_A_NAMESPACE = '/robosalmon_hil_mission/set_parameters_atomically'
+MAX_NAMESPACE_LENGTH = ROS_NAME_MAX_LENGTH - len(LONGEST_NAME_IN_A_NAMESPACE)
 
 
 def absolute_namespace(key: str, text: str) -> str:
@@ -212,4 +218,28 @@ def absolute_namespace(key: str, text: str) -> str:
     if not all(_NAME_TOKEN.fullmatch(t) for t in tokens):
         raise ScenarioError(key, f'{shown(text)} is not a ROS namespace: tokens of letters, '
                             'digits and underscores, not starting with a digit, between "/"')
+    if len(body) + 1 > MAX_NAMESPACE_LENGTH:
+        raise ScenarioError(key, f'a namespace of {len(body) + 1} characters: at most '
+                            f'{MAX_NAMESPACE_LENGTH} (ROS names are at most '
+                            f"{ROS_NAME_MAX_LENGTH} characters, and the graph's longest, "
+                            f'<namespace>{LONGEST_NAME_IN_A_NAMESPACE}, must fit)')
+    return '/' + body
+
+
+def absolute_topic(key: str, text: str) -> str:
+    """A topic name made absolute as the commands take it (``robosalmon/odom`` is
+    ``/robosalmon/odom``, as a namespace is).
+
+    Raises:
+        ScenarioError: empty, or not a ROS name (tokens as a namespace's), or too long.
+    """
+    if not text.strip('/'):
+        raise ScenarioError(key, f'{shown(text)} names no topic')
+    body = text.removeprefix('/')
+    if not all(_NAME_TOKEN.fullmatch(t) for t in body.split('/')):
+        raise ScenarioError(key, f'{shown(text)} is not a ROS topic name: tokens of letters, '
+                            'digits and underscores, not starting with a digit, between "/"')
+    if len(body) + 1 > ROS_NAME_MAX_LENGTH:
+        raise ScenarioError(key, f'a topic name of {len(body) + 1} characters: at most '
+                            f'{ROS_NAME_MAX_LENGTH}')
     return '/' + body
