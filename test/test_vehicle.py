@@ -170,3 +170,42 @@ def test_the_shore_fails_soon_when_the_vehicle_leaves(board: Path, tmp_path: Pat
     assert failed and 'the vehicle left' in failed[0], text
     summary = json.loads((tmp_path / 'shore' / 'summary.json').read_text())
     assert summary['end_reason'] == 'failed' and summary['mission_completed'] is False
+
+
+def test_a_missing_port_and_swapped_ports_are_said_while_the_vehicle_waits(
+        board: Path, tmp_path: Path) -> None:
+    """`robosalmon vehicle` with a port that does not exist, and with the two ports given
+    swapped: each says so at once and its bridge's status keeps saying it (both used to start
+    'running, waiting for the shore' as if all were well)."""
+    runs = {
+        'missing': ['--pololu-port', '/dev/nonexistent1', '--pic-port', '/dev/nonexistent0'],
+        'swapped': ['--pololu-port', str(board / 'pic'), '--pic-port', str(board / 'pololu')],
+    }
+    wanted = {'missing': ('--pic-port /dev/nonexistent0 does not exist (yet',
+                          '--pololu-port /dev/nonexistent1 does not exist (yet',
+                          'the PIC port: cannot open /dev/nonexistent0',
+                          'the Pololu port: cannot open /dev/nonexistent1'),
+              'swapped': ('are --pololu-port and --pic-port swapped?',)}
+    procs = {}
+    logs = {name: tmp_path / f'{name}.txt' for name in runs}
+    try:
+        for name, ports in runs.items():  # (in two namespaces: one ROS graph)
+            procs[name] = subprocess.Popen(
+                [str(ROBOSALMON), 'vehicle', *ports, '--namespace', name, '--out',
+                 str(tmp_path / name)], env=ros_env(tmp_path), stdout=subprocess.DEVNULL,
+                stderr=logs[name].open('w'))
+        deadline = time.monotonic() + 90
+        while not all(all(w in logs[n].read_text() for w in wanted[n]) for n in runs):
+            assert all(p.poll() is None for p in procs.values()), {
+                n: logs[n].read_text() for n in runs}
+            assert time.monotonic() < deadline, {n: logs[n].read_text() for n in runs}
+            time.sleep(0.2)
+    finally:
+        for proc in procs.values():
+            proc.send_signal(signal.SIGINT)
+        for proc in procs.values():
+            proc.wait(timeout=60)
+    for name in runs:
+        text = logs[name].read_text()
+        assert 'hardware_bridge: WARN: board absent' in text, text
+        assert 'Traceback' not in text

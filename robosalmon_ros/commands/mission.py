@@ -109,6 +109,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
                                   progress=progress, stop=stop, live_view_port=live_port,
                                   remote_vehicle=True)
     elif args.hil:
+        from robosalmon_ros.hardware.serial_port import missing_ports
         from robosalmon_ros.missions.realtime import HilPorts, hil_input_problem, run_hil_mission
 
         if not (args.pololu_port and args.pic_port):
@@ -121,6 +122,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
         if problem:
             print(f'robosalmon mission: {problem}', file=sys.stderr)
             return EXIT_BAD_INPUT
+        for note in missing_ports(pololu_port=ports.pololu_port, pic_port=ports.pic_port):
+            print(f'robosalmon mission: note: {note}', file=sys.stderr)
         outcome = run_hil_mission(scenario, out, ports, domain_id=args.domain_id,
                                   progress=progress, stop=stop, live_view_port=live_port)
     else:

@@ -42,6 +42,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     from robosalmon_ros.core.errors import RoboSalmonError
+    from robosalmon_ros.hardware.serial_port import missing_ports
     from robosalmon_ros.interface.config import load_scenario
     from robosalmon_ros.missions.realtime import HilPorts, hil_input_problem
     from robosalmon_ros.missions.vehicle import is_manoeuvre, run_vehicle
@@ -64,6 +65,8 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if problem:
         print(f'{say}: {problem}', file=sys.stderr)
         return EXIT_BAD_INPUT
+    for note in missing_ports(pololu_port=ports.pololu_port, pic_port=ports.pic_port):
+        print(f'{say}: note: {note}', file=sys.stderr)
     out = Path(args.out) if args.out else default_run_dir('vehicle')
     problem = out_dir_problem(out, overwrite=args.overwrite)
     if problem:

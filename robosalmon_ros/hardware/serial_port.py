@@ -48,6 +48,16 @@ def dead_emulator_link(port: str) -> str | None:
     return None
 
 
+def missing_ports(**ports: str) -> list[str]:
+    """A line for each port (by its option's name: ``pic_port='/dev/ttyUSB1'``) that is not
+    there (yet): no such device, or a link to none. Not an error: a board may be plugged in
+    later, and the bridge keeps trying."""
+    return [f'--{option.replace("_", "-")} {port} does not exist (yet'
+            + (f': a link to {os.readlink(port)}, which is gone' if os.path.islink(port) else '')
+            + '): the bridge keeps trying' for option, port in ports.items()
+            if not os.path.exists(port)]
+
+
 def ports_problem(*ports: str) -> str | None:
     """What is wrong with the serial ports given (None: usable, or not there yet: a board may
     be plugged in later and the bridge says it is absent meanwhile): empty, one port twice, a

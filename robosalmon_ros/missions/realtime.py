@@ -81,6 +81,7 @@ class HilWatch:
     last_status_wall: float = field(default_factory=time.monotonic)
     board_present: bool = False
     board_error: tuple[float, str] | None = None  # (since, the bridge's ERROR)
+    board_status: str = ''  # the bridge's last status message
     started: bool = False
     answers: PathAnswers = field(default_factory=PathAnswers)
     vehicle_seen_at: float = field(default_factory=time.monotonic)  # its last status
@@ -236,6 +237,7 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                     continue
                 values = {kv.key: kv.value for kv in status.values}
                 watch.board_present = values.get('board_present') == 'True'
+                watch.board_status = status.message
                 if status.level != DiagnosticStatus.ERROR:
                     watch.board_error = None
                 elif watch.board_error is None:
@@ -273,8 +275,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
 
         if not session.spin_until(up_or_failed, startup_timeout_s):
             waiting = ', '.join(unmatched(node, links))
+            absent_why = watch.board_status or (
+                f'{ports.pic_port} sends no telemetry' if ports is not None else '')
             watch.failure = (
-                f'the board is absent ({ports.pic_port} sends no telemetry)'
+                f'the board is absent ({absent_why})'
                 if ports is not None and not watch.board_present else
                 f'the vehicle did not come up within {startup_timeout_s:.0f} s (waiting for '
                 f'{waiting or "its hardware_bridge to report the board"}): is robosalmon '

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from robosalmon_ros.core import frames
@@ -91,6 +92,22 @@ def run_vehicle(scenario: Scenario, ports: HilPorts, out: Path, domain_id: int |
 
         subscribe(node, topics.IMU, counter('imu'), raw=True)
         subscribe(node, topics.TAIL_COMMAND, counter('command'), raw=True)
+        bridge_status = f'{scenario.namespace.rstrip("/")}/{HARDWARE_BRIDGE}'
+        said: list[tuple[int, str]] = [(0, '')]
+
+        def relay(msg: DiagnosticArray) -> None:
+            # the bridge's WARN and ERROR (a port missing, the ports swapped, the board lost)
+            # said on this command's terminal as they change, and its OK once they clear
+            for status in msg.status:
+                now_said = (int(status.level[0]), status.message)
+                if status.name != bridge_status or now_said == said[-1]:
+                    continue
+                if now_said[0] or said[-1][0]:
+                    level = ('OK', 'WARN', 'ERROR', 'STALE')[min(now_said[0], 3)]
+                    say(f'{HARDWARE_BRIDGE}: {level}: {status.message}')
+                said[-1] = now_said
+
+        subscribe(node, topics.DIAGNOSTICS, relay)
         started_at = time.monotonic()
         # the wait for a heading starts once the bridge is up (it advertises imu/data): its
         # start-up (imports, the kernels, discovery) takes seconds on a slow vehicle computer

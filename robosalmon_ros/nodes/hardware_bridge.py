@@ -47,6 +47,11 @@ from robosalmon_ros.runtime.ticks import steady_clock
 from robosalmon_ros.runtime.view import VehicleView
 
 SENSOR_FRAME = 'base_link'
+# RSP/1 frames read on the Pololu port that say the ports were given swapped
+SWAPPED_FRAMES = 3
+# bytes on the PIC port without one good frame that say it is no PIC (the telemetry is about
+# 1 kB/s)
+NOT_TELEMETRY_BYTES = 512
 UNKNOWN_VARIANCE = 1e6  # rad^2: roll and pitch are not measured
 
 
@@ -68,6 +73,9 @@ class HardwareBridge(ClosingNode):
             raise StartupError(str(exc)) from None
         self.core = BridgeCore(cal, config)
         self.parser = TelemetryParser()
+        # what comes back on the Pololu port (the controller sends nothing): RSP/1 frames there
+        # are the PIC's, so the two ports were given swapped
+        self.pololu_parser = TelemetryParser()
         self.diag = Diagnostics(self, hardware_id='robosalmon_board')
         self.pololu_generation = 0
         self.neutral_sent = False
@@ -238,7 +246,9 @@ class HardwareBridge(ClosingNode):
             self.pololu_generation = self.pololu.status.generation
             self.pololu.send(self.core.start_packets())
         self.handle_telemetry()
-        self.pololu.drain()  # the controller sends nothing back; an echoing line must not pile up
+        for _, chunk in self.pololu.drain():  # (an echoing line must not pile up either)
+            if self.pololu_parser.frames < SWAPPED_FRAMES:
+                self.pololu_parser.feed(chunk)
         if self.core.lost(now, input_pending=self.pic.waiting() > 0):
             # centre the tail if the port still takes writes (not while the operator has it limp)
             self.neutral_sent = self.core.enabled and self.pololu.send(self.core.neutral_packet())
@@ -262,7 +272,7 @@ class HardwareBridge(ClosingNode):
             return 2, (f'board lost: no telemetry for {core.config.presence_timeout_ms:.0f} ms'
                        + tail)
         if not core.present:
-            return 1, f'board absent: no telemetry yet on {self.table.value("pic_port")}'
+            return 1, 'board absent: ' + self.why_absent()
         if not self.pololu.status.connected:
             return 2, f'the Pololu port is gone: {self.pololu.status.last_error}'
         parts = []
@@ -273,6 +283,28 @@ class HardwareBridge(ClosingNode):
                          'neutral, holding')
         parts += warnings
         return (1, '; '.join(parts)) if parts else (0, 'board present')
+
+    def why_absent(self) -> str:
+        """What the ports say while no telemetry has come: a port that cannot be opened (not
+        there yet, or never), bytes on the PIC port that are no telemetry, the PIC's frames
+        on the Pololu port (the two given swapped)."""
+        assert self.pic is not None and self.pololu is not None
+        pic_port, pololu_port = self.table.value('pic_port'), self.table.value('pololu_port')
+        parts = []
+        if self.pololu_parser.frames >= SWAPPED_FRAMES:
+            parts.append(f"{pololu_port} (--pololu-port) sends the PIC's telemetry: are "
+                         '--pololu-port and --pic-port swapped?')
+        if not self.pic.status.connected:
+            parts.append(f'the PIC port: {self.pic.status.last_error or "not open yet"}; '
+                         'trying again')
+        elif self.pic.status.bytes_in > NOT_TELEMETRY_BYTES and self.parser.frames == 0:
+            parts.append(f'{pic_port} (--pic-port) sends bytes that are no PIC telemetry '
+                         '(RSP/1)')
+        else:
+            parts.append(f'no telemetry yet on {pic_port}')
+        if not self.pololu.status.connected:
+            parts.append(f'the Pololu port: {self.pololu.status.last_error or "not open yet"}')
+        return '; '.join(parts)
 
     def update_status(self) -> None:
         if self._closed:  # released: the ports were stopped on purpose, nothing was lost
