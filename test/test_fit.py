@@ -257,6 +257,15 @@ def test_a_damaged_bag_is_fitted_on_what_reads_and_the_damage_is_named(
     assert 'damage, read around' in done.stderr, done.stderr
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
     assert abs(doc['model']['k_d'] / TRUTH['k_d'] - 1.0) <= 0.15
+    # replay-check of the same bag names the damage (it said FAIL, 7,909 of 7,910 matched,
+    # and nothing of why)
+    done = robosalmon(tmp_path, 'replay-check', str(damaged), '--rate', '50', '--out',
+                      str(tmp_path / 'check'), '--domain-id', os.environ['ROS_DOMAIN_ID'])
+    assert done.returncode in (0, 1), done.stderr
+    assert 'robosalmon replay-check: note: the bag is damaged:' in done.stderr, done.stderr
+    assert 'the bag is damaged' in done.stdout.splitlines()[-1], done.stdout
+    check = json.loads((tmp_path / 'check' / 'replay_check.json').read_text())
+    assert check['bag_problems'] and 'Traceback' not in done.stderr
 
 
 def test_a_segments_file_gives_the_windows(bags: dict[str, Path], tmp_path: Path) -> None:

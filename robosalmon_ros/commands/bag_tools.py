@@ -157,6 +157,7 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
     document = {'bag': str(source), 'params_file': str(result.params_file or params),
                 'vehicle': result.vehicle, 'passed': result.passed,
                 'failure': result.failure, 'tolerance': result.tolerance,
+                'bag_problems': result.bag_problems,
                 'topics': {t.topic: t.as_dict() for t in result.topics}}
     try:
         (out / 'replay_check.json').write_text(json.dumps(document, indent=2) + '\n')
@@ -169,7 +170,12 @@ def cmd_replay_check(args: argparse.Namespace) -> int:
         miss = '' if t.first_miss_s is None else f'  first miss at t = {t.first_miss_s:.2f} s'
         print(f'  {t.topic:28s} recorded {t.recorded:6d}  replayed {t.replayed:6d}  '
               f'matched {t.matched:6d}  max |diff| {t.max_abs_diff:.3g}{miss}')
+    for problem in result.bag_problems:
+        print(f'robosalmon replay-check: note: the bag is damaged: {problem}', file=sys.stderr)
     if result.failure:
         print(f'robosalmon replay-check: FAILED: {result.failure}', file=sys.stderr)
-    print('PASS' if result.passed else 'FAIL: the replayed outputs differ from the recording')
+    damaged = (f' (the bag is damaged: {len(result.bag_problems)} problem(s) noted above; '
+               'what the damage took is missing from both)') if result.bag_problems else ''
+    print('PASS' + damaged if result.passed else
+          'FAIL: the replayed outputs differ from the recording' + damaged)
     return EXIT_OK if result.passed else EXIT_FAILED

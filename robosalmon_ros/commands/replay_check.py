@@ -87,6 +87,9 @@ class CheckResult:
     failure: str | None = None
     params_file: Path | None = None  # the one the nodes ran with (a world's: the vehicle's)
     vehicle: str = ''  # the bag's vehicle checked
+    # what of the bag could not be read (a damaged chunk: its messages are in neither the
+    # recording compared nor the replay)
+    bag_problems: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -299,4 +302,5 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     result.topics = compare(recorded, replayed, last_input_ns, tolerance)
+    result.bag_problems = list(dict.fromkeys(bag.problems))
     return result
