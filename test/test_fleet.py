@@ -16,7 +16,7 @@ from graph_helpers import REPO, ROBOSALMON, ros_env
 from test_readme import worlds_the_readme_runs_whole
 
 from robosalmon_ros.core.errors import ScenarioError
-from robosalmon_ros.interface.config import load_scenario, load_world
+from robosalmon_ros.interface.config import load_defaults, load_scenario, load_world
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
@@ -387,3 +387,28 @@ def test_a_vehicle_nested_in_another_is_not_taken_with_it() -> None:
     assert topics.of_vehicles(names, ['/a/b']) == {
         '/a/b/odom', '/a/b/tail/state', '/clock', '/diagnostics', '/world/tick'}
     assert topics.of_vehicles(names, []) == set(names)
+
+
+def test_the_start_up_budget_grows_with_the_worlds_processes(tmp_path: Path) -> None:
+    """Six fish could not start on 2 cores within the 60 s three need ('the graph did not come
+    up within 60 s'): the world's budget, and its clock's wait for the last plant, grow with
+    its processes."""
+    from robosalmon_ros.interface.graph import (
+        MIN_STARTUP_S,
+        STARTUP_S_PER_PROCESS,
+        startup_budget_s,
+        world_params_document,
+        world_processes,
+    )
+
+    def clock_wait_s(fish: int) -> float:
+        doc = {**TWO_FISH, 'vehicles': [{'namespace': f'f{i}'} for i in range(fish)]}
+        params = world_params_document(load_world(write(tmp_path / 'w.yaml', doc)))
+        # (absent: the node's default, config/defaults.yaml's)
+        return float(params['/world_clock']['ros__parameters'].get(
+            'startup_timeout_s', load_defaults()['nodes']['world_clock']['startup_timeout_s']))
+
+    assert world_processes(2) == 12 and startup_budget_s(12) == MIN_STARTUP_S
+    assert startup_budget_s(world_processes(8)) == STARTUP_S_PER_PROCESS * 42
+    assert clock_wait_s(2) == MIN_STARTUP_S
+    assert clock_wait_s(8) == STARTUP_S_PER_PROCESS * 42

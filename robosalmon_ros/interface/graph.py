@@ -30,6 +30,11 @@ VEHICLE_NODES = (HARDWARE_BRIDGE, 'heading_controller', 'tail_servo_driver')
 # the nodes that keep time (on the wall clock): every other node runs on their /clock
 TIME_MASTERS = ('plant_simulator', 'world_clock')
 WORLD_CLOCK = 'world_clock'
+# the wall time a graph gets to come up (every node started, its links matched): a node takes
+# about 1.5 s of CPU to start, and DDS matches every pair of endpoints, so the budget grows
+# with the processes (on 2 cores, 6 fish took longer than the 60 s that 3 need)
+MIN_STARTUP_S = 60.0
+STARTUP_S_PER_PROCESS = 4.0
 SIM_YAML_HEADER = (
     '# Parameters of the default simulated graph (architecture.md §3), for nodes started one by\n'
     '# one with `ros2 run robosalmon_ros <exe> --ros-args --params-file config/sim.yaml` (and\n'
@@ -91,6 +96,17 @@ def params_document(params: Mapping[str, Mapping[str, Any]], use_sim_time: bool 
     return doc
 
 
+def world_processes(vehicles: int) -> int:
+    """The node processes of a world: each vehicle's graph, the world clock and the
+    recorder."""
+    return len(SIM_NODES) * vehicles + 2
+
+
+def startup_budget_s(processes: int) -> float:
+    """Wall seconds a graph of ``processes`` node processes gets to come up."""
+    return max(MIN_STARTUP_S, STARTUP_S_PER_PROCESS * processes)
+
+
 def world_params_document(world: World) -> dict[str, Any]:
     """The params file of several fish: each vehicle's nodes keyed by their namespace, every
     plant on the world clock (``time_master: world``), and the world clock's own."""
@@ -100,9 +116,14 @@ def world_params_document(world: World) -> dict[str, Any]:
         params['plant_simulator']['time_master'] = 'world'
         doc.update(params_document(params, namespace=sc.namespace))
     first = world.first
+    clock = scenario_parameters(WORLD_CLOCK, first.resolved)
+    # the last plant may come up as long after the first as the whole graph takes (the node's
+    # default is MIN_STARTUP_S)
+    budget = startup_budget_s(world_processes(len(world.vehicles)))
+    if budget > MIN_STARTUP_S:
+        clock['startup_timeout_s'] = budget
     doc.update(params_document({WORLD_CLOCK: {
-        'vehicles': [sc.namespace for sc in world.vehicles],
-        **scenario_parameters(WORLD_CLOCK, first.resolved)}}, namespace='/'))
+        'vehicles': [sc.namespace for sc in world.vehicles], **clock}}, namespace='/'))
     return doc
 
 

@@ -27,6 +27,8 @@ from robosalmon_ros.interface.graph import (
     SIM_NODES,
     WORLD_CLOCK,
     live_view_args,
+    startup_budget_s,
+    world_processes,
     write_world_params_file,
 )
 from robosalmon_ros.interface.parameters import string_override
@@ -81,13 +83,16 @@ def names_namespace(text: str, namespace: str) -> bool:
 
 def run_world_mission(
     world: World, out_dir: Path, domain_id: int | None = None,
-    progress: ProgressCallback | None = None, startup_timeout_s: float = 60.0,
+    progress: ProgressCallback | None = None, startup_timeout_s: float | None = None,
     silence_timeout_s: float = 20.0, stop: StopFlag | None = None,
     live_view_port: int | None = None,
 ) -> WorldOutcome:
     """Run every vehicle of ``world`` on the node graph in lock-step under one world clock;
-    ``stop`` (a signal) ends the run after the ticks collected so far."""
+    ``stop`` (a signal) ends the run after the ticks collected so far. ``startup_timeout_s``:
+    the wall time the graph gets to come up (None: what its number of processes needs)."""
     stop = stop or StopFlag()
+    if startup_timeout_s is None:
+        startup_timeout_s = startup_budget_s(world_processes(len(world.vehicles)))
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
     write_world_params_file(params_file, world)
