@@ -294,13 +294,24 @@ def test_calibration_against_the_emulator_recovers_its_mapping(tmp_path: Path) -
     stop_high = model.neutral_us + model.us_per_rad * model.stop_high_rad
     assert stop_low + 40.0 <= cal.min_us <= stop_low + 80.0
     assert stop_high - 80.0 <= cal.max_us <= stop_high - 40.0
-    # no telemetry: a clear error, exit 1
+    # no telemetry (two pseudo-terminals with nothing behind them): a clear error, exit 1
+    fds = [os.openpty() for _ in range(2)]
+    try:
+        done = subprocess.run(
+            [robosalmon, 'calibrate-servo', '--pololu-port', os.ttyname(fds[0][1]),
+             '--pic-port', os.ttyname(fds[1][1]), '--out', str(tmp_path / 'x.yaml')],
+            capture_output=True, text=True, timeout=120, check=False)
+    finally:
+        for fd in (fd for pair in fds for fd in pair):
+            os.close(fd)
+    assert done.returncode == 1 and 'no pot telemetry' in done.stderr, done.stderr
+    # a file that is no serial device is refused before the sweep, exit 2
     (tmp_path / 'dead').touch()
     done = subprocess.run(
         [robosalmon, 'calibrate-servo', '--pololu-port', str(tmp_path / 'dead'),
-         '--pic-port', str(tmp_path / 'dead'), '--out', str(tmp_path / 'x.yaml')],
-        capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode == 1 and 'no pot telemetry' in done.stderr, done.stderr
+         '--pic-port', '/dev/null', '--out',
+         str(tmp_path / 'x.yaml')], capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2 and 'is not a serial device' in done.stderr, done.stderr
 
 
 def _calibrate_with_board_stopped(tmp: Path, after_steps: int,

@@ -9,7 +9,8 @@ its own (:class:`BoardModel`), so ``robosalmon calibrate-servo`` has something t
 
 With ``link_dir`` the two ports are also symlinks ``DIR/pololu`` and ``DIR/pic``, replaced
 atomically at each start, so an emulator stopped and started again comes back at the same paths
-(as a board unplugged and plugged in again does for the bridge). ``DIR/fake-board.pid`` beside
+(as a board unplugged and plugged in again does for the bridge; stopped, the links go as its
+ports do). ``DIR/fake-board.pid`` beside
 them holds the emulator's pid: a link left by an emulator that was killed points at a freed
 pseudo-terminal that another program may own by then (``serial_port.dead_emulator_link`` tells
 it). :meth:`FakeBoard.close` (``fake-board`` on SIGINT or SIGTERM) removes links and pid file.
@@ -149,27 +150,29 @@ class FakeBoard:
         self._thread.start()
 
     def stop(self) -> None:
+        """The ports vanish, links included, as an unplugged board's device nodes do: a
+        bridge that keeps reopening a link must not find the pseudo-terminal the kernel hands
+        to the next program that asks."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._thread = None
+        if self.link_dir is not None:
+            for name, target in (('pololu', self.pololu_path), ('pic', self.pic_path)):
+                link = self.link_dir / name
+                with contextlib.suppress(OSError):
+                    if os.readlink(link) == target:  # (a later emulator's is left alone)
+                        link.unlink()
         for fd in self._fds:
             with contextlib.suppress(OSError):
                 os.close(fd)
         self._fds = []
 
     def close(self) -> None:
-        """:meth:`stop`, then remove the links and the pid file (those that are still this
-        emulator's: a later one may have replaced them)."""
-        paths = {'pololu': self.pololu_path, 'pic': self.pic_path}
+        """:meth:`stop` (the links go), then the pid file (if still this emulator's)."""
         self.stop()
         if self.link_dir is None:
             return
-        for name, target in paths.items():
-            link = self.link_dir / name
-            with contextlib.suppress(OSError):
-                if os.readlink(link) == target:
-                    link.unlink()
         pid_file = self.link_dir / PID_FILE
         with contextlib.suppress(OSError, ValueError):
             if int(pid_file.read_text().strip()) == os.getpid():
