@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from graph_helpers import ROBOSALMON, ros_env
@@ -39,6 +40,18 @@ def running(pid: int) -> bool:
         return False
     state = next(line for line in status.splitlines() if line.startswith('State:'))
     return 'Z' not in state.split()[1]
+
+
+def kill_and_wait_for(proc: subprocess.Popen[Any], nodes: list[int]) -> list[int]:
+    """SIGKILL to the command, then the nodes still running 30 s later: each takes its
+    SIGTERM and tears down (up to its own 5 s teardown watchdog, six at once on two cores),
+    and what counts is that none is left."""
+    proc.kill()
+    proc.wait(timeout=10.0)
+    deadline = time.monotonic() + 30.0
+    while [n for n in nodes if running(n)] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return [n for n in nodes if running(n)]
 
 
 def wait_for_progress(proc: subprocess.Popen[str], stderr: Path, timeout_s: float,
@@ -110,14 +123,7 @@ def test_a_killed_mission_leaves_no_node_and_recover_finishes_its_bag(tmp_path: 
         wait_for_progress(proc, stderr, 120.0)
         nodes = children_of(proc.pid)
         assert len(nodes) == 6
-        proc.kill()
-        proc.wait(timeout=10.0)
-        # each takes its SIGTERM and tears down (up to its own 5 s teardown watchdog, six at
-        # once on two cores): what counts is that none is left
-        deadline = time.monotonic() + 30.0
-        while [n for n in nodes if running(n)] and time.monotonic() < deadline:
-            time.sleep(0.1)
-        left = [n for n in nodes if running(n)]
+        left = kill_and_wait_for(proc, nodes)
     finally:
         for n in children_of(proc.pid):
             os.kill(n, signal.SIGKILL)
@@ -265,12 +271,7 @@ def test_a_killed_record_or_replay_leaves_no_node(tmp_path: Path, command: str) 
             assert proc.poll() is None and time.monotonic() < deadline, proc.returncode
             time.sleep(0.1)
             nodes = children_of(proc.pid)
-        proc.kill()
-        proc.wait(timeout=10.0)
-        deadline = time.monotonic() + 30.0
-        while [n for n in nodes if running(n)] and time.monotonic() < deadline:
-            time.sleep(0.1)
-        left = [n for n in nodes if running(n)]
+        left = kill_and_wait_for(proc, nodes)
     finally:
         for n in nodes:
             if running(n):
