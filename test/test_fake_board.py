@@ -62,3 +62,45 @@ def test_a_late_loop_moves_the_servo_by_all_the_time_that_passed() -> None:
         assert 0.3 < expected.angle_rad < 0.45
     finally:
         board.stop()
+
+
+def test_a_port_never_reopens_a_link_its_emulator_left(tmp_path: object) -> None:
+    """A bridge reopening a link of an emulator that was killed wrote 4,217 bytes of servo
+    commands into the pseudo-terminal another program had been given since: the check is made
+    at every open, and an emulator whose pid now belongs to another process is gone too. A
+    stopped emulator takes its links with it; started again, they are back."""
+    from pathlib import Path
+
+    from robosalmon_ros.hardware.serial_port import PID_FILE, SerialPort, process_started
+
+    links = Path(str(tmp_path)) / 'board'
+    board = FakeBoard(BoardModel(), links)
+    board.start()
+    try:
+        assert (links / 'pic').is_symlink() and (links / PID_FILE).is_file()
+        pid = os.getpid()
+        started = process_started(pid)
+        for text in (f'{pid} {started + 1}\n', '4194303 1\n'):  # reused pid; no such pid
+            (links / PID_FILE).write_text(text)
+            port = SerialPort(str(links / 'pic'), 115200)
+            port.start()
+            try:
+                wait_for(lambda port=port: port.status.last_error)
+                assert not port.status.connected
+                assert 'a link left by a fake-board that is gone' in port.status.last_error
+            finally:
+                port.stop()
+        (links / PID_FILE).write_text(f'{pid} {started}\n')
+        port = SerialPort(str(links / 'pic'), 115200)
+        port.start()
+        try:
+            wait_for(lambda: port.status.connected)
+        finally:
+            port.stop()
+        board.stop()
+        assert not (links / 'pic').exists() and not (links / 'pic').is_symlink()
+        board.start()
+        assert (links / 'pic').is_symlink()
+    finally:
+        board.close()
+    assert sorted(links.iterdir()) == []

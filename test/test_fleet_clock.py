@@ -286,9 +286,12 @@ def test_a_plant_late_for_tick_0_is_a_warn_then_an_error_that_clears_when_it_com
     assert codes == {'world_clock': 0}, codes
 
 
-def test_a_dead_world_clock_is_named_at_once(tmp_path: Path) -> None:
-    """SIGKILL to the world clock mid-run: the FAILED line names it (the run used to end 37 s
-    later on 'no complete tick'), and each fish ends 'failed' (none ran out of time)."""
+@pytest.mark.parametrize('sig', [signal.SIGKILL, signal.SIGSTOP])
+def test_a_dead_or_frozen_world_clock_is_named(tmp_path: Path, sig: signal.Signals) -> None:
+    """SIGKILL to the world clock mid-run: the FAILED line names it at once (the run used to end
+    37 s later on 'no complete tick'); SIGSTOP: named once it has sent no status for
+    CLOCK_SILENT_S (a fish was blamed: '/fish1: no complete tick 287', the other 'stopped' by
+    it). Each fish ends 'failed' (none ran out of time, none is at fault)."""
     doc = {**TWO_FISH, 'duration_s': 300.0, 'vehicles': [
         {**vehicle, 'waypoints': [{'north_m': 80.0, 'east_m': 5.0 * i}]}
         for i, vehicle in enumerate(TWO_FISH['vehicles'])]}
@@ -304,7 +307,7 @@ def test_a_dead_world_clock_is_named_at_once(tmp_path: Path) -> None:
             time.sleep(0.2)
         clock = child_pid(f'robosalmon_ros/world_clock --ros-args .*{out}')
         assert clock is not None
-        os.kill(clock, signal.SIGKILL)
+        os.kill(clock, sig)
         mission.wait(timeout=120)
     finally:
         if mission.poll() is None:
@@ -313,10 +316,13 @@ def test_a_dead_world_clock_is_named_at_once(tmp_path: Path) -> None:
     text = stderr.read_text()
     assert mission.returncode == 1, text
     failed = [line for line in text.splitlines() if 'FAILED' in line]
-    assert failed and 'world_clock exited with code -9' in failed[0], text
+    said = ('world_clock exited with code -9' if sig == signal.SIGKILL else
+            'FAILED: /world_clock: no status for')
+    assert failed and said in failed[0], text
     assert 'no complete tick' not in failed[0], text
     world = json.loads((out / 'world.json').read_text())
     assert [v['end_reason'] for v in world['vehicles']] == ['failed', 'failed']
+    assert [v['stopped_by'] for v in world['vehicles']] == [None, None]
 
 
 def test_a_second_writer_of_a_plants_ready_holds_every_grant_and_is_named(

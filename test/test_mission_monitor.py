@@ -111,3 +111,25 @@ def test_two_writers_of_a_vehicle_stream_are_named_with_where_they_run() -> None
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
+
+
+def test_two_nodes_of_one_name_are_two_places() -> None:
+    """Two `robosalmon vehicle` in one namespace: both bridges report as
+    /robosalmon/hardware_bridge; the writers were both named with the first one's pid."""
+    from types import SimpleNamespace
+
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from robosalmon_ros.runtime.diagnostics import Whereabouts
+
+    places = Whereabouts.__new__(Whereabouts)
+    places.known = {}
+    statuses = [DiagnosticStatus(name='/robosalmon/hardware_bridge', values=[
+        KeyValue(key='host', value='vm'), KeyValue(key='pid', value=str(pid))])
+        for pid in (7160, 7263)]
+    places.take(DiagnosticArray(status=statuses))
+    info = SimpleNamespace(node_namespace='/robosalmon', node_name='hardware_bridge')
+    assert places.names([info, info]) == ('/robosalmon/hardware_bridge (host vm, pid 7160), '
+                                          '/robosalmon/hardware_bridge (host vm, pid 7263)')
+    other = SimpleNamespace(node_namespace='/', node_name='probe')
+    assert places.names([other]) == '/probe'

@@ -117,6 +117,8 @@ def test_values_are_converted_to_si_radians() -> None:
     ({'model': {'inertial_recoil': 'yes'}}, 'model.inertial_recoil', 'true or false'),
     ({'namespace': '/bad ns!'}, 'namespace', 'not a ROS namespace'),
     ({'namespace': 'fish1//x'}, 'namespace', 'not a ROS namespace'),
+    ({'namespace': '/_fish'}, 'namespace', 'hidden to ROS tools'),
+    ({'namespace': 'fleet/_f1'}, 'namespace', 'hidden to ROS tools'),
     ([1, 2], '', 'expected a mapping'),
 ])
 def test_bad_scenarios_name_the_key(doc: Any, key: str | None, message: str | None) -> None:

@@ -294,7 +294,8 @@ def test_fake_board_leaves_no_link_to_a_freed_pseudo_terminal(tmp_path: Path,
     try:
         assert board.stdout is not None and board.stdout.readline().startswith('pololu: ')
         assert board.stdout.readline().startswith('pic: ')
-        assert (links / 'fake-board.pid').read_text().strip() == str(board.pid)
+        # the pid and the process's start time: a pid reused by another program is no emulator
+        assert (links / 'fake-board.pid').read_text().split()[0] == str(board.pid)
         board.send_signal(sig)
         board.wait(timeout=30)
     finally:

@@ -74,6 +74,7 @@ def test_the_tank_manoeuvre_runs_on_the_vehicle_and_is_recorded_for_the_fit(
 def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
     world = tmp_path / 'world.yaml'
     world.write_text('vehicles: [{namespace: a}, {namespace: b}]\n')
+    (tmp_path / 'link').symlink_to(tmp_path / 'y')  # (neither there: one name for the other)
     for args, says in (
             ([], 'the following arguments are required: --pololu-port, --pic-port'),
             ([str(world), '--pololu-port', 'x', '--pic-port', 'y'], 'several vehicles'),
@@ -88,6 +89,8 @@ def test_bad_input_to_the_vehicle_command_is_exit_2(tmp_path: Path) -> None:
              '255.255.255.255 is the limited broadcast address'),
             (['--pololu-port', '', '--pic-port', 'y'], 'an empty one names none'),
             (['--pololu-port', 'x', '--pic-port', 'x'], 'are one port'),
+            (['--pololu-port', str(tmp_path / 'link'), '--pic-port', str(tmp_path / 'y')],
+             'are one device'),
             (['--pololu-port', str(tmp_path), '--pic-port', 'y'], 'is not a serial device'),
             (['--pololu-port', 'x', '--pic-port', '/dev/null'], 'not a terminal'),
             (['--pololu-port', 'x', '--pic-port', 'y', '--calibration-file', str(world)],

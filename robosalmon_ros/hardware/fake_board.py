@@ -32,7 +32,7 @@ from pathlib import Path
 from robosalmon_ros.board import pic_telemetry as pic
 from robosalmon_ros.board import pololu
 from robosalmon_ros.core.servo import ServoParams, ServoState, servo_step
-from robosalmon_ros.hardware.serial_port import PID_FILE
+from robosalmon_ros.hardware.serial_port import PID_FILE, emulator_pid_text
 
 STEP_S = 0.001  # emulator loop
 SERVO_SUBSTEP_S = 0.0005  # the simulated servo's integration step
@@ -142,7 +142,7 @@ class FakeBoard:
             _link(self.link_dir / 'pololu', self.pololu_path)
             _link(self.link_dir / 'pic', self.pic_path)
             tmp = self.link_dir / f'{PID_FILE}.tmp'
-            tmp.write_text(f'{os.getpid()}\n')
+            tmp.write_text(emulator_pid_text())
             os.replace(tmp, self.link_dir / PID_FILE)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, args=(pololu_master, pic_master),
@@ -174,8 +174,8 @@ class FakeBoard:
         if self.link_dir is None:
             return
         pid_file = self.link_dir / PID_FILE
-        with contextlib.suppress(OSError, ValueError):
-            if int(pid_file.read_text().strip()) == os.getpid():
+        with contextlib.suppress(OSError):
+            if pid_file.read_text() == emulator_pid_text():
                 pid_file.unlink()
 
     # ---- what tests and the calibration read ---------------------------------------------------

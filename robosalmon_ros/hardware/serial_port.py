@@ -27,24 +27,37 @@ Chunk = tuple[int, bytes]
 PID_FILE = 'fake-board.pid'
 
 
+def process_started(pid: int) -> int | None:
+    """When process ``pid`` started (clock ticks since boot, /proc/PID/stat), None when there
+    is no such process: with the pid, it names one process (a pid is reused, this is not)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()
+    except OSError:
+        return None
+    return int(fields[19])
+
+
+def emulator_pid_text() -> str:
+    """What an emulator writes to its PID_FILE: its pid and start time."""
+    return f'{os.getpid()} {process_started(os.getpid())}\n'
+
+
 def dead_emulator_link(port: str) -> str | None:
     """Why ``port`` must not be opened when it is a link made by an emulator that is gone (its
-    folder's PID_FILE names a pid that no longer runs), else None."""
+    folder's PID_FILE names a process that no longer runs: the pid gone, or another process's
+    now), else None."""
     link = Path(port)
     pid_file = link.parent / PID_FILE
     if not link.is_symlink() or not pid_file.is_file():
         return None
     try:
-        pid = int(pid_file.read_text().strip())
+        pid_text, started_text = pid_file.read_text().split()
+        pid, started = int(pid_text), int(started_text)
     except (OSError, ValueError):
         return f'{port}: {pid_file} is not a fake-board pid file'
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+    if process_started(pid) != started:
         return (f'{port} is a link left by a fake-board that is gone (pid {pid}, {pid_file}): '
                 'its pseudo-terminal may belong to another program now; start fake-board again')
-    except PermissionError:
-        pass  # alive, another user's
     return None
 
 
@@ -66,6 +79,10 @@ def ports_problem(*ports: str) -> str | None:
         return '--pololu-port and --pic-port name the serial ports (an empty one names none)'
     if len(set(ports)) < len(ports):
         return f'--pololu-port and --pic-port are one port ({ports[0]}): the board has two'
+    devices = [os.path.realpath(port) for port in ports]
+    if len(set(devices)) < len(devices):  # one device under two names (a link and its target)
+        return (f'--pololu-port {ports[0]} and --pic-port {ports[1]} are one device '
+                f'({devices[0]}): the board has two')
     for port in ports:
         dead = dead_emulator_link(port)
         if dead:
@@ -168,6 +185,10 @@ class SerialPort:
         with self._lock:
             if self._port is not None:
                 return self._port
+        dead = dead_emulator_link(self.path)
+        if dead:  # checked at every reopen: its pseudo-terminal may be another program's now
+            self.status.last_error = dead
+            return None
         try:
             port = serial.Serial(self.path, self.baud, timeout=self.read_timeout_s,
                                  write_timeout=1.0, exclusive=False)

@@ -218,6 +218,10 @@ def absolute_namespace(key: str, text: str) -> str:
     if not all(_NAME_TOKEN.fullmatch(t) for t in tokens):
         raise ScenarioError(key, f'{shown(text)} is not a ROS namespace: tokens of letters, '
                             'digits and underscores, not starting with a digit, between "/"')
+    if any(t.startswith('_') for t in tokens):
+        # ROS hides such names: the graph's own checks and tools skip them, and it never ran
+        raise ScenarioError(key, f'{shown(text)}: a token starting with "_" makes every topic '
+                            'in it hidden to ROS tools; start each with a letter')
     if len(body) + 1 > MAX_NAMESPACE_LENGTH:
         raise ScenarioError(key, f'a namespace of {len(body) + 1} characters: at most '
                             f'{MAX_NAMESPACE_LENGTH} (ROS names are at most '

@@ -76,6 +76,8 @@ PIECES = tuple(key for key, _, _ in STREAMS)
 SLICE_S = 0.05
 # the world clock's status on /diagnostics (several fish): its ERROR ends every fish's run
 WORLD_CLOCK_STATUS = '/world_clock'
+# wall seconds without a status of the world clock (1 Hz) after which it is stopped or stuck
+CLOCK_SILENT_S = 15.0
 
 
 
@@ -132,6 +134,10 @@ class MissionMonitor(Node):
         self.dead_node: str | None = None
         self.ready_since: float | None = None
         self.dead_since = 0.0
+        # a world's monitor: when its world clock last reported (None: not yet); a clock that
+        # stops reporting (stopped, stuck) holds every fish, and is named, not a fish
+        self.in_world = False
+        self.world_clock_seen: float | None = None
 
     def piece_sink(self, key: str) -> Callable[[bytes], None]:
         """What takes the serialized messages of one piece."""
@@ -304,6 +310,8 @@ class MissionMonitor(Node):
         """An ERROR of a node of this graph (``<namespace>/<node>``) ends the run: the plant
         stalled or diverged, a message that cannot go out, a second publisher."""
         for status in msg.status:
+            if status.name == WORLD_CLOCK_STATUS:
+                self.world_clock_seen = time.monotonic()
             if status.level == DiagnosticStatus.ERROR and (
                     status.name.rpartition('/')[0] == self.graph_ns
                     or status.name == WORLD_CLOCK_STATUS):
@@ -322,12 +330,20 @@ class MissionMonitor(Node):
             self.dead_node = self.child_check()
             if self.dead_node:
                 self.dead_since = time.monotonic()
-                if is_tick_source_exit(self.dead_node):
-                    # no tick comes after it, and no node is left to say more: the run ends
+                if is_tick_source_exit(self.dead_node) or not self.started:
+                    # no tick comes after a tick source, and before tick 0 no plant can name
+                    # the input it lacks: the run (or its start) ends, naming the node
                     self.out.failure = self.dead_node
                     self.out.done = True
                     return
                 self.get_logger().error(f'{self.dead_node}; waiting for the plant to report')
+        seen = self.world_clock_seen
+        if self.in_world and seen is not None and time.monotonic() - seen > CLOCK_SILENT_S:
+            self.out.failure = (f'{WORLD_CLOCK_STATUS}: no status for '
+                                f'{time.monotonic() - seen:.0f} s: the world clock is stopped '
+                                'or stuck (its log is in the run folder), and no fish gets a tick')
+            self.out.done = True
+            return
         if self.dead_node and time.monotonic() - self.dead_since > self.silence_timeout_s:
             self.out.failure = self.dead_node
             self.out.done = True

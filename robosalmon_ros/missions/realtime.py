@@ -60,6 +60,9 @@ BOARD_LOST_S = 2.0
 # a link cut for a moment, or a late status on a loaded host, is shorter
 VEHICLE_SILENT_S = 6.0
 GRAPH_CHECK_S = 0.5  # wall seconds between the shore's looks at the graph for the vehicle
+# the vehicle's nodes off the graph in every look for this long: gone (a loaded host's graph
+# cache can miss them for a moment)
+VEHICLE_GONE_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,7 @@ class HilWatch:
     answers: PathAnswers = field(default_factory=PathAnswers)
     vehicle_seen_at: float = field(default_factory=time.monotonic)  # its last status
     graph_checked_at: float = 0.0
+    vehicle_gone_since: float | None = None  # its nodes off the graph since (every look)
 
 
 def hil_input_problem(ports: HilPorts) -> str | None:
@@ -119,9 +123,9 @@ def last_error_line(log: Path) -> str:
 
 
 def vehicle_left(node: Node, namespace: str, watch: HilWatch, now: float) -> str | None:
-    """Why the vehicle of a shore's half is gone, or None: its nodes are off the graph (it
-    stopped), or none of them has sent a status for VEHICLE_SILENT_S (killed, or the link
-    down)."""
+    """Why the vehicle of a shore's half is gone, or None: its nodes are off the graph for
+    VEHICLE_GONE_S (it stopped), or none of them has sent a status for VEHICLE_SILENT_S
+    (killed, or the link down)."""
     silent_s = now - watch.vehicle_seen_at
     if silent_s > VEHICLE_SILENT_S:
         return (f'the vehicle left: no status from its nodes in {namespace} for '
@@ -130,10 +134,15 @@ def vehicle_left(node: Node, namespace: str, watch: HilWatch, now: float) -> str
         return None
     watch.graph_checked_at = now
     present = {name for name, ns in node.get_node_names_and_namespaces() if ns == namespace}
-    if not present & set(VEHICLE_NODES):
-        return (f'the vehicle left: its nodes ({", ".join(VEHICLE_NODES)}) are gone from '
-                f'the graph in {namespace} (robosalmon vehicle stopped)')
-    return None
+    if present & set(VEHICLE_NODES):
+        watch.vehicle_gone_since = None
+        return None
+    if watch.vehicle_gone_since is None:
+        watch.vehicle_gone_since = now
+    if now - watch.vehicle_gone_since < VEHICLE_GONE_S:
+        return None
+    return (f'the vehicle left: its nodes ({", ".join(VEHICLE_NODES)}) are gone from the '
+            f'graph in {namespace} (robosalmon vehicle stopped)')
 
 
 def second_writers(node: Node, whereabouts: Whereabouts) -> str | None:
@@ -228,12 +237,13 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                 watch.completed_at_s = time.monotonic()
 
         vehicle_statuses = {f'{scenario.namespace.rstrip("/")}/{name}' for name in VEHICLE_NODES}
+        bridge_status = f'{scenario.namespace.rstrip("/")}/{HARDWARE_BRIDGE}'
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for status in msg.status:
                 if status.name in vehicle_statuses:
                     watch.vehicle_seen_at = time.monotonic()
-                if not status.name.endswith('/' + HARDWARE_BRIDGE):
+                if status.name != bridge_status:  # (another vehicle's bridge is not ours)
                     continue
                 values = {kv.key: kv.value for kv in status.values}
                 watch.board_present = values.get('board_present') == 'True'
@@ -280,6 +290,8 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
             watch.failure = (
                 f'the board is absent ({absent_why})'
                 if ports is not None and not watch.board_present else
+                f"the vehicle's board is absent ({watch.board_status})"
+                if remote_vehicle and watch.board_status and not waiting else
                 f'the vehicle did not come up within {startup_timeout_s:.0f} s (waiting for '
                 f'{waiting or "its hardware_bridge to report the board"}): is robosalmon '
                 'vehicle running, with the same --domain-id and --discovery subnet or '

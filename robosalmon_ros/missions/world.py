@@ -22,6 +22,7 @@ from std_srvs.srv import Trigger
 
 from robosalmon_ros.core.runner import ProgressCallback, RunResult
 from robosalmon_ros.core.scenario import World
+from robosalmon_ros.interface import topics
 from robosalmon_ros.interface.graph import (
     LIVE_VIEW,
     SIM_NODES,
@@ -72,8 +73,9 @@ def vehicle_or_world(prefix: str) -> Callable[[str], bool]:
 def world_level(failure: str) -> bool:
     """Whether a monitor's failure is the world's own: its clock's ERROR, or the exit of a node
     of the world (the clock, the recorder, the live view) rather than of a vehicle."""
-    return failure.startswith(WORLD_CLOCK_STATUS) or failure.partition(' ')[0] in (
-        WORLD_CLOCK, RECORDER, LIVE_VIEW)
+    # (a plant's ERROR that another node grants /world/tick is the world's too)
+    return (failure.startswith(WORLD_CLOCK_STATUS) or topics.WORLD_TICK.name in failure
+            or failure.partition(' ')[0] in (WORLD_CLOCK, RECORDER, LIVE_VIEW))
 
 
 def names_namespace(text: str, namespace: str) -> bool:
@@ -107,6 +109,7 @@ def run_world_mission(
                 sc, ticker.of(i), silence_timeout_s, session.context, in_namespace=True,
                 slices=slices, startup_timeout_s=startup_timeout_s))
             slices = monitor.slices
+            monitor.in_world = True
             monitors.append(monitor)
             monitor.subscribe_streams()
         assert slices is not None  # (a world has a vehicle)
@@ -170,9 +173,9 @@ def run_world_mission(
     # failure of the world's own (its clock's ERROR, a world node's exit: it reaches every
     # monitor) is every fish's, and a fish's own only if it names it
     world_wide = next((f for f in failures if f and world_level(f)), None)
-    own = [failure if failure and (not world_level(failure)
-                                   or names_namespace(failure, sc.namespace)) else None
-           for sc, failure in zip(world.vehicles, failures, strict=True)]
+    own = [failure if failure and (not world_level(failure) or (
+        failure.startswith(WORLD_CLOCK_STATUS) and names_namespace(failure, sc.namespace)))
+           else None for sc, failure in zip(world.vehicles, failures, strict=True)]
     failed = [sc.namespace for sc, failure in zip(world.vehicles, own, strict=True) if failure]
     stopped_by: list[list[str]] = []
     for i, (sc, result) in enumerate(zip(world.vehicles, results, strict=True)):

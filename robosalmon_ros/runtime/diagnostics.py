@@ -212,23 +212,38 @@ class Whereabouts:
     """The host and pid of this project's nodes, from their statuses on /diagnostics (each
     says its ``HOST_KEY`` and ``PID_KEY``): what a status naming another node adds."""
 
+    # a place not heard from for this long is forgotten (a node of that name that went)
+    HOLD_S: ClassVar[float] = 10.0
+
     def __init__(self, node: Node) -> None:
-        self.known: dict[str, str] = {}  # '/namespace/node' -> 'host H, pid P'
+        # '/namespace/node' -> 'host H, pid P' -> when last heard: two nodes of one name (two
+        # vehicles in one namespace) are two places
+        self.known: dict[str, dict[str, float]] = {}
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self.take,
                                  topics.DIAGNOSTICS.qos)
 
     def take(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if HOST_KEY in values and PID_KEY in values:
                 name = status.name if status.name.startswith('/') else f'/{status.name}'
-                self.known[name] = f'host {values[HOST_KEY]}, pid {values[PID_KEY]}'
+                places = self.known.setdefault(name, {})
+                places[f'host {values[HOST_KEY]}, pid {values[PID_KEY]}'] = now
+                for place, seen in list(places.items()):
+                    if now - seen > self.HOLD_S:
+                        del places[place]
 
     def names(self, infos: Iterable[Any]) -> str:
-        """The nodes of endpoint infos, as /namespace/name (host H, pid P) where known."""
-        named = []
+        """The nodes of endpoint infos, as /namespace/name (host H, pid P) where known; the
+        places of the nodes of one name go one to each of its endpoints."""
+        by_name: dict[str, int] = {}
         for info in infos:
             name = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
-            where = self.known.get(name)
-            named.append(f'{name} ({where})' if where else name)
+            by_name[name] = by_name.get(name, 0) + 1
+        named = []
+        for name, count in by_name.items():
+            places = sorted(self.known.get(name, {}))
+            for i in range(count):
+                named.append(f'{name} ({places[i]})' if i < len(places) else name)
         return ', '.join(sorted(named))
