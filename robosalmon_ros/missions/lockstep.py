@@ -358,7 +358,6 @@ class MissionMonitor(Node):
             self.out.done = True
 
 
-
 def _tapped(publish: Callable[[bytes], None], sink: Callable[[bytes], None]
             ) -> Callable[[bytes], None]:
     def publish_and_collect(data: bytes) -> None:
