@@ -323,6 +323,8 @@ def test_a_dead_or_frozen_world_clock_is_named(tmp_path: Path, sig: signal.Signa
     world = json.loads((out / 'world.json').read_text())
     assert [v['end_reason'] for v in world['vehicles']] == ['failed', 'failed']
     assert [v['stopped_by'] for v in world['vehicles']] == [None, None]
+    if sig == signal.SIGSTOP:  # continued after its SIGINT, it stopped as asked, not killed
+        assert world['provenance']['node_exit_codes']['world_clock'] == 0, world['provenance']
 
 
 def test_a_second_writer_of_a_plants_ready_holds_every_grant_and_is_named(

@@ -572,8 +572,8 @@ def test_a_bad_calibration_file_is_one_clear_line_not_a_traceback(tmp_path: Path
     mission.write_text('duration_s: 5.0\nwaypoints: [{north_m: 3.0, east_m: 0.5}]\n')
     done = subprocess.run(
         [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'mission', str(mission), '--hil',
-         '--out', str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'none'),
-         '--pic-port', str(tmp_path / 'none'), '--calibration-file', str(bad)],
+         '--out', str(tmp_path / 'run'), '--pololu-port', str(tmp_path / 'none0'),
+         '--pic-port', str(tmp_path / 'none1'), '--calibration-file', str(bad)],
         env=ros_env(tmp_path),
         capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
@@ -581,7 +581,7 @@ def test_a_bad_calibration_file_is_one_clear_line_not_a_traceback(tmp_path: Path
     # calibrate-servo: an --out it could not write is said before the sweep, not after it
     done = subprocess.run(
         [str(REPO / '.venv' / 'bin' / 'robosalmon'), 'calibrate-servo', '--pololu-port',
-         str(tmp_path / 'none'), '--pic-port', str(tmp_path / 'none'),
+         str(tmp_path / 'none0'), '--pic-port', str(tmp_path / 'none1'),
          '--out', str(tmp_path / 'no' / 'cal.yaml')], capture_output=True, text=True,
         timeout=60, check=False)
     assert done.returncode == 2 and 'no folder' in done.stderr, done.stderr
@@ -594,7 +594,7 @@ def test_a_hil_bridge_that_cannot_start_ends_the_start_up_at_once(tmp_path: Path
     mission.write_text('duration_s: 5.0\nwaypoints: [{north_m: 3.0, east_m: 0.5}]\n')
     began = time.monotonic()
     outcome = run_hil_mission(load_scenario(mission), tmp_path / 'run', HilPorts(
-        str(tmp_path / 'none'), str(tmp_path / 'none'), pololu_baud=57600),
+        str(tmp_path / 'none0'), str(tmp_path / 'none1'), pololu_baud=57600),
         domain_id=int(os.environ['ROS_DOMAIN_ID']), startup_timeout_s=60.0)
     assert outcome.failure is not None and 'hardware_bridge exited with code 2' in \
         outcome.failure and 'pololu_baud' in outcome.failure, outcome.failure

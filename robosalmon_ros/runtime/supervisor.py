@@ -4,8 +4,9 @@ One :class:`Supervisor` starts each node as ``ros2 run`` would (the installed ex
 command's ROS arguments, one log per node in the run folder), tells the command when one has
 exited, and stops them in order: SIGINT to the tick's source (the plant, or a replayer), so
 that no tick starts after the run's end, then to the rest of the graph, then to the recorder
-once the graph is quiet (so it writes what is still on its way); a node still running
-``timeout_s`` later gets SIGUSR1 (it writes its threads' stacks to its log) and then SIGKILL.
+once the graph is quiet (so it writes what is still on its way); a node stopped by a signal
+(SIGSTOP) is continued after its SIGINT; a node still running ``timeout_s`` later gets SIGUSR1
+(it writes its threads' stacks to its log) and then SIGKILL.
 
 Each node runs in a process group of its own, so a terminal's Ctrl-C (SIGINT to the foreground
 group) reaches the command only, and the command stops the nodes in order. A node watches its
@@ -53,6 +54,15 @@ def executable(name: str) -> list[str]:
         if path.is_file() and os.access(path, os.X_OK):
             return [str(path)]
     return [sys.executable, '-m', f'robosalmon_ros.nodes.{name}']
+
+
+def stopped_by_signal(pid: int) -> bool:
+    """Whether process ``pid`` is stopped (state T: SIGSTOP, SIGTSTP): a SIGINT waits until
+    it is continued."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()[0] == 'T'
+    except (OSError, IndexError):
+        return False
 
 
 def is_tick_source_exit(problem: str) -> bool:
@@ -205,6 +215,8 @@ class Supervisor:
             for proc in group.values():
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGINT)
+                    if stopped_by_signal(proc.pid):  # (SIGSTOP, a debugger): it cannot stop
+                        proc.send_signal(signal.SIGCONT)  # until it runs again
             deadline = time.monotonic() + timeout_s
             for name, proc in group.items():
                 try:
