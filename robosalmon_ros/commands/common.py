@@ -226,8 +226,11 @@ def write_world_outputs(results: Sequence['RunResult'], names: Sequence[str], ou
 
 def print_summary(label: str, summary: dict[str, object], wall: float, out: Path) -> None:
     sim_t = float(summary['end_time_s'])  # type: ignore[arg-type]
+    factor = sim_t / max(wall, 1e-9)
+    # (two digits below 10: a short or real-time run is 0.16x or 1.0x, not "0x")
     print(f'{label}: {summary["end_reason"]} at t = {sim_t:.2f} s '
-          f'({sim_t / max(wall, 1e-9):.0f}x real time)')
+          f'({factor:.2g}x real time)' if factor < 10 else
+          f'{label}: {summary["end_reason"]} at t = {sim_t:.2f} s ({factor:.0f}x real time)')
     print_values(summary, (
         'mean_surge_m_s', 'strouhal', 'turning_diameter_m', 'overshoot_deg', 'settling_time_s',
         'mission_completed', 'mission_time_s', 'waypoints_reached', 'cross_track_mean_m',
