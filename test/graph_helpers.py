@@ -176,3 +176,8 @@ def board_and_bridge(tmp: Path, namespace: str, *params: str
         code = stop({'bridge': bridge})['bridge']
         board.stop()
         assert code == 0, (tmp / 'bridge.log').read_text()
+
+
+def failed_line(stderr: str) -> str:
+    """The command's FAILED line ('robosalmon mission: FAILED: ...'), or '' when none."""
+    return next((line for line in stderr.splitlines() if 'FAILED' in line), '')

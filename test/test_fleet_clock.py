@@ -12,8 +12,17 @@ from typing import Any
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from graph_helpers import ROBOSALMON, ros_env, ros_node, spin_until, start_node, stop
+from graph_helpers import (
+    ROBOSALMON,
+    failed_line,
+    ros_env,
+    ros_node,
+    spin_until,
+    start_node,
+    stop,
+)
 from test_fleet import TWO_FISH, write
+from test_signals import wait_for_progress
 
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.runtime.ticks import tick_ns
@@ -301,10 +310,7 @@ def test_a_dead_or_frozen_world_clock_is_named(tmp_path: Path, sig: signal.Signa
         [str(ROBOSALMON), 'mission', str(write(tmp_path / 'w.yaml', doc)), '--out', str(out)],
         env=ros_env(tmp_path), stdout=subprocess.DEVNULL, stderr=stderr.open('w'), text=True)
     try:
-        deadline = time.monotonic() + 180.0
-        while 'sim t =' not in stderr.read_text():
-            assert mission.poll() is None and time.monotonic() < deadline, stderr.read_text()
-            time.sleep(0.2)
+        wait_for_progress(mission, stderr, 180.0, past_s=-1.0)  # it runs
         clock = child_pid(f'robosalmon_ros/world_clock --ros-args .*{out}')
         assert clock is not None
         os.kill(clock, sig)
@@ -315,11 +321,11 @@ def test_a_dead_or_frozen_world_clock_is_named(tmp_path: Path, sig: signal.Signa
             mission.wait()
     text = stderr.read_text()
     assert mission.returncode == 1, text
-    failed = [line for line in text.splitlines() if 'FAILED' in line]
+    failed = failed_line(text)
     said = ('world_clock exited with code -9' if sig == signal.SIGKILL else
             'FAILED: /world_clock: no status for')
-    assert failed and said in failed[0], text
-    assert 'no complete tick' not in failed[0], text
+    assert said in failed, text
+    assert 'no complete tick' not in failed, text
     world = json.loads((out / 'world.json').read_text())
     assert [v['end_reason'] for v in world['vehicles']] == ['failed', 'failed']
     assert [v['stopped_by'] for v in world['vehicles']] == [None, None]

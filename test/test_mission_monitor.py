@@ -89,9 +89,9 @@ def test_two_writers_of_a_vehicle_stream_are_named_with_where_they_run() -> None
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
     try:
-        shore = Node('shore', namespace='/robosalmon', context=context)
+        shore = Node('shore', namespace='/writers_probe', context=context)
         whereabouts = Whereabouts(shore)
-        bridges = [Node('hardware_bridge', namespace='/robosalmon', context=context)
+        bridges = [Node('hardware_bridge', namespace='/writers_probe', context=context)
                    for _ in range(2)]
         Diagnostics(bridges[0])
         for node in (shore, *bridges):
@@ -105,11 +105,14 @@ def test_two_writers_of_a_vehicle_stream_are_named_with_where_they_run() -> None
         while time.monotonic() < deadline and (text is None or where not in text):
             executor.spin_once(timeout_sec=0.1)
             text = second_writers(shore, whereabouts)
-        assert text is not None and text.startswith('/robosalmon/imu/data has 2 publishers')
-        assert f'/robosalmon/hardware_bridge {where}' in text, text
+        assert text is not None and text.startswith('/writers_probe/imu/data has 2 publishers')
+        assert f'/writers_probe/hardware_bridge {where}' in text, text
         assert 'two vehicles in one namespace' in text
     finally:
+        nodes = executor.get_nodes()
         executor.shutdown()
+        for node in nodes:  # (their endpoints leave the graph now, not at the lease's end)
+            node.destroy_node()
         rclpy.try_shutdown(context=context)
 
 
@@ -122,8 +125,7 @@ def test_two_nodes_of_one_name_are_two_places() -> None:
 
     from robosalmon_ros.runtime.diagnostics import Whereabouts
 
-    places = Whereabouts.__new__(Whereabouts)
-    places.known = {}
+    places = Whereabouts()
     statuses = [DiagnosticStatus(name='/robosalmon/hardware_bridge', values=[
         KeyValue(key='host', value='vm'), KeyValue(key='pid', value=str(pid))])
         for pid in (7160, 7263)]

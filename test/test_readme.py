@@ -22,6 +22,8 @@ from pathlib import Path
 import pytest
 from graph_helpers import REPO, ros_env
 
+from robosalmon_ros.runtime.signals import process_stat
+
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 README = REPO / 'README.md'
@@ -84,9 +86,8 @@ def test_every_command_block_is_a_shell_block_or_marked() -> None:
 
 def _cpu_s(pid: int) -> float | None:
     """The CPU seconds process ``pid`` has used (None: it is gone)."""
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()
-    except OSError:
+    fields = process_stat(pid)
+    if fields is None:
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 

@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
-from graph_helpers import REPO, ROBOSALMON, ros_env
+from graph_helpers import REPO, ROBOSALMON, failed_line, ros_env
+from test_signals import wait_for_progress
 
 from robosalmon_ros.bag.reader import open_bag
 from robosalmon_ros.interface import wire
@@ -150,10 +151,7 @@ def test_the_shore_fails_soon_when_the_vehicle_leaves(board: Path, tmp_path: Pat
          str(tmp_path / 'shore')], env=env, stdout=subprocess.DEVNULL,
         stderr=stderr.open('w'))
     try:
-        deadline = time.monotonic() + 120
-        while 'sim t =' not in stderr.read_text():
-            assert shore.poll() is None and time.monotonic() < deadline, stderr.read_text()
-            time.sleep(0.2)
+        wait_for_progress(shore, stderr, 120.0, past_s=-1.0)  # it runs
         time.sleep(1.0)
         if sig == signal.SIGKILL:  # the command and its nodes, at once, as a power cut
             nodes = Path(f'/proc/{vehicle.pid}/task/{vehicle.pid}/children').read_text()
@@ -169,8 +167,7 @@ def test_the_shore_fails_soon_when_the_vehicle_leaves(board: Path, tmp_path: Pat
                 proc.wait()
     text = stderr.read_text()
     assert shore.returncode == 1, text
-    failed = [line for line in text.splitlines() if 'FAILED' in line]
-    assert failed and 'the vehicle left' in failed[0], text
+    assert 'the vehicle left' in failed_line(text), text
     summary = json.loads((tmp_path / 'shore' / 'summary.json').read_text())
     assert summary['end_reason'] == 'failed' and summary['mission_completed'] is False
 

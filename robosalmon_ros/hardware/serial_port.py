@@ -20,6 +20,8 @@ from pathlib import Path
 
 import serial
 
+from robosalmon_ros.runtime.signals import process_stat
+
 Chunk = tuple[int, bytes]
 
 # in a fake-board's link folder (hardware/fake_board.py): the pid of the emulator that made
@@ -30,11 +32,8 @@ PID_FILE = 'fake-board.pid'
 def process_started(pid: int) -> int | None:
     """When process ``pid`` started (clock ticks since boot, /proc/PID/stat), None when there
     is no such process: with the pid, it names one process (a pid is reused, this is not)."""
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()
-    except OSError:
-        return None
-    return int(fields[19])
+    fields = process_stat(pid)
+    return None if fields is None else int(fields[19])
 
 
 def emulator_pid_text() -> str:

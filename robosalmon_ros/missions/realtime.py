@@ -239,7 +239,10 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
         vehicle_statuses = {f'{scenario.namespace.rstrip("/")}/{name}' for name in VEHICLE_NODES}
         bridge_status = f'{scenario.namespace.rstrip("/")}/{HARDWARE_BRIDGE}'
 
+        whereabouts = Whereabouts()  # (fed by on_diagnostics: one reader of the statuses)
+
         def on_diagnostics(msg: DiagnosticArray) -> None:
+            whereabouts.take(msg)
             for status in msg.status:
                 if status.name in vehicle_statuses:
                     watch.vehicle_seen_at = time.monotonic()
@@ -265,8 +268,6 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                       (topics.SERVO_SETPOINT.name, 1, 1), (topics.ODOM.name, 1, 2))
         elif ports is None:
             watch.board_present = True  # no board to wait for
-
-        whereabouts = Whereabouts(node)
 
         def up_or_failed() -> bool:
             if stop.stop:

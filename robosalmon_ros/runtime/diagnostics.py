@@ -13,7 +13,7 @@ from rclpy.node import Node
 
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.interface import topics
-from robosalmon_ros.runtime.endpoints import advertise, node_names
+from robosalmon_ros.runtime.endpoints import advertise, endpoint_node, node_names
 from robosalmon_ros.runtime.ticks import steady_clock
 
 T = TypeVar('T')
@@ -215,12 +215,15 @@ class Whereabouts:
     # a place not heard from for this long is forgotten (a node of that name that went)
     HOLD_S: ClassVar[float] = 10.0
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node | None = None) -> None:
+        """``node``: the statuses are read by a subscription of its own; without, a node that
+        reads /diagnostics already passes each message to :meth:`take`."""
         # '/namespace/node' -> 'host H, pid P' -> when last heard: two nodes of one name (two
         # vehicles in one namespace) are two places
         self.known: dict[str, dict[str, float]] = {}
-        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self.take,
-                                 topics.DIAGNOSTICS.qos)
+        if node is not None:
+            node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self.take,
+                                     topics.DIAGNOSTICS.qos)
 
     def take(self, msg: DiagnosticArray) -> None:
         now = time.monotonic()
@@ -239,7 +242,7 @@ class Whereabouts:
         places of the nodes of one name go one to each of its endpoints."""
         by_name: dict[str, int] = {}
         for info in infos:
-            name = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+            name = endpoint_node(info)
             by_name[name] = by_name.get(name, 0) + 1
         named = []
         for name, count in by_name.items():

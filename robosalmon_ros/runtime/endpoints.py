@@ -36,9 +36,14 @@ def subscribe(node: Node, topic: Topic, callback: Callable[[Any], None], raw: bo
     """A subscription to a registry topic, with its type and QoS (``raw``: the CDR bytes)."""
     return node.create_subscription(topic.msg_type, topic.name, callback, topic.qos, raw=raw)
 
+def endpoint_node(info: Any) -> str:
+    """The node of an endpoint info, as /namespace/name."""
+    return f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+
+
 def node_names(infos: Iterable[Any]) -> str:
     """The nodes of endpoint infos, as /namespace/name."""
-    return ', '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos))
+    return ', '.join(sorted(endpoint_node(i) for i in infos))
 
 
 def is_own_endpoint(node: Node, info: Any) -> bool:

@@ -8,6 +8,7 @@ it has and exits 128 + the signal's number: 130 on SIGINT, 143 on SIGTERM.
 
 import signal
 from collections.abc import Callable
+from pathlib import Path
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # the supervising command's PID, for a node to watch (runtime/supervisor.py sets it for every
@@ -59,3 +60,13 @@ class StopFlag:
     @property
     def signal_name(self) -> str:
         return '' if self.signum is None else signal.Signals(self.signum).name
+
+
+def process_stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command's name (the first is the state: R, S,
+    T for stopped, Z; the 20th the start time in clock ticks since boot), or None when there
+    is no such process."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()
+    except OSError:
+        return None

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from robosalmon_ros.interface.config import config_dir
 from robosalmon_ros.runtime.dds import clean_stale_shm
-from robosalmon_ros.runtime.signals import PARENT_PID_ENV
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV, process_stat
 
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
@@ -59,10 +59,8 @@ def executable(name: str) -> list[str]:
 def stopped_by_signal(pid: int) -> bool:
     """Whether process ``pid`` is stopped (state T: SIGSTOP, SIGTSTP): a SIGINT waits until
     it is continued."""
-    try:
-        return Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()[0] == 'T'
-    except (OSError, IndexError):
-        return False
+    fields = process_stat(pid)
+    return fields is not None and fields[:1] == ['T']
 
 
 def is_tick_source_exit(problem: str) -> bool:
