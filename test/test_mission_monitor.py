@@ -135,3 +135,19 @@ def test_two_nodes_of_one_name_are_two_places() -> None:
                                           '/robosalmon/hardware_bridge (host vm, pid 7263)')
     other = SimpleNamespace(node_namespace='/', node_name='probe')
     assert places.names([other]) == '/probe'
+
+
+def test_a_second_writer_before_tick_0_fails_the_start_only_once_it_lasts() -> None:
+    """A vehicle killed and started again leaves its endpoints on the graph until their lease
+    ends: a second writer then is no second vehicle yet. The shore refuses the start once one
+    has lasted the nodes' own bound for a second publisher, and starts when it goes."""
+    from robosalmon_ros.missions.realtime import HilWatch, lasting
+    from robosalmon_ros.runtime.diagnostics import SECOND_PUBLISHER_ERROR_S
+
+    watch = HilWatch()
+    text = '/robosalmon/imu/data has 2 publishers (...)'
+    assert lasting(watch, None, 100.0) is None and watch.second_writers_since is None
+    assert lasting(watch, text, 100.0) is None and watch.second_writers_since == 100.0
+    assert lasting(watch, text, 100.0 + SECOND_PUBLISHER_ERROR_S - 0.1) is None
+    assert lasting(watch, text, 100.0 + SECOND_PUBLISHER_ERROR_S + 0.1) == text
+    assert lasting(watch, None, 130.0) is None and watch.second_writers_since is None

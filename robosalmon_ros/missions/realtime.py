@@ -45,7 +45,7 @@ from robosalmon_ros.interface.parameters import string_override
 from robosalmon_ros.missions.outcome import MissionOutcome
 from robosalmon_ros.missions.paths import PATH_STAMP_NS, PathAnswers, is_path_answer
 from robosalmon_ros.missions.session import GraphSession
-from robosalmon_ros.runtime.diagnostics import Whereabouts
+from robosalmon_ros.runtime.diagnostics import SECOND_PUBLISHER_ERROR_S, Whereabouts
 from robosalmon_ros.runtime.endpoints import advertise, subscribe, unmatched
 from robosalmon_ros.runtime.signals import StopFlag
 from robosalmon_ros.runtime.supervisor import RECORDER
@@ -90,6 +90,7 @@ class HilWatch:
     vehicle_seen_at: float = field(default_factory=time.monotonic)  # its last status
     graph_checked_at: float = 0.0
     vehicle_gone_since: float | None = None  # its nodes off the graph since (every look)
+    second_writers_since: float | None = None  # before tick 0: a stream of two writers since
 
 
 def hil_input_problem(ports: HilPorts) -> str | None:
@@ -159,6 +160,18 @@ def second_writers(node: Node, whereabouts: Whereabouts) -> str | None:
         return None
     return '; '.join(found) + (': one node writes each stream (two vehicles in one '
                                'namespace, or a node started twice?)')
+
+
+def lasting(watch: HilWatch, second: str | None, now: float) -> str | None:
+    """The second writers ``second`` once they have lasted SECOND_PUBLISHER_ERROR_S (the
+    nodes' own bound for a second publisher: longer than a killed node's endpoints linger),
+    else None; ``watch`` keeps since when."""
+    if second is None:
+        watch.second_writers_since = None
+        return None
+    if watch.second_writers_since is None:
+        watch.second_writers_since = now
+    return second if now - watch.second_writers_since > SECOND_PUBLISHER_ERROR_S else None
 
 
 def hil_parameters(scenario: Scenario) -> dict[str, dict[str, object]]:
@@ -274,9 +287,11 @@ def run_hil_mission(scenario: Scenario, out_dir: Path, ports: HilPorts | None,
                 return True
             if not (unmatched(node, links) or not watch.board_present):
                 # up: one writer of each stream, or two vehicles (say) share the namespace,
-                # and their topics would mix from tick 0 on
-                watch.failure = second_writers(node, whereabouts)
-                return True
+                # and their topics would mix from tick 0 on; a second writer that lasts, since
+                # a killed node's endpoints linger until its lease ends (a vehicle started again)
+                watch.failure = lasting(watch, second_writers(node, whereabouts),
+                                        time.monotonic())
+                return watch.failure is not None or watch.second_writers_since is None
             dead = children.problem()
             if dead:  # (a bridge that cannot start is no absent board)
                 name = next(iter(children.exited()))
