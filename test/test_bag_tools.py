@@ -4,6 +4,7 @@ import hashlib
 import json
 import math
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -116,6 +117,41 @@ def test_the_timeline_sends_latched_state_first_and_scales_with_the_rate() -> No
     timeline = Timeline(1_000_000_000, rate=2.0)
     assert timeline.deadline_s(100.0, 1_000_000_000) == 100.0
     assert timeline.deadline_s(100.0, 2_000_000_000) == pytest.approx(100.5)
+
+
+def test_the_replay_checks_drain_waits_for_a_slow_node_and_not_for_a_stuck_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Answers that keep coming are all taken, however long they take (a loaded machine took
+    over a minute for a 50x replay's backlog, and the fixed 60 s cut off its tail); the drain
+    ends as soon as every due answer is in, or when none has come for quiet_s."""
+    from robosalmon_ros.commands import replay_check
+
+    now = [0.0]
+    monkeypatch.setattr(replay_check.time, 'monotonic', lambda: now[0])
+
+    def slow_node(answers: int) -> tuple[
+            list[int], dict[str, dict[int, tuple[float, ...]]], Callable[[], None]]:
+        replayed: dict[str, dict[int, tuple[float, ...]]] = {'tail/command': {}}
+        spins: list[int] = []
+
+        def spin() -> None:  # one answer every 2 s (wall), up to ``answers``
+            now[0] += 2.0
+            spins.append(1)
+            if len(replayed['tail/command']) < answers:
+                replayed['tail/command'][len(replayed['tail/command'])] = (0.0,)
+        return spins, replayed, spin
+
+    due = {'tail/command': set(range(100))}
+    spins, replayed, spin = slow_node(100)
+    replay_check.drain(spin, replayed, due, deadline=1000.0, quiet_s=5.0)
+    assert len(replayed['tail/command']) == 100 and len(spins) == 100  # 200 s, then at once
+    spins, replayed, spin = slow_node(40)  # stuck after 40: 5 s of quiet ends it
+    replay_check.drain(spin, replayed, due, deadline=1000.0, quiet_s=5.0)
+    assert len(replayed['tail/command']) == 40 and len(spins) == 43
+    now[0] = 0.0
+    spins, replayed, spin = slow_node(100)  # the check's own time-out still holds
+    replay_check.drain(spin, replayed, due, deadline=50.0, quiet_s=5.0)
+    assert len(spins) == 25
 
 
 def test_remap_rules_rename_names_and_namespaces() -> None:

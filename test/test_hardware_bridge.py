@@ -125,8 +125,8 @@ def test_setpoints_drive_the_servo_within_the_calibrated_limits(tmp_path: Path) 
 
 def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path) -> None:
     # presence is not under test: a long time-out keeps a loaded machine's telemetry gap (the
-    # emulator shares this process) from flapping it
-    with board_and_bridge(tmp_path, NS, 'watchdog_ms:=300.0', 'presence_timeout_ms:=1000.0') as (
+    # emulator shares this process) from flapping it, mostly; a flap is accounted for below
+    with board_and_bridge(tmp_path, NS, 'watchdog_ms:=300.0', 'presence_timeout_ms:=3000.0') as (
             board, _), ros_node('probe', NS) as (node, executor):
         probe = Probe(node)
         assert spin_until(executor, lambda: bool(probe.measured), 30.0)
@@ -164,8 +164,10 @@ def test_the_watchdog_centres_once_and_enable_makes_the_tail_limp(tmp_path: Path
         assert len(neutral) == 1 + losses + restarts, (losses, restarts)
         # 300 ms after the bridge got the last setpoint, so after the probe sent it; the
         # emulator stamps a command when it reads it, and a loaded one reads the last move and
-        # the neutral together: its stamps bound the neutral's delay from above only
-        assert neutral[0] - last_sent > 0.2, neutral[0] - last_sent
+        # the neutral together: its stamps bound the neutral's delay from above only. (A board
+        # lost in the meantime is centred at once: CI saw that neutral 0.17 s after the last)
+        if not losses:
+            assert neutral[0] - last_sent > 0.2, neutral[0] - last_sent
         # (and not long after the last move: 300 ms and a loaded machine's delays)
         assert neutral[0] - last_move < 5.0, neutral[0] - last_move
         assert board.log.commands[-1][1].half_us == neutral_half_us

@@ -100,7 +100,67 @@ def test_topics_of_unknown_types_are_skipped_and_the_rest_plays(tmp_path: Path) 
     bag.close()
     received, _, _, log = play(tmp_path, tmp_path / 'bag', 'rate:=10.0')
     assert "unknown type 'alien_msgs/msg/Probe'" in log
-    assert [s for _, s in received] == [k * TICK_NS for k in range(50)]
+    assert [s for _, s in received] == [k * TICK_NS for k in range(50)], log
+
+
+SLOW_READER = """
+import sys, time
+import rclpy
+from nav_msgs.msg import Odometry
+from robosalmon_ros.interface.topics import STREAM_QOS
+rclpy.init()
+node = rclpy.create_node('slow_reader', namespace='/fish')
+got = []
+sub = node.create_subscription(Odometry, 'odom', got.append, STREAM_QOS, raw=True)
+while sub.get_publisher_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.01)
+print('matched', flush=True)
+end = time.monotonic() + 20.0
+while time.monotonic() < end and len(got) < int(sys.argv[1]):
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(len(got), flush=True)
+"""
+
+
+def test_a_reader_stopped_through_the_replay_still_gets_every_message(
+        tmp_path: Path) -> None:
+    """The replayer waits for its readers to acknowledge what it played before it exits: a
+    reliable message not yet delivered dies with its writer (a loaded machine's reader got
+    none of a short replay). Here the reader is stopped (SIGSTOP) once the replay plays, until
+    after its end."""
+    import signal
+    import sys
+
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from robosalmon_ros.interface.topics import DIAGNOSTICS_QOS
+
+    ticks = 500  # 10 s of bag at 5x: 2 s
+    write_bag(tmp_path / 'bag', ticks, ('odom',))
+    reader = subprocess.Popen([sys.executable, '-c', SLOW_READER, str(ticks)],
+                              env=ros_env(tmp_path), stdout=subprocess.PIPE, text=True)
+    player = None
+    try:
+        with ros_node('diag_probe', '/') as (node, executor):
+            playing: list[bool] = []
+            node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: playing.extend(
+                True for st in m.status if 'mcap_replayer' in st.name
+                and st.message == 'playing'), DIAGNOSTICS_QOS)
+            player = replayer(tmp_path, tmp_path / 'bag', 'rate:=5.0')
+            assert reader.stdout is not None and reader.stdout.readline().strip() == 'matched'
+            assert spin_until(executor, lambda: bool(playing), 60.0)
+        reader.send_signal(signal.SIGSTOP)
+        time.sleep(4.0)
+        reader.send_signal(signal.SIGCONT)
+        out = player.communicate(timeout=60)[0].decode()
+        got = int(reader.communicate(timeout=90)[0].strip())
+    finally:
+        for proc in (reader, player):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert player.returncode == 0, out
+    assert got == ticks, (got, out)
 
 
 def test_robosalmon_replay_loops_until_sigint(tmp_path: Path) -> None:

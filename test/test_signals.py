@@ -246,6 +246,28 @@ def test_the_tick_source_stops_first_then_the_graph_then_the_recorder(tmp_path: 
     assert others >= times['plant_simulator'] + 0.25
 
 
+def test_a_child_that_still_ignores_sigint_gets_it_once_it_listens(tmp_path: Path) -> None:
+    """A command started in the background (or by a pytest-xdist worker started so) ignores
+    SIGINT, and so does each node it starts until the node's Python sets a handler: a stop in
+    that window lost its SIGINT (CI: a plant killed 15 s later). The stop waits until the child
+    listens. The child here takes 0.5 s to set its handler."""
+    from robosalmon_ros.runtime.signals import signal_ignored
+    from robosalmon_ros.runtime.supervisor import Supervisor
+
+    script = ('import signal, sys, time\n'
+              'time.sleep(0.5)\n'
+              'signal.signal(signal.SIGINT, lambda *_: sys.exit(0))\n'
+              'while True: time.sleep(0.05)\n')
+    children = Supervisor(tmp_path, dict(os.environ))
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job's
+    try:
+        proc = children.start('plant_simulator', command=[sys.executable, '-c', script])
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert signal_ignored(proc.pid, signal.SIGINT)
+    assert children.stop(timeout_s=5.0) == {'plant_simulator': 0}
+
+
 @pytest.mark.parametrize('command', ['record', 'replay'])
 def test_a_killed_record_or_replay_leaves_no_node(tmp_path: Path, command: str) -> None:
     """SIGKILL to `robosalmon record` or `replay`: the node it started gets SIGTERM from the

@@ -28,10 +28,10 @@ if TYPE_CHECKING:
     from rclpy.node import Node
 
 CHECK_NS = '/replay_check'
-# after the replay: the nodes' last answers are taken until none has come for DRAIN_QUIET_S
-# (wall seconds), for at most DRAIN_MAX_S
-DRAIN_QUIET_S = 2.0
-DRAIN_MAX_S = 60.0
+# after the replay: the nodes' last answers are taken until every recorded one has come, or none
+# has for DRAIN_QUIET_S (wall seconds; a node is slow, not stuck, while its answers keep coming:
+# a loaded machine took over 60 s for a 50x replay's backlog), within the check's time-out
+DRAIN_QUIET_S = 10.0
 
 
 def _reference(data: bytes) -> tuple[int, tuple[float, ...]] | None:
@@ -206,6 +206,22 @@ def graph_ready(node: 'Node') -> bool:
         *((qualified(CHECK_NS, t), 1, 0) for t in COMPARED)])
 
 
+def drain(spin: Callable[[], object], replayed: dict[str, dict[int, tuple[float, ...]]],
+          due: dict[str, set[int]], deadline: float, quiet_s: float = DRAIN_QUIET_S) -> None:
+    """``spin`` until ``replayed`` holds every ``due`` stamp, or nothing new has come for
+    ``quiet_s``, or ``deadline`` (monotonic) passes."""
+    heard, quiet_since = -1, time.monotonic()
+    while time.monotonic() < deadline:
+        if all(stamps <= replayed.get(t, {}).keys() for t, stamps in due.items()):
+            return
+        spin()
+        now_heard = sum(len(v) for v in replayed.values())
+        if now_heard != heard:
+            heard, quiet_since = now_heard, time.monotonic()
+        elif time.monotonic() - quiet_since > quiet_s:
+            return
+
+
 def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: float,
                      domain_id: int | None, timeout_s: float = 600.0,
                      tolerance: float = 1e-9, namespace: str | None = None) -> CheckResult:
@@ -285,17 +301,9 @@ def run_replay_check(bag_path: Path, params_file: Path, out_dir: Path, rate: flo
         elif player.returncode not in (0, None) and result.failure is None:
             result.failure = (f'mcap_replayer exited with {player.returncode} '
                               f'(see {out_dir / "mcap_replayer.log"})')
-        # the last inputs' outputs are still on their way (a slow node: many of them): until
-        # nothing new has come for DRAIN_QUIET_S, within DRAIN_MAX_S
-        drain_end = time.monotonic() + DRAIN_MAX_S
-        heard, quiet_since = -1, time.monotonic()
-        while time.monotonic() < drain_end:
-            executor.spin_once(timeout_sec=0.05)
-            now_heard = sum(len(v) for v in replayed.values())
-            if now_heard != heard:
-                heard, quiet_since = now_heard, time.monotonic()
-            elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
-                break
+        if result.failure is None:  # the last inputs' answers are still on their way
+            due = {t: {k for k in rec if k <= last_input_ns} for t, rec in recorded.items()}
+            drain(lambda: executor.spin_once(timeout_sec=0.05), replayed, due, deadline)
     finally:
         children.stop()
         executor.shutdown()

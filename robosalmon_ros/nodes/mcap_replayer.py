@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -53,6 +54,8 @@ from robosalmon_ros.runtime.ticks import ns_stamp
 # after the subscribers matched and the latched messages went out: discovery finishes on the
 # subscriber side too before the first stream message
 SETTLE_S = 0.5
+# wall seconds the node waits, after the last message, for its readers to acknowledge them all
+ACK_WAIT_S = 10.0
 
 
 class McapReplayer(ClosingNode):
@@ -150,12 +153,29 @@ class McapReplayer(ClosingNode):
                 if not (self.p['loop'] and played):
                     break
             self.get_logger().info(f'played {self.played} messages')
+            self.wait_for_acks()
             self.diag.set(self.diag.level, 'done', played=self.played)
         except Exception as exc:  # the thread must end the node, whatever went wrong
             self.diag.set(2, f'replay stopped: {exc}')
         finally:
             if self.p['exit_when_done'] and self.flag is not None:
                 self.flag.stop = True
+
+    def wait_for_acks(self) -> None:
+        """Until every reader has acknowledged what was played, within ACK_WAIT_S: a reliable
+        message a reader has not got yet dies with its writer (a loaded machine's subscriber
+        got none of a 0.1 s replay)."""
+        deadline = time.monotonic() + ACK_WAIT_S
+        pubs = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub else [])]
+        late = []
+        for pub in pubs:
+            left_s = max(0.0, deadline - time.monotonic())
+            if not self.stopping() and not pub.wait_for_all_acked(
+                    Duration(nanoseconds=round(left_s * 1e9))):
+                late.append(pub.topic_name)
+        if late:
+            self.note(f'not every reader had taken the last messages {ACK_WAIT_S:.0f} s after '
+                      f'the replay: {", ".join(sorted(late))}')
 
     def play_once(self, offset_ns: int) -> bool:
         """One pass; False when it had no timeline to play (nothing after the offset)."""

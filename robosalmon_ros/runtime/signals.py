@@ -70,3 +70,18 @@ def process_stat(pid: int) -> list[str] | None:
         return Path(f'/proc/{pid}/stat').read_text().rpartition(')')[2].split()
     except OSError:
         return None
+
+
+def signal_ignored(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` ignores ``signum`` now (SigIgn of /proc/PID/status; False when
+    there is no such process). A child of a parent that ignores SIGINT (a shell's background
+    job, a pytest-xdist worker started by one) ignores it too until its Python sets a handler:
+    a SIGINT sent in that window is lost."""
+    try:
+        text = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    for line in text.splitlines():
+        if line.startswith('SigIgn:'):
+            return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
+    return False

@@ -6,7 +6,9 @@ exited, and stops them in order: SIGINT to the tick's source (the plant, or a re
 that no tick starts after the run's end, then to the rest of the graph, then to the recorder
 once the graph is quiet (so it writes what is still on its way); a node stopped by a signal
 (SIGSTOP) is continued after its SIGINT; a node still running ``timeout_s`` later gets SIGUSR1
-(it writes its threads' stacks to its log) and then SIGKILL.
+(it writes its threads' stacks to its log) and then SIGKILL. A child that still ignores SIGINT
+(it inherited that from this process, and is not yet far enough into its start to have a
+handler) gets it once it has one.
 
 Each node runs in a process group of its own, so a terminal's Ctrl-C (SIGINT to the foreground
 group) reaches the command only, and the command stops the nodes in order. A node watches its
@@ -25,7 +27,7 @@ from pathlib import Path
 
 from robosalmon_ros.interface.config import config_dir
 from robosalmon_ros.runtime.dds import clean_stale_shm
-from robosalmon_ros.runtime.signals import PARENT_PID_ENV, process_stat
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV, process_stat, signal_ignored
 
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
@@ -40,6 +42,10 @@ RECORDER_DRAIN_S = 0.3
 # wall seconds a node that did not stop gets to write its stacks before SIGKILL
 STACK_DUMP_WAIT_S = 0.5
 STOP_TIMEOUT_S = 15.0
+# wall seconds the stop waits for a child that ignores SIGINT to set its handler: one still
+# starting, whose parent ignored SIGINT (a background job), ignores it until its Python runs
+# robosalmon_ros/nodes/__init__.py (well within a second on a loaded machine)
+IGNORED_SIGINT_WAIT_S = 5.0
 # what a node's log holds when its rclpy teardown hung and was cut short (runtime/teardown.py)
 TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
 # what a ROS context created in this process reads from the environment
@@ -210,7 +216,11 @@ class Supervisor:
         for group in (first, middle, then):
             if group is then and then and (first or middle):
                 time.sleep(RECORDER_DRAIN_S)
+            heard_by = time.monotonic() + IGNORED_SIGINT_WAIT_S
             for proc in group.values():
+                while (proc.poll() is None and signal_ignored(proc.pid, signal.SIGINT)
+                       and time.monotonic() < heard_by):
+                    time.sleep(0.02)  # a SIGINT now would be lost
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGINT)
                     if stopped_by_signal(proc.pid):  # (SIGSTOP, a debugger): it cannot stop
