@@ -9,6 +9,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from robosalmon_ros.core import warmup
 from robosalmon_ros.core.current import (
     CurrentState,
     current_advance,
@@ -83,7 +84,7 @@ class CurrentDisturbance(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(CurrentDisturbance, args, kernels=True)
+    return run_node(CurrentDisturbance, args, kernels=(warmup.CURRENT,))
 
 
 if __name__ == '__main__':

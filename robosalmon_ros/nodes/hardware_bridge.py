@@ -29,7 +29,7 @@ from std_srvs.srv import SetBool
 
 from robosalmon_ros.board.bridge import BridgeConfig, BridgeCore, BridgeError
 from robosalmon_ros.board.pic_telemetry import TelemetryParser
-from robosalmon_ros.core import frames
+from robosalmon_ros.core import frames, warmup
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.core.servo import ServoParams
@@ -348,7 +348,7 @@ def imu_message(yaw_ned_rad: float, yaw_rate_ned_rad_s: float, stamp_ns: int) ->
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(HardwareBridge, args, kernels=True)
+    return run_node(HardwareBridge, args, kernels=(warmup.FRAMES,))
 
 
 if __name__ == '__main__':

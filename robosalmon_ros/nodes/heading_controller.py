@@ -21,7 +21,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from robosalmon_msgs.msg import ControllerState as ControllerStateMsg
-from robosalmon_ros.core import frames
+from robosalmon_ros.core import frames, warmup
 from robosalmon_ros.core.control import (
     ControllerConfig,
     ControllerState,
@@ -305,7 +305,7 @@ def measurement_from_imu(msg: Imu) -> tuple[int, m.Measurement]:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(HeadingController, args, kernels=True)
+    return run_node(HeadingController, args, kernels=(warmup.CONTROL, warmup.FRAMES))
 
 
 if __name__ == '__main__':

@@ -25,7 +25,7 @@ from rclpy.task import Future
 
 from robosalmon_msgs.action import FollowWaypoints
 from robosalmon_msgs.msg import GuidanceStatus
-from robosalmon_ros.core import frames
+from robosalmon_ros.core import frames, warmup
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.guidance import (
     STATE_ACTIVE,
@@ -389,7 +389,7 @@ class LosGuidance(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(LosGuidance, args, kernels=True)
+    return run_node(LosGuidance, args, kernels=(warmup.GUIDANCE, warmup.FRAMES))
 
 
 if __name__ == '__main__':

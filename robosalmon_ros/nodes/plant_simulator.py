@@ -27,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from robosalmon_ros.board.bridge import GLITCH_RATE_FACTOR
+from robosalmon_ros.core import warmup
 from robosalmon_ros.core.current import MAX_CURRENT_SPEED_M_S
 from robosalmon_ros.core.errors import RoboSalmonError
 from robosalmon_ros.core.plant import (
@@ -541,7 +542,7 @@ class PlantSimulator(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PlantSimulator, args, kernels=True)
+    return run_node(PlantSimulator, args, kernels=(warmup.PLANT, warmup.FRAMES))
 
 
 if __name__ == '__main__':

@@ -15,6 +15,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from robosalmon_ros.core import warmup
 from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.gait import TailBeatLimits, TailBeatState, limit_command, tail_beat_step
 from robosalmon_ros.core.gait import TailCommand as CoreCommand
@@ -113,7 +114,7 @@ class TailServoDriver(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(TailServoDriver, args, kernels=True)
+    return run_node(TailServoDriver, args, kernels=(warmup.GAIT,))
 
 
 if __name__ == '__main__':

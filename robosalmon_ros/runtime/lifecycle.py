@@ -97,10 +97,10 @@ def tear_down(nodes: Sequence[Node], exit_code: Callable[[], int]) -> None:
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
              flag: StopFlag | None = None, exit_code: Callable[[], int] = lambda: 0,
-             kernels: bool = False) -> int:
+             kernels: Sequence[str] = ()) -> int:
     """main() of a node executable: init, build the node, spin, and on SIGINT/SIGTERM exit with
     ``exit_code()`` (0 by default). ``kernels``: the node runs the core's compiled steps, which
-    are loaded before anything else.
+    are loaded before anything else: the parts of core/warmup.py it calls.
 
     A start-up error (a parameter out of range, an inconsistent configuration) is printed and
     gives exit code 2. A node that ends by itself sets ``flag.stop``.
@@ -140,7 +140,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         # recorder, the world clock) does not load numba (0.3 s of CPU at each start-up)
         from robosalmon_ros.core.warmup import warm_up
 
-        warm_up()
+        warm_up(kernels)
     if flag.stop:
         tear_down([node], exit_code)
         return exit_code()
