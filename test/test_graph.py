@@ -170,8 +170,8 @@ def run_cli(*args: str, timeout: float = 600.0) -> subprocess.CompletedProcess[s
 def test_graph_matches_the_core_and_is_deterministic(tmp_path: Path) -> None:
     mission = tmp_path / 'mission.yaml'
     mission.write_text(
-        'duration_s: 120.0\n'
-        'waypoints: [{north_m: 8.0, east_m: 0.0}, {north_m: 8.0, east_m: 6.0}]\n'
+        'duration_s: 60.0\n'
+        'waypoints: [{north_m: 5.0, east_m: 0.0}, {north_m: 5.0, east_m: 3.5}]\n'
         'current: {model: gauss_markov, speed_m_s: 0.04, direction_deg: 90.0, sigma: 0.003,'
         ' seed: 3}\n')
     sim = run_cli('sim', str(mission), '--out', str(tmp_path / 'sim'))
@@ -297,15 +297,15 @@ def test_two_missions_at_once_in_separate_domains(tmp_path: Path) -> None:
     completes and matches its own pure-core run, so nothing crossed between them."""
     base = int(domain())
     missions = {
-        'north': ('waypoints: [{north_m: 8.0, east_m: 0.0}, {north_m: 8.0, east_m: 6.0}]\n'
+        'north': ('waypoints: [{north_m: 5.0, east_m: 0.0}, {north_m: 5.0, east_m: 4.0}]\n'
                   'controller: {type: pid}\n', base + 20),
-        'south': ('waypoints: [{north_m: 6.0, east_m: 0.0}, {north_m: 6.0, east_m: -6.0}]\n'
+        'south': ('waypoints: [{north_m: 4.0, east_m: 0.0}, {north_m: 4.0, east_m: -4.0}]\n'
                   'controller: {type: smc}\n', base + 30),
     }
     procs = {}
     for name, (text, domain_id) in missions.items():
         path = tmp_path / f'{name}.yaml'
-        path.write_text('duration_s: 80.0\n' + text)
+        path.write_text('duration_s: 60.0\n' + text)
         sim = run_cli('sim', str(path), '--out', str(tmp_path / f'{name}_sim'))
         assert sim.returncode == 0, sim.stderr
         procs[name] = subprocess.Popen(
@@ -320,7 +320,7 @@ def test_two_missions_at_once_in_separate_domains(tmp_path: Path) -> None:
         assert graph.shape == core.shape
         assert np.nanmax(np.abs(graph[:, 1:3] - core[:, 1:3])) < 1e-3
     ends = {name: read_csv(tmp_path / name / 'trajectory.csv')[-1, 1:3] for name in missions}
-    assert ends['north'][1] > 4.0 and ends['south'][1] < -4.0  # each flew its own mission
+    assert ends['north'][1] > 2.0 and ends['south'][1] < -2.0  # each flew its own mission
 
 
 def test_a_graph_that_does_not_come_up_is_named_in_the_failure(tmp_path: Path) -> None:

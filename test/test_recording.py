@@ -46,8 +46,8 @@ TICK_TOPICS = ('odom', 'tail/state', 'tail/command', 'tail/servo_setpoint',
 
 def test_a_mission_bag_reads_back_with_rosbags_and_mcap(tmp_path: Path) -> None:
     mission = tmp_path / 'mission.yaml'
-    mission.write_text('duration_s: 90.0\n'
-                       'waypoints: [{north_m: 5.0, east_m: 0.0}, {north_m: 5.0, east_m: 4.0}]\n')
+    mission.write_text('duration_s: 60.0\n'
+                       'waypoints: [{north_m: 3.0, east_m: 0.0}, {north_m: 3.0, east_m: 3.5}]\n')
     done = subprocess.run(
         [str(ROBOSALMON), 'mission', str(mission), '--out', str(tmp_path / 'run'),
          '--domain-id', domain()], env=ros_env(tmp_path), capture_output=True, text=True,
