@@ -47,8 +47,9 @@ from robosalmon_ros.core.plant import build_plant_model, initial_state, plant_st
 from robosalmon_ros.core.replay import replay_servo
 from robosalmon_ros.core.servo import ServoParams, ServoState, servo_step
 
-# the kernels a process calls, by part: a node loads only its own (loading the plant's from the
-# cache alone is 0.2 s of CPU, at every start of a node that never steps the plant)
+# the kernels a process calls, by part: a node loads only its own from the cache (the plant's
+# and the closed loop's cost 0.05-0.1 s of CPU more at every start of a node that never steps
+# them; the first compiled call of a process costs 0.14 s whatever it is)
 PLANT = 'plant'  # the body, the tail table, the servo, the HIL and fit replays
 CONTROL = 'control'
 GUIDANCE = 'guidance'
