@@ -115,7 +115,7 @@ sub = node.create_subscription(Odometry, 'odom', got.append, STREAM_QOS, raw=Tru
 while sub.get_publisher_count() == 0:
     rclpy.spin_once(node, timeout_sec=0.01)
 print('matched', flush=True)
-end = time.monotonic() + 20.0
+end = time.monotonic() + 60.0  # (from its match: the wait for the play, the stop, the rest)
 while time.monotonic() < end and len(got) < int(sys.argv[1]):
     rclpy.spin_once(node, timeout_sec=0.05)
 print(len(got), flush=True)
