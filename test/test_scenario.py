@@ -246,3 +246,29 @@ def test_document_yaml_writes_pyyaml_s_forms_and_leaves_the_rest_to_it() -> None
     # a numpy float is no float to YAML's safe dumper: refused, not written as its repr
     with pytest.raises(yaml.representer.RepresenterError):
         document_yaml({'x': np.float64(1.5)})
+
+
+def test_floats_as_yaml_1_2_writes_them_are_numbers_in_every_file_and_on_the_line(
+        tmp_path: Path) -> None:
+    """`duration_s: 6e1`, a grid value `1e-1`, a segment's `t_end_s: 1e9` and `param set ...
+    6e1` were strings to YAML 1.1 ('expected a number'); they are the floats YAML 1.2 and
+    ros2 param read. An int stays an int, a date a date, a word a word."""
+    from robosalmon_ros.commands.graph_tools import parse_param_value
+    from robosalmon_ros.interface.config import load_yaml, parse_yaml
+    from robosalmon_ros.study.spec import load_study
+
+    path = tmp_path / 'm.yaml'
+    path.write_text('duration_s: 6e1\nwaypoints: [{north_m: 1E1, east_m: -2.5e+0}]\n')
+    loaded = load_scenario(path)
+    assert loaded.duration_s == 60.0
+    assert (loaded.waypoints[0].north_m, loaded.waypoints[0].east_m) == (10.0, -2.5)
+    study = tmp_path / 'study.yaml'
+    study.write_text(f'base: {path}\ngrid: {{current.speed_m_s: [0, 1e-1, 2e-1]}}\n')
+    assert dict(load_study(study).grid)['current.speed_m_s'] == (0.0, 0.1, 0.2)
+    segments = tmp_path / 'segments.yaml'
+    segments.write_text('- {t_start_s: 0, t_end_s: 1e9}\n')  # (fit reads it with load_yaml)
+    assert load_yaml(segments) == [{'t_start_s': 0, 't_end_s': 1e9}]
+    assert parse_param_value('6e1') == 60.0 and parse_param_value('[1e-1, 2]') == [0.1, 2.0]
+    assert [parse_yaml(t) for t in ('1', '1_000', '6e', 'e5', 'pid')] == [1, 1000, '6e', 'e5',
+                                                                          'pid']
+    assert str(parse_yaml('2001-12-14')) == '2001-12-14' and parse_yaml('1.e3') == 1000.0

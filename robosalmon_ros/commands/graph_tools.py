@@ -28,7 +28,7 @@ from robosalmon_ros.commands.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
 from robosalmon_ros.core.guidance import Waypoint
 from robosalmon_ros.interface import topics
-from robosalmon_ros.interface.config import load_yaml
+from robosalmon_ros.interface.config import load_yaml, parse_yaml
 from robosalmon_ros.interface.parameters import SCENARIO
 from robosalmon_ros.interface.schema import absolute_namespace, absolute_topic
 
@@ -433,7 +433,7 @@ def parse_param_value(text: str) -> object:
     import yaml
 
     try:
-        value = yaml.safe_load(text)
+        value = parse_yaml(text)
     except (yaml.YAMLError, RecursionError):
         return text
 

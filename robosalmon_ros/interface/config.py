@@ -77,6 +77,20 @@ class UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+# a float as YAML 1.2 (and ros2 param) write it: PyYAML reads YAML 1.1, whose floats need a dot,
+# so 6e1, 1e-1 and 1E9 were strings ('expected a number'). Tried after YAML 1.1's own resolvers
+# (an int stays an int, a date a date)
+YAML12_FLOAT = re.compile(r'^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)[eE][-+]?[0-9]+$')
+UniqueKeyLoader.add_implicit_resolver('tag:yaml.org,2002:float', YAML12_FLOAT,
+                                      list('-+0123456789.'))
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML text as the files are read (keys once, YAML 1.2 floats); yaml.YAMLError when it is
+    not YAML."""
+    return yaml.load(text, Loader=UniqueKeyLoader)
+
+
 def load_yaml(path: Path) -> Any:
     """Parse a YAML file; a file that cannot be read or is not YAML (a syntax error, bytes that
     are not UTF-8, nesting too deep to parse) becomes a ScenarioError naming the file."""
