@@ -643,6 +643,8 @@ def test_resume_refuses_a_folder_it_cannot_tell_is_this_study(
 
 @pytest.mark.parametrize('extra', [
     ['--scheduler', 'nonsense'], ['--scheduler', 'tcp://'], ['--scheduler', 'tls://h:1'],
+    ['--scheduler', ''], ['--scheduler', 'tcp://127.0.0.1:99999'],
+    ['--scheduler', 'tcp://127.0.0.1:0'], ['--workers', '10000'],
     ['--out', '/proc/x', '--resume'], ['--scheduler', 'tcp://127.0.0.1:9', '--workers', '2']])
 def test_a_bad_scheduler_or_out_is_exit_2_at_once(extra: list[str], tmp_path: Path) -> None:
     study = tmp_path / 'study.yaml'

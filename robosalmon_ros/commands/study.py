@@ -17,7 +17,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     from robosalmon_ros.core.errors import ScenarioError
-    from robosalmon_ros.study.run import StudyError, StudyInputError, run
+    from robosalmon_ros.study.run import StudyError, StudyInputError, default_workers, run
     from robosalmon_ros.study.spec import load_study
 
     try:
@@ -41,7 +41,10 @@ def cmd_study(args: argparse.Namespace) -> int:
             print(f'robosalmon study: {problem.replace("--overwrite", "--resume or --overwrite")}',
                   file=sys.stderr)
             return EXIT_BAD_INPUT
-    if args.scheduler:
+    if args.workers is not None and args.workers > default_workers():
+        print(f'robosalmon study: note: {args.workers} workers on {default_workers()} cores: '
+              'they share the cores', file=sys.stderr)
+    if args.scheduler is not None:
         from robosalmon_ros.study.executors import quiet_dask_logging
 
         quiet_dask_logging()

@@ -51,7 +51,10 @@ STUDY_OUTPUTS = (RESULTS_FILE, THRESHOLDS_FILE, 'summary.json', STUDY_FILE, f'{C
                  'metrics.png', 'heatmap.png', 'thresholds.png', 'report.html',
                  f'{RESULTS_FILE}.tmp')
 POLL_S = 0.2  # how often a waiting study looks at its stop flag
-SCHEDULER_ADDRESS = re.compile(r'^tcp://[^\s/:]+:[0-9]{1,5}$')
+SCHEDULER_ADDRESS = re.compile(r'^tcp://[^\s/:]+:([0-9]{1,5})$')
+# local worker processes at most, per core: more only share the cores (16 on 2 cores used 2.7 GB
+# and ran slower than 2)
+MAX_WORKERS_PER_CORE = 4
 
 
 class StudyError(RoboSalmonError):
@@ -91,14 +94,21 @@ def study_document(spec: StudySpec) -> dict[str, Any]:
     return doc
 
 
+def max_workers() -> int:
+    """The most local workers a study takes: MAX_WORKERS_PER_CORE per core."""
+    return MAX_WORKERS_PER_CORE * default_workers()
+
+
 def make_executor(workers: int | None, scheduler: str | None,
                   should_stop: Callable[[], bool] | None) -> Executor:
-    if scheduler:
+    if scheduler is not None:  # (an empty one too: it is no address, not 'run locally')
         if workers is not None:
             raise StudyInputError('--workers and --scheduler exclude each other: the '
                                   "scheduler's workers run the cases")
-        if not SCHEDULER_ADDRESS.match(scheduler):
-            raise StudyInputError(f'--scheduler {scheduler!r}: give tcp://HOST:PORT')
+        address = SCHEDULER_ADDRESS.match(scheduler)
+        if not address or not 1 <= int(address.group(1)) <= 65535:
+            raise StudyInputError(f'--scheduler {scheduler!r}: give tcp://HOST:PORT '
+                                  '(a port in 1..65535)')
         try:
             return DaskExecutor(scheduler)
         except (OSError, TimeoutError, ValueError) as exc:
@@ -106,6 +116,10 @@ def make_executor(workers: int | None, scheduler: str | None,
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise StudyInputError(f'workers {workers!r}: an integer >= 1 (or None: one per core)')
+    if workers is not None and workers > max_workers():
+        raise StudyInputError(f'--workers {workers}: at most {max_workers()} '
+                              f'({MAX_WORKERS_PER_CORE} per core; this machine has '
+                              f'{default_workers()})')
     n = default_workers() if workers is None else workers
     if n <= 1:
         return SerialExecutor(should_stop)
