@@ -38,7 +38,12 @@ from robosalmon_ros.interface.config import (
     scenario_from_mapping,
     with_model_file,
 )
-from robosalmon_ros.interface.parameters import SCENARIO, SEED_KEYS, resolve_scenario
+from robosalmon_ros.interface.parameters import (
+    GRAPH_ONLY,
+    SCENARIO,
+    SEED_KEYS,
+    resolve_scenario,
+)
 from robosalmon_ros.interface.schema import shown
 
 STUDY_KEYS = ('name', 'base', 'base_model', 'grid', 'seeds', 'search')
@@ -232,11 +237,14 @@ def _grid(value: Any) -> tuple[tuple[str, tuple[Any, ...]], ...]:
             raise ScenarioError(f'grid.{key}', 'not a scenario key')
         if key in SEED_KEYS:
             raise ScenarioError(f'grid.{key}', 'a seed key: give `seeds: N` instead')
+        if key in GRAPH_ONLY:
+            raise ScenarioError(f'grid.{key}', 'a key of the graph only: it cannot change a '
+                                'case (the cases run as robosalmon sim runs)')
         if not isinstance(values, Sequence) or isinstance(values, str) or not values:
             raise ScenarioError(f'grid.{key}', 'a non-empty list of values')
         for item in values:
             SCENARIO[key].check(f'grid.{key}', item)
-        if len({shown(v) for v in values}) != len(values):
+        if len({_same(v) for v in values}) != len(values):
             raise ScenarioError(f'grid.{key}', 'a value is given twice')
         grid.append((key, tuple(values)))
     return tuple(grid)
@@ -276,6 +284,13 @@ def _search(value: Any, grid: tuple[tuple[str, tuple[Any, ...]], ...]) -> Search
         raise ScenarioError('search.max_time_factor', 'must be >= 1')
     return Search(key, numbers['low'], numbers['high'], numbers['tolerance'],
                   numbers['max_time_factor'])
+
+
+def _same(value: Any) -> str:
+    """What a grid value is to a case: 1 and 1.0 are one value."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return shown(float(value))
+    return shown(value)
 
 
 def _validate(spec: StudySpec) -> None:
