@@ -125,6 +125,17 @@ def test_bad_waypoint_lists_are_refused(points: list[tuple[float, ...]], message
         validate_waypoints(points, 1.7)
 
 
+def test_a_waypoint_is_within_ten_kilometres_of_the_vehicle() -> None:
+    from robosalmon_ros.core.guidance import MAX_WAYPOINT_RANGE_M
+
+    for points in ([(1e308, 1e308)], [(0.0, 5.0), (MAX_WAYPOINT_RANGE_M + 0.5, 0.0)]):
+        with pytest.raises(GuidanceError, match=r'waypoint .* from the vehicle at'):
+            validate_waypoints(points, 1.7, (0.0, 0.0))
+    # measured from the vehicle, not from the origin; no vehicle given: no range
+    assert validate_waypoints([(MAX_WAYPOINT_RANGE_M + 0.5, 0.0)], 1.7, (1.0, 0.0))
+    assert validate_waypoints([(1e308, 1e308)], 1.7)
+
+
 def test_bad_guidance_parameters_and_inputs() -> None:
     with pytest.raises(ParameterError, match='unknown'):
         GuidanceParams(law='carrot')

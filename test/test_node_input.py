@@ -483,3 +483,35 @@ def test_guidance_answers_each_path_naming_it_and_says_a_waiting_one_again_to_ne
         matched.total_count += 1
         node.on_status_matched(matched)
         assert answers(node) == []
+
+
+def test_guidance_refuses_a_path_beyond_ten_kilometres_of_the_vehicle() -> None:
+    """A path to (1e308, 1e308) was taken and swum at until the run's time-out. A waypoint more
+    than MAX_WAYPOINT_RANGE_M from the vehicle is rejected, naming it; one that came before the
+    first odom is judged from the first odom's position."""
+    from robosalmon_msgs.msg import GuidanceStatus
+    from robosalmon_ros.core.guidance import MAX_WAYPOINT_RANGE_M
+
+    rejected = int(GuidanceStatus.STATE_REJECTED)
+    far = (Waypoint(1e308, 1e308), Waypoint(1e308, 0.0))
+    with node_of(LosGuidance) as node:
+        node.status_out = []
+        node.status_pub.publish = node.status_out.append
+        node.on_path(path_from_waypoints((Waypoint(MAX_WAYPOINT_RANGE_M + 5.0, 0.0),
+                                          Waypoint(0.0, 5.0)), ns_stamp(3)))
+        assert node.pending_path is not None  # no position yet: judged at the first odom
+        node.on_odom(ODOM_0)
+        statuses = [wire.decode_guidance_status(d) for d in node.status_out]
+        assert [s.state for s in statuses if s.state == rejected] == [rejected]
+        text = next(s.message for s in statuses if s.state == rejected)
+        assert 'from the vehicle' in text and m.answers_path(text, 3), text
+        assert node.mission is None
+        node.status_out.clear()
+        node.on_path(path_from_waypoints(far, ns_stamp(4)))
+        [status] = [wire.decode_guidance_status(d) for d in node.status_out]
+        assert status.state == rejected and 'more than 10000 m' in status.message, status
+        node.status_out.clear()
+        node.on_path(path_from_waypoints((Waypoint(MAX_WAYPOINT_RANGE_M - 5.0, 0.0),
+                                          Waypoint(0.0, 5.0)), ns_stamp(5)))
+        [status] = [wire.decode_guidance_status(d) for d in node.status_out]
+        assert status.state == GuidanceStatus.STATE_QUEUED, status

@@ -272,3 +272,13 @@ def test_floats_as_yaml_1_2_writes_them_are_numbers_in_every_file_and_on_the_lin
     assert [parse_yaml(t) for t in ('1', '1_000', '6e', 'e5', 'pid')] == [1, 1000, '6e', 'e5',
                                                                           'pid']
     assert str(parse_yaml('2001-12-14')) == '2001-12-14' and parse_yaml('1.e3') == 1000.0
+
+
+def test_a_files_waypoint_is_within_ten_kilometres_of_the_initial_position(
+        tmp_path: Path) -> None:
+    path = tmp_path / 'far.yaml'
+    path.write_text('waypoints: [{north_m: 20000.0, east_m: 0.0}]\n')
+    with pytest.raises(ScenarioError, match=r'waypoints: waypoint 0 .* more than 10000 m'):
+        load_scenario(path)
+    path.write_text('initial: {north_m: 15000.0}\nwaypoints: [{north_m: 20000.0, east_m: 0.0}]\n')
+    assert load_scenario(path).waypoints[0].north_m == 20000.0

@@ -66,14 +66,22 @@ class GuidanceParams:
         require_non_negative(self, 'guidance parameter', 'ilos_kappa', 'alos_gamma')
 
 
+# the farthest a waypoint may lie from the vehicle when its path arrives (a file's: from the
+# initial position): a path to (1e308, 1e308) was swum at until the run's time-out
+MAX_WAYPOINT_RANGE_M = 10_000.0
+
+
 def validate_waypoints(
-    points: Sequence[Sequence[float] | Waypoint], acceptance_radius_m: float
+    points: Sequence[Sequence[float] | Waypoint], acceptance_radius_m: float,
+    origin_ned_m: tuple[float, float] | None = None,
 ) -> tuple[Waypoint, ...]:
-    """Check a waypoint list and return it as Waypoints.
+    """Check a waypoint list and return it as Waypoints; with ``origin_ned_m`` (the vehicle's
+    north and east), each waypoint within MAX_WAYPOINT_RANGE_M of it.
 
     Raises:
-        GuidanceError: empty list, a non-finite coordinate, two consecutive identical waypoints,
-            or a leg shorter than twice the acceptance radius (the switch would skip it).
+        GuidanceError: empty list, a non-finite coordinate, a waypoint out of range, two
+            consecutive identical waypoints, or a leg shorter than twice the acceptance radius
+            (the switch would skip it).
     """
     wps: list[Waypoint] = []
     for i, point in enumerate(points):
@@ -86,6 +94,13 @@ def validate_waypoints(
             north, east = float(coords[0]), float(coords[1])
         if not (math.isfinite(north) and math.isfinite(east)):
             raise GuidanceError(f'waypoint {i} is not finite: ({north}, {east})')
+        if origin_ned_m is not None:
+            range_m = math.hypot(north - origin_ned_m[0], east - origin_ned_m[1])
+            if not range_m <= MAX_WAYPOINT_RANGE_M:
+                raise GuidanceError(
+                    f'waypoint {i} ({north:.6g}, {east:.6g}) is {range_m:.3g} m from the vehicle '
+                    f'at ({origin_ned_m[0]:.1f}, {origin_ned_m[1]:.1f}): more than '
+                    f'{MAX_WAYPOINT_RANGE_M:.0f} m')
         wps.append(Waypoint(north, east))
     if not wps:
         raise GuidanceError('the waypoint list is empty')

@@ -245,6 +245,7 @@ def parse_scenario(doc: Mapping[str, Any], identified: IdentifiedModel) -> Scena
             waypoints = validate_waypoints(
                 [(w['north_m'], w['east_m']) for w in doc['waypoints']],
                 guidance.acceptance_radius_m,
+                (doc['initial']['north_m'], doc['initial']['east_m']),
             )
         except GuidanceError as exc:
             raise ScenarioError('waypoints', str(exc)) from None

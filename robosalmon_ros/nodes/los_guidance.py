@@ -4,8 +4,9 @@ Inputs: ``odom``; ``waypoints`` (nav_msgs/Path, frame ``map``, reliable + transi
 ``follow_waypoints`` action. Outputs every tick: ``guidance/heading_reference`` (ENU yaw and yaw
 rate) and ``guidance/status``. A new path replaces the active mission, an identical one is
 ignored (a path still waiting gives way to it), an empty one ends it (the vehicle holds its
-heading). A path with NaN/infinite values, a wrong frame id or unusable legs is rejected with a
-log line and a status; the active mission carries on. Each path is answered on
+heading). A path with NaN/infinite values, a waypoint beyond MAX_WAYPOINT_RANGE_M of the vehicle
+(judged at the first odom for a path that came before it), a wrong frame id or unusable legs is
+rejected with a log line and a status; the active mission carries on. Each path is answered on
 ``guidance/status`` (QUEUED or REJECTED) naming it by its stamp; an answer is said again to a
 status reader that matches while its path waits, or within PATH_ANSWER_HOLD_S. The law and its
 parameters switch at run time, at the next tick.
@@ -71,6 +72,9 @@ class LosGuidance(Node):
         self.mission_start_s = 0.0
         self.mission: GuidanceState | None = None
         self.pending_path: tuple[Waypoint, ...] | None = None
+        self.pending_stamp_ns = 0  # the waiting path's header stamp (its answers name it)
+        # the vehicle's (north, east) at the last usable odom: a new path's range is from here
+        self.position: tuple[float, float] | None = None
         self.pending_clear = False
         self.hold_yaw: float | None = None
         self.last_yaw = 0.0
@@ -139,7 +143,8 @@ class LosGuidance(Node):
             self.get_logger().info(f'empty {source}: mission ended, holding the heading')
             return None
         try:
-            waypoints = validate_waypoints(waypoints, self.params.acceptance_radius_m)
+            waypoints = validate_waypoints(waypoints, self.params.acceptance_radius_m,
+                                           self.position)
         except RoboSalmonError as exc:
             return str(exc)
         active = self.mission.waypoints if self.mission is not None else None
@@ -155,6 +160,7 @@ class LosGuidance(Node):
             return None
         if waypoints != self.pending_path:
             self.pending_path = waypoints
+            self.pending_stamp_ns = path_stamp_ns
             self.pending_clear = False
             self.queued_answers = []
             self.get_logger().info(f'{source}: new mission of {len(waypoints)} waypoints')
@@ -226,7 +232,7 @@ class LosGuidance(Node):
             waypoints = m.waypoints_from_path(goal.path)
             if not waypoints:
                 raise RoboSalmonError('the goal has no poses')
-            validate_waypoints(waypoints, self.params.acceptance_radius_m)
+            validate_waypoints(waypoints, self.params.acceptance_radius_m, self.position)
         except RoboSalmonError as exc:
             self.reject(str(exc), 'follow_waypoints goal', stamp_ns(goal.path.header.stamp))
             return GoalResponse.REJECT
@@ -293,6 +299,7 @@ class LosGuidance(Node):
             self.diag.ignored(f'ignored odom: {problem}; holding the last reference')
         if meas is not None:
             self.last_yaw = meas.yaw_rad
+            self.position = (meas.north_m, meas.east_m)
             self.update_mission(meas, t_s)
         stamp = odom_stamp if self.lockstep else self.get_clock().now().nanoseconds
         yaw_ref, rate_ref, status = self.reference(meas, t_s, stamp)
@@ -311,6 +318,13 @@ class LosGuidance(Node):
             self.hold_yaw = meas.yaw_rad
             self.diag.set(0, 'idle: mission ended by an empty path')
         if self.pending_path is not None:
+            try:  # a path that came before the first odom: its range from here
+                validate_waypoints(self.pending_path, self.params.acceptance_radius_m,
+                                   self.position)
+            except RoboSalmonError as exc:
+                self.pending_path = None
+                self.reject(str(exc), topics.WAYPOINTS.name, self.pending_stamp_ns)
+                return
             self.mission = start_mission(self.pending_path, meas.north_m, meas.east_m,
                                          meas.yaw_rad)
             self.mission_start_s = t_s
