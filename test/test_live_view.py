@@ -253,6 +253,38 @@ def test_a_path_guidance_would_refuse_is_refused_and_churn_costs_nothing(
     assert log.count('a path of 1 poses sent') < 150  # not one per message sent
 
 
+def test_a_flood_of_advertisements_is_bounded_and_said_once_a_second(
+        live: dict[str, Any]) -> None:
+    """200,000 refused advertisements made a 35 MB log of 182,001 lines and a 306 MiB bridge:
+    a client's channels beyond CLIENT_CHANNELS_MAX are ignored (it is told once), and a
+    refusal repeated within a second is counted into the next line."""
+    from robosalmon_ros.live.bridge import CLIENT_CHANNELS_MAX
+
+    log_path = live['tmp'] / 'run' / 'foxglove_bridge.log'
+    lines_before = log_path.read_text(errors='replace').count('\n')
+    client = FoxgloveClient(f'ws://127.0.0.1:{live["port"]}')
+    try:
+        client.until(lambda: name(topics.ODOM) in client.channels, 20, 'channels')
+        for _ in range(2000):
+            client.advertise(name(topics.SERVO_SETPOINT), 'sensor_msgs/msg/JointState')
+        client.until(lambda: any(f'more than {CLIENT_CHANNELS_MAX} channels' in s['message']
+                                 for s in client.statuses), 20, 'the bound said')
+        # the bridge still serves: a fresh client gets odom
+        with FoxgloveClient(f'ws://127.0.0.1:{live["port"]}') as fresh:
+            odom = name(topics.ODOM)
+            fresh.until(lambda: odom in fresh.channels, 20, 'channels')
+            sub = fresh.subscribe(odom)[odom]
+            fresh.until(lambda: fresh.messages.get(sub), 20, 'odom after the flood')
+    finally:
+        client.close()
+    time.sleep(2.5)  # the held count is said at the next pump after its second
+    text = log_path.read_text(errors='replace')
+    added = text.count('\n') - lines_before
+    assert added < 60, added  # a line a second at most for the flood, not 2000
+    assert 'more refused in 1 s' in text, text[-2000:]
+    assert len([s for s in client.statuses if 'channels of one client' in s['message']]) == 1
+
+
 def test_the_sim_start_service_answers(live: dict[str, Any]) -> None:
     from rclpy.serialization import deserialize_message
     from std_srvs.srv import Trigger

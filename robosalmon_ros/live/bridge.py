@@ -14,7 +14,8 @@ on the ROS graph of one or more vehicles.
   ``waypoints``, while a client subscribes to them.
 * Client publish: ``<ns>/waypoints`` only (``nav_msgs/msg/Path``, CDR), republished on the ROS
   topic; guidance judges the path as any other. Anything else a client advertises or sends is
-  refused with a log line and a status to the clients. A service ``<ns>/sim/start`` calls the
+  refused with a log line (a refusal repeated within REFUSAL_REPEAT_S is counted into the next)
+  and a status to the clients; a client's channels beyond CLIENT_CHANNELS_MAX are ignored. A service ``<ns>/sim/start`` calls the
   plant's.
 
 The server's callbacks come on its own threads; they only queue work, which :meth:`pump` (a
@@ -60,6 +61,11 @@ from robosalmon_ros.runtime.ticks import steady_clock
 SERVICE_TIMEOUT_S = 5.0
 SERVICE_WAIT_S = 3.0  # a sim/start call waits this long for the plant's service to appear
 TOLD_MAX = 10_000
+# channels one client may have advertised at once (a viewer advertises a handful): beyond, a
+# channel is ignored (200,000 refused advertisements made a 35 MB log and a 306 MiB bridge)
+CLIENT_CHANNELS_MAX = 32
+# a refusal said again within this many seconds is counted, and the count said once it is over
+REFUSAL_REPEAT_S = 1.0
 PATH_TYPES = ('nav_msgs/msg/Path', 'nav_msgs/Path')
 # a viewer's reader: never holds a writer, keeps only what it would send next
 VIEWER_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -159,6 +165,35 @@ class ClientTopic:
     reason: str  # why it is refused
 
 
+class RefusalLog:
+    """Refusals said at most once every REFUSAL_REPEAT_S; those in between are counted and
+    the count said with the next one (or by ``flush``, from the bridge's pump)."""
+
+    def __init__(self, say: Callable[[str], object], clock: Callable[[], float] = time.monotonic
+                 ) -> None:
+        self.say = say
+        self.clock = clock
+        self.said_at = -math.inf
+        self.held = 0
+        self.last = ''
+
+    def note(self, message: str) -> None:
+        if self.clock() - self.said_at < REFUSAL_REPEAT_S:
+            self.held += 1
+            self.last = message
+            return
+        self.flush(force=True)
+        self.say(message)
+        self.said_at = self.clock()
+
+    def flush(self, force: bool = False) -> None:
+        if self.held and (force or self.clock() - self.said_at >= REFUSAL_REPEAT_S):
+            self.say(f'{self.held} more refused in {REFUSAL_REPEAT_S:g} s (the last: '
+                     f'{self.last})')
+            self.held = 0
+            self.said_at = self.clock()
+
+
 class LiveBridge:
     """The server and its ROS side (see the module docstring)."""
 
@@ -188,8 +223,11 @@ class LiveBridge:
         self.by_channel: dict[int, ForwardedTopic] = {}
         self.unshown: set[str] = set()  # topics whose type has no definition here
         self.client_topics: dict[tuple[int, int], ClientTopic] = {}
+        self.channels_of: dict[int, int] = {}  # client id -> its channels in client_topics
+        self.over_limit: set[int] = set()  # clients told they advertised too many channels
         self.refused = 0
         self.told: set[tuple[int, int]] = set()  # client channels told they are refused
+        self.refusals = RefusalLog(lambda text: self.log(text))
         self.path_pubs: dict[str, Any] = {}
         # made now: a client made at the first call has not discovered the service yet
         self.start_clients: dict[str, Any] = {ns: node.create_client(topics.SIM_START.srv_type,
@@ -245,15 +283,36 @@ class LiveBridge:
 
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         key = (int(client.id), int(channel.id))
+        with self.lock:
+            held = self.channels_of.get(key[0], 0)
+            over = held >= CLIENT_CHANNELS_MAX and key not in self.client_topics
+            if over:
+                message = (f'client {key[0]} advertised {channel.topic}: more than '
+                           f'{CLIENT_CHANNELS_MAX} channels of one client: ignored')
+                self.refusals.note(message)
+                first = key[0] not in self.over_limit
+                if first:
+                    if len(self.over_limit) > TOLD_MAX:
+                        self.over_limit.clear()
+                    self.over_limit.add(key[0])
+        if over:
+            if first:  # said to the clients once per client
+                self.server.publish_status(message, StatusLevel.Warning)
+            return
         topic = self.judge(key, str(channel.topic), str(channel.encoding),
                            str(channel.schema_name))
         with self.lock:
+            if key not in self.client_topics:
+                self.channels_of[key[0]] = self.channels_of.get(key[0], 0) + 1
             self.client_topics[key] = topic
 
     def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
         key = (int(client.id), int(client_channel_id))
         with self.lock:
-            self.client_topics.pop(key, None)
+            if self.client_topics.pop(key, None) is not None:
+                left = self.channels_of.pop(key[0], 1) - 1
+                if left:
+                    self.channels_of[key[0]] = left
             self.told.discard(key)
             self.paths.pop(key, None)
 
@@ -370,7 +429,9 @@ class LiveBridge:
                       + ', '.join(topics.qualified(ns, topics.WAYPOINTS.name)
                                   for ns in self.namespaces))
         if reason:
-            self.log(f'client {key[0]} advertised {topic} ({schema_name}): {reason}')
+            with self.lock:
+                self.refusals.note(f'client {key[0]} advertised {topic} ({schema_name}): '
+                                   f'{reason}')
         return ClientTopic(topic, encoding, schema_name, accepted, reason)
 
     def client_message(self, key: tuple[int, int], advertised: ClientTopic | None,
@@ -453,6 +514,7 @@ class LiveBridge:
         """What the clients asked for since the last pump, then the latest of each throttled
         channel and the scenes."""
         with self.lock:
+            self.refusals.flush()
             changed = {c: set(self.watchers.get(c, ())) for c in self.changed_channels}
             self.changed_channels.clear()
             paths, self.paths = self.paths, {}
