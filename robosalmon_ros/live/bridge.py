@@ -15,8 +15,8 @@ on the ROS graph of one or more vehicles.
 * Client publish: ``<ns>/waypoints`` only (``nav_msgs/msg/Path``, CDR), republished on the ROS
   topic; guidance judges the path as any other. Anything else a client advertises or sends is
   refused with a log line (a refusal repeated within REFUSAL_REPEAT_S is counted into the next)
-  and a status to the clients; a client's channels beyond CLIENT_CHANNELS_MAX are ignored. A service ``<ns>/sim/start`` calls the
-  plant's.
+  and a status to the clients; a client's channels beyond CLIENT_CHANNELS_MAX are ignored. A
+  service ``<ns>/sim/start`` calls the plant's.
 
 The server's callbacks come on its own threads; they only queue work, which :meth:`pump` (a
 timer on the node's executor, at ``max_rate_hz``) does, so every ROS call stays on one thread.
