@@ -218,6 +218,30 @@ def test_the_report_of_a_bag_without_guidance_or_tail_state(tmp_path: Path) -> N
     assert '/fish/odom' in page and 'mean_surge_m_s' in page
 
 
+def test_a_bag_with_every_message_recorded_twice_reads_as_once(tmp_path: Path) -> None:
+    """Every odom recorded twice (same stamps) collapsed the series to a period of 0: 'a
+    single message', a report of 35 rows instead of 1,685 and a fit of nothing, exit 0. One
+    message per stamp is kept (the last), and the dropped are counted."""
+    from bag_helpers import odom_at
+
+    from robosalmon_ros.bag.report import load_run
+    from robosalmon_ros.bag.writer import BagWriter
+
+    bag = BagWriter(tmp_path / 'bag')
+    odom = bag.add_topic('/fish/odom', 'nav_msgs/msg/Odometry')
+    for k in range(500):
+        for _ in range(2):
+            bag.write(odom, k * TICK_NS, k * TICK_NS, odom_at(k))
+    bag.close()
+    run = load_run(tmp_path / 'bag')
+    assert run.tick_hz == 50.0
+    series = run.series['odom']
+    assert series.stamps_ns.tolist() == [k * TICK_NS for k in range(500)]
+    assert any('500 stamps recorded twice' in p and '500 messages dropped' in p
+               for p in run.problems), run.problems
+    assert not any('single message' in p for p in run.problems), run.problems
+
+
 def test_the_report_of_a_bag_it_knows_nothing_of(tmp_path: Path) -> None:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String

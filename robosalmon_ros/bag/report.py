@@ -186,13 +186,18 @@ def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) ->
                         f'{raw[back[0]] / NS_PER_S:.3f} s to {raw[back[0] + 1] / NS_PER_S:.3f} '
                         's); the messages are taken in stamp order')
     order = np.argsort(raw, kind='stable')
-    twice = int(np.count_nonzero(np.diff(raw[order]) == 0))
+    # one message per stamp, the last recorded of each: a series whose every stamp came twice
+    # had a median period of 0 ('a single message') and a fit of nothing, with exit 0
+    last = np.append(np.diff(raw[order]) != 0, True)
+    twice = int(np.count_nonzero(~last))
     # a stream may say something twice in a tick (guidance's status on a change); many
     # repeats are a clock that went back, or two writers
     if twice > max(1, TWICE_FRACTION * raw.size):
         problems.append(f'{topic.name}: {twice} stamps recorded twice (a clock that went back, '
-                        'or two publishers); the last of each is used')
-    stamp_arr = np.array(stamps, dtype=np.int64)[order]
+                        f'or two publishers); the last of each is used, {twice} messages '
+                        'dropped')
+    order = order[last]
+    stamp_arr = raw[order]
     keys = rows[0].keys()
     values = {k: np.array([r.get(k, math.nan) for r in rows], dtype=np.float64)[order]
               for k in keys}
