@@ -74,7 +74,8 @@ def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subproce
     scheduler_file = tmp / 'scheduler.json'
     processes = [subprocess.Popen(
         [str(DASK), 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
-         '--scheduler-file', str(scheduler_file)], cwd=tmp, env=env,
+         '--dashboard-address', '127.0.0.1:0', '--scheduler-file', str(scheduler_file)],
+        cwd=tmp, env=env,
         stdout=(tmp / 'scheduler.log').open('wb'), stderr=subprocess.STDOUT)]
     try:
         deadline = time.monotonic() + 60.0
@@ -88,8 +89,8 @@ def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subproce
                 time.sleep(0.1)
         for i in range(workers):
             processes.append(subprocess.Popen(
-                [str(DASK), 'worker', address, '--nthreads', '1', '--no-dashboard'], cwd=tmp,
-                env=env,
+                [str(DASK), 'worker', address, '--nthreads', '1', '--no-dashboard', '--host',
+                 '127.0.0.1', '--dashboard-address', '127.0.0.1:0'], cwd=tmp, env=env,
                 stdout=(tmp / f'worker{i}.log').open('wb'), stderr=subprocess.STDOUT))
         from distributed import Client
 
@@ -108,10 +109,67 @@ def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subproce
 
 
 @pytest.fixture(scope='module')
-def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """The cluster of the README: a scheduler and two workers."""
-    with dask_processes(tmp_path_factory.mktemp('dask'), 2) as (address, _):
-        yield address
+def dask_world(tmp_path_factory: pytest.TempPathFactory
+               ) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
+    """The cluster of the README, a scheduler and two workers: its address and processes."""
+    with dask_processes(tmp_path_factory.mktemp('dask'), 2) as world:
+        yield world
+
+
+@pytest.fixture(scope='module')
+def dask_cluster(dask_world: tuple[str, list[subprocess.Popen[bytes]]]) -> str:
+    return dask_world[0]
+
+
+def listening_addresses(pids: set[int]) -> set[str]:
+    """'host:port' of every TCP socket listening in the processes ``pids`` and their
+    descendants (/proc/net/tcp, tcp6)."""
+    import ipaddress
+
+    family: dict[int, set[int]] = {}
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                ppid = int((entry / 'stat').read_text().rpartition(')')[2].split()[1])
+                family.setdefault(ppid, set()).add(int(entry.name))
+    todo, every = list(pids), set(pids)
+    while todo:
+        for child in family.get(todo.pop(), ()):
+            if child not in every:
+                every.add(child)
+                todo.append(child)
+    inodes = set()
+    for pid in every:
+        with contextlib.suppress(OSError):
+            for fd in Path(f'/proc/{pid}/fd').iterdir():
+                with contextlib.suppress(OSError):
+                    target = os.readlink(fd)
+                    if target.startswith('socket:['):
+                        inodes.add(target[8:-1])
+    found = set()
+    for table in ('tcp', 'tcp6'):
+        for line in Path(f'/proc/net/{table}').read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] != '0A' or fields[9] not in inodes:  # 0A: LISTEN
+                continue
+            host_hex, port_hex = fields[1].split(':')
+            raw = bytes.fromhex(host_hex)
+            # the kernel writes each 32-bit word in host (little-endian) order
+            host = b''.join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+            found.add(f'{ipaddress.ip_address(host)}:{int(port_hex, 16)}')
+    return found
+
+
+def test_the_readme_s_dask_cluster_listens_on_loopback_only(
+        dask_world: tuple[str, list[subprocess.Popen[bytes]]]) -> None:
+    """A worker started as the README once started it listened on 0.0.0.0 and [::], and the
+    scheduler's HTTP server on 0.0.0.0:8787 with --no-dashboard: a Dask worker runs whatever
+    it is sent. Every listening socket of the cluster (nannies and workers too) is on
+    127.0.0.1."""
+    _, processes = dask_world
+    addresses = listening_addresses({p.pid for p in processes})
+    assert len(addresses) >= 3, addresses  # the scheduler and each worker at least
+    assert all(a.startswith('127.0.0.1:') for a in addresses), addresses
 
 
 def run_everywhere(study: dict[str, object], tmp: Path, cluster: str) -> dict[str, Path]:
