@@ -328,6 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help='local worker processes (default: one per core; 1: in process)')
     study.add_argument('--scheduler', metavar='ADDRESS',
                        help='run the cases on a Dask scheduler, e.g. tcp://127.0.0.1:8786')
+    study.add_argument('--scheduler-wait', type=seconds, metavar='S',
+                       help='how long the scheduler may have no worker before the study gives '
+                            'up, exit 1 (default 120)')
     again = study.add_mutually_exclusive_group()
     again.add_argument('--resume', action='store_true',
                        help='go on with the study in --out: skip the cases in its results.csv')

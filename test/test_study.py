@@ -94,8 +94,9 @@ def dask_processes(tmp: Path, workers: int) -> Iterator[tuple[str, list[subproce
                 stdout=(tmp / f'worker{i}.log').open('wb'), stderr=subprocess.STDOUT))
         from distributed import Client
 
-        with Client(address, timeout=30, set_as_default=False) as client:
-            client.wait_for_workers(workers, timeout=60)
+        if workers:
+            with Client(address, timeout=30, set_as_default=False) as client:
+                client.wait_for_workers(workers, timeout=60)
         yield address, processes
     finally:
         for process in reversed(processes):
@@ -158,6 +159,23 @@ def listening_addresses(pids: set[int]) -> set[str]:
             host = b''.join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
             found.add(f'{ipaddress.ip_address(host)}:{int(port_hex, 16)}')
     return found
+
+
+def test_a_scheduler_without_workers_is_said_and_given_up_on(tmp_path: Path) -> None:
+    """A study on a scheduler that has no workers waited for ever without a word: it says so
+    after 5 s and gives up with exit 1 after --scheduler-wait."""
+    study = tmp_path / 'study.yaml'
+    study.write_text(yaml.safe_dump({**GRID_STUDY, 'seeds': 1}))
+    with dask_processes(tmp_path, 0) as (address, _):
+        started = time.monotonic()
+        done = subprocess.run(
+            [str(ROBOSALMON), 'study', str(study), '--no-progress', '--out', str(tmp_path / 'o'),
+             '--scheduler', address, '--scheduler-wait', '7'],
+            capture_output=True, text=True, timeout=120, check=False)
+        took_s = time.monotonic() - started
+    assert done.returncode == 1, done.stderr
+    assert 'has no workers yet' in done.stderr and 'has no workers (waited 7 s' in done.stderr
+    assert 'Traceback' not in done.stderr and took_s > 7.0, (took_s, done.stderr)
 
 
 def test_the_readme_s_dask_cluster_listens_on_loopback_only(

@@ -1,4 +1,5 @@
-"""``robosalmon study FILE [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]``."""
+"""``robosalmon study FILE [--out DIR] [--workers N] [--scheduler ADDRESS [--scheduler-wait S]]
+[--resume]``."""
 
 import argparse
 import sys
@@ -49,12 +50,15 @@ def cmd_study(args: argparse.Namespace) -> int:
 
         quiet_dask_logging()
     started = time.monotonic()
+    waits = {} if args.scheduler_wait is None else {'scheduler_wait_s': args.scheduler_wait}
     try:
         frame = run(spec, out, workers=args.workers, scheduler=args.scheduler,
                     resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress,
-                    should_stop=lambda: stop.stop)
+                    should_stop=lambda: stop.stop, **waits)
     except StudyError as exc:
         print(f'robosalmon study: {exc}', file=sys.stderr)
+        if stop.exit_code:  # a signal while it waited for the scheduler's workers
+            return stop.exit_code
         return EXIT_BAD_INPUT if isinstance(exc, StudyInputError) else EXIT_FAILED
     except OSError as exc:
         print(f'robosalmon study: cannot write the outputs ({exc.filename or out}): '

@@ -15,6 +15,8 @@ import ctypes
 import multiprocessing
 import os
 import signal
+import sys
+import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -27,6 +29,9 @@ from robosalmon_ros.core.scenario import IdentifiedModel
 from robosalmon_ros.study.worker import run_case
 
 PR_SET_PDEATHSIG = 1
+# a scheduler without workers: said after this many seconds, given up on after --scheduler-wait
+NO_WORKERS_SAY_S = 5.0
+SCHEDULER_WAIT_S = 120.0
 RETRIES = 2  # times a case whose worker died is run again before the study gives up
 
 
@@ -264,15 +269,34 @@ class DaskExecutor(_FutureExecutor):
     cases_per_task = 4
     in_flight = 8
 
-    def __init__(self, address: str, timeout_s: float = 30.0) -> None:
+    def __init__(self, address: str, timeout_s: float = 30.0,
+                 worker_wait_s: float = SCHEDULER_WAIT_S,
+                 say: Callable[[str], object] = lambda text: print(text, file=sys.stderr),
+                 should_stop: Callable[[], bool] | None = None) -> None:
         super().__init__()
         from distributed import Client
 
         self._client = Client(address, timeout=timeout_s, set_as_default=False)
         self._address = address
-        self.workers = max(1, sum(
-            int(w.get('nthreads', 1))
-            for w in self._client.scheduler_info().get('workers', {}).values()))
+        # a scheduler without workers took the cases and waited for ever, without a word
+        began = time.monotonic()
+        said = False
+        while not (threads := self._threads()):
+            waited_s = time.monotonic() - began
+            if waited_s >= worker_wait_s or (should_stop is not None and should_stop()):
+                self.close()
+                raise WorkerLostError(f'the Dask scheduler at {address} has no workers '
+                                      f'(waited {waited_s:.0f} s; --scheduler-wait)')
+            if waited_s >= NO_WORKERS_SAY_S and not said:
+                say(f'robosalmon study: the Dask scheduler at {address} has no workers yet: '
+                    f'waiting up to {worker_wait_s:g} s for one')
+                said = True
+            time.sleep(0.2)
+        self.workers = threads
+
+    def _threads(self) -> int:
+        return sum(int(w.get('nthreads', 1))
+                   for w in self._client.scheduler_info().get('workers', {}).values())
 
     def _submit(self, tasks: tuple[Task, ...]) -> Any:
         # pure=False: a key of its own, so a case submitted again (a resumed study, another

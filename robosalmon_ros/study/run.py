@@ -22,6 +22,7 @@ from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
 from robosalmon_ros.interface.config import document_yaml, load_defaults, load_identified
 from robosalmon_ros.interface.parameters import resolve_scenario
 from robosalmon_ros.study.executors import (
+    SCHEDULER_WAIT_S,
     DaskExecutor,
     Executor,
     LocalExecutor,
@@ -100,7 +101,8 @@ def max_workers() -> int:
 
 
 def make_executor(workers: int | None, scheduler: str | None,
-                  should_stop: Callable[[], bool] | None) -> Executor:
+                  should_stop: Callable[[], bool] | None,
+                  scheduler_wait_s: float = SCHEDULER_WAIT_S) -> Executor:
     if scheduler is not None:  # (an empty one too: it is no address, not 'run locally')
         if workers is not None:
             raise StudyInputError('--workers and --scheduler exclude each other: the '
@@ -110,9 +112,12 @@ def make_executor(workers: int | None, scheduler: str | None,
             raise StudyInputError(f'--scheduler {scheduler!r}: give tcp://HOST:PORT '
                                   '(a port in 1..65535)')
         try:
-            return DaskExecutor(scheduler)
+            return DaskExecutor(scheduler, worker_wait_s=scheduler_wait_s,
+                                should_stop=should_stop)
         except (OSError, TimeoutError, ValueError) as exc:
             raise StudyError(f'cannot reach the Dask scheduler {scheduler}: {exc}') from None
+        except WorkerLostError as exc:
+            raise StudyError(str(exc)) from None
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise StudyInputError(f'workers {workers!r}: an integer >= 1 (or None: one per core)')
@@ -326,7 +331,7 @@ def threshold_rows(spec: StudySpec, searches: list[Bisection]) -> list[dict[str,
 def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | None = None,
         workers: int | None = None, scheduler: str | None = None, resume: bool = False,
         progress: bool = True, should_stop: Callable[[], bool] | None = None,
-        overwrite: bool = False) -> 'pd.DataFrame':
+        overwrite: bool = False, scheduler_wait_s: float = SCHEDULER_WAIT_S) -> 'pd.DataFrame':
     """Run a study and return its results (a DataFrame, a row per case, sorted by case_id).
 
     Args:
@@ -334,6 +339,7 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
         out: the folder for the outputs (None: nothing is written).
         workers: local worker processes (None: one per core; 1: in this process).
         scheduler: a Dask scheduler address (``tcp://HOST:PORT``): its workers run the cases.
+        scheduler_wait_s: how long a scheduler may have no worker before the study gives up.
         resume: skip the cases already in ``out``/results.csv.
         overwrite: replace the outputs of an earlier study in ``out`` (STUDY_OUTPUTS; nothing
             else there is touched). Without it or ``resume``, a folder holding them is refused.
@@ -361,7 +367,7 @@ def run(study: Path | str | Mapping[str, Any] | StudySpec, out: Path | str | Non
                                       f'({earlier[0].name}): pass resume=True to go on with it '
                                       'or overwrite=True to replace them')
     # the executor first: a refused or unreachable one leaves the earlier outputs in place
-    executor = make_executor(workers, scheduler, should_stop)
+    executor = make_executor(workers, scheduler, should_stop, scheduler_wait_s)
     try:
         for path in earlier:
             path.unlink(missing_ok=True)
