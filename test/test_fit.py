@@ -287,6 +287,10 @@ def test_a_segments_file_gives_the_windows(bags: dict[str, Path], tmp_path: Path
     done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit2'))
     assert done.returncode == 2 and 'segment 0: t_end_s must be after t_start_s' in done.stderr
+    windows.write_text('- {t_start_s: 0.0, t_end_s: 20.0}\n- {t_start_s: 15.0, t_end_s: 30.0}\n')
+    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+                      '--out', str(tmp_path / 'fit4'))
+    assert done.returncode == 2 and 'segment 1: overlaps segment 0' in done.stderr, done.stderr
     windows.write_text('- {t_start_s: 10.0, t_end_s: .nan}\n')
     done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit3'))
@@ -365,6 +369,7 @@ def test_a_signal_during_the_fit_writes_nothing_and_keeps_the_earlier_outputs(
 
 @pytest.mark.parametrize(('words', 'says'), [
     (['{bag}', '{bag}/'], 'is given twice'),
+    (['{run}', '{run}/bag'], 'is given twice'),  # a run folder is its bag
     (['{bag}', '--out', ''], '--out: an empty path names nothing'),
     (['{bag}', '--segments', ''], '--segments: an empty path names nothing'),
     (['{bag}', '--namespace', '//'], '--namespace: an empty namespace'),
@@ -372,7 +377,7 @@ def test_a_signal_during_the_fit_writes_nothing_and_keeps_the_earlier_outputs(
 ])
 def test_bad_command_lines_are_exit_2(bags: dict[str, Path], tmp_path: Path,
                                       words: list[str], says: str) -> None:
-    argv = [w.format(bag=bags['held_out']) for w in words]
+    argv = [w.format(bag=bags['held_out'], run=bags['held_out_clean'].parent) for w in words]
     done = robosalmon(tmp_path, 'fit', *argv)
     assert done.returncode == 2 and says in done.stderr, done.stderr
     assert 'Traceback' not in done.stderr

@@ -67,7 +67,7 @@ def _fit(args: argparse.Namespace, stop: StopFlag) -> int:
     from robosalmon_ros.core.errors import ScenarioError
     from robosalmon_ros.core.scenario import Scenario
     from robosalmon_ros.fit.estimate import fit_parameters
-    from robosalmon_ros.fit.recording import FitInputError, load_recording
+    from robosalmon_ros.fit.recording import FitInputError, bag_path, load_recording
     from robosalmon_ros.interface.config import load_scenario
 
     keys = [k.strip() for k in args.params.split(',') if k.strip()]
@@ -80,7 +80,8 @@ def _fit(args: argparse.Namespace, stop: StopFlag) -> int:
     if not args.bags or any(not b.strip() for b in args.bags):
         _say('name one or more bags (an empty path names none)')
         return EXIT_BAD_INPUT
-    resolved_bags = [str(Path(b).resolve()) for b in args.bags]
+    # (a run folder and its bag folder are one bag)
+    resolved_bags = [str(bag_path(Path(b)).resolve()) for b in args.bags]
     twice = next((b for i, b in enumerate(args.bags) if resolved_bags[i] in resolved_bags[:i]),
                  None)
     if twice is not None:

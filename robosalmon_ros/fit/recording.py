@@ -101,6 +101,15 @@ def _unwrapped(yaw: Array) -> Array:
     return out
 
 
+def bag_path(path: Path) -> Path:
+    """The bag a fit reads at ``path``: a run folder (robosalmon mission --out) stands for its
+    bag."""
+    path = Path(path)
+    if (path / 'bag').is_dir() and not any(path.glob('*.mcap')):
+        return path / 'bag'
+    return path
+
+
 def load_recording(path: Path, namespace: str | None = None) -> Recording:
     """Read one bag for the fit.
 
@@ -108,9 +117,7 @@ def load_recording(path: Path, namespace: str | None = None) -> Recording:
         FitInputError: no bag there, several vehicles and no namespace, or the heading or the
             servo angle missing (the message lists the topics found).
     """
-    path = Path(path)
-    if (path / 'bag').is_dir() and not any(path.glob('*.mcap')):
-        path = path / 'bag'  # a run folder (robosalmon mission --out): its bag
+    path = bag_path(path)
     try:
         bag = open_bag(path)
     except BagError as exc:

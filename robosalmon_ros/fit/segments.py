@@ -259,7 +259,7 @@ def file_segments(path: Path, recordings: Sequence[Recording], limit_rad: float
                         and other.bag == bag and other.start < seg.stop - 1
                         and seg.start < other.stop - 1), None)
         if overlap is not None:  # the same samples twice would count as twice the data
-            segments.append(replace(seg, used=False, reason=f'overlaps segment {overlap}'))
-            continue
+            raise FitInputError(f'{where}: overlaps segment {overlap} (its samples would count '
+                                'twice)')
         segments.append(checked(rec, seg, limit_rad))
     return segments
