@@ -475,3 +475,19 @@ def test_a_real_time_tick_is_replayed_in_steps_no_longer_than_dt() -> None:
     assert replay_substeps(0.02, 0.005) == 4
     assert replay_substeps(1 / 101, 0.005) == 2
     assert replay_substeps(0.0049, 0.005) == 1
+
+
+def test_the_next_fit_removes_what_a_killed_fit_left_behind(tmp_path: Path) -> None:
+    """A fit killed with SIGKILL left its .fit.yaml.PID.partial in --out; the next fit removes
+    the temporary outputs of processes that are gone, and leaves a live one's."""
+    from robosalmon_ros.commands.fit import remove_dead_partials
+
+    gone = subprocess.Popen(['true'])
+    gone.wait()
+    dead = tmp_path / f'.fit.yaml.{gone.pid}.partial'
+    live = tmp_path / '.report.html.1.partial'  # (pid 1 is alive)
+    mine = tmp_path / 'notes.partial'
+    for path in (dead, live, mine):
+        path.write_text('x')
+    assert remove_dead_partials(tmp_path) == [dead]
+    assert not dead.exists() and live.exists() and mine.exists()

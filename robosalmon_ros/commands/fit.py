@@ -29,7 +29,7 @@ from robosalmon_ros.commands.common import (
     out_dir_problem,
 )
 from robosalmon_ros.core.errors import RoboSalmonError
-from robosalmon_ros.runtime.signals import StopFlag
+from robosalmon_ros.runtime.signals import StopFlag, process_stat
 
 if TYPE_CHECKING:
     from robosalmon_ros.core.scenario import Scenario
@@ -50,6 +50,20 @@ def _write_atomically(path: Path, write: Callable[[Path], None]) -> Path:
     partial = path.with_name(f'.{path.name}.{os.getpid()}.partial')
     write(partial)
     return partial
+
+
+def remove_dead_partials(out: Path) -> list[Path]:
+    """The temporary outputs (``.NAME.PID.partial``) of fits that died (SIGKILL) before
+    renaming them, removed from ``out``; a live process's are left alone."""
+    removed = []
+    with contextlib.suppress(OSError):
+        for path in out.glob('.*.partial'):
+            pid = path.name.rsplit('.', 2)[-2]
+            if pid.isdigit() and int(pid) != os.getpid() and process_stat(int(pid)) is None:
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                    removed.append(path)
+    return removed
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
@@ -190,6 +204,7 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
     document = fit_document(result, recordings, segments, prov,
                             (problem.servo_delay_s, problem.servo_offset_rad)
                             if problem.fits_servo else None, start)
+    remove_dead_partials(out)
     partials: list[tuple[Path, Path]] = []
     try:
         for name, write in (
