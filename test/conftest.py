@@ -113,7 +113,7 @@ def starts_a_node(args: object) -> str | None:
     words = args.split() if isinstance(args, str) else [str(a) for a in args]  # type: ignore[attr-defined]
     for i, word in enumerate(words):
         name = Path(word).name
-        if name in NODE_EXECUTABLES or name.startswith('robosalmon_ros.nodes.'):
+        if name in NODE_EXECUTABLES or name.startswith('robosalmon_ros.nodes'):
             return name
         if name == 'robosalmon' and i + 1 < len(words) and words[i + 1] in GRAPH_COMMANDS:
             return f'robosalmon {words[i + 1]}'

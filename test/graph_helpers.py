@@ -16,6 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from robosalmon_ros.interface.graph import SIM_NODES
+from robosalmon_ros.runtime.forkserver import SERVER_MODULE
 
 if TYPE_CHECKING:
     from robosalmon_ros.hardware.fake_board import FakeBoard
@@ -46,6 +47,36 @@ def start_node(name: str, namespace: str, tmp: Path, *extra: str) -> subprocess.
 
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
+
+
+def descendants(pid: int) -> list[int]:
+    """Every live process below ``pid``: its children, theirs, ..."""
+    found: list[int] = []
+    todo = [pid]
+    while todo:
+        parent = todo.pop(0)
+        for task in Path(f'/proc/{parent}/task').glob('*'):
+            try:
+                found_here = [int(p) for p in (task / 'children').read_text().split()]
+            except OSError:
+                continue
+            found.extend(found_here)
+            todo.extend(found_here)
+    return found
+
+
+def is_fork_server(pid: int) -> bool:
+    """Whether ``pid`` is a command's fork server (``python -m robosalmon_ros.nodes FD``)."""
+    try:
+        words = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').split()
+    except OSError:
+        return False
+    return b'-m' in words[:-1] and words[words.index(b'-m') + 1] == SERVER_MODULE.encode()
+
+
+def node_processes(pid: int) -> list[int]:
+    """The node processes a command ``pid`` runs: its descendants but its fork server."""
+    return [p for p in descendants(pid) if not is_fork_server(p)]
 # a plant started by hand waits at tick 0 for sim/start; tests that need no start pass this
 START_AUTO = ('-p', 'start:=auto')
 

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from graph_helpers import BIN, REPO, ros_env
+from graph_helpers import BIN, REPO, node_processes, ros_env
 
 from robosalmon_ros.runtime.dds import type_lookup_threads
 
@@ -76,12 +76,6 @@ def beyond_loopback(pid: int) -> list[str]:
     return wrong
 
 
-def children(pid: int) -> list[int]:
-    out = subprocess.run(['ps', '-o', 'pid=', '--ppid', str(pid)], capture_output=True,
-                         text=True, check=False).stdout
-    return [int(p) for p in out.split()]
-
-
 def until_bound(pids: tuple[int, ...], proc: subprocess.Popen[bytes],
                 timeout_s: float) -> dict[int, list[str]]:
     """The sockets each of ``pids`` has bound, polled until every one has some (or ``proc``
@@ -108,7 +102,7 @@ def test_a_running_mission_binds_nothing_beyond_loopback(tmp_path: Path) -> None
         deadline = time.monotonic() + 90.0
         nodes: list[int] = []
         while time.monotonic() < deadline:
-            nodes = children(proc.pid)
+            nodes = node_processes(proc.pid)
             if len(nodes) >= 6 and (tmp_path / 'out' / 'bag').exists():
                 break
             time.sleep(0.5)

@@ -15,21 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from graph_helpers import ROBOSALMON, ros_env
+from graph_helpers import ROBOSALMON, descendants, node_processes, ros_env
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
 
 # far waypoints: the mission runs its whole duration (about 10x real time on the graph)
 MISSION = ('duration_s: 150.0\n'
            'waypoints: [{north_m: 60.0, east_m: 0.0}, {north_m: 60.0, east_m: 60.0}]\n')
-
-
-def children_of(pid: int) -> list[int]:
-    try:
-        text = Path(f'/proc/{pid}/task/{pid}/children').read_text()
-    except OSError:
-        return []
-    return [int(p) for p in text.split()]
 
 
 def running(pid: int) -> bool:
@@ -95,8 +87,9 @@ def test_a_signalled_mission_writes_its_ticks_and_exits_128_plus_the_signal(
     proc, stderr = start_mission(tmp_path, out)
     try:
         wait_for_progress(proc, stderr, 120.0)
-        nodes = children_of(proc.pid)
+        nodes = node_processes(proc.pid)
         assert len(nodes) == 6  # five nodes and the recorder
+        family = descendants(proc.pid)  # and the fork server they came from
         # each node in a group of its own: a terminal's Ctrl-C reaches the command only
         assert all(os.getpgid(n) != os.getpgid(proc.pid) for n in nodes)
         if how == 'group':
@@ -111,7 +104,7 @@ def test_a_signalled_mission_writes_its_ticks_and_exits_128_plus_the_signal(
     assert 'interrupted at t =' in stdout
     assert 'Traceback' not in stderr.read_text()
     assert_finalized(out, 'SIGTERM' if how == 'term' else 'SIGINT')
-    assert not [n for n in nodes if running(n)]
+    assert not [n for n in family if running(n)]
 
 
 def test_a_killed_mission_leaves_no_node_and_recover_finishes_its_bag(tmp_path: Path) -> None:
@@ -121,11 +114,11 @@ def test_a_killed_mission_leaves_no_node_and_recover_finishes_its_bag(tmp_path: 
     proc, stderr = start_mission(tmp_path, out)
     try:
         wait_for_progress(proc, stderr, 120.0)
-        nodes = children_of(proc.pid)
-        assert len(nodes) == 6
-        left = kill_and_wait_for(proc, nodes)
+        assert len(node_processes(proc.pid)) == 6
+        family = descendants(proc.pid)  # the nodes and the fork server
+        left = kill_and_wait_for(proc, family)
     finally:
-        for n in children_of(proc.pid):
+        for n in descendants(proc.pid):
             os.kill(n, signal.SIGKILL)
     assert not left, f'nodes still running 30 s after the command was killed: {left}'
     done = subprocess.run([str(ROBOSALMON), 'recover', str(out / 'bag'), '--out',
@@ -177,7 +170,7 @@ def test_a_signalled_hil_mission_stops_the_servo_and_writes_its_run(tmp_path: Pa
              str(tmp_path / 'p' / 'pic'), '--domain-id', os.environ['ROS_DOMAIN_ID']],
             env=ros_env(tmp_path), stdout=subprocess.PIPE, stderr=stderr.open('w'), text=True)
         wait_for_progress(proc, stderr, 120.0)  # a quarter of duration_s: 10 s in
-        nodes = children_of(proc.pid)
+        nodes = descendants(proc.pid)
         began = time.monotonic()
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60.0)
@@ -292,7 +285,7 @@ def test_a_killed_record_or_replay_leaves_no_node(tmp_path: Path, command: str) 
         while not nodes or (started is not None and not started.exists()):
             assert proc.poll() is None and time.monotonic() < deadline, proc.returncode
             time.sleep(0.1)
-            nodes = children_of(proc.pid)
+            nodes = descendants(proc.pid)
         left = kill_and_wait_for(proc, nodes)
     finally:
         for n in nodes:

@@ -39,6 +39,7 @@ class GraphSession:
                  stop: StopFlag | None = None) -> None:
         self.env = use_ros_environment(domain_id, out_dir / 'log')
         self.children = Supervisor(out_dir, self.env, list(node_args))
+        self.children.preload()  # the fork server loads while this process builds its nodes
         self.stop = stop
         self.context = rclpy.Context()
         rclpy.init(args=[name, *context_args], context=self.context)

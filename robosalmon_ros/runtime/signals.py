@@ -72,16 +72,29 @@ def process_stat(pid: int) -> list[str] | None:
         return None
 
 
+def _signal_mask(pid: int, field: str) -> int:
+    """A signal mask of /proc/PID/status (``SigIgn``, ``SigCgt``); 0 when there is no such
+    process."""
+    try:
+        text = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return 0
+    for line in text.splitlines():
+        if line.startswith(f'{field}:'):
+            return int(line.split()[1], 16)
+    return 0
+
+
 def signal_ignored(pid: int, signum: int) -> bool:
     """Whether process ``pid`` ignores ``signum`` now (SigIgn of /proc/PID/status; False when
     there is no such process). A child of a parent that ignores SIGINT (a shell's background
     job, a pytest-xdist worker started by one) ignores it too until its Python sets a handler:
     a SIGINT sent in that window is lost."""
-    try:
-        text = Path(f'/proc/{pid}/status').read_text()
-    except OSError:
-        return False
-    for line in text.splitlines():
-        if line.startswith('SigIgn:'):
-            return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
-    return False
+    return bool(_signal_mask(pid, 'SigIgn') >> (signum - 1) & 1)
+
+
+def signal_caught(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` has a handler for ``signum`` now (SigCgt of /proc/PID/status).
+    A node executable's Python catches SIGTERM once robosalmon_ros/nodes/__init__.py ran (the
+    interpreter sets none of its own): until then a SIGINT ends it with a KeyboardInterrupt."""
+    return bool(_signal_mask(pid, 'SigCgt') >> (signum - 1) & 1)

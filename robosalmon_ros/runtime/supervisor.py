@@ -6,9 +6,13 @@ exited, and stops them in order: SIGINT to the tick's source (the plant, or a re
 that no tick starts after the run's end, then to the rest of the graph, then to the recorder
 once the graph is quiet (so it writes what is still on its way); a node stopped by a signal
 (SIGSTOP) is continued after its SIGINT; a node still running ``timeout_s`` later gets SIGUSR1
-(it writes its threads' stacks to its log) and then SIGKILL. A child that still ignores SIGINT
-(it inherited that from this process, and is not yet far enough into its start to have a
-handler) gets it once it has one.
+(it writes its threads' stacks to its log) and then SIGKILL. A child not yet far enough into
+its start to have a handler (a SIGINT would end a node executable with a KeyboardInterrupt, or
+be lost where the child inherited SIG_IGN from this process) gets it once it has one.
+
+A node is forked from the command's fork server (runtime/forkserver.py), which has loaded what
+every node loads: its start costs a tenth of the CPU. A child with a command of its own, or
+any node when the server cannot serve (``ROBOSALMON_NODE_START=exec``), runs its executable.
 
 Each node runs in a process group of its own, so a terminal's Ctrl-C (SIGINT to the foreground
 group) reaches the command only, and the command stops the nodes in order. A node watches its
@@ -22,12 +26,19 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, MutableMapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, MutableMapping, Sequence
 from pathlib import Path
 
 from robosalmon_ros.interface.config import config_dir
+from robosalmon_ros.runtime import forkserver
 from robosalmon_ros.runtime.dds import clean_stale_shm
-from robosalmon_ros.runtime.signals import PARENT_PID_ENV, process_stat, signal_ignored
+from robosalmon_ros.runtime.forkserver import ForkedNode, ForkServer, NodeProcess
+from robosalmon_ros.runtime.signals import (
+    PARENT_PID_ENV,
+    process_stat,
+    signal_caught,
+    signal_ignored,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 DDS_PROFILE = 'fastdds.xml'
@@ -42,10 +53,12 @@ RECORDER_DRAIN_S = 0.3
 # wall seconds a node that did not stop gets to write its stacks before SIGKILL
 STACK_DUMP_WAIT_S = 0.5
 STOP_TIMEOUT_S = 15.0
-# wall seconds the stop waits for a child that ignores SIGINT to set its handler: one still
-# starting, whose parent ignored SIGINT (a background job), ignores it until its Python runs
-# robosalmon_ros/nodes/__init__.py (well within a second on a loaded machine)
-IGNORED_SIGINT_WAIT_S = 5.0
+FORK_SERVER_LOG = 'fork_server.log'  # in the run folder while it runs; kept if not empty
+# wall seconds the stop waits for a child to listen to SIGINT: a node executable still
+# starting has no handler until its Python runs robosalmon_ros/nodes/__init__.py (well within
+# a second on a loaded machine), and ignores SIGINT until then when its parent did (a
+# background job)
+LISTEN_WAIT_S = 5.0
 # what a node's log holds when its rclpy teardown hung and was cut short (runtime/teardown.py)
 TEARDOWN_HANG = re.compile(r'^Timeout \([0-9:.]+\)!$', re.MULTILINE)
 # what a ROS context created in this process reads from the environment
@@ -165,29 +178,59 @@ class Supervisor:
         self.ros_args = list(ros_args)
         self.last = tuple(last)
         self.first = tuple(first)
-        self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self.children: dict[str, NodeProcess] = {}
         self.kinds: dict[str, str] = {}  # child name -> its node executable
+        self.server: ForkServer | None = None
+        self.said_problem = False
+        self.executables: set[str] = set()  # children started from a node executable
+
+    def preload(self) -> None:
+        """Start the fork server now (it loads while the command builds its own nodes);
+        ``start`` does so at the first node otherwise."""
+        if self.server is None and forkserver.wanted():
+            self.server = ForkServer(dies_with_this_process(dict(self.env)),
+                                     self.out_dir / FORK_SERVER_LOG)
 
     def log(self, name: str) -> Path:
         return self.out_dir / f'{name}.log'
 
     def start(self, name: str, extra: Sequence[str] = (), args: Sequence[str] | None = None,
-              command: Sequence[str] | None = None, node: str | None = None
-              ) -> subprocess.Popen[bytes]:
+              command: Sequence[str] | None = None, node: str | None = None) -> NodeProcess:
         """Start node ``name``'s executable (``node``'s, when the child has a name of its own:
         ``fish1/plant_simulator``, logged in the vehicle's folder) with the command's ROS
         arguments (or ``args``) and ``extra`` (or exactly ``command``); its output goes to its
-        log."""
+        log. A node is forked by the fork server (runtime/forkserver.py) unless ``command``
+        is given or the server cannot; then its executable runs."""
         node = node or name
+        forked = command is None
         if command is None:
             command = [*executable(node), *(self.ros_args if args is None else args), *extra]
         env = dies_with_this_process(dict(self.env))
         self.log(name).parent.mkdir(parents=True, exist_ok=True)
         self.kinds[name] = node
         with self.log(name).open('wb') as log_file:
-            proc = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log_file,
-                                    stderr=subprocess.STDOUT, process_group=0)
+            proc: NodeProcess | None = (self.fork(node, command, env, log_file.fileno())
+                                        if forked else None)
+            if proc is None:
+                proc = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
+                                        stdout=log_file, stderr=subprocess.STDOUT,
+                                        process_group=0)
+                if forked:
+                    self.executables.add(name)
         self.children[name] = proc
+        return proc
+
+    def fork(self, node: str, command: Sequence[str], env: Mapping[str, str], log_fd: int
+             ) -> ForkedNode | None:
+        """The node forked by the fork server; None (said once) when the server cannot."""
+        self.preload()
+        if self.server is None:
+            return None
+        proc = self.server.start(node, command, env, log_fd)
+        if proc is None and not self.said_problem:
+            self.said_problem = True
+            print(f'[WARN] {self.server.problem}: starting node executables instead',
+                  file=sys.stderr)
         return proc
 
     def exited(self) -> list[str]:
@@ -199,8 +242,11 @@ class Supervisor:
         those whose name ``only`` takes)."""
         for name in self.exited():
             if only is None or only(name):
-                code = self.children[name].returncode
-                return f'{name} exited with code {code} (see {self.log(name)})'
+                proc = self.children[name]
+                if isinstance(proc, ForkedNode) and proc.lost:
+                    return (f'{name} exited, its code unknown: {proc.server.problem} (see '
+                            f'{self.log(name)})')
+                return f'{name} exited with code {proc.returncode} (see {self.log(name)})'
         return None
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int | None]:
@@ -216,11 +262,11 @@ class Supervisor:
         for group in (first, middle, then):
             if group is then and then and (first or middle):
                 time.sleep(RECORDER_DRAIN_S)
-            heard_by = time.monotonic() + IGNORED_SIGINT_WAIT_S
-            for proc in group.values():
-                while (proc.poll() is None and signal_ignored(proc.pid, signal.SIGINT)
+            heard_by = time.monotonic() + LISTEN_WAIT_S
+            for name, proc in group.items():
+                while (proc.poll() is None and not self.listening(name, proc)
                        and time.monotonic() < heard_by):
-                    time.sleep(0.02)  # a SIGINT now would be lost
+                    time.sleep(0.02)  # a SIGINT now would be lost, or kill it
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGINT)
                     if stopped_by_signal(proc.pid):  # (SIGSTOP, a debugger): it cannot stop
@@ -236,7 +282,18 @@ class Supervisor:
                     proc.kill()
                     proc.wait()
                     codes[name] = None
+        if self.server is not None:
+            self.server.close()
+            self.server = None
         return codes
+
+    def listening(self, name: str, proc: NodeProcess) -> bool:
+        """Whether a SIGINT to child ``name`` now is heard: it does not ignore it, and a
+        node executable started from its executable has its own handlers (a forked node has
+        them from its first instruction)."""
+        if signal_ignored(proc.pid, signal.SIGINT):
+            return False
+        return name not in self.executables or signal_caught(proc.pid, signal.SIGTERM)
 
     def unclean(self, codes: dict[str, int | None]) -> str | None:
         """The failure for nodes that did not exit 0 (None when all did)."""

@@ -1,0 +1,211 @@
+"""The fork server (runtime/forkserver.py): ``python -m robosalmon_ros.nodes FD``.
+
+Loads what the node executables load (rclpy, the package, every node module, the kernels
+from numba's cache), then forks one child per request that comes on the socket FD; each child
+runs its node executable's main() as the executable would. Nothing here creates a ROS context
+or a thread before a fork (rclpy's tracing library and OpenBLAS start idle threads of their
+own at import: a child has none of them, and needs none). The server ends when the command
+closes the socket, and with the command (SIGTERM: PR_SET_PDEATHSIG); its children then get
+SIGTERM, and stop as on Ctrl-C.
+"""
+
+import ctypes
+import gc
+import importlib
+import os
+import selectors
+import signal
+import socket
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import setproctitle
+
+from robosalmon_ros.nodes import EXECUTABLES, _watch_parent
+from robosalmon_ros.runtime import forkserver
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV, STOP_SIGNALS, remember_early_stop
+
+
+@dataclass(frozen=True)
+class Request:
+    """A node to start: its executable's name, argv and environment, and its log."""
+
+    node: str
+    argv: list[str]
+    env: dict[str, str]
+    log_fd: int
+
+
+SIGSET_BYTES = 128  # glibc's sigset_t
+
+
+class TracingFork:
+    """LTTng-UST's fork hooks, for each copy of the library this process has loaded:
+    ``before`` the fork (it blocks every signal, saving the mask), then ``after_parent`` or
+    ``after_child`` (restoring it; the child's copy starts listener threads of its own)."""
+
+    def __init__(self) -> None:
+        self.libraries = []
+        with open('/proc/self/maps') as maps:
+            paths = {line.split()[-1] for line in maps if 'liblttng-ust-' in line}
+        for path in sorted(paths):
+            library = ctypes.CDLL(path)  # loaded already: the same handle
+            if hasattr(library, 'ust_before_fork'):
+                self.libraries.append(library)
+        self.masks = [ctypes.create_string_buffer(SIGSET_BYTES) for _ in self.libraries]
+
+    def before(self) -> None:
+        for library, mask in zip(self.libraries, self.masks, strict=True):
+            library.ust_before_fork(mask)
+
+    def after_parent(self) -> None:
+        for library, mask in reversed(list(zip(self.libraries, self.masks, strict=True))):
+            library.ust_after_fork_parent(mask)
+
+    def after_child(self) -> None:
+        for library, mask in reversed(list(zip(self.libraries, self.masks, strict=True))):
+            library.ust_after_fork_child(mask)
+
+
+def preload() -> None:
+    """Import every node executable's module and load every kernel a node runs."""
+    for name in EXECUTABLES:
+        importlib.import_module(f'robosalmon_ros.nodes.{name}')
+    from robosalmon_ros.core import warmup
+
+    warmup.warm_up([part for part in warmup.PARTS if part != warmup.LOOP])
+    # what is loaded lives as long as the server: out of the collector's scans, so that its
+    # pages stay shared with the children
+    gc.collect()
+    gc.freeze()
+
+
+def request_of(message: dict[str, Any], fds: list[int]) -> Request | str:
+    """The request in a message, or why it is none."""
+    node, argv, env = message.get('node'), message.get('argv'), message.get('env')
+    if len(fds) != 1:
+        return f'{len(fds)} file descriptors, not one (the log)'
+    if node not in EXECUTABLES:
+        return f'{node!r} is no node executable'
+    if not (isinstance(argv, list) and all(isinstance(a, str) for a in argv) and argv):
+        return 'argv is no list of strings'
+    if not (isinstance(env, dict) and all(isinstance(k, str) and isinstance(v, str)
+                                          for k, v in env.items())):
+        return 'env is no mapping of strings'
+    return Request(str(node), argv, env, fds[0])
+
+
+def serve(sock: socket.socket) -> Request | None:
+    """Fork a child for each request until the command closes the socket (None); in a child,
+    the child's request."""
+    children: dict[int, int] = {}  # pidfd -> pid
+    tracing = TracingFork()
+    selector = selectors.DefaultSelector()
+    selector.register(sock, selectors.EVENT_READ)
+    while True:
+        for key, _events in selector.select():
+            if key.fileobj is not sock:
+                pidfd = int(key.fd)
+                pid = children.pop(pidfd)
+                selector.unregister(pidfd)
+                os.close(pidfd)
+                _, status = os.waitpid(pid, 0)
+                if not reply(sock, {'exited': pid, 'code': os.waitstatus_to_exitcode(status)}):
+                    return None
+                continue
+            try:
+                got = forkserver.receive(sock)
+            except (OSError, ValueError):
+                got = None
+            if got is None:
+                return None  # the command is done (or gone)
+            message, fds = got
+            request = request_of(message, fds)
+            if isinstance(request, str):
+                for fd in fds:
+                    os.close(fd)
+                if not reply(sock, {'refused': request}):
+                    return None
+                continue
+            sys.stdout.flush()
+            sys.stderr.flush()
+            # no stop signal lands between the fork and the child's own handlers: it waits
+            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+            tracing.before()
+            try:
+                pid = os.fork()
+            except OSError as exc:
+                tracing.after_parent()
+                signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+                os.close(request.log_fd)
+                if not reply(sock, {'refused': f'fork failed: {exc}'}):
+                    return None
+                continue
+            if pid == 0:
+                tracing.after_child()
+                selector.close()
+                sock.close()
+                for fd in children:
+                    os.close(fd)
+                return request
+            tracing.after_parent()
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            os.close(request.log_fd)
+            pidfd = os.pidfd_open(pid)
+            children[pidfd] = pid
+            selector.register(pidfd, selectors.EVENT_READ)
+            if not reply(sock, {'started': pid}, [pidfd]):
+                return None
+
+
+def reply(sock: socket.socket, message: dict[str, Any], fds: list[int] | None = None) -> bool:
+    """Send ``message``; False when the command is gone."""
+    try:
+        forkserver.send(sock, message, fds or [])
+    except OSError:
+        return False
+    return True
+
+
+def run(request: Request) -> Any:
+    """In a child: become the node process its executable would be, and run its main()."""
+    os.setpgid(0, 0)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, remember_early_stop)  # what robosalmon_ros/nodes/__init__.py sets
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.close(null)
+    os.dup2(request.log_fd, 1)
+    os.dup2(request.log_fd, 2)
+    os.close(request.log_fd)
+    os.environ.clear()
+    os.environ.update(request.env)
+    os.environ[PARENT_PID_ENV] = str(os.getppid())  # this server: SIGTERM when it dies
+    _watch_parent()
+    sys.argv = list(request.argv)
+    # what ps and top show for the executable (the interpreter, the script; its name)
+    setproctitle.setproctitle(' '.join([sys.executable, *sys.argv]))
+    setproctitle.setthreadtitle(os.path.basename(sys.argv[0])[:15])
+    module = importlib.import_module(f'robosalmon_ros.nodes.{request.node}')
+    return module.main()
+
+
+def main(argv: list[str]) -> Any:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # no traceback: it ends, and its children
+    _watch_parent()
+    if len(argv) != 2 or not argv[1].isdigit():
+        print('usage: python -m robosalmon_ros.nodes FD (the fork server of a command)',
+              file=sys.stderr)
+        return 2
+    sock = socket.socket(fileno=int(argv[1]))
+    # finds the memory of this process's argv now, while environ is still where it was
+    setproctitle.getproctitle()
+    preload()
+    request = serve(sock)
+    return 0 if request is None else run(request)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main(sys.argv))

@@ -1,0 +1,100 @@
+"""A command's node processes forked from its fork server (runtime/forkserver.py): each is the
+process its executable would be (argv, environment, log, process group, exit code, title),
+stops on a signal however early it comes, and stops when the server dies, which the
+supervisor says."""
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from graph_helpers import is_fork_server, ros_env
+
+from robosalmon_ros.runtime import forkserver
+from robosalmon_ros.runtime.forkserver import ForkedNode
+from robosalmon_ros.runtime.supervisor import Supervisor, executable
+
+pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
+
+REAL_TIME = ['--ros-args', '-p', 'lockstep:=false', '-r', '__ns:=/forked']
+
+
+def node_names(timeout_s: float, wanted: str) -> set[tuple[str, str]]:
+    """The graph's (name, namespace) pairs, polled until ``wanted`` is among the names."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('forkserver_probe', context=context)
+        deadline = time.monotonic() + timeout_s
+        names = set(node.get_node_names_and_namespaces())
+        while wanted not in {n for n, _ in names} and time.monotonic() < deadline:
+            time.sleep(0.1)
+            names = set(node.get_node_names_and_namespaces())
+        node.destroy_node()
+        return names
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_forked_node_is_the_process_its_executable_would_be(tmp_path: Path) -> None:
+    children = Supervisor(tmp_path, ros_env(tmp_path), REAL_TIME)
+    proc = children.start('heading_controller')
+    refused = children.start('bad_controller', ['-p', 'tick_hz:=-5.0'], node='heading_controller')
+    assert isinstance(proc, ForkedNode) and isinstance(refused, ForkedNode)
+    assert children.server is not None
+    assert os.getppid() != proc.pid and is_fork_server(children.server.proc.pid)
+    # its own process group (a terminal's Ctrl-C reaches the command only), its title
+    assert os.getpgid(proc.pid) == proc.pid
+    title = Path(f'/proc/{proc.pid}/cmdline').read_bytes().decode().rstrip('\0')
+    assert title.split()[1:] == [*executable('heading_controller')[-1:], *REAL_TIME]
+    assert Path(f'/proc/{proc.pid}/comm').read_text().strip() == 'heading_control'
+    # its environment: on this test's domain, under its name and namespace
+    assert ('heading_controller', '/forked') in node_names(60.0, 'heading_controller')
+    # a refused start-up: exit 2 and the reason in its log, as from the executable
+    assert refused.wait(timeout=60.0) == 2
+    assert '[ERROR] start-up failed' in children.log('bad_controller').read_text()
+    assert children.problem() == (f'bad_controller exited with code 2 (see '
+                                  f'{children.log("bad_controller")})')
+    server = children.server.proc
+    assert children.stop() == {'heading_controller': 0, 'bad_controller': 2}
+    assert server.poll() is not None and children.server is None
+    assert not (tmp_path / 'fork_server.log').exists()  # nothing was written to it
+
+
+def test_a_stop_signal_at_once_after_the_start_ends_the_node(tmp_path: Path) -> None:
+    """A SIGINT or SIGTERM between the fork and run_node's handlers is remembered (as the
+    executable's robosalmon_ros/nodes/__init__.py does): the node exits 0, no traceback. (A
+    node that exits so early ran into LTTng-UST's exit handler, which cancelled listener
+    threads the child never had: SIGSEGV in one exit of three.)"""
+    children = Supervisor(tmp_path, ros_env(tmp_path), REAL_TIME)
+    procs = []
+    for i in range(6):
+        procs.append(children.start(f'stopped{i}', node='los_guidance'))
+        time.sleep(0.03 * i)
+        procs[-1].send_signal(signal.SIGTERM if i % 2 else signal.SIGINT)
+    assert [proc.wait(timeout=60.0) for proc in procs] == [0] * 6
+    for i in range(6):
+        assert 'Traceback' not in children.log(f'stopped{i}').read_text()
+    children.stop()
+
+
+def test_the_nodes_of_a_killed_fork_server_stop_and_the_supervisor_says_so(
+        tmp_path: Path) -> None:
+    children = Supervisor(tmp_path, ros_env(tmp_path), REAL_TIME)
+    proc = children.start('heading_controller')
+    assert children.server is not None
+    server = children.server.proc
+    os.kill(server.pid, signal.SIGKILL)
+    # its children get SIGTERM from the kernel (their parent died) and stop as on Ctrl-C
+    assert proc.wait(timeout=60.0) == forkserver.LOST_CODE
+    problem = children.problem()
+    assert problem is not None and 'heading_controller exited, its code unknown: the fork ' \
+        'server exited with code -9' in problem, problem
+    assert 'Traceback' not in children.log('heading_controller').read_text()
+    # the next node starts from its executable, said once
+    later = children.start('los_guidance')
+    assert isinstance(later, subprocess.Popen)
+    assert children.stop()['los_guidance'] == 0
