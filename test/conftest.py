@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from robosalmon_ros.runtime.forkserver import ForkServer
+
 # gw0 starts its search at 40, gw1 at 41, ...; 40 without xdist. ROBOSALMON_TEST_DOMAIN_BASE
 # moves the start. A domain is taken with an exclusive lock on a file that this process holds
 # until it exits, so two pytest runs at once (a clean-clone check beside a local run) never
@@ -141,5 +143,10 @@ def _quick_tier_starts_no_node(request: pytest.FixtureRequest,
                         'graph (or cluster), or start none', pytrace=False)
         original(self, args, *rest, **kwargs)  # type: ignore[arg-type]
 
+    def refused(*_args: object, **_kwargs: object) -> None:
+        pytest.fail(f'{request.node.nodeid} starts a node process (forked): mark it graph, '
+                    'or start none', pytrace=False)
+
     monkeypatch.setattr(subprocess.Popen, '__init__', guarded)
+    monkeypatch.setattr(ForkServer, 'start', refused)
     yield

@@ -1,9 +1,12 @@
 """Helpers of the graph tests: real node processes over DDS on this worker's ROS domain."""
 
+import atexit
 import importlib
 import os
+import shutil
 import signal
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -16,7 +19,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from robosalmon_ros.interface.graph import SIM_NODES
-from robosalmon_ros.runtime.forkserver import SERVER_MODULE
+from robosalmon_ros.runtime.forkserver import SERVER_MODULE, ForkServer, NodeProcess
+from robosalmon_ros.runtime.supervisor import dies_with_this_process
 
 if TYPE_CHECKING:
     from robosalmon_ros.hardware.fake_board import FakeBoard
@@ -36,14 +40,40 @@ def ros_env(tmp: Path) -> dict[str, str]:
     return env
 
 
-def start_node(name: str, namespace: str, tmp: Path, *extra: str) -> subprocess.Popen[bytes]:
-    """One node as `ros2 run robosalmon_ros <name>` runs it (the installed executable)."""
+_SERVER: list[ForkServer] = []  # this worker's fork server, once a test started a node
+
+
+def fork_server() -> ForkServer:
+    """This pytest process's fork server (runtime/forkserver.py), as a command has its own:
+    loaded once, it forks the nodes the tests start by hand. It ends with this process."""
+    if not _SERVER or _SERVER[0].sock is None:
+        if not _SERVER:
+            atexit.register(_close_fork_server)
+        folder = Path(tempfile.mkdtemp(prefix='robosalmon-test-forkserver-'))
+        _SERVER[:] = [ForkServer(dies_with_this_process(ros_env(folder)),
+                                 folder / 'fork_server.log')]
+    return _SERVER[0]
+
+
+def _close_fork_server() -> None:
+    _SERVER[0].close()
+    shutil.rmtree(_SERVER[0].log.parent, ignore_errors=True)
+
+
+def start_node(name: str, namespace: str, tmp: Path, *extra: str, forked: bool = True
+               ) -> NodeProcess:
+    """One node as `ros2 run robosalmon_ros <name>` runs it: the installed executable's
+    process, forked from this worker's fork server (test_forkserver.py: the process the
+    executable would be), or the executable itself (``forked=False``)."""
     exe = BIN / name
     assert exe.is_file(), f'{exe} missing: run make setup'
-    log = (tmp / f'{name}.log').open('wb')
-    return subprocess.Popen(
-        [str(exe), '--ros-args', '--params-file', str(SIM_YAML), '-r', f'__ns:={namespace}',
-         *extra], env=ros_env(tmp), stdout=log, stderr=subprocess.STDOUT)
+    argv = [str(exe), '--ros-args', '--params-file', str(SIM_YAML), '-r', f'__ns:={namespace}',
+            *extra]
+    with (tmp / f'{name}.log').open('wb') as log:
+        proc = fork_server().start(name, argv, ros_env(tmp), log.fileno()) if forked else None
+        if proc is not None:
+            return proc
+        return subprocess.Popen(argv, env=ros_env(tmp), stdout=log, stderr=subprocess.STDOUT)
 
 
 ROBOSALMON = REPO / '.venv' / 'bin' / 'robosalmon'
@@ -90,7 +120,7 @@ def start_graph(namespace: str, tmp: Path) -> str:
     return done.stdout
 
 
-def stop(procs: dict[str, subprocess.Popen[bytes]], timeout_s: float = 20.0) -> dict[str, int]:
+def stop(procs: dict[str, NodeProcess], timeout_s: float = 20.0) -> dict[str, int]:
     for proc in procs.values():
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -168,7 +198,7 @@ def spin_until(executor: SingleThreadedExecutor, predicate: Callable[[], bool],
 
 
 def wait_for_status(names: set[str], timeout_s: float = 60.0,
-                    proc: subprocess.Popen[bytes] | None = None) -> set[str]:
+                    proc: NodeProcess | None = None) -> set[str]:
     """Wait until each node of ``names`` (``/ns/node``) has said its status on /diagnostics,
     which it does once it spins (or ``proc`` ended, or the time-out); returns those heard."""
     from diagnostic_msgs.msg import DiagnosticArray

@@ -25,6 +25,7 @@ from test_fleet import TWO_FISH, write
 from test_signals import wait_for_progress
 
 from robosalmon_ros.interface import topics, wire
+from robosalmon_ros.runtime.forkserver import NodeProcess
 from robosalmon_ros.runtime.ticks import tick_ns
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
@@ -166,7 +167,7 @@ def test_hand_started_plants_of_their_own_time_never_run_two_clocks(tmp_path: Pa
 
 @pytest.mark.parametrize('namespaces', [['fish1', 'fish2']])
 def test_hand_started_fish_share_one_world_clock(tmp_path: Path, namespaces: list[str]) -> None:
-    procs: dict[str, subprocess.Popen[bytes]] = {}
+    procs: dict[str, NodeProcess] = {}
     for ns in namespaces:
         folder = tmp_path / ns
         folder.mkdir()
@@ -348,7 +349,7 @@ def test_a_second_writer_of_a_plants_ready_holds_every_grant_and_is_named(
     from robosalmon_ros.runtime.diagnostics import Diagnostics
     from robosalmon_ros.runtime.ticks import ns_stamp
 
-    clock = start_node('world_clock', '/', tmp_path, '-p', 'vehicles:=[/a, /b]')
+    clock = start_node('world_clock', '/', tmp_path, '-p', 'vehicles:=[/a, /b]', forked=False)
     statuses: list[tuple[int, str]] = []
     grants: list[int] = []
     tick = tick_ns(50.0)

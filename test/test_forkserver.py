@@ -58,7 +58,20 @@ def test_a_forked_node_is_the_process_its_executable_would_be(tmp_path: Path) ->
     assert '[ERROR] start-up failed' in children.log('bad_controller').read_text()
     assert children.problem() == (f'bad_controller exited with code 2 (see '
                                   f'{children.log("bad_controller")})')
+    # what the server cannot take is refused for that node alone: a request beyond one
+    # datagram, an environment that differs where Python and the package read it as they load
+    assert not os.get_inheritable(proc.pidfd)  # (nor leaks into a process started later)
+    env = ros_env(tmp_path)
+    with children.log('x').open('wb') as log:
+        assert children.server.start('heading_controller', ['x'], {**env, 'BIG': 'x' * 300_000},
+                                     log.fileno()) is None
+        assert 'cannot take heading_controller' in str(children.server.problem)
+        assert children.server.start('heading_controller', ['x'],
+                                     {**env, 'ROBOSALMON_NO_JIT': '1'}, log.fileno()) is None
+        assert "differs from the one the server loaded with: ['ROBOSALMON_NO_JIT']" in str(
+            children.server.problem)
     server = children.server.proc
+    assert proc.poll() is None and server.poll() is None
     assert children.stop() == {'heading_controller': 0, 'bad_controller': 2}
     assert server.poll() is not None and children.server is None
     assert not (tmp_path / 'fork_server.log').exists()  # nothing was written to it
@@ -82,10 +95,15 @@ def test_a_stop_signal_at_once_after_the_start_ends_the_node(tmp_path: Path) -> 
 
 
 def test_the_nodes_of_a_killed_fork_server_stop_and_the_supervisor_says_so(
-        tmp_path: Path) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a command run in a folder that holds a package of the same name: the server loads the
+    # installed one (python -P), not what the working folder holds
+    (tmp_path / 'robosalmon_ros').mkdir()
+    (tmp_path / 'robosalmon_ros' / '__init__.py').write_text('raise ImportError("the cwd")\n')
+    monkeypatch.chdir(tmp_path)
     children = Supervisor(tmp_path, ros_env(tmp_path), REAL_TIME)
     proc = children.start('heading_controller')
-    assert children.server is not None
+    assert isinstance(proc, ForkedNode) and children.server is not None
     server = children.server.proc
     os.kill(server.pid, signal.SIGKILL)
     # its children get SIGTERM from the kernel (their parent died) and stop as on Ctrl-C
@@ -94,6 +112,8 @@ def test_the_nodes_of_a_killed_fork_server_stop_and_the_supervisor_says_so(
     assert problem is not None and 'heading_controller exited, its code unknown: the fork ' \
         'server exited with code -9' in problem, problem
     assert 'Traceback' not in children.log('heading_controller').read_text()
+    assert 'heading_controller: its code unknown (the fork server exited with code -9' in str(
+        children.unclean({'heading_controller': forkserver.LOST_CODE}))
     # the next node starts from its executable, said once
     later = children.start('los_guidance')
     assert isinstance(later, subprocess.Popen)

@@ -28,13 +28,19 @@ PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 def _watch_parent() -> None:
     """SIGTERM to this process when the supervising command dies (Linux)."""
     parent = os.environ.pop(PARENT_PID_ENV, '')
-    if not parent.isdigit() or not sys.platform.startswith('linux'):
+    if parent.isdigit():
+        watch_parent(int(parent))
+
+
+def watch_parent(parent: int) -> None:
+    """SIGTERM to this process when process ``parent``, its parent, dies (Linux)."""
+    if not sys.platform.startswith('linux'):
         return
     import ctypes
 
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-    if os.getppid() != int(parent):  # it died before the prctl: nothing will tell us
+    if os.getppid() != parent:  # it died before the prctl: nothing will tell us
         os.kill(os.getpid(), signal.SIGTERM)
 
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import setproctitle
 
-from robosalmon_ros.nodes import EXECUTABLES, _watch_parent
+from robosalmon_ros.nodes import EXECUTABLES, _watch_parent, watch_parent
 from robosalmon_ros.runtime import forkserver
 from robosalmon_ros.runtime.signals import PARENT_PID_ENV, STOP_SIGNALS, remember_early_stop
 
@@ -68,10 +68,18 @@ class TracingFork:
             library.ust_after_fork_child(mask)
 
 
+# not loaded here: the live view's SDK registers an exit handler that every child would run
+NOT_PRELOADED = ('foxglove_bridge',)
+# what Python, numpy, numba and the package read from the environment as they load: a node
+# whose environment differs there from the server's is not forked (its executable runs)
+IMPORT_TIME_PREFIXES = ('PYTHON', 'NUMBA_', 'OPENBLAS_', 'OMP_', 'ROBOSALMON_NO_JIT')
+
+
 def preload() -> None:
-    """Import every node executable's module and load every kernel a node runs."""
+    """Import the node executables' modules and load every kernel a node runs."""
     for name in EXECUTABLES:
-        importlib.import_module(f'robosalmon_ros.nodes.{name}')
+        if name not in NOT_PRELOADED:
+            importlib.import_module(f'robosalmon_ros.nodes.{name}')
     from robosalmon_ros.core import warmup
 
     warmup.warm_up([part for part in warmup.PARTS if part != warmup.LOOP])
@@ -93,6 +101,10 @@ def request_of(message: dict[str, Any], fds: list[int]) -> Request | str:
     if not (isinstance(env, dict) and all(isinstance(k, str) and isinstance(v, str)
                                           for k, v in env.items())):
         return 'env is no mapping of strings'
+    loaded = sorted(k for k in {*env, *os.environ} if k.startswith(IMPORT_TIME_PREFIXES)
+                    and env.get(k) != os.environ.get(k))
+    if loaded:
+        return f'its environment differs from the one the server loaded with: {loaded}'
     return Request(str(node), argv, env, fds[0])
 
 
@@ -101,6 +113,7 @@ def serve(sock: socket.socket) -> Request | None:
     the child's request."""
     children: dict[int, int] = {}  # pidfd -> pid
     tracing = TracingFork()
+    server = os.getpid()
     selector = selectors.DefaultSelector()
     selector.register(sock, selectors.EVENT_READ)
     while True:
@@ -143,6 +156,8 @@ def serve(sock: socket.socket) -> Request | None:
                     return None
                 continue
             if pid == 0:
+                # first: a server that dies from here on sends this child SIGTERM
+                watch_parent(server)
                 tracing.after_child()
                 selector.close()
                 sock.close()
@@ -182,13 +197,17 @@ def run(request: Request) -> Any:
     os.close(request.log_fd)
     os.environ.clear()
     os.environ.update(request.env)
-    os.environ[PARENT_PID_ENV] = str(os.getppid())  # this server: SIGTERM when it dies
-    _watch_parent()
-    sys.argv = list(request.argv)
-    # what ps and top show for the executable (the interpreter, the script; its name)
-    setproctitle.setproctitle(' '.join([sys.executable, *sys.argv]))
-    setproctitle.setthreadtitle(os.path.basename(sys.argv[0])[:15])
+    os.environ.pop(PARENT_PID_ENV, None)  # (the server's death is watched: serve)
     module = importlib.import_module(f'robosalmon_ros.nodes.{request.node}')
+    argv = list(request.argv)
+    if argv[1:2] == ['-m']:  # python -m robosalmon_ros.nodes.<name> (no installed script)
+        sys.argv = [str(module.__file__), *argv[3:]]
+    else:
+        sys.argv = argv
+        argv = [sys.executable, *argv]  # a script's interpreter
+    # what ps and top show for the executable: its command line, its name
+    setproctitle.setproctitle(' '.join(argv))
+    setproctitle.setthreadtitle(os.path.basename(sys.argv[0]).removesuffix('.py')[:15])
     return module.main()
 
 

@@ -68,6 +68,8 @@ def send(sock: socket.socket, message: Mapping[str, Any], fds: Sequence[int] = (
 def receive(sock: socket.socket) -> tuple[dict[str, Any], list[int]] | None:
     """The next message and its fds; None when the other end closed."""
     data, fds, _flags, _address = socket.recv_fds(sock, MESSAGE_MAX_BYTES, 4)
+    for fd in fds:  # (recvmsg leaves them inheritable: into any process started later)
+        os.set_inheritable(fd, False)
     if not data:
         for fd in fds:
             os.close(fd)
@@ -75,9 +77,20 @@ def receive(sock: socket.socket) -> tuple[dict[str, Any], list[int]] | None:
     return json.loads(data), fds
 
 
-def wanted() -> bool:
-    """Whether nodes are forked (not ``NODE_START_ENV=exec``)."""
-    return os.environ.get(NODE_START_ENV, '') != 'exec'
+def readable(fds: Sequence[int], timeout_s: float | None) -> list[int]:
+    """The fds of ``fds`` that are readable within ``timeout_s`` (None: no limit); poll(2), not
+    select(2), which fails on fds beyond 1023."""
+    poller = select.poll()
+    for fd in fds:
+        poller.register(fd, select.POLLIN)
+    timeout_ms = None if timeout_s is None else max(0, int(timeout_s * 1000))
+    return [fd for fd, _events in poller.poll(timeout_ms)]
+
+
+def wanted(env: Mapping[str, str]) -> bool:
+    """Whether the nodes of a command with environment ``env`` are forked (not
+    ``NODE_START_ENV=exec``)."""
+    return env.get(NODE_START_ENV, '') != 'exec'
 
 
 class ForkedNode:
@@ -90,6 +103,7 @@ class ForkedNode:
         self.args = list(args)
         self.returncode: int | None = None
         self.lost = False  # the server died before it reported this child's exit
+        self.gone_since: float | None = None  # seen gone (its pidfd), its exit not reported
 
     def poll(self) -> int | None:
         if self.returncode is None:
@@ -98,11 +112,12 @@ class ForkedNode:
 
     def wait(self, timeout: float | None = None) -> int:
         deadline = None if timeout is None else time.monotonic() + timeout
+        self.server.collect(0.0)
         while self.returncode is None:
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
                 raise subprocess.TimeoutExpired(self.args, timeout or 0.0)
-            self.server.collect(left)
+            self.server.collect(left if left is None else min(left, 0.5))
         return self.returncode
 
     def send_signal(self, sig: int) -> None:
@@ -129,8 +144,10 @@ class ForkServer:
         self.log = log
         log.parent.mkdir(parents=True, exist_ok=True)
         with log.open('wb') as log_file:
+            # -P: the command's working folder is not searched for modules (a checkout there
+            # would otherwise be what the nodes run)
             self.proc = subprocess.Popen(
-                [sys.executable, '-m', SERVER_MODULE, str(theirs.fileno())], env=dict(env),
+                [sys.executable, '-P', '-m', SERVER_MODULE, str(theirs.fileno())], env=dict(env),
                 pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, stdout=log_file,
                 stderr=subprocess.STDOUT, process_group=0)
         theirs.close()
@@ -146,58 +163,94 @@ class ForkServer:
             return None
         try:
             send(self.sock, {'node': node, 'argv': list(argv), 'env': dict(env)}, [log_fd])
-            deadline = time.monotonic() + ANSWER_TIMEOUT_S
-            while self.sock is not None:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.give_up(f'no answer from the fork server in {ANSWER_TIMEOUT_S:g} s')
-                    return None
-                if not select.select([self.sock], [], [], left)[0]:
-                    continue
-                got = receive(self.sock)
-                if got is None:
-                    break
-                message, fds = got
-                if 'started' in message and fds:
-                    child = ForkedNode(self, int(message['started']), fds[0], argv)
-                    self.nodes[child.pid] = child
-                    return child
-                if 'refused' in message:  # this node only
-                    self.problem = f"the fork server refused {node}: {message['refused']}"
-                    return None
-                self.apply(message)
-        except (OSError, ValueError) as exc:
-            self.give_up(f'the fork server is unreachable: {exc}')
+        except OSError as exc:  # (a request too big for one datagram): this node only
+            self.problem = f'the fork server cannot take {node}: {exc}'
             return None
-        self.lost()
+        try:
+            return self.answer(node, argv)
+        except BaseException as exc:
+            # an answer left unread would be taken for the next node's
+            self.give_up(f'the fork server was left unanswered ({type(exc).__name__})')
+            raise
+
+    def answer(self, node: str, argv: Sequence[str]) -> ForkedNode | None:
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        while self.sock is not None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.give_up(f'no answer from the fork server in {ANSWER_TIMEOUT_S:g} s')
+                return None
+            if not readable([self.sock.fileno()], left):
+                continue
+            try:
+                got = receive(self.sock)
+            except (OSError, ValueError) as exc:
+                self.give_up(f'the fork server is unreachable: {exc}')
+                return None
+            if got is None:
+                self.lost()
+                return None
+            message, fds = got
+            if 'started' in message and fds:
+                child = ForkedNode(self, int(message['started']), fds[0], argv)
+                self.nodes[child.pid] = child
+                return child
+            if 'refused' in message:  # this node only
+                self.problem = f"the fork server refused {node}: {message['refused']}"
+                return None
+            self.apply(message, fds)
         return None
 
-    def apply(self, message: Mapping[str, Any]) -> None:
+    def apply(self, message: Mapping[str, Any], fds: Sequence[int] = ()) -> None:
         if 'exited' in message:
             child = self.nodes.get(int(message['exited']))
             if child is not None and child.returncode is None:
                 child.exited(int(message['code']))
+        for fd in fds:  # a child nobody asked for (cannot happen): it does not run on
+            with contextlib.suppress(OSError):
+                signal.pidfd_send_signal(fd, signal.SIGKILL)
+            os.close(fd)
 
     def collect(self, timeout_s: float | None) -> None:
-        """Apply the exits the server reported, waiting up to ``timeout_s`` for the first;
-        once the server is gone, the exits seen on the children's pidfds."""
-        if self.sock is None:
-            running = {c.pidfd: c for c in self.nodes.values() if c.returncode is None}
-            if running:
-                for fd in select.select(list(running), [], [], timeout_s)[0]:
-                    running[fd].exited(LOST_CODE, lost=True)
-            elif timeout_s:
+        """Apply the exits the server reported, waiting up to ``timeout_s`` for one; a child
+        gone for CLOSE_WAIT_S without its exit reported (a server stopped, or stuck), and
+        once the server is gone every child gone, is lost: its code unknown."""
+        running = {c.pidfd: c for c in self.nodes.values() if c.returncode is None}
+        fds = [*([] if self.sock is None else [self.sock.fileno()]), *running]
+        if not fds:
+            if timeout_s:
                 time.sleep(min(timeout_s, 0.1))
             return
+        ready = readable(fds, timeout_s)
+        if self.sock is not None and self.sock.fileno() in ready:
+            self.read_reports()
+        now = time.monotonic()
+        waiting = False  # for the report of a child seen gone
+        for fd in ready:
+            child = running.get(fd)
+            if child is None or child.returncode is not None:
+                continue
+            if self.sock is None:
+                child.exited(LOST_CODE, lost=True)
+                continue
+            child.gone_since = child.gone_since or now
+            if now - child.gone_since > CLOSE_WAIT_S:
+                self.problem = self.problem or 'the fork server did not report an exit'
+                child.exited(LOST_CODE, lost=True)
+            else:
+                waiting = True
+        if waiting and timeout_s:  # its pidfd stays readable: no busy loop meanwhile
+            time.sleep(min(timeout_s, 0.02))
+
+    def read_reports(self) -> None:
+        """The server's messages waiting on the socket."""
         try:
-            ready = select.select([self.sock], [], [], timeout_s)[0]
-            while ready:
+            while self.sock is not None and readable([self.sock.fileno()], 0.0):
                 got = receive(self.sock)
                 if got is None:
                     self.lost()
                     return
-                self.apply(got[0])
-                ready = select.select([self.sock], [], [], 0.0)[0]
+                self.apply(*got)
         except (OSError, ValueError) as exc:
             self.give_up(f'the fork server is unreachable: {exc}')
 
@@ -215,7 +268,7 @@ class ForkServer:
                 code = None
             self.problem = f'the fork server exited with code {code} (see {self.log})'
         if self.sock is not None:
-            self.sock.close()
+            self.sock.close()  # it exits on that, and its children get SIGTERM
             self.sock = None
 
     def close(self) -> None:

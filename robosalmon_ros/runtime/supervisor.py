@@ -187,7 +187,7 @@ class Supervisor:
     def preload(self) -> None:
         """Start the fork server now (it loads while the command builds its own nodes);
         ``start`` does so at the first node otherwise."""
-        if self.server is None and forkserver.wanted():
+        if self.server is None and forkserver.wanted(self.env):
             self.server = ForkServer(dies_with_this_process(dict(self.env)),
                                      self.out_dir / FORK_SERVER_LOG)
 
@@ -300,10 +300,16 @@ class Supervisor:
         bad = {k: v for k, v in codes.items() if v != 0}
         if not bad:
             return None
-        return 'nodes did not exit cleanly: ' + ', '.join(
-            f'{k}={v}' if v is not None else
-            f'{k} did not stop on SIGINT and was killed (its stacks: {self.log(k)})'
-            for k, v in bad.items())
+        return 'nodes did not exit cleanly: ' + ', '.join(self.exit_note(k, v)
+                                                         for k, v in bad.items())
+
+    def exit_note(self, name: str, code: int | None) -> str:
+        proc = self.children.get(name)
+        if isinstance(proc, ForkedNode) and proc.lost:
+            return f'{name}: its code unknown ({proc.server.problem})'
+        if code is None:
+            return f'{name} did not stop on SIGINT and was killed (its stacks: {self.log(name)})'
+        return f'{name}={code}'
 
     def notes(self) -> list[str]:
         """:func:`teardown_notes` of the children."""
