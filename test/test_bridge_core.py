@@ -65,6 +65,23 @@ def test_the_watchdog_sends_neutral_once_then_holds() -> None:
     assert core.watchdog(650 * MS) is None and core.watchdog(701 * MS) is not None
 
 
+def test_a_host_that_was_away_reads_its_setpoints_before_the_watchdog_fires() -> None:
+    """A bridge starved of CPU for 300 ms (CI, a loaded machine) looked again with the last
+    setpoints still unread in its queue and centred the tail 20 ms after they were sent: the
+    verdict waits for the next look, up to twice the time-out."""
+    core = BridgeCore(CAL, BridgeConfig(watchdog_ms=100.0))
+    core.on_setpoint(0.3, 0)
+    assert core.watchdog(150 * MS, away_ns=140 * MS) is None  # away: setpoints may wait
+    core.on_setpoint(0.3, 151 * MS)  # they did: read at once after that look
+    assert core.watchdog(200 * MS, away_ns=10 * MS) is None
+    assert core.watchdog(252 * MS, away_ns=10 * MS) is not None  # then it fires as it should
+    starved = BridgeCore(CAL, BridgeConfig(watchdog_ms=100.0))
+    starved.on_setpoint(0.3, 0)
+    assert starved.watchdog(150 * MS, away_ns=140 * MS) is None
+    # away again and again: no longer than twice the time-out
+    assert starved.watchdog(201 * MS, away_ns=51 * MS) is not None
+
+
 def test_enable_false_is_limp_and_swallows_setpoints() -> None:
     core = BridgeCore(CAL)
     (off,) = decoded(core.set_enabled(False))

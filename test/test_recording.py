@@ -164,12 +164,20 @@ def check_replay(tmp_path: Path, run: Path) -> None:
 
 
 def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None:
-    procs = {name: start_node(name, '/fish1', tmp_path, *START_AUTO) for name in NODES}
     bag = tmp_path / 'bag'
-    procs['mcap_recorder'] = subprocess.Popen(
+    log = tmp_path / 'recorder.log'
+    recorder = subprocess.Popen(
         [str(BIN / 'mcap_recorder'), '--ros-args', '-r', '__ns:=/fish1', '-p',
          f'output:={bag}', '-p', 'use_sim_time:=true'], env=ros_env(tmp_path),
-        stdout=(tmp_path / 'recorder.log').open('wb'), stderr=subprocess.STDOUT)
+        stdout=log.open('wb'), stderr=subprocess.STDOUT)
+    # recording before the graph starts (whose forked nodes are up long before an exec'd
+    # recorder): the run's ticks are all there to be lost or kept
+    deadline = time.monotonic() + 60.0
+    while 'recording to' not in log.read_text() and recorder.poll() is None:
+        assert time.monotonic() < deadline, log.read_text()
+        time.sleep(0.05)
+    procs = {name: start_node(name, '/fish1', tmp_path, *START_AUTO) for name in NODES}
+    procs['mcap_recorder'] = recorder
     try:
         with ros_node('kill_tester', '/fish1') as (node, executor):
             arrivals: list[tuple[float, int]] = []  # (wall s, stamp ns)

@@ -386,11 +386,21 @@ class BridgeCore:
             return True
         return False
 
-    def watchdog(self, now_ns: int) -> bytes | None:
-        """The neutral packet, once, when no setpoint came for ``watchdog_ms``; then hold."""
+    def watchdog(self, now_ns: int, away_ns: int = 0) -> bytes | None:
+        """The neutral packet, once, when no setpoint came for ``watchdog_ms``; then hold.
+
+        ``away_ns``: how long the host had not looked before now (since its previous poll).
+        Away for half the time-out or more (a loaded machine), it may hold setpoints it has
+        not read yet, which would have kept the servo where it was: the verdict waits for the
+        next look, no longer than twice the time-out.
+        """
         if self.watchdog_fired or self.last_setpoint_ns is None or not self.enabled:
             return None
-        if now_ns - self.last_setpoint_ns > self.config.watchdog_ms * NS_PER_MS:
+        timeout_ns = self.config.watchdog_ms * NS_PER_MS
+        since_ns = now_ns - self.last_setpoint_ns
+        if 2 * away_ns >= timeout_ns and since_ns <= 2 * timeout_ns:
+            return None
+        if since_ns > timeout_ns:
             self.watchdog_fired = True
             self.last_pulse_us = self.cal.neutral_us
             return self.neutral_packet()

@@ -79,6 +79,7 @@ class HardwareBridge(ClosingNode):
         self.diag = Diagnostics(self, hardware_id='robosalmon_board')
         self.pololu_generation = 0
         self.neutral_sent = False
+        self.last_poll_ns: int | None = None  # (the watchdog: was this process away?)
         self.last_latency_ms = math.nan
         self.line_errors = 0  # the parser's error counters when last checked
         self.reported_kinds: frozenset[str] = frozenset()  # the passing warnings last reported
@@ -252,7 +253,9 @@ class HardwareBridge(ClosingNode):
         if self.core.lost(now, input_pending=self.pic.waiting() > 0):
             # centre the tail if the port still takes writes (not while the operator has it limp)
             self.neutral_sent = self.core.enabled and self.pololu.send(self.core.neutral_packet())
-        packet = self.core.watchdog(now)
+        away_ns = 0 if self.last_poll_ns is None else now - self.last_poll_ns
+        self.last_poll_ns = now
+        packet = self.core.watchdog(now, away_ns)
         if packet is not None:
             self.pololu.send(packet)
         self.update_status()
