@@ -65,11 +65,12 @@ def test_a_forked_node_is_the_process_its_executable_would_be(tmp_path: Path) ->
     with children.log('x').open('wb') as log:
         assert children.server.start('heading_controller', ['x'], {**env, 'BIG': 'x' * 300_000},
                                      log.fileno()) is None
-        assert 'cannot take heading_controller' in str(children.server.problem)
+        assert 'cannot take heading_controller' in str(children.server.refusal)
         assert children.server.start('heading_controller', ['x'],
                                      {**env, 'ROBOSALMON_NO_JIT': '1'}, log.fileno()) is None
         assert "differs from the one the server loaded with: ['ROBOSALMON_NO_JIT']" in str(
-            children.server.problem)
+            children.server.refusal)
+    assert children.server.problem is None  # it serves on
     server = children.server.proc
     assert proc.poll() is None and server.poll() is None
     assert children.stop() == {'heading_controller': 0, 'bad_controller': 2}

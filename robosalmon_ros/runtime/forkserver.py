@@ -154,17 +154,19 @@ class ForkServer:
         self.sock: socket.socket | None = ours
         self.nodes: dict[int, ForkedNode] = {}
         self.problem: str | None = None  # why it serves no more
+        self.refusal: str | None = None  # why it took the last node it did not start
 
     def start(self, node: str, argv: Sequence[str], env: Mapping[str, str], log_fd: int
               ) -> ForkedNode | None:
         """A child running node executable ``node`` as ``argv``; None when the server cannot
-        (``problem`` says why): the caller starts the executable instead."""
+        (``refusal`` says why for this node, ``problem`` for every node from now on): the
+        caller starts the executable instead."""
         if self.sock is None:
             return None
         try:
             send(self.sock, {'node': node, 'argv': list(argv), 'env': dict(env)}, [log_fd])
         except OSError as exc:  # (a request too big for one datagram): this node only
-            self.problem = f'the fork server cannot take {node}: {exc}'
+            self.refusal = f'the fork server cannot take {node}: {exc}'
             return None
         try:
             return self.answer(node, argv)
@@ -196,7 +198,7 @@ class ForkServer:
                 self.nodes[child.pid] = child
                 return child
             if 'refused' in message:  # this node only
-                self.problem = f"the fork server refused {node}: {message['refused']}"
+                self.refusal = f"the fork server refused {node}: {message['refused']}"
                 return None
             self.apply(message, fds)
         return None

@@ -227,7 +227,10 @@ class Supervisor:
         if self.server is None:
             return None
         proc = self.server.start(node, command, env, log_fd)
-        if proc is None and not self.said_problem:
+        if proc is None and self.server.problem is None:
+            print(f'[WARN] {self.server.refusal}: starting its executable instead',
+                  file=sys.stderr)
+        elif proc is None and not self.said_problem:
             self.said_problem = True
             print(f'[WARN] {self.server.problem}: starting node executables instead',
                   file=sys.stderr)
