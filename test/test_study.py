@@ -161,6 +161,7 @@ def listening_addresses(pids: set[int]) -> set[str]:
     return found
 
 
+@pytest.mark.cluster
 def test_a_scheduler_without_workers_is_said_and_given_up_on(tmp_path: Path) -> None:
     """A study on a scheduler that has no workers waited for ever without a word: it says so
     after 5 s and gives up with exit 1 after --scheduler-wait."""
