@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 import yaml
-from graph_helpers import REPO
+from graph_helpers import REPO, descendants
 
 from robosalmon_ros.core.metrics import SUMMARY_SCALARS
 from robosalmon_ros.study import run, simulate
@@ -127,18 +127,7 @@ def listening_addresses(pids: set[int]) -> set[str]:
     descendants (/proc/net/tcp, tcp6)."""
     import ipaddress
 
-    family: dict[int, set[int]] = {}
-    for entry in Path('/proc').iterdir():
-        if entry.name.isdigit():
-            with contextlib.suppress(OSError):
-                ppid = int((entry / 'stat').read_text().rpartition(')')[2].split()[1])
-                family.setdefault(ppid, set()).add(int(entry.name))
-    todo, every = list(pids), set(pids)
-    while todo:
-        for child in family.get(todo.pop(), ()):
-            if child not in every:
-                every.add(child)
-                todo.append(child)
+    every = {*pids, *(child for pid in pids for child in descendants(pid))}
     inodes = set()
     for pid in every:
         with contextlib.suppress(OSError):

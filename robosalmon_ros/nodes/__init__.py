@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 # no rclpy and nothing heavy there: the handler is in place within milliseconds
-from robosalmon_ros.runtime.signals import PARENT_PID_ENV, remember_early_stop
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV, STOP_SIGNALS, remember_early_stop
 
 EXECUTABLES = ('plant_simulator', 'current_disturbance', 'los_guidance', 'heading_controller',
                'tail_servo_driver', 'hardware_bridge', 'mcap_recorder', 'mcap_replayer',
@@ -56,7 +56,13 @@ def _started_as_node() -> bool:
     return False
 
 
+def remember_stop_signals() -> None:
+    """SIGINT and SIGTERM kept for run_node from now on (runtime/signals.py
+    ``remember_early_stop``): a node executable's first step, forked or not."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, remember_early_stop)
+
+
 if _started_as_node():
-    for _sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(_sig, remember_early_stop)
+    remember_stop_signals()
     _watch_parent()

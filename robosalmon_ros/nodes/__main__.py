@@ -3,10 +3,13 @@
 Loads what the node executables load (rclpy, the package, every node module, the kernels
 from numba's cache), then forks one child per request that comes on the socket FD; each child
 runs its node executable's main() as the executable would. Nothing here creates a ROS context
-or a thread before a fork (rclpy's tracing library and OpenBLAS start idle threads of their
-own at import: a child has none of them, and needs none). The server ends when the command
-closes the socket, and with the command (SIGTERM: PR_SET_PDEATHSIG); its children then get
-SIGTERM, and stop as on Ctrl-C.
+or a thread of ours before a fork. rclpy's tracing library (LTTng-UST, a copy in each ROS wheel
+that links it) starts listener threads as it loads; a child has none of them, and the
+library's exit handler cancelled the threads it believed it had: SIGSEGV at one early exit of
+a forked node in three. So every fork goes through LTTng-UST's own fork hooks (what its
+liblttng-ust-fork.so wraps fork() with: :class:`TracingFork`). The server ends when the
+command closes the socket, and with the command (SIGTERM: PR_SET_PDEATHSIG); its children
+then get SIGTERM, and stop as on Ctrl-C.
 """
 
 import ctypes
@@ -22,9 +25,9 @@ from typing import Any
 
 import setproctitle
 
-from robosalmon_ros.nodes import EXECUTABLES, _watch_parent, watch_parent
+from robosalmon_ros.nodes import EXECUTABLES, _watch_parent, remember_stop_signals, watch_parent
 from robosalmon_ros.runtime import forkserver
-from robosalmon_ros.runtime.signals import PARENT_PID_ENV, STOP_SIGNALS, remember_early_stop
+from robosalmon_ros.runtime.signals import PARENT_PID_ENV, STOP_SIGNALS
 
 
 @dataclass(frozen=True)
@@ -186,8 +189,7 @@ def reply(sock: socket.socket, message: dict[str, Any], fds: list[int] | None = 
 def run(request: Request) -> Any:
     """In a child: become the node process its executable would be, and run its main()."""
     os.setpgid(0, 0)
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, remember_early_stop)  # what robosalmon_ros/nodes/__init__.py sets
+    remember_stop_signals()
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
