@@ -88,6 +88,13 @@ def test_mission_from_installed_executables_with_bad_input_and_switching(graph) 
         pub.publish(path_from_waypoints(tuple(MISSION), ns_stamp(0)))
         assert spin_until(executor, lambda: any(s.state == GuidanceStatus.STATE_ACTIVE
                                                 and s.waypoint_count == 2 for s in statuses), 30)
+        # switch controller and law mid-mission through the parameter service, first: the
+        # mission runs about 6 s of wall time, and the bad input below may take longer than
+        # that to be answered on a loaded machine (the switch then came after the end)
+        n_cmd = len(commands)
+        assert set_remote_parameter('/fish1/heading_controller', 'controller', 'smc') is None
+        assert set_remote_parameter('/fish1/los_guidance', 'law', 'lookahead') is None
+        assert not any(s.state == GuidanceStatus.STATE_COMPLETED for s in statuses)
         # bad input: NaN pose, wrong frame id; the active mission carries on
         bad = path_from_waypoints((Waypoint(float('nan'), 1.0), Waypoint(5.0, 5.0)), ns_stamp(0))
         pub.publish(bad)
@@ -102,10 +109,6 @@ def test_mission_from_installed_executables_with_bad_input_and_switching(graph) 
             "'odom'" in s.message for s in rejected)
         # identical path: ignored (the mission does not restart)
         pub.publish(path_from_waypoints(tuple(MISSION), ns_stamp(0)))
-        # switch controller and law mid-mission through the parameter service
-        n_cmd = len(commands)
-        assert set_remote_parameter('/fish1/heading_controller', 'controller', 'smc') is None
-        assert set_remote_parameter('/fish1/los_guidance', 'law', 'lookahead') is None
         reason = set_remote_parameter('/fish1/heading_controller', 'pid.kp', -3.0)
         assert reason is not None and 'out of range' in reason
         done = subprocess.run([str(ROBOSALMON), 'param', '/fish1/los_guidance', 'law', 'carrot'],
