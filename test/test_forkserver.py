@@ -5,7 +5,9 @@ supervisor says."""
 
 import os
 import signal
+import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -119,3 +121,31 @@ def test_the_nodes_of_a_killed_fork_server_stop_and_the_supervisor_says_so(
     later = children.start('los_guidance')
     assert isinstance(later, subprocess.Popen)
     assert children.stop()['los_guidance'] == 0
+
+
+@pytest.mark.parametrize('fd_source', ['closed', 'file', 'tcp'])
+def test_the_server_started_by_hand_on_a_wrong_fd_is_exit_2_in_one_line(
+        tmp_path: Path, fd_source: str) -> None:
+    """Only a command starts the fork server, on its end of a seqpacket pair: a user who runs
+    it by hand, on any other fd, gets one line and exit 2, no traceback."""
+    keep: list[int] = []
+    if fd_source == 'file':
+        fd = os.open(tmp_path / 'plain', os.O_RDWR | os.O_CREAT)
+    elif fd_source == 'tcp':
+        tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        fd = tcp.detach()
+    else:
+        fd = 99
+    if fd_source != 'closed':
+        keep.append(fd)
+    try:
+        result = subprocess.run(
+            [sys.executable, '-P', '-m', forkserver.SERVER_MODULE, str(fd)],
+            pass_fds=keep, capture_output=True, text=True, timeout=60,
+            env=ros_env(tmp_path))
+    finally:
+        for opened in keep:
+            os.close(opened)
+    assert result.returncode == 2, result.stderr
+    assert 'Traceback' not in result.stderr
+    assert f'fd {fd} is not' in result.stderr and len(result.stderr.splitlines()) == 1

@@ -220,7 +220,16 @@ def main(argv: list[str]) -> Any:
         print('usage: python -m robosalmon_ros.nodes FD (the fork server of a command)',
               file=sys.stderr)
         return 2
-    sock = socket.socket(fileno=int(argv[1]))
+    try:
+        sock = socket.socket(fileno=int(argv[1]))
+    except OSError as error:
+        print(f'python -m robosalmon_ros.nodes: fd {argv[1]} is not a socket '
+              f'({error.strerror}): only a command starts this server', file=sys.stderr)
+        return 2
+    if sock.family != socket.AF_UNIX or sock.type != socket.SOCK_SEQPACKET:
+        print(f'python -m robosalmon_ros.nodes: fd {argv[1]} is not the Unix seqpacket '
+              f'socket of a command', file=sys.stderr)
+        return 2
     # finds the memory of this process's argv now, while environ is still where it was
     setproctitle.getproctitle()
     preload()
