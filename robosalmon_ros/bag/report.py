@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robosalmon_ros.bag.reader import Bag, BagTopic, open_bag
+from robosalmon_ros.bag.reader import Bag, BagMessage, BagTopic, open_bag
 from robosalmon_ros.bag.types import decode
 from robosalmon_ros.bag.writer import BagError
 from robosalmon_ros.core.errors import RoboSalmonError
@@ -159,12 +159,14 @@ def pick_topic(recorded: dict[str, BagTopic], role: Role) -> BagTopic | None:
     return max(pool, key=lambda t: t.count) if pool else None
 
 
-def decode_series(bag: Bag, topic: BagTopic, role: Role, problems: list[str]) -> Series | None:
+def decode_series(messages: Iterable[BagMessage], topic: BagTopic, role: Role,
+                  problems: list[str]) -> Series | None:
+    """``role``'s series from ``messages`` (those of ``topic``, in log-time order)."""
     stamps: list[int] = []
     rows: list[c.Columns] = []
     bad = 0
     first_error = ''
-    for msg in bag.messages([topic.name]):
+    for msg in messages:
         try:
             stamp, row = role.decode(msg.data)
         except wire.WireError as exc:
@@ -262,11 +264,15 @@ def load_run(path: Path, namespace: str | None = None) -> BagRun:
     run.namespace = namespace
     own = set(vehicle_topics(bag.topics, namespace))
     recorded = {name: t for name, t in bag.topics.items() if name in own}
-    for role in ROLES:
-        topic = pick_topic(recorded, role)
-        if topic is None:
-            continue
-        series = decode_series(bag, topic, role, run.problems)
+    chosen = [(role, topic) for role in ROLES
+              if (topic := pick_topic(recorded, role)) is not None]
+    # one pass over the bag for every series: each chunk holds every topic, so a pass per
+    # topic decompressed and parsed the whole file once per series
+    by_topic: dict[str, list[BagMessage]] = {topic.name: [] for _, topic in chosen}
+    for msg in bag.messages(by_topic):
+        by_topic[msg.topic].append(msg)
+    for role, topic in chosen:
+        series = decode_series(by_topic[topic.name], topic, role, run.problems)
         if series is not None:
             run.series[role.key] = series
     run.waypoints_ned = read_waypoints(bag, run.problems, own)

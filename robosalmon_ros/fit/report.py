@@ -164,7 +164,9 @@ def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Rec
     axes[0].legend(fontsize=7)
     fig.suptitle(f'segment {number}, {recordings[seg.bag].name}: {seg.kind} '
                  f'{seg.t_start_s:.1f}-{seg.t_end_s:.1f} s', fontsize=10)
-    fig.tight_layout()
+    # fixed margins, not tight_layout: that draws the figure once more to measure it, a third
+    # of a plot's time
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.17, top=0.83, wspace=0.3)
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=80)
     plt.close(fig)
