@@ -215,14 +215,15 @@ def test_warm_up_compiles_every_signature_the_runs_and_the_nodes_use() -> None:
     code = """
 from pathlib import Path
 import numpy as np
-from numba.core.registry import CPUDispatcher
 from robosalmon_ros.core import angles, control, current, frames, gait, guidance, kernel, loop
+from robosalmon_ros.core.jit import Kernel
 from robosalmon_ros.core.warmup import warm_up
 from robosalmon_ros.interface.config import load_scenario
 from robosalmon_ros.core.runner import run_scenario
 warm_up()
-dispatchers = [f for m in (angles, control, current, frames, gait, guidance, kernel, loop)
-               for f in vars(m).values() if isinstance(f, CPUDispatcher)]
+dispatchers = [f.dispatcher for m in (angles, control, current, frames, gait, guidance, kernel,
+                                      loop)
+               for f in vars(m).values() if isinstance(f, Kernel)]
 before = {f.py_func.__qualname__: len(f.signatures) for f in dispatchers}
 for name in ('square_mission', 'heading_step_45_smc', 'turning_circle_15'):
     run_scenario(load_scenario(Path('config/scenarios') / f'{name}.yaml'))
@@ -270,3 +271,22 @@ print(coverage.__name__, scipy.linalg.__name__)
                           text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ['False', 'False', 'coverage', 'scipy.linalg'], done.stdout
+
+
+def test_a_process_that_calls_no_kernel_loads_no_numba() -> None:
+    """numba loads at a process's first kernel call, not with the package: a command that
+    refuses its input, or a graph tool, does not pay its 0.25 s. A kernel pickles by its name
+    (a study's task) and is the same function after."""
+    code = """
+import pickle, sys
+from robosalmon_ros.cli import main
+from robosalmon_ros.core import angles, guidance
+code = main(['sim', 'no_such_scenario.yaml'])
+print(code, 'numba' in sys.modules)
+again = pickle.loads(pickle.dumps(angles.ssa))
+print(again is angles.ssa, round(again(7.0), 6), 'numba' in sys.modules)
+"""
+    done = subprocess.run([sys.executable, '-c', code], cwd=REPO, capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ['2', 'False', 'True', '0.716815', 'True'], done.stdout
