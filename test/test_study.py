@@ -298,15 +298,20 @@ def test_resume_after_sigint_redoes_nothing(tmp_path: Path) -> None:
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120.0
     results = out / 'results.csv'
-    while time.monotonic() < deadline and (
-            not results.is_file() or len(results.read_text().splitlines()) < 4):
+    # three whole rows (parsed: a line is not a row when a field holds a newline or a row is
+    # half written)
+    seen: list[dict[str, str]] = []
+    while time.monotonic() < deadline and len(seen) < 3 and first.poll() is None:
         time.sleep(0.05)
+        seen = [r for r in rows(results) if None not in r.values()] if results.is_file() else []
     first.send_signal(signal.SIGINT)
     _, stderr = first.communicate(timeout=60)
-    assert first.returncode == 130, stderr
-    assert '--resume' in stderr and 'Traceback' not in stderr
     kept = rows(results)
-    assert 3 <= len(kept) < 24
+    # (said in full when it fails: it failed once in the quick tier, its detail not kept)
+    state = f'seen {len(seen)} rows, kept {len(kept)}, exit {first.returncode}:\n{stderr}'
+    assert first.returncode == 130, state
+    assert '--resume' in stderr and 'Traceback' not in stderr, state
+    assert 3 <= len(kept) < 24, state
     again = subprocess.run([*args, '--resume'], capture_output=True, text=True, timeout=300,
                            check=False)
     assert again.returncode == 0, again.stderr
@@ -357,6 +362,34 @@ def test_a_bad_study_is_one_line_naming_the_key_exit_2(change: dict[str, object]
     assert code == 2, err
     assert named in err
     assert len(err.strip().splitlines()) == 1, err
+
+
+def test_a_large_grid_is_checked_value_by_value_and_a_stop_ends_the_check(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 10,000-combination grid was parsed whole before its first case (90 s, deaf to
+    SIGINT): each value is checked beside the base now (each is in its range already:
+    test_a_bad_study_is_one_line_naming_the_key_exit_2), and a stop ends the check. A small
+    grid is still parsed whole."""
+    from robosalmon_ros.study import spec as study_spec
+
+    calls: list[int] = []
+    real = study_spec.parse_scenario
+    monkeypatch.setattr(study_spec, 'parse_scenario',
+                        lambda *a: calls.append(1) or real(*a))  # type: ignore[func-returns-value]
+    grid = {'controller.type': ['pid', 'smc'],
+            'current.speed_m_s': [round(0.002 * i, 3) for i in range(50)],
+            'gait.amplitude_deg': [round(10.0 + 0.1 * i, 1) for i in range(100)]}
+    spec = study_spec.load_study({**GRID_STUDY, 'grid': grid})
+    assert len(spec.cases()) == 2 * 50 * 100 * 3
+    assert len(calls) == 1 + 2 + 50 + 100  # the base, then each value once
+    asked: list[int] = []
+    with pytest.raises(study_spec.StudyStoppedError):
+        study_spec.load_study({**GRID_STUDY, 'grid': grid},
+                              should_stop=lambda: asked.append(1) or len(asked) > 3)
+    assert len(asked) == 4
+    calls.clear()
+    study_spec.load_study(GRID_STUDY)  # 2 x 2: every combination
+    assert len(calls) == 1 + 4
 
 
 def test_a_non_empty_out_needs_resume_or_overwrite(tmp_path: Path,

@@ -19,13 +19,17 @@ def cmd_study(args: argparse.Namespace) -> int:
     stop.install()
     from robosalmon_ros.core.errors import ScenarioError
     from robosalmon_ros.study.run import StudyError, StudyInputError, default_workers, run
-    from robosalmon_ros.study.spec import load_study
+    from robosalmon_ros.study.spec import StudyStoppedError, load_study
 
     try:
-        spec = load_study(Path(args.file))
+        spec = load_study(Path(args.file), should_stop=lambda: stop.stop)
     except ScenarioError as exc:
         print(f'robosalmon study: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
+    except StudyStoppedError:
+        print(f'robosalmon study: interrupted by {stop.signal_name or "SIGINT"} while its grid '
+              'was checked: no case ran', file=sys.stderr)
+        return stop.exit_code or 130
     out = Path(args.out) if args.out else Path('runs') / (
         f'study-{spec.name}-{time.strftime("%Y%m%d-%H%M%S")}')
     if args.resume:

@@ -24,12 +24,12 @@ import copy
 import itertools
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from robosalmon_ros.core.errors import ScenarioError
+from robosalmon_ros.core.errors import RoboSalmonError, ScenarioError
 from robosalmon_ros.core.scenario import parse_scenario
 from robosalmon_ros.interface.config import (
     load_defaults,
@@ -53,6 +53,10 @@ MAX_SEEDS = 100_000
 MAX_PROBES = 60  # bisection steps of one search: (high - low) / 2**58 is below any tolerance
 # a finer tolerance only probes the same float again
 MIN_RELATIVE_TOLERANCE = 1e-12
+# a grid of at most this many combinations is parsed whole before any case runs, so that a
+# value wrong only beside another is exit 2; a larger one value by value, each with the base
+# (a combination parses in about 9 ms: a 10,000-case grid took 90 s before its first case)
+WHOLE_GRID_CHECK = 256
 MAX_TIME_FACTOR = 3.0  # a search's default: success is a mission within 3x its time at low
 NAME_PATTERN = re.compile(r'^[A-Za-z0-9_.-]{1,80}$')
 
@@ -158,13 +162,20 @@ def _set_dotted(doc: dict[str, Any], key: str, value: Any) -> None:
     target[parts[-1]] = copy.deepcopy(value)
 
 
-def load_study(source: Path | Mapping[str, Any]) -> StudySpec:
+class StudyStoppedError(RoboSalmonError):
+    """``should_stop`` said so while the study was being checked."""
+
+
+def load_study(source: Path | Mapping[str, Any],
+               should_stop: Callable[[], bool] = lambda: False) -> StudySpec:
     """Parse and validate a study file (or its mapping). A relative ``base`` or
     ``base_model`` path is taken from the study file's folder (from the working folder for a
     mapping). ``base_model``'s model keys overlay the base's (a grid key still wins).
+    ``should_stop`` is asked between the grid values it checks.
 
     Raises:
         ScenarioError: naming the study key, or the scenario key a case would set badly.
+        StudyStoppedError: ``should_stop`` returned True.
     """
     if isinstance(source, Path):
         if not source.is_file():
@@ -195,7 +206,7 @@ def load_study(source: Path | Mapping[str, Any]) -> StudySpec:
     n_cases = math.prod(len(v) for _, v in grid) * (seeds or 1)
     if n_cases > MAX_CASES:
         raise ScenarioError('grid', f'{n_cases} cases: more than {MAX_CASES}')
-    _validate(spec)
+    _validate(spec, should_stop)
     return spec
 
 
@@ -293,8 +304,10 @@ def _same(value: Any) -> str:
     return shown(value)
 
 
-def _validate(spec: StudySpec) -> None:
-    """Every grid combination (at the search's ends) parses as a scenario."""
+def _validate(spec: StudySpec, should_stop: Callable[[], bool]) -> None:
+    """The base, then every grid combination (at the search's ends) parses as a scenario: all
+    of them in a grid of at most WHOLE_GRID_CHECK, each grid value beside the base in a larger
+    one (a combination wrong only as a whole is then its case's error row)."""
     defaults, identified = load_defaults(), load_identified()  # once: a grid may be large
     try:
         parse_scenario(resolve_scenario(spec.base, defaults), identified)
@@ -303,8 +316,14 @@ def _validate(spec: StudySpec) -> None:
     ends: Sequence[float | None] = (None,) if spec.search is None else (
         spec.search.low, spec.search.high)
     seed = spec.seed_values()[0]
-    for group, combo in enumerate(spec.combinations()):
+    n_combinations = math.prod(len(values) for _, values in spec.grid)
+    combinations: Sequence[tuple[tuple[str, Any], ...]] = (
+        spec.combinations() if n_combinations <= WHOLE_GRID_CHECK else
+        [((key, value),) for key, values in spec.grid for value in values])
+    for group, combo in enumerate(combinations):
         for value in ends:
+            if should_stop():
+                raise StudyStoppedError('stopped while the grid was checked')
             case = Case('', group, combo, seed, None, value)
             try:
                 parse_scenario(resolve_scenario(spec.scenario_mapping(case), defaults),
@@ -313,4 +332,3 @@ def _validate(spec: StudySpec) -> None:
                 where = ', '.join(f'{k}={shown(v)}' for k, v in combo) or 'the base'
                 raise ScenarioError(exc.key, f'{message(exc)} (grid combination {where})'
                                     ) from None
-
