@@ -55,7 +55,7 @@ MAX_PROBES = 60  # bisection steps of one search: (high - low) / 2**58 is below 
 MIN_RELATIVE_TOLERANCE = 1e-12
 # a grid of at most this many combinations is parsed whole before any case runs, so that a
 # value wrong only beside another is exit 2; a larger one value by value, each with the base
-# (a combination parses in about 9 ms: a 10,000-case grid took 90 s before its first case)
+# (a 10,000-combination grid was 10,001 scenario parses before its first case, deaf to signals)
 WHOLE_GRID_CHECK = 256
 MAX_TIME_FACTOR = 3.0  # a search's default: success is a mission within 3x its time at low
 NAME_PATTERN = re.compile(r'^[A-Za-z0-9_.-]{1,80}$')
