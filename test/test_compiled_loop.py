@@ -285,8 +285,9 @@ code = main(['sim', 'no_such_scenario.yaml'])
 print(code, 'numba' in sys.modules)
 again = pickle.loads(pickle.dumps(angles.ssa))
 print(again is angles.ssa, round(again(7.0), 6), 'numba' in sys.modules)
+print(angles.ssa(angle_rad=7.0) == angles.ssa(7.0))  # keywords, as numba's dispatcher takes
 """
     done = subprocess.run([sys.executable, '-c', code], cwd=REPO, capture_output=True,
                           text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ['2', 'False', 'True', '0.716815', 'True'], done.stdout
+    assert done.stdout.split() == ['2', 'False', 'True', '0.716815', 'True', 'True'], done.stdout

@@ -78,8 +78,8 @@ else:
             # dispatcher, as if it were the global
             return self.dispatcher._numba_type_
 
-        def __call__(self, *args: object) -> object:
-            return self.dispatcher(*args)
+        def __call__(self, *args: object, **kwargs: object) -> object:
+            return self.dispatcher(*args, **kwargs)
 
         def __reduce__(self) -> tuple[Callable[[str, str], object], tuple[str, str]]:
             return (_by_name, (self.__module__, self.__qualname__))
