@@ -366,8 +366,8 @@ def test_a_bad_study_is_one_line_naming_the_key_exit_2(change: dict[str, object]
 
 def test_a_large_grid_is_checked_value_by_value_and_a_stop_ends_the_check(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """A 10,000-combination grid was parsed whole before its first case (90 s, deaf to
-    SIGINT): each value is checked beside the base now (each is in its range already:
+    """A 10,000-combination grid was parsed whole before its first case (10,001 parses,
+    deaf to SIGINT): each value is checked beside the base now (each is in its range already:
     test_a_bad_study_is_one_line_naming_the_key_exit_2), and a stop ends the check. A small
     grid is still parsed whole."""
     from robosalmon_ros.study import spec as study_spec
