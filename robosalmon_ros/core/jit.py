@@ -1,7 +1,8 @@
 """A typed wrapper around numba's ``njit`` with on-disk caching.
 
 The plant's hot path is scalar code compiled by numba: per-step numpy overhead alone is two orders
-of magnitude too slow for the closed loop (bench/bench_core.py measures both). Set
+of magnitude too slow for the closed loop (bench/bench_core.py measures both). numba itself is
+loaded at a process's first kernel call (:class:`Kernel`), not with the package. Set
 ``ROBOSALMON_NO_JIT=1`` to run the same functions as plain Python (slow, for debugging).
 """
 
