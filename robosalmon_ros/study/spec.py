@@ -100,6 +100,11 @@ class StudySpec:
     def grid_keys(self) -> tuple[str, ...]:
         return tuple(key for key, _ in self.grid)
 
+    @property
+    def n_combinations(self) -> int:
+        """How many combinations the grid has (1 without a grid)."""
+        return math.prod(len(values) for _, values in self.grid)
+
     def combinations(self) -> list[tuple[tuple[str, Any], ...]]:
         """The grid's cartesian product, in file order (the last key varies fastest)."""
         keys = self.grid_keys
@@ -114,7 +119,7 @@ class StudySpec:
 
     def case_id(self, group: int, seed: int, probe: int | None = None) -> str:
         """``c<group>[-s<seed>][-p<probe>]``, zero-padded so ids sort in study order."""
-        n_groups = max(1, math.prod(len(v) for _, v in self.grid))
+        n_groups = max(1, self.n_combinations)
         text = f'c{group:0{len(str(n_groups - 1))}d}'
         if self.seeds is not None:
             text += f'-s{seed:0{len(str(self.seeds))}d}'
@@ -203,7 +208,7 @@ def load_study(source: Path | Mapping[str, Any],
         raise ScenarioError('seeds', f'{shown(seeds)}: an integer 1..{MAX_SEEDS}')
     search = _search(data.get('search'), grid)
     spec = StudySpec(name=name, base=base, grid=grid, seeds=seeds, search=search, source=origin)
-    n_cases = math.prod(len(v) for _, v in grid) * (seeds or 1)
+    n_cases = spec.n_combinations * (seeds or 1)
     if n_cases > MAX_CASES:
         raise ScenarioError('grid', f'{n_cases} cases: more than {MAX_CASES}')
     _validate(spec, should_stop)
@@ -316,9 +321,8 @@ def _validate(spec: StudySpec, should_stop: Callable[[], bool]) -> None:
     ends: Sequence[float | None] = (None,) if spec.search is None else (
         spec.search.low, spec.search.high)
     seed = spec.seed_values()[0]
-    n_combinations = math.prod(len(values) for _, values in spec.grid)
     combinations: Sequence[tuple[tuple[str, Any], ...]] = (
-        spec.combinations() if n_combinations <= WHOLE_GRID_CHECK else
+        spec.combinations() if spec.n_combinations <= WHOLE_GRID_CHECK else
         [((key, value),) for key, values in spec.grid for value in values])
     for group, combo in enumerate(combinations):
         for value in ends:
