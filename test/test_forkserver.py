@@ -123,7 +123,7 @@ def test_the_nodes_of_a_killed_fork_server_stop_and_the_supervisor_says_so(
     assert children.stop()['los_guidance'] == 0
 
 
-@pytest.mark.parametrize('fd_source', ['closed', 'file', 'tcp'])
+@pytest.mark.parametrize('fd_source', ['closed', 'file', 'tcp', 'huge'])
 def test_the_server_started_by_hand_on_a_wrong_fd_is_exit_2_in_one_line(
         tmp_path: Path, fd_source: str) -> None:
     """Only a command starts the fork server, on its end of a seqpacket pair: a user who runs
@@ -134,9 +134,11 @@ def test_the_server_started_by_hand_on_a_wrong_fd_is_exit_2_in_one_line(
     elif fd_source == 'tcp':
         tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         fd = tcp.detach()
+    elif fd_source == 'huge':
+        fd = 10 ** 20  # beyond a C int: int() takes it, socket() overflowed
     else:
         fd = 99
-    if fd_source != 'closed':
+    if fd_source not in ('closed', 'huge'):
         keep.append(fd)
     try:
         result = subprocess.run(

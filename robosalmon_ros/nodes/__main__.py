@@ -216,15 +216,16 @@ def run(request: Request) -> Any:
 def main(argv: list[str]) -> Any:
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # no traceback: it ends, and its children
     _watch_parent()
-    if len(argv) != 2 or not argv[1].isdigit():
+    if len(argv) != 2 or not (argv[1].isascii() and argv[1].isdigit()):
         print('usage: python -m robosalmon_ros.nodes FD (the fork server of a command)',
               file=sys.stderr)
         return 2
     try:
         sock = socket.socket(fileno=int(argv[1]))
-    except OSError as error:
-        print(f'python -m robosalmon_ros.nodes: fd {argv[1]} is not a socket '
-              f'({error.strerror}): only a command starts this server', file=sys.stderr)
+    except (OSError, OverflowError) as error:  # (OverflowError: beyond any fd)
+        reason = error.strerror if isinstance(error, OSError) else 'no such fd'
+        print(f'python -m robosalmon_ros.nodes: fd {argv[1]} is not a socket ({reason}): '
+              'only a command starts this server', file=sys.stderr)
         return 2
     if sock.family != socket.AF_UNIX or sock.type != socket.SOCK_SEQPACKET:
         print(f'python -m robosalmon_ros.nodes: fd {argv[1]} is not the Unix seqpacket '
