@@ -187,7 +187,10 @@ def test_a_killed_recorder_loses_at_most_its_last_second(tmp_path: Path) -> None
             pub = node.create_publisher(type(path_from_waypoints((), ns_stamp(0))),
                                         'waypoints', WAYPOINTS_QOS)
             pub.publish(path_from_waypoints(tuple(MISSION), ns_stamp(0)))
-            assert spin_until(executor, lambda: len(arrivals) > 1500, 240.0)
+            # and the 1000th tick a second old: what the kill may lose is the last second, and
+            # a fast graph sent 1500 ticks in under 2 s (then fewer than 500 were older)
+            assert spin_until(executor, lambda: len(arrivals) > 1500
+                              and time.monotonic() - arrivals[1000][0] > 1.0, 240.0)
             procs['mcap_recorder'].send_signal(signal.SIGKILL)
             killed_at = time.monotonic()
             procs['mcap_recorder'].wait(timeout=10)
