@@ -2,8 +2,8 @@
 #
 #   make setup   system packages (cmake, g++, python3-dev, python3-venv), .venv from requirements.txt,
 #                msg_defs/ (robosalmon_msgs) built with CMake into .venv, robosalmon_ros installed into
-#                .venv (editable) and built with colcon into install/. Idempotent: every step has a stamp
-#                and re-runs only when its inputs change.
+#                .venv (editable) and built with colcon into install/, its bytecode and numba kernels
+#                compiled. Idempotent: every step has a stamp and re-runs only when its inputs change.
 #   make demo    setup, then the main job: the default square mission on the ROS 2 node graph
 #                (robosalmon mission) into runs/demo
 #   make test    setup, then pytest (2 xdist workers) with a loopback-only ROS environment
@@ -138,8 +138,11 @@ $(COLCON_STAMP): $(STAMPS)/pkg $(PKG_SRCS)
 	test -x install/robosalmon_ros/lib/robosalmon_ros/robosalmon
 	@touch "$@"
 
-# Precompile numba kernels once the core provides robosalmon_ros/core/warmup.py.
+# The package's bytecode, written here: in an environment with PYTHONDONTWRITEBYTECODE set (this machine's
+# shell sets it) every process would compile its modules again (0.1-0.3 s a command). Then the numba
+# kernels, once the core provides robosalmon_ros/core/warmup.py.
 $(STAMPS)/warmup: $(COLCON_STAMP) $(PKG_SRCS)
+	$(CLEAN_ENV) "$(VPY)" -m compileall -q robosalmon_ros install/robosalmon_ros/lib
 	@if test -f robosalmon_ros/core/warmup.py; then \
 	  echo '$(VPY) -m robosalmon_ros.core.warmup'; \
 	  $(CLEAN_ENV) MPLBACKEND=Agg "$(VPY)" -m robosalmon_ros.core.warmup; \

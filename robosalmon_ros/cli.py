@@ -354,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument('--out', metavar='DIR',
                      help='output directory (default: runs/fit-<time>-<pid>)')
     fit.add_argument('--overwrite', action='store_true', help=OVERWRITE_HELP)
+    fit.add_argument('--no-plot', action='store_true',
+                     help='report.html with its tables and no plots (matplotlib is then not '
+                     'loaded: a quicker fit)')
     fit.set_defaults(func=command('fit', 'cmd_fit'))
     ident = sub.add_parser(
         'identify', help='identify Nomoto K, T and the sway-yaw model; design the default gains'

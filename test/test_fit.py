@@ -42,6 +42,12 @@ def robosalmon(tmp: Path, *words: str, timeout: float = 600.0) -> subprocess.Com
                           text=True, timeout=timeout, check=False)
 
 
+def run_fit(tmp: Path, *words: str) -> subprocess.CompletedProcess[str]:
+    """robosalmon fit --no-plot WORDS: the report's plots cost seconds a fit, and the `fitted`
+    fixture's report is the one whose figures are checked."""
+    return robosalmon(tmp, 'fit', '--no-plot', *words)
+
+
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The square mission and an open-loop manoeuvre, both on the ROS graph with the true
@@ -151,7 +157,7 @@ def test_sim_swims_with_the_fitted_model(fitted: dict[str, Any], tmp_path: Path)
 def test_a_steady_swim_determines_only_the_ratio_of_thrust_to_drag(
         bags: dict[str, Path], tmp_path: Path) -> None:
     """The open-loop run starts at speed: eta_T and k_D move together, neither is given."""
-    done = robosalmon(tmp_path, 'fit', str(bags['held_out']), '--params', 'eta_t,k_d',
+    done = run_fit(tmp_path, str(bags['held_out']), '--params', 'eta_t,k_d',
                       '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
@@ -211,7 +217,7 @@ def test_a_bag_without_the_servo_angle_is_refused_naming_what_it_holds(
         bags: dict[str, Path], tmp_path: Path) -> None:
     bag = noisy_copy(bags['square_clean'], tmp_path / 'no_servo', None, end_s=20.0,
                      drop=('state', 'servo_measured'))
-    done = robosalmon(tmp_path, 'fit', str(bag), '--out', str(tmp_path / 'fit'))
+    done = run_fit(tmp_path, str(bag), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 2, done.stderr
     assert 'the servo angle (tail/state or tail/servo_measured) not recorded' in done.stderr
     assert 'found: ' in done.stderr and '/robosalmon/odom (nav_msgs/msg/Odometry' in done.stderr
@@ -226,7 +232,7 @@ def test_a_bag_without_the_servo_angle_is_refused_naming_what_it_holds(
 ])
 def test_params_that_are_not_numbers_of_the_model_are_refused(
         bags: dict[str, Path], tmp_path: Path, params: str, message: str) -> None:
-    done = robosalmon(tmp_path, 'fit', str(bags['held_out']), '--params', params, '--out',
+    done = run_fit(tmp_path, str(bags['held_out']), '--params', params, '--out',
                       str(tmp_path / 'fit'))
     assert done.returncode == 2 and message in done.stderr, done.stderr
 
@@ -234,7 +240,7 @@ def test_params_that_are_not_numbers_of_the_model_are_refused(
 def test_a_recording_too_short_for_any_segment_is_exit_1(bags: dict[str, Path],
                                                           tmp_path: Path) -> None:
     bag = noisy_copy(bags['square_clean'], tmp_path / 'short', None, end_s=2.5)
-    done = robosalmon(tmp_path, 'fit', str(bag), '--out', str(tmp_path / 'fit'))
+    done = run_fit(tmp_path, str(bag), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 1, done.stderr
     assert 'skipped: too short' in done.stderr and 'no usable segment' in done.stderr
     assert 'Traceback' not in done.stderr
@@ -252,7 +258,7 @@ def test_a_damaged_bag_is_fitted_on_what_reads_and_the_damage_is_named(
     data[middle:middle + 4096] = bytes(4096)
     damaged = tmp_path / 'damaged.mcap'
     damaged.write_bytes(bytes(data))
-    done = robosalmon(tmp_path, 'fit', str(damaged), '--out', str(tmp_path / 'fit'))
+    done = run_fit(tmp_path, str(damaged), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     assert 'damage, read around' in done.stderr, done.stderr
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
@@ -275,7 +281,7 @@ def test_a_segments_file_gives_the_windows(bags: dict[str, Path], tmp_path: Path
         {'t_start_s': 36.0, 't_end_s': 54.0, 'kind': 'turn'},
         {'t_start_s': 900.0, 't_end_s': 910.0},
     ]}))
-    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+    done = run_fit(tmp_path, str(bags['square']), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     segs = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())['fit']['segments']
@@ -283,16 +289,20 @@ def test_a_segments_file_gives_the_windows(bags: dict[str, Path], tmp_path: Path
                                                        ('mission', False)]
     assert segs[0]['t_start_s'] == 0.0 and segs[1]['t_end_s'] == pytest.approx(54.0)
     assert 'outside the recording' in segs[2]['reason']
+    # --no-plot: the report's tables, no figure (and no matplotlib)
+    page = (tmp_path / 'fit' / 'report.html').read_text()
+    assert '<img' not in page and 'Plots left out (--no-plot).' in page
+    assert '<h2>Segments</h2>' in page and '<td>straight</td>' in page
     windows.write_text('- {t_start_s: 10.0, t_end_s: 5.0}\n')
-    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+    done = run_fit(tmp_path, str(bags['square']), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit2'))
     assert done.returncode == 2 and 'segment 0: t_end_s must be after t_start_s' in done.stderr
     windows.write_text('- {t_start_s: 0.0, t_end_s: 20.0}\n- {t_start_s: 15.0, t_end_s: 30.0}\n')
-    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+    done = run_fit(tmp_path, str(bags['square']), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit4'))
     assert done.returncode == 2 and 'segment 1: overlaps segment 0' in done.stderr, done.stderr
     windows.write_text('- {t_start_s: 10.0, t_end_s: .nan}\n')
-    done = robosalmon(tmp_path, 'fit', str(bags['square']), '--segments', str(windows),
+    done = run_fit(tmp_path, str(bags['square']), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit3'))
     assert done.returncode == 2 and 't_end_s must be a finite number' in done.stderr
 
@@ -300,13 +310,13 @@ def test_a_segments_file_gives_the_windows(bags: dict[str, Path], tmp_path: Path
 def test_a_bag_of_two_vehicles_needs_a_namespace(bags: dict[str, Path], tmp_path: Path) -> None:
     bag = noisy_copy(bags['held_out'], tmp_path / 'fleet', None, end_s=30.0,
                      namespaces=('/fish2',))
-    done = robosalmon(tmp_path, 'fit', str(bag), '--out', str(tmp_path / 'fit'))
+    done = run_fit(tmp_path, str(bag), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 2 and '/fish2, /robosalmon' in done.stderr, done.stderr
     assert 'give --namespace' in done.stderr
-    done = robosalmon(tmp_path, 'fit', str(bag), '--namespace', 'fish2', '--params',
+    done = run_fit(tmp_path, str(bag), '--namespace', 'fish2', '--params',
                       'tendon_bias_deg', '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
-    done = robosalmon(tmp_path, 'fit', str(bag), '--namespace', '/nobody', '--out',
+    done = run_fit(tmp_path, str(bag), '--namespace', '/nobody', '--out',
                       str(tmp_path / 'fit2'))
     # a vehicle the bag does not hold: said with the ones it holds
     assert done.returncode == 2 and 'no vehicle /nobody; it holds /fish2, /robosalmon' in \
@@ -335,7 +345,7 @@ def test_a_glitch_in_the_servo_angle_is_set_aside_and_named(bags: dict[str, Path
                                           [1e300 if t < 30.03 else math.inf, *s.values[1:]])
         writer.write(infos[msg.topic], msg.log_time_ns, msg.publish_time_ns, data)
     writer.close()
-    done = robosalmon(tmp_path, 'fit', str(tmp_path / 'glitch'), '--out', str(tmp_path / 'fit'))
+    done = run_fit(tmp_path, str(tmp_path / 'glitch'), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     assert 'damage, read around: servo_rad: ' in done.stderr, done.stderr
     assert 'samples beyond any measurement' in done.stderr
@@ -378,7 +388,7 @@ def test_a_signal_during_the_fit_writes_nothing_and_keeps_the_earlier_outputs(
 def test_bad_command_lines_are_exit_2(bags: dict[str, Path], tmp_path: Path,
                                       words: list[str], says: str) -> None:
     argv = [w.format(bag=bags['held_out'], run=bags['held_out_clean'].parent) for w in words]
-    done = robosalmon(tmp_path, 'fit', *argv)
+    done = run_fit(tmp_path, *argv)
     assert done.returncode == 2 and says in done.stderr, done.stderr
     assert 'Traceback' not in done.stderr
 
@@ -416,7 +426,7 @@ def test_the_servo_of_a_hil_bag_is_fitted_and_its_residuals_reported(tmp_path: P
         {'t_start_s': 1.0, 't_end_s': 5.0, 'kind': 'straight'},
         {'t_start_s': 5.0, 't_end_s': 12.0, 'kind': 'step'},
         {'t_start_s': 12.0, 't_end_s': 18.2, 'kind': 'step'}]}))
-    done = robosalmon(tmp_path, 'fit', str(tmp_path / 'run'), '--params', 'servo.kp,servo.ki',
+    done = run_fit(tmp_path, str(tmp_path / 'run'), '--params', 'servo.kp,servo.ki',
                       '--model', str(start), '--segments', str(windows),
                       '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
@@ -444,7 +454,7 @@ def test_a_bag_with_the_heading_from_the_imu_alone_gives_the_tendon_bias(
     from fit_helpers import imu_only_copy
 
     bag = imu_only_copy(bags['square_clean'], tmp_path / 'imu')
-    done = robosalmon(tmp_path, 'fit', str(bag), '--params', 'tendon_bias_deg', '--out',
+    done = run_fit(tmp_path, str(bag), '--params', 'tendon_bias_deg', '--out',
                       str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
@@ -456,7 +466,7 @@ def test_a_fit_started_from_a_model_file_keeps_the_keys_it_did_not_fit(
         bags: dict[str, Path], tmp_path: Path) -> None:
     start = tmp_path / 'start.yaml'
     start.write_text('model: {buoyancy_ratio: 1.0, tendon_bias_deg: -3.0}\n')
-    done = robosalmon(tmp_path, 'fit', str(bags['held_out']), '--params', 'tendon_bias_deg',
+    done = run_fit(tmp_path, str(bags['held_out']), '--params', 'tendon_bias_deg',
                       '--model', str(start), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())

@@ -65,7 +65,7 @@ def test_the_tank_manoeuvre_runs_on_the_vehicle_and_is_recorded_for_the_fit(
     after = [abs(c.values[2]) for c in commands if c.stamp_ns > first_ref + 500_000_000]
     assert after and max(after) > math.radians(1.0), max(after or [0.0])
     # the fit reads it: heading and servo found (exit 2 would name what is missing)
-    fit = subprocess.run([str(ROBOSALMON), 'fit', str(out / 'bag'), '--out',
+    fit = subprocess.run([str(ROBOSALMON), 'fit', '--no-plot', str(out / 'bag'), '--out',
                           str(tmp_path / 'fit')], env=ros_env(tmp_path), capture_output=True,
                          text=True, timeout=300, check=False)
     assert fit.returncode in (0, 1), fit.stdout + fit.stderr

@@ -1,6 +1,6 @@
 """``robosalmon fit BAG... [--params KEYS] [--segments auto|FILE] [--namespace NS] [--model FILE]
-[--out DIR] [--overwrite]``: fit model parameters to recorded runs; writes DIR/fit.yaml (a model
-file) and DIR/report.html.
+[--out DIR] [--overwrite] [--no-plot]``: fit model parameters to recorded runs; writes
+DIR/fit.yaml (a model file) and DIR/report.html (with --no-plot, its tables alone).
 
 Exit codes: 0 fitted; 1 no usable segment (or the fit failed); 2 bad input (a bag without the
 needed topics, an unknown key, a malformed segments file, a non-empty --out); 130/143 on
@@ -210,7 +210,8 @@ def _fit_into(out: Path, args: argparse.Namespace, stop: StopFlag, base: 'Scenar
         for name, write in (
                 ('fit.yaml', lambda path: write_fit_yaml(path, document)),
                 ('report.html', lambda path: write_report_html(
-                    path, document, result, recordings, segments, problems))):
+                    path, document, result, recordings, segments, problems,
+                    plots=not args.no_plot))):
             if stop.stop:
                 break
             partials.append((_write_atomically(out / name, write), out / name))

@@ -175,8 +175,9 @@ def _segment_plot(result_index: int, result: FitResult, recordings: Sequence[Rec
 
 def write_report_html(path: Path, document: dict[str, Any], result: FitResult,
                       recordings: Sequence[Recording], segments: Sequence[Segment],
-                      problems: Sequence[str]) -> None:
-    """report.html: tables and the per-segment plots, images inline."""
+                      problems: Sequence[str], plots: bool = True) -> None:
+    """report.html: tables and the per-segment plots, images inline (``plots`` False: the
+    tables alone, and a line saying so)."""
     esc = html.escape
     fit_block = document['fit']
     rows = []
@@ -207,12 +208,14 @@ def write_report_html(path: Path, document: dict[str, Any], result: FitResult,
         + ''.join(f'<td>{r.get(name)}</td>' for name in rms_names) + '</tr>'
         for r in fit_block['residual_rms']['per_segment'])
     images = []
-    for i in range(min(len(result.segments), MAX_PLOTTED_SEGMENTS)):
+    for i in range(min(len(result.segments), MAX_PLOTTED_SEGMENTS) if plots else 0):
         number = _index_of(segments, result.segments[i].prepared.segment)
         images.append(f'<img alt="segment {number}" src="data:image/png;base64,'
                       f'{_segment_plot(i, result, recordings, number)}">')
     left = len(result.segments) - len(images)
     more = f'<p>{left} more segments are not plotted (see the tables).</p>' if left > 0 else ''
+    if not plots:
+        more = '<p>Plots left out (--no-plot).</p>'
     damage = ''.join(f'<li>{esc(p)}</li>' for p in problems)
     page = f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>robosalmon fit</title>
