@@ -140,3 +140,6 @@ nodes:
     namespaces: []          # empty: the bridge's own
     max_rate_hz: 30.0       # per channel, wall time: a viewer never slows a lock-step graph
     discovery_period_s: 1.0
+    # the Foxglove app and pages of this machine; any other web page is refused
+    allowed_origins: ['https://app.foxglove.dev', 'http://localhost:*', 'https://localhost:*',
+                      'http://127.0.0.1:*', 'https://127.0.0.1:*']

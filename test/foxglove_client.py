@@ -4,13 +4,16 @@ service calls. CDR messages are decoded with rosbags from the schema the server 
 """
 
 import json
+import socket
 import struct
 import time
 from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import urlsplit
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Origin
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
 OP_MESSAGE_DATA = 1
@@ -61,13 +64,23 @@ class FoxgloveClient:
     next_id: int = 1
 
     connect_timeout_s: float = 30.0
+    # the Origin header a browser would send (None: none, as tools send), and a Host name to
+    # send instead of the URL's (the connection still goes to the URL's address)
+    origin: str | None = None
+    host: str | None = None
 
     def __post_init__(self) -> None:
         end = time.monotonic() + self.connect_timeout_s
         while True:  # the server may still be starting
             try:
-                self.ws = connect(self.url, subprotocols=[SUBPROTOCOL], max_size=None,
-                                  open_timeout=10)
+                url, sock = self.url, None
+                if self.host is not None:
+                    parts = urlsplit(self.url)
+                    sock = socket.create_connection((parts.hostname, parts.port), timeout=10)
+                    url = f'{parts.scheme}://{self.host}:{parts.port}{parts.path}'
+                self.ws = connect(url, sock=sock, subprotocols=[SUBPROTOCOL], max_size=None,
+                                  open_timeout=10,
+                                  origin=Origin(self.origin) if self.origin else None)
                 return
             except OSError:
                 if time.monotonic() > end:

@@ -297,6 +297,53 @@ def test_the_sim_start_service_answers(live: dict[str, Any]) -> None:
     assert answer.success and answer.message  # the plant runs already: it says so
 
 
+def test_a_foreign_page_is_refused_and_a_client_past_the_front_cannot_steer(
+        live: dict[str, Any]) -> None:
+    import psutil
+    from std_srvs.srv import Trigger
+    from websockets.exceptions import InvalidStatus
+
+    url = f'ws://127.0.0.1:{live["port"]}'
+    with pytest.raises(InvalidStatus) as refused:
+        FoxgloveClient(url, origin='http://evil.example.com')
+    assert refused.value.response.status_code == 403
+    app = FoxgloveClient(url, origin='https://app.foxglove.dev')
+    app.until(lambda: name(topics.ODOM) in app.channels, 20, 'channels for the app')
+    app.close()
+    # the SDK's own port, the bridge's other listening socket (loopback, any port)
+    bridge = next(p for p in psutil.Process(live['proc'].pid).children(recursive=True)
+                  if 'foxglove_bridge' in ' '.join(p.cmdline()))
+    ports = {c.laddr.port for c in bridge.net_connections('tcp')
+             if c.status == psutil.CONN_LISTEN} - {live['port']}
+    assert len(ports) == 1 and all(
+        c.laddr.ip == '127.0.0.1' for c in bridge.net_connections('tcp')
+        if c.status == psutil.CONN_LISTEN and c.laddr.port in ports), ports
+    with FoxgloveClient(f'ws://127.0.0.1:{ports.pop()}') as past:
+        past.until(lambda: name(topics.SIM_START) in past.services, 20, 'the services')
+        channel = past.advertise(name(topics.WAYPOINTS), 'nav_msgs/msg/Path')
+        past.publish(channel, _path([(5.0, 5.0), (6.0, 6.0), (7.0, 7.0)]))
+        call = past.call(name(topics.SIM_START), bytes(serialize_message(Trigger.Request())))
+        past.until(lambda: call in past.failures or call in past.responses, 20, 'the answer')
+        assert 'did not come through the front' in past.failures.get(call, ''), past.responses
+    log_path = live['tmp'] / 'run' / 'foxglove_bridge.log'
+    end = time.monotonic() + 10
+    while time.monotonic() < end:  # (a refusal within a second of another is counted later)
+        log = log_path.read_text(errors='replace')
+        if 'did not come through the front: ignored' in log:
+            break
+        time.sleep(0.2)
+    assert "Origin 'http://evil.example.com' is not in allowed_origins" in log
+    assert 'did not come through the front: ignored' in log
+    # the path went nowhere: guidance never had three waypoints
+    client = live['client']
+    status = name(topics.GUIDANCE_STATUS)
+    if not client.received(status):
+        client.subscribe(status)
+    client.pump(1.0)
+    counts = {client.decode(status, data).waypoint_count for _, data in client.received(status)}
+    assert counts and 3 not in counts, counts
+
+
 def test_bad_clients_are_dropped_and_the_others_served(live: dict[str, Any]) -> None:
     port = live['port']
     url = f'ws://127.0.0.1:{port}'

@@ -380,6 +380,10 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
                                  'latest one)', 'Hz', 1.0, 1000.0), read_only=True),
         _own('discovery_period_s', _num('how often new topics are looked for', 's', 0.05, 60.0),
              read_only=True),
+        _own('allowed_origins', Spec('string_array', 'web pages that may connect (a browser '
+                                     "sends its page's Origin): scheme://host[:port], port * "
+                                     'any; a client that sends no Origin is let in'),
+             read_only=True),
         ACCEPTANCE_RADIUS,
     ),
 }

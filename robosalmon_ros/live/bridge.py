@@ -17,6 +17,10 @@ on the ROS graph of one or more vehicles.
   refused with a log line (a refusal repeated within REFUSAL_REPEAT_S is counted into the next)
   and a status to the clients; a client's channels beyond CLIENT_CHANNELS_MAX are ignored. A
   service ``<ns>/sim/start`` calls the plant's.
+* Clients connect to the front (live/front.py), which checks their ``Host`` and ``Origin``
+  before the handshake and relays them to the SDK's server on a loopback port of its own.
+  Publishes, advertisements, subscriptions and service calls count only from connections that
+  came through the front (they show its key first); others may read what is sent anyway.
 
 The server's callbacks come on its own threads; they only queue work, which :meth:`pump` (a
 timer on the node's executor, at ``max_rate_hz``) does, so every ROS call stays on one thread.
@@ -29,7 +33,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -55,12 +59,15 @@ from robosalmon_ros.core.params import VehicleParams
 from robosalmon_ros.interface import topics, wire
 from robosalmon_ros.interface.messages import waypoints_from_path
 from robosalmon_ros.interface.view import ViewState
+from robosalmon_ros.live.front import Front, FrontError
 from robosalmon_ros.live.scene import scene, transforms
 from robosalmon_ros.runtime.ticks import steady_clock
 
 SERVICE_TIMEOUT_S = 5.0
 SERVICE_WAIT_S = 3.0  # a sim/start call waits this long for the plant's service to appear
 TOLD_MAX = 10_000
+# connections through the front remembered (the newest; a client id is never used again)
+TRUSTED_MAX = 10_000
 # channels one client may have advertised at once (a viewer advertises a handful): beyond, a
 # channel is ignored (200,000 refused advertisements made a 35 MB log and a 306 MiB bridge)
 CLIENT_CHANNELS_MAX = 32
@@ -199,7 +206,8 @@ class LiveBridge:
 
     def __init__(self, node: Node, host: str, port: int, namespaces: tuple[str, ...],
                  max_rate_hz: float, discovery_period_s: float, acceptance_radius_m: float,
-                 log: Callable[[str], None], warn: Callable[[str], None]) -> None:
+                 log: Callable[[str], None], warn: Callable[[str], None],
+                 allowed_origins: Sequence[str] = ()) -> None:
         self.node = node
         self.namespaces = namespaces
         self.period_s = 1.0 / max_rate_hz
@@ -209,6 +217,7 @@ class LiveBridge:
         self.watchers: dict[int, set[int]] = {}  # channel id -> the clients subscribed
         self.changed_channels: set[int] = set()
         self.paths: dict[tuple[int, int], bytes] = {}  # (client, channel) -> its last message
+        self.trusted: dict[int, None] = {}  # client ids that came through the front (ordered)
         # sim/start calls: (namespace, answer, done, give up at); the SDK bounds them
         self.calls: queue.SimpleQueue[tuple[str, list[bytes | str], threading.Event, float]] = (
             queue.SimpleQueue())
@@ -255,12 +264,19 @@ class LiveBridge:
                 data=response.encode())))
         services = [Service(topics.qualified(ns, topics.SIM_START.name), schema=schema,
                             handler=self.service_handler(ns)) for ns in namespaces]
+        # the SDK's server on loopback, at any free port: clients come through the front
         self.server = foxglove.start_server(
-            name='robosalmon', host=host, port=port, context=self.context,
+            name='robosalmon', host='127.0.0.1', port=0, context=self.context,
             capabilities=[Capability.ClientPublish, Capability.Services, Capability.Time],
             supported_encodings=['cdr'], server_listener=cast(ServerListener, self),
             services=services)
-        self.port = self.server.port
+        try:
+            self.front = Front(host, port, self.server.port, allowed_origins, self.front_refusal)
+        except FrontError as exc:
+            self.server.stop()
+            self.reader.destroy_node()
+            raise RuntimeError(str(exc)) from None
+        self.port = self.front.port
         node.create_timer(self.period_s, self.pump, clock=steady_clock())
         node.create_timer(discovery_period_s, self.discover, clock=steady_clock())
         self.discover()
@@ -277,13 +293,32 @@ class LiveBridge:
 
     def note_subscription(self, client_id: int, channel_id: int, on: bool) -> None:
         with self.lock:
+            if on and client_id not in self.trusted:
+                return
             watchers = self.watchers.setdefault(channel_id, set())
             (watchers.add if on else watchers.discard)(client_id)
             self.changed_channels.add(channel_id)
 
+    def front_refusal(self, message: str) -> None:
+        """A connection the front refused (its thread)."""
+        with self.lock:
+            self.refused += 1
+            self.refusals.note(message)
+
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         key = (int(client.id), int(channel.id))
+        if str(channel.topic) == self.front.key_topic:  # the front's first frame
+            with self.lock:
+                self.trusted[key[0]] = None
+                while len(self.trusted) > TRUSTED_MAX:
+                    del self.trusted[next(iter(self.trusted))]
+            return
         with self.lock:
+            if key[0] not in self.trusted:
+                self.refused += 1
+                self.refusals.note(f'client {key[0]} advertised {channel.topic} but did not '
+                                   'come through the front: ignored')
+                return
             held = self.channels_of.get(key[0], 0)
             over = held >= CLIENT_CHANNELS_MAX and key not in self.client_topics
             if over:
@@ -318,10 +353,16 @@ class LiveBridge:
 
     def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
         with self.lock:  # the latest of each client channel (a path replaces the last)
+            if int(client.id) not in self.trusted:
+                return  # (its advertisement was refused already)
             self.paths[(int(client.id), int(client_channel_id))] = bytes(data)
 
     def service_handler(self, namespace: str) -> Callable[[ServiceRequest], bytes]:
-        def call(_request: ServiceRequest) -> bytes:
+        def call(request: ServiceRequest) -> bytes:
+            with self.lock:
+                through_front = int(request.client_id) in self.trusted
+            if not through_front:
+                raise RuntimeError('refused: the client did not come through the front')
             done = threading.Event()
             answer: list[bytes | str] = []
             self.calls.put((namespace, answer, done, time.monotonic() + SERVICE_WAIT_S))
@@ -575,6 +616,7 @@ class LiveBridge:
                                     vehicle.view), log_time=stamp)
 
     def stop(self) -> None:
+        self.front.stop()
         self.server.stop()
         self.reader.destroy_node()
 
