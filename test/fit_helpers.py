@@ -3,12 +3,16 @@ give it (the messages are decoded, perturbed and written again; everything else 
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robosalmon_ros.bag.reader import open_bag
 from robosalmon_ros.bag.writer import BagWriter
 from robosalmon_ros.interface import wire
+
+if TYPE_CHECKING:
+    from robosalmon_ros.fit.recording import Recording
 
 # the issue's measurement noise (1 sigma): position, yaw, servo angle; and the body velocities
 POSITION_SIGMA_M = 0.02
@@ -118,3 +122,23 @@ def imu_only_copy(source: Path, target: Path) -> Path:
         writer.write(infos[msg.topic], msg.log_time_ns, msg.publish_time_ns, data)
     writer.close()
     return target
+
+
+# each column of a Recording's table the bag's noise perturbs, and its sigma
+RECORDING_NOISE = {'north_m': POSITION_SIGMA_M, 'east_m': POSITION_SIGMA_M,
+                   'yaw_rad': YAW_SIGMA_RAD, 'servo_rad': SERVO_SIGMA_RAD,
+                   'u_m_s': SURGE_SIGMA_M_S, 'r_rad_s': YAW_RATE_SIGMA_RAD_S}
+
+
+def noisy_recording(rec: 'Recording', seed: int) -> 'Recording':
+    """A recording with the noise of :func:`noisy_copy` on its grid, made in memory (what a
+    noisy bag reads as, without writing and reading one)."""
+    import dataclasses
+
+    from robosalmon_ros.core.runner import COLUMN
+
+    rng = np.random.default_rng(seed)
+    table = rec.table.copy()
+    for name, sigma in RECORDING_NOISE.items():
+        table[:, COLUMN[name]] += rng.normal(0.0, sigma, rec.n)
+    return dataclasses.replace(rec, table=table)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 from bag_helpers import chunk_messages
-from fit_helpers import noisy_copy
+from fit_helpers import noisy_copy, noisy_recording
 from graph_helpers import REPO, ros_env
 
 from robosalmon_ros.core import kernel as k
@@ -20,9 +20,15 @@ from robosalmon_ros.core.errors import ParameterError
 from robosalmon_ros.core.plant import build_plant_model
 from robosalmon_ros.core.replay import R_EAST, R_NORTH, R_YAW, replay_servo
 from robosalmon_ros.core.runner import COLUMN
-from robosalmon_ros.fit.estimate import FitProblem, fit_parameters, prepare
+from robosalmon_ros.fit.estimate import (
+    FitProblem,
+    fit,
+    fit_parameters,
+    prepare,
+    prepare_segments,
+)
 from robosalmon_ros.fit.recording import Recording, load_recording
-from robosalmon_ros.fit.segments import Segment, checked
+from robosalmon_ros.fit.segments import Segment, auto_segments, checked
 from robosalmon_ros.interface.config import load_model_overlay, scenario_from_mapping
 
 pytestmark = pytest.mark.graph  # (test/conftest.py: the tiers)
@@ -121,6 +127,34 @@ def _heading_rms_deg(recording: Recording, model_values: dict[str, float]) -> fl
     return math.degrees(float(np.sqrt(np.mean(errors**2))))
 
 
+def test_the_intervals_cover_the_truth_of_a_clean_bag_and_of_17_in_20_noisy_ones(
+        bags: dict[str, Path]) -> None:
+    """The square mission's bag, simulated with TRUTH: noise-free, the truth lies inside each
+    95 % interval (the replay's arm at each tick's mean rate, with 1.96, missed eta_t by 3.8
+    standard errors); with the bag's noise, 20 times, each parameter's interval holds it at least
+    17 times, and the reported standard error is 0.7-1.5 times the estimates' spread."""
+    base = scenario_from_mapping({})
+    clean = load_recording(bags['square_clean'], None)
+
+    def fitted(rec: Recording) -> dict[str, Any]:
+        segments = [s for s in auto_segments(rec, 0, base.vehicle.max_servo_angle_rad)
+                    if s.used]
+        problem = FitProblem(prepare_segments([rec], segments),
+                             fit_parameters(list(TRUTH), base.resolved), base.resolved,
+                             base.thrust_model, base.dt_s)
+        return {p.key: p for p in fit(problem).parameters}
+
+    for key, p in fitted(clean).items():
+        low, high = p.ci95
+        assert p.identifiable and low < TRUTH[key] < high, (key, p.value, p.ci95)
+    runs = [fitted(noisy_recording(clean, seed)) for seed in range(20)]
+    for key, truth in TRUTH.items():
+        values = np.array([r[key].value for r in runs])
+        covered = sum(r[key].ci95[0] <= truth <= r[key].ci95[1] for r in runs)
+        ratio = np.mean([r[key].std for r in runs]) / np.std(values, ddof=1)
+        assert covered >= 17 and 0.7 <= ratio <= 1.5, (key, covered, ratio)
+
+
 def test_the_fitted_model_predicts_a_held_out_open_loop_manoeuvre(
         fitted: dict[str, Any], bags: dict[str, Path]) -> None:
     held_out = load_recording(bags['held_out'])
@@ -172,14 +206,15 @@ def test_a_steady_swim_determines_only_the_ratio_of_thrust_to_drag(
 
 def test_the_replay_of_a_recorded_servo_retraces_the_run() -> None:
     """Replaying the servo angle of a pure-core run (DC-motor servo) through the
-    prescribed-servo kernel gives back its track: the replay's only approximation is the arm's
-    constant rate within a tick."""
+    trajectory-mode kernel gives back its track: the replay's only approximation is the arm's
+    path between samples (a cubic through them; an arm at each tick's mean rate, as before,
+    left 4.3 mm and 0.16 deg)."""
     from robosalmon_ros.core.runner import run_scenario
 
     scenario = scenario_from_mapping({'duration_s': 30.0, 'controller': {'type': 'none'},
                                       'offset_schedule': [{'t_s': 5.0, 'offset_deg': 10.0}]})
     log = run_scenario(scenario).log
-    model = build_plant_model(scenario.vehicle, scenario.servo, prescribed_servo=True)
+    model = build_plant_model(scenario.vehicle, scenario.servo, replayed_servo=True)
     start = np.zeros(k.N_STATE)
     from robosalmon_ros.core.plant import PlantState
 
@@ -188,12 +223,13 @@ def test_the_replay_of_a_recorded_servo_retraces_the_run() -> None:
     track = np.hypot(replay[:, R_NORTH] - log[:, COLUMN['north_m']],
                      replay[:, R_EAST] - log[:, COLUMN['east_m']])
     assert float(np.hypot(log[-1, COLUMN['north_m']], log[-1, COLUMN['east_m']])) > 3.0
-    assert track.max() < 0.02
+    assert track.max() < 0.0025
     yaw_error = np.degrees(np.abs(replay[:, R_YAW] - log[:, COLUMN['yaw_rad']]))
-    assert yaw_error.max() < 0.5
-    with pytest.raises(ParameterError, match='prescribed_servo'):
-        replay_servo(build_plant_model(), PlantState(0.0, start), log[:, COLUMN['servo_rad']],
-                     np.zeros((log.shape[0], 3)), scenario.tick_s, scenario.substeps)
+    assert yaw_error.max() < 0.08
+    for other in (build_plant_model(), build_plant_model(prescribed_servo=True)):
+        with pytest.raises(ParameterError, match='replayed_servo'):
+            replay_servo(other, PlantState(0.0, start), log[:, COLUMN['servo_rad']],
+                         np.zeros((log.shape[0], 3)), scenario.tick_s, scenario.substeps)
 
 
 def test_a_saturated_or_short_segment_is_not_used() -> None:

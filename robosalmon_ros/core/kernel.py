@@ -89,8 +89,16 @@ P_GEAR_EFF = 48
 P_TAB_MIN = 49
 P_TAB_STEP = 50
 P_TAB_N = 51
-P_SERVO_MODE = 52  # 0 DC-motor model; 1 prescribed angle (HIL: beta follows the setpoint rate)
+P_SERVO_MODE = 52  # one of the SERVO_* modes below
 N_PARAMS = 53
+
+# the servo's modes (P_SERVO_MODE): the DC-motor model (model.md §3.1); a prescribed rate (HIL:
+# beta follows the measured angle's rate, beta_rate_cmd); a prescribed trajectory (a fit's
+# replay: the caller sets beta and beta_dot at each step's start and gives the arm's
+# acceleration as beta_rate_cmd, rad/s^2, so the tail's inertial forces see it)
+SERVO_MODEL = 0.0
+SERVO_RATE = 1.0
+SERVO_TRAJECTORY = 2.0
 
 # auxiliary outputs of one derivative evaluation
 A_VOLT = 0
@@ -242,8 +250,9 @@ def derivative(
 ) -> None:
     """Time derivative of the plant state (dx) and the auxiliary outputs (aux).
 
-    beta_cmd (rad) is the servo setpoint held over the tick. beta_rate_cmd (rad/s) is only used
-    in the prescribed-servo mode. vcn is the current velocity in NED (m/s), constant over the tick.
+    beta_cmd (rad) is the servo setpoint held over the tick. beta_rate_cmd is only used in the
+    prescribed modes: the arm's rate (rad/s, SERVO_RATE) or acceleration (rad/s^2,
+    SERVO_TRAJECTORY). vcn is the current velocity in NED (m/s), constant over the tick.
     tl is a scratch array for the tail lookup (TAB_COLUMNS entries).
     """
     phi, theta, psi = x[3], x[4], x[5]
@@ -252,7 +261,7 @@ def derivative(
     beta, beta_dot = x[S_BETA], x[S_BETA_DOT]
 
     # ---- servo: DC motor + gearbox + position PID (model.md §3.1) -------------------------------
-    if p[P_SERVO_MODE] == 0.0:
+    if p[P_SERVO_MODE] == SERVO_MODEL:
         err = beta_cmd - beta
         v_unsat = p[P_SERVO_KP] * err - p[P_SERVO_KD] * beta_dot + p[P_SERVO_KI] * x[S_SERVO_INT]
         vs = p[P_SUPPLY_V]
@@ -273,6 +282,14 @@ def derivative(
         dx[S_BETA] = beta_dot
         dx[S_BETA_DOT] = beta_ddot
         dx[S_ENERGY] = volt * current
+    elif p[P_SERVO_MODE] == SERVO_TRAJECTORY:
+        volt = 0.0
+        current = 0.0
+        beta_ddot = beta_rate_cmd
+        dx[S_BETA] = beta_dot
+        dx[S_BETA_DOT] = beta_ddot
+        dx[S_SERVO_INT] = 0.0
+        dx[S_ENERGY] = 0.0
     else:
         volt = 0.0
         current = 0.0

@@ -76,6 +76,7 @@ def build_plant_model(
     thrust_model: str = 'large_amplitude',
     tail_forces: bool = True,
     prescribed_servo: bool = False,
+    replayed_servo: bool = False,
 ) -> PlantModel:
     """Pack vehicle and servo parameters for the kernel.
 
@@ -84,6 +85,7 @@ def build_plant_model(
         tail_forces: False switches every tail force off (tau = 0), for energy checks.
         prescribed_servo: True makes the servo angle follow a commanded rate (HIL) instead of
             the DC-motor model.
+        replayed_servo: True makes it follow a recorded trajectory (core/replay.py, a fit).
     """
     vehicle = vehicle or VehicleParams()
     servo = servo or ServoParams()
@@ -137,7 +139,8 @@ def build_plant_model(
     p[k.P_TAB_N] = table.shape[0]
     p[k.P_TAB_STEP] = TABLE_STEP_RAD
     p[k.P_TAB_MIN] = -(table.shape[0] // 2) * TABLE_STEP_RAD
-    p[k.P_SERVO_MODE] = 1.0 if prescribed_servo else 0.0
+    p[k.P_SERVO_MODE] = (k.SERVO_TRAJECTORY if replayed_servo else
+                         k.SERVO_RATE if prescribed_servo else k.SERVO_MODEL)
     return PlantModel(
         vehicle=vehicle, servo=servo, thrust_model=thrust_model, params=p, table=table,
         geometry=geometry,

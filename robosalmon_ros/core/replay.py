@@ -1,10 +1,15 @@
-"""Replaying a recorded servo angle through the plant (the kernel's prescribed-servo mode):
+"""Replaying a recorded servo angle through the plant (the kernel's trajectory mode):
 what ``robosalmon fit`` simulates for each segment of a recording.
 
-Over tick k the arm moves at the constant rate that takes it from the recorded angle at t_k to
-the one at t_{k+1}, so the replayed angle passes through every sample; the current is held per
-tick (zero-order hold, architecture.md §4). Frames: NED world, FRD body, yaw positive to
-starboard, not wrapped.
+Over tick k the arm follows the cubic Hermite through the recorded angles at t_k and t_{k+1},
+with the slopes there from fourth-order central differences of the samples (second order at the
+ends): in each RK4 sub-step the kernel's trajectory mode starts from the cubic's angle and rate
+and holds its mean acceleration, so the replay passes through every sample with the arm's rate
+and acceleration, which the tail's reactive and inertial forces depend on (model.md §2; the
+forces go as the rate squared, so an arm moved at each tick's constant mean rate, as an earlier
+replay did, lost (omega h)^2 / 12 of them: 0.13 % at 1 Hz and 50 Hz, which a noise-free fit
+took up into eta_t). The current is held per tick (zero-order hold, architecture.md §4). Frames:
+NED world, FRD body, yaw positive to starboard, not wrapped.
 """
 
 import math
@@ -26,6 +31,25 @@ STATE_OF_COLUMN = (0, 1, 5, 6, 7, 11)  # each column's index in the kernel's sta
 
 
 @jit
+def sample_slopes(values: Array, h: float, out: Array) -> None:
+    """out[i]: the slope of equally spaced samples (spacing h) at sample i, from fourth-order
+    central differences, second-order ones next to the ends and one-sided ones at them."""
+    n = values.size
+    for i in range(n):
+        if 2 <= i < n - 2:
+            out[i] = (values[i - 2] - 8.0 * values[i - 1] + 8.0 * values[i + 1]
+                      - values[i + 2]) / (12.0 * h)
+        elif 1 <= i < n - 1:
+            out[i] = (values[i + 1] - values[i - 1]) / (2.0 * h)
+        elif n < 3:
+            out[i] = (values[n - 1] - values[0]) / h
+        elif i == 0:
+            out[i] = (-3.0 * values[0] + 4.0 * values[1] - values[2]) / (2.0 * h)
+        else:
+            out[i] = (3.0 * values[n - 1] - 4.0 * values[n - 2] + values[n - 3]) / (2.0 * h)
+
+
+@jit
 def replay_ticks(x: Array, p: Array, tab: Array, servo_rad: Array, current_ned: Array,
                  tick_s: float, n_sub: int, out: Array) -> int:
     """Integrate x (in place) over the len(servo_rad) - 1 ticks of a recorded servo angle;
@@ -33,13 +57,26 @@ def replay_ticks(x: Array, p: Array, tab: Array, servo_rad: Array, current_ned: 
     len(servo_rad) when the state left the finite numbers (the rest of out is NaN)."""
     n = servo_rad.size
     dt = tick_s / n_sub
+    slope = np.empty(n)
+    sample_slopes(servo_rad, tick_s, slope)
     for j in range(6):
         out[0, j] = x[STATE_OF_COLUMN[j]]
     for i in range(n - 1):
-        rate = (servo_rad[i + 1] - servo_rad[i]) / tick_s
-        x[k.S_BETA] = servo_rad[i]
-        x[k.S_BETA_DOT] = rate
-        k.rk4_tick(x, p, tab, servo_rad[i], rate, current_ned[i], dt, n_sub)
+        # the cubic Hermite over the tick, in tau = (t - t_i) / tick_s
+        b0, b1 = servo_rad[i], servo_rad[i + 1]
+        m0, m1 = slope[i] * tick_s, slope[i + 1] * tick_s
+        for s in range(n_sub):
+            t0 = s / n_sub
+            t1 = (s + 1) / n_sub
+            angle = ((2.0 * t0 - 3.0) * t0 * t0 + 1.0) * b0 + ((t0 - 2.0) * t0 + 1.0) * t0 * m0 \
+                + (3.0 - 2.0 * t0) * t0 * t0 * b1 + (t0 - 1.0) * t0 * t0 * m1
+            rate0 = (6.0 * (t0 - 1.0) * t0 * (b0 - b1) + (3.0 * t0 - 4.0) * t0 * m0 + m0
+                     + (3.0 * t0 - 2.0) * t0 * m1) / tick_s
+            rate1 = (6.0 * (t1 - 1.0) * t1 * (b0 - b1) + (3.0 * t1 - 4.0) * t1 * m0 + m0
+                     + (3.0 * t1 - 2.0) * t1 * m1) / tick_s
+            x[k.S_BETA] = angle
+            x[k.S_BETA_DOT] = rate0
+            k.rk4_tick(x, p, tab, angle, (rate1 - rate0) / dt, current_ned[i], dt, 1)
         finite = True
         for j in range(x.size):
             if not math.isfinite(x[j]):
@@ -61,11 +98,11 @@ def replay_servo(model: PlantModel, start: PlantState, servo_rad: Array, current
     left the finite numbers are NaN.
 
     Raises:
-        ParameterError: the model is not built with ``prescribed_servo``, the arrays do not
+        ParameterError: the model is not built with ``replayed_servo``, the arrays do not
             match, or the tick is not positive and finite.
     """
-    if model.params[k.P_SERVO_MODE] != 1.0:
-        raise ParameterError('a replay needs a plant model built with prescribed_servo=True')
+    if model.params[k.P_SERVO_MODE] != k.SERVO_TRAJECTORY:
+        raise ParameterError('a replay needs a plant model built with replayed_servo=True')
     servo = np.ascontiguousarray(servo_rad, dtype=np.float64)
     current = np.ascontiguousarray(current_ned, dtype=np.float64)
     if servo.ndim != 1 or servo.size < 2 or current.shape != (servo.size, 3):

@@ -73,8 +73,9 @@ def _plant() -> None:
     kernel.cross_flow(0.1, 0.05)
     # the servo alone (the board emulator, a fit's servo replay) and a fit's body replay
     servo_step(ServoParams(), ServoState(), 0.1, 0.02, 4, (-1.0, 1.0))
-    hil = build_plant_model(prescribed_servo=True)
-    replay_servo(hil, initial_state(), np.array([0.0, 0.01, 0.02]), np.zeros((3, 3)), 0.02, 4)
+    replayed = build_plant_model(replayed_servo=True)
+    replay_servo(replayed, initial_state(), np.array([0.0, 0.01, 0.02]), np.zeros((3, 3)), 0.02,
+                 4)
     assert math.isfinite(model.table[0, 0])
 
 

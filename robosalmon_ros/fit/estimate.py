@@ -3,7 +3,7 @@
 Each used segment is replayed from its initial state (the recorded state, smoothed over
 ``STATE_SMOOTH_S``) with the recorded servo angle (smoothed over ``SERVO_SMOOTH_S``: measurement
 noise on the angle would otherwise add tail-beat power, hence thrust) through the kernel's
-prescribed-servo mode (core/replay.py). Residuals, every ``COMPARE_EVERY_S`` and each divided
+trajectory mode (core/replay.py). Residuals, every ``COMPARE_EVERY_S`` and each divided
 by its signal's scale: surge speed, yaw rate, heading and track (north and east), the first
 and the last only when the bag holds odom. Without odom the segment's initial surge comes from a
 run-in: the replay of up to ``RUN_IN_S`` of the recording before it, from rest.
@@ -12,11 +12,12 @@ Uncertainty: a cluster-robust (sandwich) covariance with the segments as cluster
 (J^T J)^-1 (sum_s J_s^T r_s r_s^T J_s) (J^T J)^-1 S / (S - p) at the solution (scipy's Jacobian
 J, residuals r, S segments, p parameters): the residuals of one segment are correlated (an
 error in its initial state or its servo input runs through all of it), those of two segments are
-not. A parameter is reported unidentifiable, without a value, when the signals do not depend on
-it (moving it across its whole range changes the residuals by less than ``MIN_SENSITIVITY``
-noise units), when the problem is rank-deficient in it, when it ends on a bound, when there are
-no more segments than parameters, or when its 95 % interval is wider than
-``MAX_CI_HALF_RELATIVE`` of its value (or, for a parameter whose range spans zero,
+not. The 95 % interval is the estimate +- t standard deviations, t Student's with S - p degrees
+of freedom (:func:`t95`). A parameter is reported unidentifiable, without a value, when the
+signals do not depend on it (moving it across its whole range changes the residuals by less
+than ``MIN_SENSITIVITY`` noise units), when the problem is rank-deficient in it, when it ends
+on a bound, when there are no more segments than parameters, or when its 95 % interval is wider
+than ``MAX_CI_HALF_RELATIVE`` of its value (or, for a parameter whose range spans zero,
 ``MAX_CI_HALF_OF_RANGE`` of its allowed range). A strong correlation with another parameter
 (over ``MAX_CORRELATION``) is named either way.
 """
@@ -370,6 +371,7 @@ class ParameterEstimate(FittedKey):
     identifiable: bool
     reason: str = ''
     note: str = ''  # a strong correlation of an identifiable parameter
+    t95: float = 1.96  # the interval's half-width in standard deviations
 
     @property
     def estimate(self) -> float | None:
@@ -377,7 +379,19 @@ class ParameterEstimate(FittedKey):
 
     @property
     def ci95(self) -> tuple[float, float]:
-        return self.value - 1.96 * self.std, self.value + 1.96 * self.std
+        return self.value - self.t95 * self.std, self.value + self.t95 * self.std
+
+
+def t95(clusters: int, n_params: int) -> float:
+    """The 97.5 % quantile of Student's t with G - p degrees of freedom (G segments, p
+    parameters), the degrees the covariance's factor G / (G - p) counts: with few clusters
+    the normal's 1.96 gives intervals too narrow (Cameron and Miller, "A practitioner's guide
+    to cluster-robust inference", 2015, sec. VI, recommend t critical values). Infinite when
+    G <= p."""
+    from scipy.special import stdtrit
+
+    df = clusters - n_params
+    return float(stdtrit(df, 0.975)) if df > 0 else math.inf
 
 
 @dataclass(frozen=True)
@@ -444,7 +458,7 @@ class FitProblem:
             (servo_doc if param.section == 'servo' else model_doc)[param.name] = float(value)
         servo = servo_from_section(servo_doc)
         return build_plant_model(vehicle_from_model(model_doc), servo, self.thrust_model,
-                                 prescribed_servo=True), servo
+                                 replayed_servo=True), servo
 
     def calibrate_servo(self, values: Sequence[float]) -> None:
         """Set the transport delay (s) from setpoint to measured angle (the bridge, the serial
@@ -546,7 +560,7 @@ def diverging_segments(problem: FitProblem, segments: Sequence[Segment]) -> list
 
 
 def _identifiability(param: FitParameter, value: float, std: float, sensitivity: float,
-                     clusters: int, n_params: int, rank_deficient: bool) -> str:
+                     clusters: int, n_params: int, rank_deficient: bool, t: float) -> str:
     """Why a parameter is not identifiable ('' when it is)."""
     low, high = param.bounds
     span = high - low
@@ -561,7 +575,7 @@ def _identifiability(param: FitParameter, value: float, std: float, sensitivity:
         return f'it ends on a bound of its range ({low:g} to {high:g})'
     if not math.isfinite(std):
         return 'its uncertainty is not finite'
-    half = 1.96 * std
+    half = t * std
     if low < 0.0 < high:
         if half > MAX_CI_HALF_OF_RANGE * span:
             return (f'its 95 % interval (+-{half:.3g}) spans more than '
@@ -623,9 +637,10 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
     corr = np.where(np.isfinite(corr), np.clip(corr, -1.0, 1.0), 0.0)
     np.fill_diagonal(corr, 1.0)
     estimates = []
+    t = t95(len(sizes), len(params))
     for i, param in enumerate(params):
         reason = _identifiability(param, values[i], float(std[i]), float(sensitivity[i]),
-                                  len(sizes), len(params), rank_deficient)
+                                  len(sizes), len(params), rank_deficient, t)
         partners = [f'{other.key} ({corr[i, j]:+.3f})' for j, other in enumerate(params)
                     if j != i and abs(corr[i, j]) > MAX_CORRELATION]
         note = f'correlated with {", ".join(partners)}' if partners else ''
@@ -634,7 +649,7 @@ def fit(problem: FitProblem, log: Callable[[str], None] = lambda _: None) -> Fit
         estimates.append(ParameterEstimate(
             key=param.key, unit=param.spec.unit, initial=param.initial, value=values[i],
             std=float(std[i]), identifiable=not reason, reason=reason,
-            note='' if reason else note))
+            note='' if reason else note, t95=t))
     segments = [
         SegmentResult(p, ri, rf, rms_by_signal([ei]), rms_by_signal([ef]))
         for p, ri, rf, ei, ef in zip(problem.prepared, initial_replays, fitted_replays,
