@@ -141,7 +141,13 @@ $(COLCON_STAMP): $(STAMPS)/pkg $(PKG_SRCS)
 # The package's bytecode, written here: in an environment with PYTHONDONTWRITEBYTECODE set (this machine's
 # shell sets it) every process would compile its modules again (0.1-0.3 s a command). Then the numba
 # kernels, once the core provides robosalmon_ros/core/warmup.py.
+# numba keys a cached kernel on its own file alone, so one that calls a kernel of another file
+# (the loop, the fit's replay: kernel.py's derivative) would keep running that one's old code:
+# a change in core/ drops the caches before they are made again.
 $(STAMPS)/warmup: $(COLCON_STAMP) $(PKG_SRCS)
+	@if [ ! -f "$@" ] || [ -n "$$(find robosalmon_ros/core -name '*.py' -newer "$@")" ]; then \
+	  echo 'rm -f robosalmon_ros/core/__pycache__/*.nb[ic]'; \
+	  rm -f robosalmon_ros/core/__pycache__/*.nbi robosalmon_ros/core/__pycache__/*.nbc; fi
 	$(CLEAN_ENV) "$(VPY)" -m compileall -q robosalmon_ros install/robosalmon_ros/lib
 	@if test -f robosalmon_ros/core/warmup.py; then \
 	  echo '$(VPY) -m robosalmon_ros.core.warmup'; \

@@ -226,6 +226,8 @@ def test_the_replay_of_a_recorded_servo_retraces_the_run() -> None:
     assert track.max() < 0.0025
     yaw_error = np.degrees(np.abs(replay[:, R_YAW] - log[:, COLUMN['yaw_rad']]))
     assert yaw_error.max() < 0.08
+    with pytest.raises(ParameterError, match='not both'):
+        build_plant_model(prescribed_servo=True, replayed_servo=True)
     for other in (build_plant_model(), build_plant_model(prescribed_servo=True)):
         with pytest.raises(ParameterError, match='replayed_servo'):
             replay_servo(other, PlantState(0.0, start), log[:, COLUMN['servo_rad']],

@@ -60,10 +60,18 @@ def test_origins_match_scheme_host_and_port() -> None:
                     'https://app.foxglove.dev/path', ''):
         assert not origin_allowed(foreign, DEFAULT_ORIGINS), foreign
     assert not origin_allowed('https://app.foxglove.dev', ())
-    assert all(origin_problem(o) is None for o in DEFAULT_ORIGINS)
+    # a browser leaves the default port out; a listed one is the same origin
+    assert origin_allowed('https://app.foxglove.dev', ('https://app.foxglove.dev:443',))
+    assert origin_allowed('http://127.0.0.1:80', ('http://127.0.0.1',))
+    # a desktop app's page (file://) or a sandboxed one (null): only when listed as such
+    assert origin_allowed('null', (*DEFAULT_ORIGINS, 'null'))
+    assert origin_allowed('file://', ('file://',)) and not origin_allowed('file://', ('null',))
+    assert not origin_allowed('http://[', DEFAULT_ORIGINS)  # (no parse: no match, no error)
+    assert all(origin_problem(o) is None for o in (*DEFAULT_ORIGINS, 'null', 'file://'))
     for bad, says in (('app.foxglove.dev', 'is no origin'), ('ftp://x', 'is no origin'),
                       ('https://x/path', 'is no origin'), ('https://x:0', 'port'),
-                      ('https://x:70000', 'port'), ('https://x:8a', 'port')):
+                      ('https://x:70000', 'port'), ('https://x:8a', 'port'),
+                      ('https://*.example.com', 'is no origin'), ('http://[', 'is no origin')):
         problem = origin_problem(bad)
         assert problem is not None and says in problem, (bad, problem)
 
@@ -144,9 +152,77 @@ def test_a_foreign_page_or_host_is_refused_before_the_handshake(
     assert served['front'].refused >= 1
 
 
-def test_a_front_on_a_taken_port_is_an_error_naming_it(served: dict[str, Any]) -> None:
+def _raw_handshake(port: int, headers: list[tuple[str, str]], upgrade: bool = True) -> int:
+    """The HTTP status the front answers a request of these headers with."""
+    import http.client
+
+    conn = http.client.HTTPConnection('127.0.0.1', port, timeout=10)
+    conn.putrequest('GET', '/', skip_host=True)
+    for name, value in headers:
+        conn.putheader(name, value)
+    if upgrade:
+        for name, value in (('Upgrade', 'websocket'), ('Connection', 'Upgrade'),
+                            ('Sec-WebSocket-Key', 'dGhlIHNhbXBsZSBub25jZQ=='),
+                            ('Sec-WebSocket-Version', '13'),
+                            ('Sec-WebSocket-Protocol', SUBPROTOCOL)):
+            conn.putheader(name, value)
+    conn.endheaders()
+    status = conn.getresponse().status
+    conn.close()
+    return status
+
+
+def test_a_request_with_two_hosts_or_origins_or_garbage_is_refused_not_a_500(
+        served: dict[str, Any]) -> None:
+    port = served['front'].port
+    here = f'127.0.0.1:{port}'
+    for headers, says in (
+            ([('Host', here), ('Host', 'evil.example.com')], '2 Host headers'),
+            ([], '0 Host headers'),
+            ([('Host', here), ('Origin', 'https://app.foxglove.dev'),
+              ('Origin', 'http://evil.example.com')], '2 Origin headers'),
+            ([('Host', here), ('Origin', 'http://[')], "Origin 'http://['")):
+        before = len(served['lines'])
+        assert _raw_handshake(port, headers) == 403, headers
+        new = served['lines'][before:]
+        assert len(new) == 1 and says in new[0], (headers, new)
+
+
+def test_a_plain_http_request_opens_no_connection_to_the_sdk(served: dict[str, Any]) -> None:
+    """Any page may send a GET without an Origin (an image): it gets an error and costs the
+    SDK nothing (the front connects there only once a handshake is complete)."""
+    import psutil
+
+    port, sdk = served['front'].port, served['server'].port
+
+    def to_sdk() -> int:
+        return sum(1 for c in psutil.Process().net_connections('tcp')
+                   if c.raddr and c.raddr.port == sdk and c.status == psutil.CONN_ESTABLISHED)
+    before = to_sdk()
+    for _ in range(20):
+        assert _raw_handshake(port, [('Host', f'127.0.0.1:{port}')], upgrade=False) == 426
+    time.sleep(0.2)
+    assert to_sdk() == before
+    with FoxgloveClient(served['url'], connect_timeout_s=10) as client:
+        client.until(lambda: '/fish/odom' in client.channels, 10, 'the channel')
+        assert to_sdk() == before + 1  # (and a real client does get one)
+
+
+def test_a_front_on_a_taken_port_or_no_host_is_an_error_naming_it(
+        served: dict[str, Any]) -> None:
     with pytest.raises(FrontError, match='in use'):
         Front('127.0.0.1', served['front'].port, served['server'].port, (), print)
+    with pytest.raises(FrontError, match='empty host'):
+        Front(' ', 0, served['server'].port, (), print)
+
+
+def test_a_front_on_every_ipv6_address_takes_ipv4_clients_too(served: dict[str, Any]) -> None:
+    front = Front('::', 0, served['server'].port, DEFAULT_ORIGINS, served['lines'].append)
+    try:
+        with FoxgloveClient(f'ws://127.0.0.1:{front.port}', connect_timeout_s=10) as client:
+            client.until(lambda: '/fish/odom' in client.channels, 10, 'the channel over IPv4')
+    finally:
+        front.stop()
 
 
 @pytest.mark.parametrize(('value', 'says'), [

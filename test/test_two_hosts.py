@@ -161,12 +161,18 @@ def test_a_hil_mission_across_two_hosts_survives_a_cut_link(tmp_path: Path) -> N
     errors = [r for r in seen if r.get('status') == '/robosalmon/heading_controller'
               and r.get('level') == 2 and cut_at < float(r['t']) < restored_at + 1.0]
     assert errors and 'no odom for 0.5 s' in str(errors[0]['message']), errors
-    # it clears once odom is back (and comes again when the shore's plant has stopped: up to
-    # seconds before the shore's command has written its run and exited)
+    # it clears once odom is back, and stays clear (until the shore's plant has stopped: up to
+    # seconds before the shore's command has written its run and exited). The first odom after
+    # the link is back takes what DDS takes to send again: 2.5 s on a loaded machine
     last_odom = max(float(r['t']) for r in seen if 'odom' in r)
     back = [r for r in seen if r.get('status') == '/robosalmon/heading_controller'
-            and restored_at + 1.5 < float(r['t']) < last_odom]
-    assert back and all(int(r['level']) < 2 for r in back), back[:3]
+            and restored_at < float(r['t']) < last_odom]
+    cleared = next((i for i, r in enumerate(back) if int(r['level']) < 2), None)
+    assert cleared is not None, back[:3]
+    assert all(int(r['level']) < 2 for r in back[cleared:]), back[cleared:cleared + 3]
+    first_odom_back = min(float(r['t']) for r in seen if 'odom' in r and
+                          float(r['t']) > restored_at)
+    assert float(back[cleared]['t']) - first_odom_back < 1.5, (back[cleared], first_odom_back)
 
 
 def test_static_peers_find_each_other_across_the_link(tmp_path: Path) -> None:

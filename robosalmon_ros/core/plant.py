@@ -89,6 +89,8 @@ def build_plant_model(
     """
     vehicle = vehicle or VehicleParams()
     servo = servo or ServoParams()
+    if prescribed_servo and replayed_servo:
+        raise ParameterError('the servo is prescribed (a rate) or replayed (a path), not both')
     if thrust_model not in THRUST_MODELS:
         raise ParameterError(f'thrust model {thrust_model!r} unknown; one of {THRUST_MODELS}')
     am = spheroid_added_mass(vehicle)

@@ -66,7 +66,8 @@ from robosalmon_ros.runtime.ticks import steady_clock
 SERVICE_TIMEOUT_S = 5.0
 SERVICE_WAIT_S = 3.0  # a sim/start call waits this long for the plant's service to appear
 TOLD_MAX = 10_000
-# connections through the front remembered (the newest; a client id is never used again)
+# connections through the front remembered, the least lately active forgotten first (a client
+# id is never used again, and the SDK says nothing when one leaves)
 TRUSTED_MAX = 10_000
 # channels one client may have advertised at once (a viewer advertises a handful): beyond, a
 # channel is ignored (200,000 refused advertisements made a 35 MB log and a 306 MiB bridge)
@@ -291,9 +292,16 @@ class LiveBridge:
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         self.note_subscription(int(client.id), int(channel.id), False)
 
+    def through_front(self, client_id: int) -> bool:
+        """Whether a client came through the front (under the lock); it counts as active."""
+        if client_id not in self.trusted:
+            return False
+        self.trusted[client_id] = self.trusted.pop(client_id)
+        return True
+
     def note_subscription(self, client_id: int, channel_id: int, on: bool) -> None:
         with self.lock:
-            if on and client_id not in self.trusted:
+            if on and not self.through_front(client_id):
                 return
             watchers = self.watchers.setdefault(channel_id, set())
             (watchers.add if on else watchers.discard)(client_id)
@@ -314,7 +322,7 @@ class LiveBridge:
                     del self.trusted[next(iter(self.trusted))]
             return
         with self.lock:
-            if key[0] not in self.trusted:
+            if not self.through_front(key[0]):
                 self.refused += 1
                 self.refusals.note(f'client {key[0]} advertised {channel.topic} but did not '
                                    'come through the front: ignored')
@@ -353,14 +361,14 @@ class LiveBridge:
 
     def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
         with self.lock:  # the latest of each client channel (a path replaces the last)
-            if int(client.id) not in self.trusted:
+            if not self.through_front(int(client.id)):
                 return  # (its advertisement was refused already)
             self.paths[(int(client.id), int(client_channel_id))] = bytes(data)
 
     def service_handler(self, namespace: str) -> Callable[[ServiceRequest], bytes]:
         def call(request: ServiceRequest) -> bytes:
             with self.lock:
-                through_front = int(request.client_id) in self.trusted
+                through_front = self.through_front(int(request.client_id))
             if not through_front:
                 raise RuntimeError('refused: the client did not come through the front')
             done = threading.Event()

@@ -13,15 +13,19 @@ completes:
   do not), must match the ``allowed_origins`` parameter: ``scheme://host`` or
   ``scheme://host:port``, where a port ``*`` is any port or none;
 
-and everything else is answered 403 with one log line (repeats within a second are counted into
-the next line). An accepted client is relayed frame by frame to the SDK's server, which listens
-on 127.0.0.1 at a port of its own: the front opens one connection there per client, with the
-subprotocols the client offered, and answers the client with the one the SDK chose. Its first
+and everything else (several Host or Origin headers, one that does not parse) is answered 403
+with one log line (repeats within a second are counted into the next line). An accepted client
+is relayed frame by frame to the SDK's server, which listens on 127.0.0.1 at a port of its own:
+the front answers the handshake with the SDK's subprotocol (``foxglove.sdk.v1``) when the
+client offers it, and only once the handshake is complete opens one connection there for the
+client (a plain HTTP request, which any page can send without an Origin, opens none). Its first
 frame there is an advertisement of the channel ``/_front/<key>``, a random key of this process:
 the bridge takes client publishes and service calls only from connections that showed it
 (:meth:`Front.key_topic`), so a page that found the SDK's own port can read the view but not
 steer the fish. Back-pressure is the SDK's: a relay that cannot send to a slow client stops
-reading from the SDK, whose queue for that connection then drops its oldest data.
+reading from the SDK (at most FRAME_QUEUE frames ahead), whose queue for that connection then
+drops its oldest data. A client that went away without closing is found by a ping every
+PING_INTERVAL_S.
 """
 
 import asyncio
@@ -39,9 +43,11 @@ from urllib.parse import urlsplit
 
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.asyncio.server import Server, ServerConnection, serve
-from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 from websockets.typing import Subprotocol
+
+from robosalmon_ros.core.errors import RoboSalmonError
 
 # the largest frame a client may send: the SDK's own limit, which it would apply behind us
 FRAME_MAX_BYTES = 16 << 20
@@ -51,9 +57,19 @@ KEY_CHANNEL_ID = 0xFFFFFFFF
 START_TIMEOUT_S = 10.0
 BACKEND_OPEN_TIMEOUT_S = 10.0
 LOOPBACK_NAMES = frozenset({'127.0.0.1', 'localhost', '[::1]'})
+# what foxglove-sdk 0.30's server speaks (it refuses the older foxglove.websocket.v1)
+SUBPROTOCOLS = (Subprotocol('foxglove.sdk.v1'),)
+# frames read ahead of what the other side takes (each at most FRAME_MAX_BYTES)
+FRAME_QUEUE = 2
+PING_INTERVAL_S = 20.0
+CLOSE_TIMEOUT_S = 2.0
+# Origins of no web page, allowed only when listed as such: a desktop app's page (file://) or
+# a sandboxed one sends them
+OPAQUE_ORIGINS = ('null', 'file://')
+DEFAULT_PORTS = {'http': 80, 'https': 443}
 
 
-class FrontError(RuntimeError):
+class FrontError(RoboSalmonError):
     """The front cannot listen where it was asked to (the port taken, an address not ours)."""
 
 
@@ -120,10 +136,17 @@ class HostCheck:
 
 def origin_problem(pattern: str) -> str | None:
     """Why an allowed_origins entry matches nothing (None: it is one)."""
-    parts = urlsplit(pattern)
+    if pattern.strip().lower() in OPAQUE_ORIGINS:
+        return None
+    try:
+        parts = urlsplit(pattern)
+    except ValueError:
+        parts = urlsplit('')
     if parts.scheme not in ('http', 'https') or not parts.hostname or parts.path or \
-            parts.query or parts.fragment or parts.username or parts.password:
-        return f'{pattern!r} is no origin (scheme://host or scheme://host:port, port * any)'
+            parts.query or parts.fragment or parts.username or parts.password or \
+            '*' in parts.hostname:
+        return (f'{pattern!r} is no origin (scheme://host or scheme://host:port, port * any; '
+                f'or one of {", ".join(OPAQUE_ORIGINS)})')
     port = parts.netloc.rpartition(':')[2] if parts.netloc.rfind(':') > parts.netloc.rfind(']') \
         else ''
     if port not in ('', '*') and not (port.isdigit() and 0 < int(port) < 65536):
@@ -131,21 +154,33 @@ def origin_problem(pattern: str) -> str | None:
     return None
 
 
+def _port_of(parts: Any) -> int | None:
+    """A URL's port, None for its scheme's default (a browser leaves that out)."""
+    port = parts.port
+    return None if port == DEFAULT_PORTS.get(parts.scheme) else port
+
+
 def origin_allowed(origin: str, patterns: Sequence[str]) -> bool:
     """Whether an Origin header matches one of ``patterns`` (checked by origin_problem)."""
-    sent = urlsplit(origin.strip().lower())
+    text = origin.strip().lower()
+    if text in OPAQUE_ORIGINS:
+        return any(p.strip().lower() == text for p in patterns)
     try:
-        sent_port = sent.port
+        sent = urlsplit(text)
+        sent_port = _port_of(sent)
     except ValueError:
         return False
     if sent.scheme not in ('http', 'https') or not sent.hostname or sent.path or sent.query:
         return False
     for pattern in patterns:
-        want = urlsplit(pattern.strip().lower())
-        if want.scheme != sent.scheme or want.hostname != sent.hostname:
+        try:
+            want = urlsplit(pattern.strip().lower())
+            if want.scheme != sent.scheme or want.hostname != sent.hostname:
+                continue
+            if want.netloc.endswith(':*') or _port_of(want) == sent_port:
+                return True
+        except ValueError:
             continue
-        if want.netloc.endswith(':*') or want.port == sent_port:
-            return True
     return False
 
 
@@ -157,6 +192,8 @@ class Front:
 
     def __init__(self, host: str, port: int, backend_port: int,
                  allowed_origins: Sequence[str], log: Callable[[str], None]) -> None:
+        if not host.strip():
+            raise FrontError('an empty host names no address to listen on')
         self.host = host
         self.host_allowed = HostCheck(host)
         self.origins = tuple(allowed_origins)
@@ -166,9 +203,7 @@ class Front:
         self.refused = 0
         self.loop = asyncio.new_event_loop()
         self.server: Server | None = None
-        # the SDK connection _check opened for a client, until _relay takes it (one loop)
-        self.backends: dict[ServerConnection, ClientConnection] = {}
-        self.closing: set[asyncio.Future[None]] = set()  # (held until done)
+        self.backends: set[ClientConnection] = set()  # the open SDK connections (one loop)
         self.port = 0
         self.stopped = False
         started = threading.Event()
@@ -195,10 +230,17 @@ class Front:
         asyncio.set_event_loop(self.loop)
 
         async def listen() -> Server:
-            return await serve(
-                self._relay, self.host, port, process_request=self._check,
-                select_subprotocol=self._subprotocol, max_size=FRAME_MAX_BYTES,
-                compression=None, ping_interval=None, logger=_QUIET)
+            options: dict[str, Any] = {
+                'process_request': self._check, 'select_subprotocol': _subprotocol,
+                'max_size': FRAME_MAX_BYTES, 'max_queue': FRAME_QUEUE, 'compression': None,
+                'ping_interval': PING_INTERVAL_S, 'ping_timeout': PING_INTERVAL_S,
+                'close_timeout': CLOSE_TIMEOUT_S, 'logger': _QUIET}
+            sock = _dual_stack_socket(port) if self.host.strip('[] ') == '::' else None
+            if sock is not None:
+                return await serve(self._relay, sock=sock, **options)
+            # (localhost: its first address alone; two would get two ports with port 0)
+            host = '127.0.0.1' if self.host.strip().lower() == 'localhost' else self.host
+            return await serve(self._relay, host, port, **options)
         try:
             self.server = self.loop.run_until_complete(listen())
         except Exception as exc:  # (OSError: taken, not ours; OverflowError, ValueError: a port)
@@ -220,43 +262,41 @@ class Front:
         self.log(f'live view: refused a connection from {_peer(connection)}: {why}')
         return connection.respond(http.HTTPStatus.FORBIDDEN, f'{why}\n')
 
-    async def _check(self, connection: ServerConnection, request: Request) -> Response | None:
-        host = request.headers.get('Host')
-        name = host_name(host) if host is not None else None
-        if name is None or not self.host_allowed(name):
-            return self._refuse(connection, f'Host {host!r} does not name this server')
-        origin = request.headers.get('Origin')
-        if origin is not None and not origin_allowed(origin, self.origins):
-            return self._refuse(connection, f'Origin {origin!r} is not in allowed_origins')
-        offered = [Subprotocol(p.strip())
-                   for value in request.headers.get_all('Sec-WebSocket-Protocol')
-                   for p in value.split(',') if p.strip()]
+    def _check(self, connection: ServerConnection, request: Request) -> Response | None:
         try:
-            backend = await connect(self.backend_url, subprotocols=offered or None,
-                                    max_size=None, compression=None, ping_interval=None,
-                                    open_timeout=BACKEND_OPEN_TIMEOUT_S)
-        except (OSError, InvalidHandshake, InvalidURI, TimeoutError) as exc:
-            self.log(f'live view: the viewer server did not take a connection: {exc}')
-            return connection.respond(http.HTTPStatus.BAD_GATEWAY, 'the server is not ready\n')
-        self.backends[connection] = backend
-        # a handshake that fails from here on never reaches _relay: its SDK connection goes
-        self.loop.call_later(BACKEND_OPEN_TIMEOUT_S, self._unclaimed, connection)
+            why = self._refusal(request)
+        except Exception as exc:  # (a header no parser takes: refused, never a 500)
+            why = f'a malformed handshake ({type(exc).__name__}: {exc})'
+        return None if why is None else self._refuse(connection, why)
+
+    def _refusal(self, request: Request) -> str | None:
+        hosts = request.headers.get_all('Host')
+        if len(hosts) != 1:
+            return f'{len(hosts)} Host headers (one names the server)'
+        name = host_name(hosts[0])
+        if name is None or not self.host_allowed(name):
+            return f'Host {hosts[0]!r} does not name this server'
+        origins = request.headers.get_all('Origin')
+        if len(origins) > 1:
+            return f'{len(origins)} Origin headers'
+        if origins and not origin_allowed(origins[0], self.origins):
+            return f'Origin {origins[0]!r} is not in allowed_origins'
         return None
 
-    def _unclaimed(self, connection: ServerConnection) -> None:
-        backend = self.backends.pop(connection, None)
-        if backend is not None:
-            self.closing.add(task := asyncio.ensure_future(backend.close()))
-            task.add_done_callback(self.closing.discard)
-
-    def _subprotocol(self, connection: ServerConnection, offered: Sequence[str]) -> Any:
-        backend = self.backends.get(connection)
-        return backend.subprotocol if backend is not None else None
-
     async def _relay(self, client: ServerConnection) -> None:
-        backend = self.backends.pop(client, None)
-        if backend is None:
+        """Relay a client whose handshake is complete: only now the SDK sees a connection."""
+        try:
+            backend = await connect(
+                self.backend_url, subprotocols=[client.subprotocol] if client.subprotocol
+                else None, max_size=None, max_queue=FRAME_QUEUE, compression=None,
+                ping_interval=None, open_timeout=BACKEND_OPEN_TIMEOUT_S,
+                close_timeout=CLOSE_TIMEOUT_S)
+        except Exception as exc:  # (OSError, InvalidHandshake, TimeoutError)
+            self.log(f'live view: client {_peer(client)}: the viewer server did not take its '
+                     f'connection ({exc})')
+            await client.close(1011, 'the server is not ready')
             return
+        self.backends.add(backend)
         try:
             await backend.send(json.dumps({'op': 'advertise', 'channels': [{
                 'id': KEY_CHANNEL_ID, 'topic': self.key_topic, 'encoding': 'json',
@@ -270,12 +310,15 @@ class Front:
             for task in pending:
                 task.cancel()
             sent = client.protocol.close_sent
-            if sent is not None and sent.code == 1009:  # (websockets: a frame over max_size)
-                self.log(f'live view: client {_peer(client)}: Message too long (a frame over '
+            if sent is not None and sent.code == 1009:  # (websockets: a message too big)
+                self.log(f'live view: client {_peer(client)}: Message too long (over '
                          f'{FRAME_MAX_BYTES >> 20} MiB): dropped')
         except ConnectionClosed:
             pass
+        except Exception as exc:  # (websockets' own line is off: say it here)
+            self.log(f'live view: client {_peer(client)}: the relay failed: {exc!r}')
         finally:
+            self.backends.discard(backend)
             await backend.close()
 
     # ---- the caller's thread -------------------------------------------------------------
@@ -289,12 +332,39 @@ class Front:
             if self.server is not None:
                 self.server.close()
                 with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(self.server.wait_closed(), 5.0)
+                    await asyncio.wait_for(self.server.wait_closed(), 2 * CLOSE_TIMEOUT_S)
+            for backend in list(self.backends):  # (a relay still stuck on its client)
+                backend.transport.abort()
+            tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
             self.loop.stop()
 
         if self.loop.is_running():
             asyncio.run_coroutine_threadsafe(close(), self.loop)
         self.thread.join(10.0)
+
+
+def _subprotocol(_connection: ServerConnection, offered: Sequence[Subprotocol]
+                 ) -> Subprotocol | None:
+    """The SDK's subprotocol when the client offers it (else none: the SDK will refuse)."""
+    return next((p for p in offered if p in SUBPROTOCOLS), None)
+
+
+def _dual_stack_socket(port: int) -> socket.socket:
+    """A listening socket on :: that takes IPv4 too (asyncio's own is IPv6 only)."""
+    sock = socket.socket(socket.AF_INET6, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 0)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(('::', port))
+        sock.listen(100)
+        sock.setblocking(False)
+    except BaseException:
+        sock.close()
+        raise
+    return sock
 
 
 async def _pump(source: Any, sink: Any) -> None:

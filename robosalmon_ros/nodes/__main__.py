@@ -12,6 +12,7 @@ command closes the socket, and with the command (SIGTERM: PR_SET_PDEATHSIG); its
 then get SIGTERM, and stop as on Ctrl-C.
 """
 
+import contextlib
 import ctypes
 import gc
 import importlib
@@ -169,6 +170,10 @@ def serve(sock: socket.socket) -> Request | None:
                 return request
             tracing.after_parent()
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            # the child's own group, made here too (as a shell does): the command may signal
+            # the group as soon as it has the pid, before the child has run its setpgid
+            with contextlib.suppress(OSError):  # (ESRCH: gone already)
+                os.setpgid(pid, pid)
             os.close(request.log_fd)
             pidfd = os.pidfd_open(pid)
             children[pidfd] = pid
