@@ -65,6 +65,7 @@ model:
   inertial_recoil: false  # add the tail links' inertial reaction
   tendon_bias_deg: 0.0    # tendon pre-tension bias (turning asymmetry)
   buoyancy_ratio: 1.0     # B / W
+  cross_flow_cd_factor: 1.0  # multiplier on the hull's C_D in sway and heave (cross-flow drag)
 initial:
   north_m: 0.0
   east_m: 0.0

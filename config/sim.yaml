@@ -29,6 +29,7 @@
       inertial_recoil: false
       tendon_bias_deg: 0.0
       buoyancy_ratio: 1.0
+      cross_flow_cd_factor: 1.0
     initial:
       north_m: 0.0
       east_m: 0.0

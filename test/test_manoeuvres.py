@@ -91,3 +91,26 @@ def test_v11_the_circle_widens_past_45_deg_of_sideslip_where_the_munk_moment_pea
     assert all(t[4] < 0.0 < t[3] for t in turns)  # the tail holds back, the hull turns
     assert 40.0 < turns[2][5] < 50.0  # the slip there is about 45 deg
     assert diameters[4] > diameters[3] > diameters[2]
+
+
+def test_the_cross_flow_drag_factor_is_a_key_that_holds_the_sideslip() -> None:
+    """model.cross_flow_cd_factor multiplies the hull's C_D in sway and heave (the kernel's
+    P_CROSS): more broadside drag, less sideslip in the same turn, the straight swim alone."""
+    def steady(factor: float, offset: float) -> tuple[float, float]:
+        result = run({
+            'duration_s': 70.0, 'initial': {'u_m_s': 0.19},
+            'controller': {'type': 'none', 'max_offset_deg': 25.0},
+            'offset_schedule': [{'t_s': 8.0, 'offset_deg': offset}],
+            'model': {'cross_flow_cd_factor': factor}})
+        assert result.scenario.vehicle.cross_flow_cd_factor == factor
+        late = result.log[(result.column('t_s') > 50.0) & (result.column('t_s') <= 70.0)]
+        u, v = float(np.mean(late[:, 7])), float(np.mean(late[:, 8]))
+        return math.degrees(abs(math.atan2(v, u))), u
+    slip_1, _ = steady(1.0, 20.0)
+    slip_3, _ = steady(3.0, 20.0)
+    assert slip_3 < slip_1 - 10.0, (slip_1, slip_3)
+    _, straight_1 = steady(1.0, 0.0)
+    _, straight_3 = steady(3.0, 0.0)
+    assert abs(straight_3 / straight_1 - 1.0) < 0.01
+    assert build_plant_model(VehicleParams(cross_flow_cd_factor=3.0)).params[
+        kernel.P_CROSS] == 3.0

@@ -162,6 +162,7 @@ def vehicle_from_model(model_doc: Mapping[str, Any]) -> VehicleParams:
         inertial_recoil=model_doc['inertial_recoil'],
         tendon_bias_rad=math.radians(model_doc['tendon_bias_deg']),
         buoyancy_ratio=model_doc['buoyancy_ratio'],
+        cross_flow_cd_factor=model_doc['cross_flow_cd_factor'],
     )
 
 

@@ -145,6 +145,9 @@ SCENARIO: dict[str, Spec] = {
     'model.tendon_bias_deg': _num('tendon pre-tension bias (turning asymmetry)', 'deg',
                                   -10.0, 10.0),
     'model.buoyancy_ratio': _num('B / W', '', 0.9, 1.1),
+    'model.cross_flow_cd_factor': _num("multiplier on the hull's C_D in sway and heave (its "
+                                       'cross-flow drag; 1: the streamlined C_D broadside)', '',
+                                       0.5, 8.0),
     'initial.north_m': _NORTH_M,
     'initial.east_m': _EAST_M,
     'initial.yaw_deg': _num('initial NED yaw', 'deg', -360.0, 360.0),
@@ -245,6 +248,7 @@ NODES: dict[str, tuple[NodeParameter, ...]] = {
         _mirror('model.inertial_recoil', read_only=True),
         _mirror('model.tendon_bias_deg', read_only=True),
         _mirror('model.buoyancy_ratio', read_only=True),
+        _mirror('model.cross_flow_cd_factor', read_only=True),
         _mirror('initial.north_m', read_only=True),
         _mirror('initial.east_m', read_only=True),
         _mirror('initial.yaw_deg', read_only=True),
