@@ -315,7 +315,8 @@ class LiveBridge:
 
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         key = (int(client.id), int(channel.id))
-        if str(channel.topic) == self.front.key_topic:  # the front's first frame
+        front = getattr(self, 'front', None)  # (None in the moment before the front starts)
+        if front is not None and str(channel.topic) == front.key_topic:  # its first frame
             with self.lock:
                 self.trusted[key[0]] = None
                 while len(self.trusted) > TRUSTED_MAX:
