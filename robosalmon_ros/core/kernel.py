@@ -282,20 +282,16 @@ def derivative(
         dx[S_BETA] = beta_dot
         dx[S_BETA_DOT] = beta_ddot
         dx[S_ENERGY] = volt * current
-    elif p[P_SERVO_MODE] == SERVO_TRAJECTORY:
+    else:  # prescribed: the arm's acceleration (a replay's path) or its rate (HIL)
         volt = 0.0
         current = 0.0
-        beta_ddot = beta_rate_cmd
-        dx[S_BETA] = beta_dot
+        if p[P_SERVO_MODE] == SERVO_TRAJECTORY:
+            beta_ddot = beta_rate_cmd
+            dx[S_BETA] = beta_dot
+        else:
+            beta_ddot = 0.0
+            dx[S_BETA] = beta_rate_cmd
         dx[S_BETA_DOT] = beta_ddot
-        dx[S_SERVO_INT] = 0.0
-        dx[S_ENERGY] = 0.0
-    else:
-        volt = 0.0
-        current = 0.0
-        beta_ddot = 0.0
-        dx[S_BETA] = beta_rate_cmd
-        dx[S_BETA_DOT] = 0.0
         dx[S_SERVO_INT] = 0.0
         dx[S_ENERGY] = 0.0
 

@@ -50,6 +50,14 @@ def sample_slopes(values: Array, h: float, out: Array) -> None:
 
 
 @jit
+def hermite_rate(b0: float, b1: float, m0: float, m1: float, tau: float) -> float:
+    """d/dtau of the cubic Hermite through b0 and b1 with end slopes m0 and m1 (per unit of
+    tau), at tau in [0, 1]."""
+    return (6.0 * (tau - 1.0) * tau * (b0 - b1) + (3.0 * tau - 4.0) * tau * m0 + m0
+            + (3.0 * tau - 2.0) * tau * m1)
+
+
+@jit
 def replay_ticks(x: Array, p: Array, tab: Array, servo_rad: Array, current_ned: Array,
                  tick_s: float, n_sub: int, out: Array) -> int:
     """Integrate x (in place) over the len(servo_rad) - 1 ticks of a recorded servo angle;
@@ -65,18 +73,16 @@ def replay_ticks(x: Array, p: Array, tab: Array, servo_rad: Array, current_ned: 
         # the cubic Hermite over the tick, in tau = (t - t_i) / tick_s
         b0, b1 = servo_rad[i], servo_rad[i + 1]
         m0, m1 = slope[i] * tick_s, slope[i + 1] * tick_s
+        rate0 = m0 / tick_s  # (the cubic's rate at tau = 0 is its end slope)
         for s in range(n_sub):
             t0 = s / n_sub
-            t1 = (s + 1) / n_sub
             angle = ((2.0 * t0 - 3.0) * t0 * t0 + 1.0) * b0 + ((t0 - 2.0) * t0 + 1.0) * t0 * m0 \
                 + (3.0 - 2.0 * t0) * t0 * t0 * b1 + (t0 - 1.0) * t0 * t0 * m1
-            rate0 = (6.0 * (t0 - 1.0) * t0 * (b0 - b1) + (3.0 * t0 - 4.0) * t0 * m0 + m0
-                     + (3.0 * t0 - 2.0) * t0 * m1) / tick_s
-            rate1 = (6.0 * (t1 - 1.0) * t1 * (b0 - b1) + (3.0 * t1 - 4.0) * t1 * m0 + m0
-                     + (3.0 * t1 - 2.0) * t1 * m1) / tick_s
+            rate1 = hermite_rate(b0, b1, m0, m1, (s + 1) / n_sub) / tick_s
             x[k.S_BETA] = angle
             x[k.S_BETA_DOT] = rate0
             k.rk4_tick(x, p, tab, angle, (rate1 - rate0) / dt, current_ned[i], dt, 1)
+            rate0 = rate1
         finite = True
         for j in range(x.size):
             if not math.isfinite(x[j]):

@@ -265,7 +265,9 @@ class LiveBridge:
                 data=response.encode())))
         services = [Service(topics.qualified(ns, topics.SIM_START.name), schema=schema,
                             handler=self.service_handler(ns)) for ns in namespaces]
-        # the SDK's server on loopback, at any free port: clients come through the front
+        # the SDK's server on loopback, at any free port: clients come through the front (None
+        # matches no topic in the moment before the front exists)
+        self.front_key_topic: str | None = None
         self.server = foxglove.start_server(
             name='robosalmon', host='127.0.0.1', port=0, context=self.context,
             capabilities=[Capability.ClientPublish, Capability.Services, Capability.Time],
@@ -277,6 +279,7 @@ class LiveBridge:
             self.server.stop()
             self.reader.destroy_node()
             raise RuntimeError(str(exc)) from None
+        self.front_key_topic = self.front.key_topic
         self.port = self.front.port
         node.create_timer(self.period_s, self.pump, clock=steady_clock())
         node.create_timer(discovery_period_s, self.discover, clock=steady_clock())
@@ -315,8 +318,7 @@ class LiveBridge:
 
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         key = (int(client.id), int(channel.id))
-        front = getattr(self, 'front', None)  # (None in the moment before the front starts)
-        if front is not None and str(channel.topic) == front.key_topic:  # its first frame
+        if str(channel.topic) == self.front_key_topic:  # the front's first frame
             with self.lock:
                 self.trusted[key[0]] = None
                 while len(self.trusted) > TRUSTED_MAX:
