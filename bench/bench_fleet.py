@@ -1,7 +1,7 @@
 """Benchmark of several fish in one world: the lock-step real-time factor of one, two and four
 fish under the world clock, in one run (the machine's speed drifts), against the one-fish graph
 of its own time (no world clock) measured in the same round, and the cost of each additional
-fish.
+fish; and each world composed in one process (``--single-process``) beside its processes.
 
 Each world is N copies of a straight 60 s mission side by side (their own namespaces, PID, the
 cruise gait); every vehicle of a world runs every tick, so a world of N fish does N times the
@@ -42,13 +42,14 @@ def world(n: int) -> dict[str, Any]:
                                 for i in range(n)]}
 
 
-def run(doc: dict[str, Any], e: dict[str, str], out: Path, domain: int) -> float:
+def run(doc: dict[str, Any], e: dict[str, str], out: Path, domain: int,
+        *options: str) -> float:
     """Lock-step wall seconds of one mission."""
     path = out.with_suffix('.yaml')
     path.write_text(yaml.safe_dump(doc))
     done = subprocess.run([str(ROBOSALMON), 'mission', str(path), '--domain-id', str(domain),
-                           '--out', str(out)], env=e, capture_output=True, text=True,
-                          check=False)
+                           '--out', str(out), '--no-plot', *options], env=e,
+                          capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f'{path} failed: {done.stderr[-2000:]}')
     listing = out / ('world.json' if 'vehicles' in doc else 'summary.json')
@@ -63,6 +64,7 @@ def main() -> int:
     a = parser.parse_args()
     own: list[float] = []
     worlds: dict[int, list[float]] = {n: [] for n in FISH}
+    composed: dict[int, list[float]] = {n: [] for n in FISH}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         e = env(a.domain_id, tmp)
@@ -74,7 +76,11 @@ def main() -> int:
             for n in FISH:
                 wall = run(world(n), e, tmp / f'world{n}_{r}', a.domain_id)
                 worlds[n].append(DURATION_S / wall)
-                line.append(f'{n} fish {DURATION_S / wall:.1f}x ({base / wall:.2f})')
+                one = run(world(n), e, tmp / f'composed{n}_{r}', a.domain_id,
+                          '--single-process')
+                composed[n].append(DURATION_S / one)
+                line.append(f'{n} fish {DURATION_S / wall:.1f}x ({base / wall:.2f}; '
+                            f'composed {DURATION_S / one:.1f}x)')
             print(', '.join(line) + f' ({time.monotonic() - t0:.0f} s)', flush=True)
     m_own = float(np.median(own))
     print(f'median real-time factor: one fish of its own time {m_own:.1f}x')
@@ -91,6 +97,10 @@ def main() -> int:
               f'sim second ({extra / one:.2f} of one fish)')
     print(f'  the world clock itself (one fish): ratio {medians[1] / m_own:.2f} to one fish of '
           'its own time')
+    for n in FISH:
+        c = float(np.median(composed[n]))
+        print(f'  {n} fish composed in one process: {c:.1f}x ({c / medians[n]:.2f} times its '
+              'processes)')
     return 0
 
 

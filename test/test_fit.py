@@ -284,25 +284,32 @@ def test_a_recording_too_short_for_any_segment_is_exit_1(bags: dict[str, Path],
     assert 'Traceback' not in done.stderr
 
 
-def test_a_damaged_bag_is_fitted_on_what_reads_and_the_damage_is_named(
-        bags: dict[str, Path], tmp_path: Path) -> None:
-    mcap = next(bags['square'].glob('*.mcap'))
+def damaged_copy(bag: Path, target: Path) -> Path:
+    """The bag's MCAP file with its middle chunk's own bytes overwritten (the middle of the file
+    may be a message index, which no reader needs: nothing to name then)."""
+    mcap = next(bag.glob('*.mcap'))
     data = bytearray(mcap.read_bytes())
-    # the middle chunk's own bytes overwritten (the middle of the file may be a message index,
-    # which no reader needs: nothing to name then)
     chunks = chunk_messages(mcap)
     offset, length, _ = chunks[len(chunks) // 2]
     middle = offset + length // 2
     data[middle:middle + 4096] = bytes(4096)
-    damaged = tmp_path / 'damaged.mcap'
-    damaged.write_bytes(bytes(data))
+    target.write_bytes(bytes(data))
+    return target
+
+
+def test_a_damaged_bag_is_fitted_on_what_reads_and_the_damage_is_named(
+        bags: dict[str, Path], tmp_path: Path) -> None:
+    damaged = damaged_copy(bags['square'], tmp_path / 'damaged.mcap')
     done = run_fit(tmp_path, str(damaged), '--out', str(tmp_path / 'fit'))
     assert done.returncode == 0, done.stderr
     assert 'damage, read around' in done.stderr, done.stderr
     doc = yaml.safe_load((tmp_path / 'fit' / 'fit.yaml').read_text())
     assert abs(doc['model']['k_d'] / TRUTH['k_d'] - 1.0) <= 0.15
-    # replay-check of the same bag names the damage (it said FAIL, 7,909 of 7,910 matched,
-    # and nothing of why)
+    # replay-check of a damaged bag names the damage (it said FAIL, 7,909 of 7,910 matched,
+    # and nothing of why): the mission's first 40 s, damaged alike (the whole 206 s would
+    # replay for 4 s more and tell nothing more)
+    damaged = damaged_copy(noisy_copy(bags['square_clean'], tmp_path / 'short', None, end_s=40.0),
+                           tmp_path / 'short_damaged.mcap')
     done = robosalmon(tmp_path, 'replay-check', str(damaged), '--rate', '50', '--out',
                       str(tmp_path / 'check'), '--domain-id', os.environ['ROS_DOMAIN_ID'])
     assert done.returncode in (0, 1), done.stderr

@@ -163,9 +163,9 @@ def test_world_level_mistakes_are_exit_2(tmp_path: Path) -> None:
     # the one-vehicle tools refuse a world instead of running one fish of it
     with pytest.raises(ScenarioError, match='several vehicles'):
         load_scenario(write(tmp_path / 'w.yaml', TWO_FISH))
-    done = run('mission', str(tmp_path / 'w.yaml'), '--single-process', '--out',
-               str(tmp_path / 'sp'), tmp=tmp_path)
-    assert done.returncode == 2 and 'separate processes' in done.stderr
+    done = run('mission', str(tmp_path / 'w.yaml'), '--realtime', '--out',
+               str(tmp_path / 'rt'), tmp=tmp_path)
+    assert done.returncode == 2 and 'not with --hil or --realtime' in done.stderr, done.stderr
     # the options of one fish are checked for a world too, before anything is written
     for options, says in ((['--foxglove-port', '9000'], '--foxglove-port needs --foxglove'),
                           (['--remote-vehicle'], '--remote-vehicle needs --hil'),
@@ -348,17 +348,13 @@ def test_a_vehicle_that_times_out_is_named_and_the_others_end_on_time(tmp_path: 
     assert max(progress_s) == pytest.approx(8.0, abs=0.2)
 
 
-# the worlds the README runs whole, on the graph and in sim, comparing each fish's track
-# (test_readme.py): their graph run is that one
-CUT_SHORT = [p for p in MISSIONS if p.stem not in worlds_the_readme_runs_whole()]
+def test_the_readme_runs_a_shipped_world_whole() -> None:
+    """(test_readme.py compares each fish's track there with sim's; each shipped world runs
+    below as processes, cut short)"""
+    assert worlds_the_readme_runs_whole()
 
 
-def test_every_shipped_world_runs_on_the_graph_here_or_in_the_readme() -> None:
-    assert CUT_SHORT and {p.stem for p in MISSIONS} == (
-        {p.stem for p in CUT_SHORT} | worlds_the_readme_runs_whole())
-
-
-@pytest.mark.parametrize('path', CUT_SHORT, ids=lambda p: p.stem)
+@pytest.mark.parametrize('path', MISSIONS, ids=lambda p: p.stem)
 def test_every_shipped_world_runs_on_the_graph_cut_short(path: Path, tmp_path: Path) -> None:
     doc = {**yaml.safe_load(path.read_text()), 'duration_s': 2.0}
     short = write(tmp_path / path.name, doc)

@@ -220,9 +220,9 @@ WRITTEN = ('runs/readme/square/summary.json', 'runs/readme/report/report.html',
            'runs/readme/study/results.csv', 'runs/readme/live/summary.json')
 
 
-# a shipped world that the README runs whole, on the graph into runs/readme/<graph> and with
-# sim into runs/readme/<sim>: its fish must swim as in sim (test_fleet runs the other shipped
-# worlds cut short; this run is the graph run of these)
+# a shipped world that the README runs whole, on the graph (composed in one process, or not)
+# into runs/readme/<graph> and with sim into runs/readme/<sim>: its fish must swim as in sim
+# (test_fleet runs the shipped worlds cut short as processes; this run is the whole one)
 SAME_TRACKS = {'three_fish_laws': ('fleet', 'fleet_sim')}
 
 
@@ -230,8 +230,10 @@ def worlds_the_readme_runs_whole() -> set[str]:
     """The shipped worlds of SAME_TRACKS whose both runs the README's lines hold."""
     lines = [c for chain in readme_chains() for b in chain for c in b.commands]
     return {world for world, (graph, sim) in SAME_TRACKS.items()
-            if f'robosalmon mission config/missions/{world}.yaml --out runs/readme/{graph}'
-            in lines and f'robosalmon sim config/missions/{world}.yaml --out runs/readme/{sim}'
+            if any(line in (f'{run} --single-process', run) for line in lines
+                   for run in [f'robosalmon mission config/missions/{world}.yaml --out '
+                               f'runs/readme/{graph}'])
+            and f'robosalmon sim config/missions/{world}.yaml --out runs/readme/{sim}'
             in lines}
 
 

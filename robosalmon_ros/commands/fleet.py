@@ -39,9 +39,9 @@ def cmd_world_mission(args: argparse.Namespace, path: Path, stop: StopFlag) -> i
     except RoboSalmonError as exc:
         print(f'robosalmon mission: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    if args.single_process or args.hil or args.realtime:
-        print('robosalmon mission: several vehicles run as separate processes in lock-step '
-              '(not with --single-process, --hil or --realtime)', file=sys.stderr)
+    if args.hil or args.realtime:
+        print('robosalmon mission: several vehicles run in lock-step on the simulator '
+              '(not with --hil or --realtime)', file=sys.stderr)
         return EXIT_BAD_INPUT
     live_port = live_view_port(args)  # (free: mission_args_problem checked it)
     out = Path(args.out) if args.out else default_run_dir('mission')
@@ -53,7 +53,8 @@ def cmd_world_mission(args: argparse.Namespace, path: Path, stop: StopFlag) -> i
     wall = time.monotonic()
     try:
         outcome = run_world_mission(world, out, domain_id=args.domain_id, progress=progress,
-                                    stop=stop, live_view_port=live_port)
+                                    stop=stop, live_view_port=live_port,
+                                    single_process=args.single_process)
     except OSError as exc:
         progress.close()
         print(f'robosalmon mission: cannot write to {exc.filename or out}: '
@@ -67,7 +68,8 @@ def cmd_world_mission(args: argparse.Namespace, path: Path, stop: StopFlag) -> i
         summaries = write_world_outputs(
             outcome.results, world.names, out, f'{path.stem} (ROS graph)',
             {'scenario_file': str(path), 'model_file': args.model, 'wall_time_s': wall,
-             'graph': 'world', 'live_view_port': live_port, 'failure': outcome.failure,
+             'graph': 'world_single_process' if args.single_process else 'world',
+             'live_view_port': live_port, 'failure': outcome.failure,
              'node_exit_codes': outcome.exit_codes, 'notes': outcome.notes,
              'interrupted_by': stop.signal_name or None,
              'phase_wall_time_s': {k: round(v, 3) for k, v in outcome.timing_s.items()}},

@@ -464,21 +464,30 @@ def collected_run(scenario: Scenario, monitor: 'MissionMonitor | None', stop: St
     return result, collected.failure, notes
 
 
-def compose_nodes(context: rclpy.Context, bag: Path | None = None) -> list[Node]:
+def compose_nodes(context: rclpy.Context, bag: Path | None = None,
+                  node_args: Sequence[str] | None = None) -> list[Node]:
     """The five nodes of the graph in this process (what --single-process runs), and the
-    recorder writing to ``bag`` when given."""
-    from rclpy.parameter import Parameter
-
+    recorder writing to ``bag`` when given. ``node_args``: the five nodes' own arguments (one
+    fish of a world: its namespace and the world's params file); else the context's apply."""
     from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
     from robosalmon_ros.nodes.heading_controller import HeadingController
     from robosalmon_ros.nodes.los_guidance import LosGuidance
-    from robosalmon_ros.nodes.mcap_recorder import McapRecorder
     from robosalmon_ros.nodes.plant_simulator import PlantSimulator
     from robosalmon_ros.nodes.tail_servo_driver import TailServoDriver
 
-    nodes: list[Node] = [cls(context=context) for cls in (
+    own = {} if node_args is None else {'cli_args': list(node_args)}
+    nodes: list[Node] = [cls(context=context, **own) for cls in (
         PlantSimulator, CurrentDisturbance, LosGuidance, HeadingController, TailServoDriver)]
     if bag is not None:
-        nodes.append(McapRecorder(context=context, parameter_overrides=[
-            Parameter('output', value=str(bag)), Parameter('use_sim_time', value=True)]))
+        nodes.append(compose_recorder(context, bag))
     return nodes
+
+
+def compose_recorder(context: rclpy.Context, bag: Path) -> Node:
+    """The recorder in this process, writing to ``bag`` on sim time."""
+    from rclpy.parameter import Parameter
+
+    from robosalmon_ros.nodes.mcap_recorder import McapRecorder
+
+    return McapRecorder(context=context, parameter_overrides=[
+        Parameter('output', value=str(bag)), Parameter('use_sim_time', value=True)])

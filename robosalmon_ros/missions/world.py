@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from robosalmon_ros.core.runner import ProgressCallback, RunResult
@@ -33,12 +34,18 @@ from robosalmon_ros.interface.graph import (
     write_world_params_file,
 )
 from robosalmon_ros.interface.parameters import string_override
-from robosalmon_ros.missions.lockstep import WORLD_CLOCK_STATUS, MissionMonitor, collected_run
+from robosalmon_ros.missions.lockstep import (
+    WORLD_CLOCK_STATUS,
+    MissionMonitor,
+    collected_run,
+    compose_nodes,
+    compose_recorder,
+)
 from robosalmon_ros.missions.outcome import WorldOutcome
 from robosalmon_ros.missions.session import GraphSession
 from robosalmon_ros.runtime.executors import SpinSlices, spin_slices_until
 from robosalmon_ros.runtime.signals import StopFlag
-from robosalmon_ros.runtime.supervisor import RECORDER
+from robosalmon_ros.runtime.supervisor import RECORDER, RECORDER_DRAIN_S
 
 
 class VehicleProgress:
@@ -87,14 +94,17 @@ def run_world_mission(
     world: World, out_dir: Path, domain_id: int | None = None,
     progress: ProgressCallback | None = None, startup_timeout_s: float | None = None,
     silence_timeout_s: float = 20.0, stop: StopFlag | None = None,
-    live_view_port: int | None = None,
+    live_view_port: int | None = None, single_process: bool = False,
 ) -> WorldOutcome:
     """Run every vehicle of ``world`` on the node graph in lock-step under one world clock;
     ``stop`` (a signal) ends the run after the ticks collected so far. ``startup_timeout_s``:
-    the wall time the graph gets to come up (None: what its number of processes needs)."""
+    the wall time the graph gets to come up (None: what its number of processes needs).
+    ``single_process``: every node (each fish's five, the clock, the recorder) composed in this
+    process and its executor, the same lock-step over the same topics."""
     stop = stop or StopFlag()
     if startup_timeout_s is None:
-        startup_timeout_s = startup_budget_s(world_processes(len(world.vehicles)))
+        startup_timeout_s = startup_budget_s(
+            1 if single_process else world_processes(len(world.vehicles)))
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / 'node_params.yaml'
     write_world_params_file(params_file, world)
@@ -111,20 +121,32 @@ def run_world_mission(
             slices = monitor.slices
             monitor.in_world = True
             monitors.append(monitor)
-            monitor.subscribe_streams()
         assert slices is not None  # (a world has a vehicle)
         shared = slices
         stop.on_stop = lambda: executor.create_task(shared.end_slice)
-        for name, sc in zip(world.names, world.vehicles, strict=True):
-            args = ['--ros-args', '--params-file', str(params_file), '-r',
-                    f'__ns:={sc.namespace}']
+        clock_args = ['--ros-args', '--params-file', str(params_file)]
+        recorder: Node | None = None
+        for name, sc, monitor in zip(world.names, world.vehicles, monitors, strict=True):
+            args = [*clock_args, '-r', f'__ns:={sc.namespace}']
+            if single_process:
+                monitor.tap_streams([session.add(node) for node in compose_nodes(
+                    session.context, node_args=args)])
+                continue
+            monitor.subscribe_streams()
             for node in SIM_NODES:
                 children.start(f'{name}/{node}', args=args, node=node)
-        children.start(WORLD_CLOCK, args=['--ros-args', '--params-file', str(params_file)])
-        if first.record:
-            children.start(RECORDER, args=[
-                '--ros-args', *string_override('output', out_dir / 'bag'),
-                '-p', 'use_sim_time:=true'])
+        if single_process:
+            from robosalmon_ros.nodes.world_clock import WorldClock
+
+            session.add(WorldClock(context=session.context, cli_args=clock_args))
+            if first.record:
+                recorder = session.add(compose_recorder(session.context, out_dir / 'bag'))
+        else:
+            children.start(WORLD_CLOCK, args=clock_args)
+            if first.record:
+                children.start(RECORDER, args=[
+                    '--ros-args', *string_override('output', out_dir / 'bag'),
+                    '-p', 'use_sim_time:=true'])
         if live_view_port is not None:
             namespaces = ','.join(sc.namespace for sc in world.vehicles)
             children.start(LIVE_VIEW, args=[
@@ -161,6 +183,9 @@ def run_world_mission(
             spin_slices_until(executor, shared, lambda: stop.stop or ended() or all(
                 f.done() for f in futures), 30.0)
             spin_slices_until(executor, shared, lambda: stop.stop or ended(), 1e9)
+            if single_process and first.record:
+                # the recorder shares the executor: let it take what is queued for it
+                spin_slices_until(executor, shared, lambda: False, RECORDER_DRAIN_S)
     results: list[RunResult] = []
     failures: list[str | None] = []
     notes: list[str] = []
@@ -197,6 +222,9 @@ def run_world_mission(
             f'{sc.namespace}: {failure}')
         if text and text not in named:
             named.append(text)
+    failed_recording = getattr(recorder, 'failed', None)
+    if failed_recording and not named:
+        named.append(f'recording failed: {failed_recording}')
     failure = '; '.join(named) or children.unclean(session.exit_codes)
     ends = [None if stoppers else f for f, stoppers in zip(failures, stopped_by, strict=True)]
     return WorldOutcome(results=results, failures=ends, failure=failure or None,

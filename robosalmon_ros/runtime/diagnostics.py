@@ -21,6 +21,8 @@ T = TypeVar('T')
 # wall seconds between the checks of a node's streams in the graph (a second publisher is
 # reported within this of its discovery)
 GRAPH_CHECK_S = 0.25
+# wall seconds a topic's clean look at its publishers holds while their count stays the same
+GRAPH_RELOOK_S = 5.0
 # a second publisher of a lock-step stream is a WARN at once and an ERROR once it has lasted this
 # long: the endpoints of a node that was killed linger until its participant's lease ends (Fast
 # DDS: 20 s), and a node started again in that time must not look like a second plant
@@ -63,6 +65,9 @@ class Diagnostics:
         self.passing_at: float | None = None
         self.unsent = False
         self.multi_since: dict[str, float] = {}  # topic -> first seen with two publishers
+        # topic -> (its publishers, when) at the last look at their details that found nothing
+        # wrong; (-1, when) after one that did
+        self.looked: dict[str, tuple[int, float]] = {}
         # where the writers run, from their statuses: read once a second writer shows (every
         # node reading every status would cost the graph more than it tells)
         self.whereabouts: Whereabouts | None = None
@@ -160,15 +165,25 @@ class Diagnostics:
         and, past SECOND_PUBLISHER_ERROR_S, an ERROR; a publisher of another type a WARN (it
         matches no reader, but it is somebody's mistake). Both name the publishers' nodes and
         clear when they go."""
-        mine = ({pub.topic_name for pub in self.node.publishers}
-                | {sub.topic_name for sub in self.node.subscriptions})
+        # the publishers of each of the node's topics known to be of the right type: its own,
+        # and those matched to its subscription
+        known: dict[str, int] = {}
+        for pub in self.node.publishers:
+            known[pub.topic_name] = known.get(pub.topic_name, 0) + 1
+        for sub in self.node.subscriptions:
+            known[sub.topic_name] = max(known.get(sub.topic_name, 0), sub.get_publisher_count())
         problems: list[tuple[int, str]] = []
         now = time.monotonic()
-        for name in sorted(mine & self.registry.keys()):
+        for name in sorted(known.keys() & self.registry.keys()):
             expected = self.registry[name].type_name
+            if self.nothing_new(name, known[name], now):
+                self.multi_since.pop(name, None)
+                continue
             infos = self.node.get_publishers_info_by_topic(name)
             right = [i for i in infos if i.topic_type == expected]
             wrong = [i for i in infos if i.topic_type != expected]
+            clean = not wrong and (len(right) <= 1 or name not in self.single_writer)
+            self.looked[name] = (len(infos), now) if clean else (-1, now)
             if len(right) > 1 and name in self.single_writer:
                 since = self.multi_since.setdefault(name, now)
                 level = 2 if now - since > SECOND_PUBLISHER_ERROR_S else 1
@@ -190,6 +205,19 @@ class Diagnostics:
                 self.overlay('graph', *found)
         elif 'graph' in self.overlays:
             self.overlay('graph', None)
+
+    def nothing_new(self, name: str, known: int, now: float) -> bool:
+        """Whether topic ``name`` needs no look at its publishers' details (each costs
+        microseconds an endpoint: built for every topic four times a second they were 40 % of
+        a three-fish world's CPU): every publisher the graph counts is one of the ``known``
+        of the right type, one at most on a lock-step stream; or the count is that of the last
+        clean look, less than GRAPH_RELOOK_S ago (a writer gone and another come between two
+        checks still shows within that)."""
+        total = self.node.count_publishers(name)
+        if total == known and (total <= 1 or name not in self.single_writer):
+            return True
+        count, at = self.looked.get(name, (-1, 0.0))
+        return count == total and now - at < GRAPH_RELOOK_S
 
     @staticmethod
     def text(value: object) -> str:

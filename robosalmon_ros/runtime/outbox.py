@@ -51,7 +51,10 @@ class Outbox:
         self.failing_since: float | None = None
         self.failed_publishes = 0
         self.dropped = 0
+        # runs only while messages wait (twenty idle calls a second in each node cost a
+        # composed world 5 % of its CPU)
         self.timer = node.create_timer(PUBLISH_RETRY_S, self.flush, clock=steady_clock())
+        self.timer.cancel()
 
     @property
     def blocked(self) -> bool:
@@ -66,6 +69,7 @@ class Outbox:
                 return
             except RCLError:
                 self.pending[pub] = queue = []
+                self.timer.reset()
                 self.failed(pub.topic_name)
         if self.max_queue is not None and len(queue) >= self.max_queue:
             queue.pop(0)
@@ -87,6 +91,7 @@ class Outbox:
             else:
                 del self.pending[pub]
         if not self.pending:
+            self.timer.cancel()
             self.failing_since = None
             self.diag.overlay('outbox', None)
             if self.on_sent is not None:
