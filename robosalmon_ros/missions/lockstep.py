@@ -149,7 +149,10 @@ class MissionMonitor(Node):
         return store_raw
 
     def subscribe_streams(self) -> None:
-        """Collect over DDS (the graph in other processes)."""
+        """Collect over DDS (the graph in other processes). Called before the node is added
+        to its executor: once, subscriptions made after that were never taken from (the
+        executor had not picked them up; their readers matched, filled, and held the plant),
+        and a mission failed before tick 0 with every stream missing."""
         for key, topic, msg_type in STREAMS:
             # raw: stored as bytes and decoded after the run, so collecting costs the graph
             # little
@@ -386,9 +389,11 @@ def run_mission(
     with GraphSession('robosalmon_mission', out_dir, domain_id, node_args=ros_args,
                       context_args=ros_args, stop=stop) as session:
         children, executor = session.children, session.executor
-        monitor = session.add(MissionMonitor(scenario, progress, silence_timeout_s,
-                                             session.context,
-                                             startup_timeout_s=startup_timeout_s))
+        monitor = MissionMonitor(scenario, progress, silence_timeout_s, session.context,
+                                 startup_timeout_s=startup_timeout_s)
+        if not single_process:
+            monitor.subscribe_streams()  # (see MissionMonitor.subscribe_streams)
+        session.add(monitor)
         # not end_slice itself: a Future's lock is no place for a signal handler
         stop.on_stop = lambda: executor.create_task(monitor.slices.end_slice)
         recorder_args = [*string_override('output', out_dir / 'bag'), '-p', 'use_sim_time:=true']
@@ -397,7 +402,6 @@ def run_mission(
                 session.context, out_dir / 'bag' if scenario.record else None)]
             monitor.tap_streams(nodes)
         else:
-            monitor.subscribe_streams()
             for name in (*SIM_NODES, RECORDER) if scenario.record else SIM_NODES:
                 children.start(name, recorder_args if name == RECORDER else ())
             monitor.child_check = children.problem

@@ -115,9 +115,12 @@ def run_world_mission(
         children, executor = session.children, session.executor
         slices: SpinSlices | None = None
         for i, sc in enumerate(world.vehicles):
-            monitor = session.add(MissionMonitor(
+            monitor = MissionMonitor(
                 sc, ticker.of(i), silence_timeout_s, session.context, in_namespace=True,
-                slices=slices, startup_timeout_s=startup_timeout_s))
+                slices=slices, startup_timeout_s=startup_timeout_s)
+            if not single_process:
+                monitor.subscribe_streams()  # (before the executor takes the node)
+            session.add(monitor)
             slices = monitor.slices
             monitor.in_world = True
             monitors.append(monitor)
@@ -132,7 +135,6 @@ def run_world_mission(
                 monitor.tap_streams([session.add(node) for node in compose_nodes(
                     session.context, node_args=args)])
                 continue
-            monitor.subscribe_streams()
             for node in SIM_NODES:
                 children.start(f'{name}/{node}', args=args, node=node)
         if single_process:
