@@ -472,7 +472,8 @@ def compose_nodes(context: rclpy.Context, bag: Path | None = None,
                   node_args: Sequence[str] | None = None) -> list[Node]:
     """The five nodes of the graph in this process (what --single-process runs), and the
     recorder writing to ``bag`` when given. ``node_args``: the five nodes' own arguments (one
-    fish of a world: its namespace and the world's params file); else the context's apply."""
+    fish of a world: its namespace and the world's params file); else the context's arguments
+    apply."""
     from robosalmon_ros.nodes.current_disturbance import CurrentDisturbance
     from robosalmon_ros.nodes.heading_controller import HeadingController
     from robosalmon_ros.nodes.los_guidance import LosGuidance
