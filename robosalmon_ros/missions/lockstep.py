@@ -387,7 +387,8 @@ def run_mission(
     nodes: list[Node] = []
     monitor = None
     with GraphSession('robosalmon_mission', out_dir, domain_id, node_args=ros_args,
-                      context_args=ros_args, stop=stop) as session:
+                      context_args=ros_args, stop=stop,
+                      preload=not single_process or live_view_port is not None) as session:
         children, executor = session.children, session.executor
         monitor = MissionMonitor(scenario, progress, silence_timeout_s, session.context,
                                  startup_timeout_s=startup_timeout_s)

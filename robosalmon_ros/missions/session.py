@@ -32,14 +32,16 @@ class GraphSession:
     ``name``: the process's own name in the context's arguments; ``node_args``: the arguments
     every node process gets (a params file, the namespace); ``context_args``: this process's
     context's own; ``stop``: the run's stop flag, whose ``on_stop`` the session clears before
-    the teardown (a later signal has nothing to end)."""
+    the teardown (a later signal has nothing to end); ``preload``: start the fork server at
+    once (a run whose nodes are all composed here starts it only if it starts a child)."""
 
     def __init__(self, name: str, out_dir: Path, domain_id: int | None,
                  node_args: Sequence[str] = (), context_args: Sequence[str] = (),
-                 stop: StopFlag | None = None) -> None:
+                 stop: StopFlag | None = None, preload: bool = True) -> None:
         self.env = use_ros_environment(domain_id, out_dir / 'log')
         self.children = Supervisor(out_dir, self.env, list(node_args))
-        self.children.preload()  # the fork server loads while this process builds its nodes
+        if preload:  # (not for a graph composed here: its server would load for nothing)
+            self.children.preload()  # the fork server loads while this process builds its nodes
         self.stop = stop
         self.context = rclpy.Context()
         rclpy.init(args=[name, *context_args], context=self.context)

@@ -111,7 +111,8 @@ def run_world_mission(
     monitors: list[MissionMonitor] = []
     first = world.first
     ticker = VehicleProgress(progress, len(world.vehicles))
-    with GraphSession('robosalmon_mission', out_dir, domain_id, stop=stop) as session:
+    with GraphSession('robosalmon_mission', out_dir, domain_id, stop=stop,
+                      preload=not single_process or live_view_port is not None) as session:
         children, executor = session.children, session.executor
         slices: SpinSlices | None = None
         for i, sc in enumerate(world.vehicles):
