@@ -228,13 +228,15 @@ SAME_TRACKS = {'three_fish_laws': ('fleet', 'fleet_sim')}
 
 def worlds_the_readme_runs_whole() -> set[str]:
     """The shipped worlds of SAME_TRACKS whose both runs the README's lines hold."""
-    lines = [c for chain in readme_chains() for b in chain for c in b.commands]
-    return {world for world, (graph, sim) in SAME_TRACKS.items()
-            if any(line in (f'{run} --single-process', run) for line in lines
-                   for run in [f'robosalmon mission config/missions/{world}.yaml --out '
-                               f'runs/readme/{graph}'])
-            and f'robosalmon sim config/missions/{world}.yaml --out runs/readme/{sim}'
-            in lines}
+    lines = {c for chain in readme_chains() for b in chain for c in b.commands}
+    worlds = set()
+    for world, (graph, sim) in SAME_TRACKS.items():
+        mission = f'robosalmon mission config/missions/{world}.yaml --out runs/readme/{graph}'
+        if ({mission, f'{mission} --single-process'} & lines
+                and f'robosalmon sim config/missions/{world}.yaml --out runs/readme/{sim}'
+                in lines):
+            worlds.add(world)
+    return worlds
 
 
 def assert_same_tracks(graph: Path, sim: Path) -> None:

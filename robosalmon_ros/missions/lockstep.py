@@ -98,12 +98,13 @@ class MissionMonitor(Node):
     def __init__(self, scenario: Scenario, progress: ProgressCallback | None,
                  silence_timeout_s: float, context: rclpy.Context,
                  in_namespace: bool = False, slices: SpinSlices | None = None,
-                 startup_timeout_s: float = 60.0) -> None:
+                 startup_timeout_s: float = 60.0, over_dds: bool = False) -> None:
         """``in_namespace``: the node runs in the scenario's namespace (several fish share the
         process; one fish's namespace is the context's remap); ``slices``: spin slices shared
-        with the other fish's monitors. Tick 0 may take ``startup_timeout_s`` longer than
-        ``silence_timeout_s`` after the start: each plant first waits for its own peers to
-        match, which a loaded machine can take many seconds to do."""
+        with the other fish's monitors; ``over_dds``: collect the streams over DDS (the graph
+        in other processes; else ``tap_streams``). Tick 0 may take ``startup_timeout_s``
+        longer than ``silence_timeout_s`` after the start: each plant first waits for its own
+        peers to match, which a loaded machine can take many seconds to do."""
         super().__init__('robosalmon_mission', context=context,
                          namespace=scenario.namespace if in_namespace else None)
         self.sc = scenario
@@ -133,6 +134,8 @@ class MissionMonitor(Node):
         self.child_check: Callable[[], str | None] | None = None
         self.dead_node: str | None = None
         self.ready_since: float | None = None
+        if over_dds:
+            self.subscribe_streams()
         self.dead_since = 0.0
         # a world's monitor: when its world clock last reported (None: not yet); a clock that
         # stops reporting (stopped, stuck) holds every fish, and is named, not a fish
@@ -149,10 +152,10 @@ class MissionMonitor(Node):
         return store_raw
 
     def subscribe_streams(self) -> None:
-        """Collect over DDS (the graph in other processes). Called before the node is added
-        to its executor: once, subscriptions made after that were never taken from (the
-        executor had not picked them up; their readers matched, filled, and held the plant),
-        and a mission failed before tick 0 with every stream missing."""
+        """Collect over DDS, from the constructor: before the node is added to its executor.
+        Once, subscriptions made after that were never taken from (the executor had not
+        picked them up; their readers matched, filled, and held the plant), and a mission
+        failed before tick 0 with every stream missing."""
         for key, topic, msg_type in STREAMS:
             # raw: stored as bytes and decoded after the run, so collecting costs the graph
             # little
@@ -390,11 +393,10 @@ def run_mission(
                       context_args=ros_args, stop=stop,
                       preload=not single_process or live_view_port is not None) as session:
         children, executor = session.children, session.executor
-        monitor = MissionMonitor(scenario, progress, silence_timeout_s, session.context,
-                                 startup_timeout_s=startup_timeout_s)
-        if not single_process:
-            monitor.subscribe_streams()  # (see MissionMonitor.subscribe_streams)
-        session.add(monitor)
+        monitor = session.add(MissionMonitor(scenario, progress, silence_timeout_s,
+                                             session.context,
+                                             startup_timeout_s=startup_timeout_s,
+                                             over_dds=not single_process))
         # not end_slice itself: a Future's lock is no place for a signal handler
         stop.on_stop = lambda: executor.create_task(monitor.slices.end_slice)
         recorder_args = [*string_override('output', out_dir / 'bag'), '-p', 'use_sim_time:=true']
@@ -433,13 +435,18 @@ def run_mission(
                 spin_slices_until(executor, monitor.slices, lambda: False, RECORDER_DRAIN_S)
     result, failure, notes = collected_run(scenario, monitor, stop)
     timing_s = session.phase_times()
-    recording = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
-    if failure is None and recording:
-        failure = f'recording failed: {recording[0]}'
+    if failure is None:
+        failure = recording_failure(nodes)
     if failure is None:
         failure = children.unclean(session.exit_codes)
     return MissionOutcome(result=result, failure=failure, exit_codes=session.exit_codes,
                           timing_s=timing_s, notes=[*notes, *children.notes()])
+
+
+def recording_failure(nodes: Sequence[Node]) -> str | None:
+    """What failed the recording of a recorder among ``nodes`` (composed here), or None."""
+    failed = [str(getattr(n, 'failed', '')) for n in nodes if getattr(n, 'failed', None)]
+    return f'recording failed: {failed[0]}' if failed else None
 
 
 def collected_run(scenario: Scenario, monitor: 'MissionMonitor | None', stop: StopFlag

@@ -40,6 +40,7 @@ from robosalmon_ros.missions.lockstep import (
     collected_run,
     compose_nodes,
     compose_recorder,
+    recording_failure,
 )
 from robosalmon_ros.missions.outcome import WorldOutcome
 from robosalmon_ros.missions.session import GraphSession
@@ -116,12 +117,10 @@ def run_world_mission(
         children, executor = session.children, session.executor
         slices: SpinSlices | None = None
         for i, sc in enumerate(world.vehicles):
-            monitor = MissionMonitor(
+            monitor = session.add(MissionMonitor(
                 sc, ticker.of(i), silence_timeout_s, session.context, in_namespace=True,
-                slices=slices, startup_timeout_s=startup_timeout_s)
-            if not single_process:
-                monitor.subscribe_streams()  # (before the executor takes the node)
-            session.add(monitor)
+                slices=slices, startup_timeout_s=startup_timeout_s,
+                over_dds=not single_process))
             slices = monitor.slices
             monitor.in_world = True
             monitors.append(monitor)
@@ -129,7 +128,7 @@ def run_world_mission(
         shared = slices
         stop.on_stop = lambda: executor.create_task(shared.end_slice)
         clock_args = ['--ros-args', '--params-file', str(params_file)]
-        recorder: Node | None = None
+        composed: list[Node] = []  # (the recorder, when this process records)
         for name, sc, monitor in zip(world.names, world.vehicles, monitors, strict=True):
             args = [*clock_args, '-r', f'__ns:={sc.namespace}']
             if single_process:
@@ -143,7 +142,7 @@ def run_world_mission(
 
             session.add(WorldClock(context=session.context, cli_args=clock_args))
             if first.record:
-                recorder = session.add(compose_recorder(session.context, out_dir / 'bag'))
+                composed.append(session.add(compose_recorder(session.context, out_dir / 'bag')))
         else:
             children.start(WORLD_CLOCK, args=clock_args)
             if first.record:
@@ -225,9 +224,9 @@ def run_world_mission(
             f'{sc.namespace}: {failure}')
         if text and text not in named:
             named.append(text)
-    failed_recording = getattr(recorder, 'failed', None)
-    if failed_recording and not named:
-        named.append(f'recording failed: {failed_recording}')
+    recording = recording_failure(composed)
+    if recording and not named:
+        named.append(recording)
     failure = '; '.join(named) or children.unclean(session.exit_codes)
     ends = [None if stoppers else f for f, stoppers in zip(failures, stopped_by, strict=True)]
     return WorldOutcome(results=results, failures=ends, failure=failure or None,
